@@ -1,0 +1,174 @@
+"""Contact modes: each foot's state from MuJoCo's contacts, and the robot's mode z.
+
+Foot states (CONVENTIONS.md): ``"none"``, ``"flat"``, ``"left"``, ``"right"``; "left" is the
+sole edge with the smaller world x at the moment of contact. The robot's mode ``z`` follows the
+conventions' table:
+
+====  ==============  ==============
+z     reference foot  opposite foot
+====  ==============  ==============
+0     none            none
+1     right           none
+2     flat            none
+3     left            none
+4     none            right
+5     none            flat
+6     none            left
+====  ==============  ==============
+
+Both feet touching is outside the paper's seven modes: ``z`` is then ``None`` and the two foot
+states tell what it is.
+
+How a foot's state is read: every active foot-floor contact whose normal force exceeds
+``force_threshold`` is assigned to the sole edge it is nearest to, by the sign of its position
+along the foot's local x axis (MuJoCo puts up to two corner contacts on each edge of a box, one
+per side in y). Contacts on both edges mean flat; contacts on one edge mean tilted about it.
+Contacts of the foot's top face (a foot turned over) and of a link count as ``ground_contact``
+of the robot body (a fall), not as a foot state.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from tiltbot_mj.model import LINK_NAMES, check_model
+
+FOOT_STATES = ("none", "flat", "left", "right")
+
+_Z_TABLE = {
+    ("none", "none"): 0,
+    ("right", "none"): 1,
+    ("flat", "none"): 2,
+    ("left", "none"): 3,
+    ("none", "right"): 4,
+    ("none", "flat"): 5,
+    ("none", "left"): 6,
+}
+
+# Feet states for each z (the inverse of the table above).
+Z_FEET = {z: feet for feet, z in _Z_TABLE.items()}
+
+
+def mode_from_feet(ref: str, opp: str) -> int | None:
+    """The mode z for the two foot states, ``None`` when both feet touch (double support)."""
+    if ref not in FOOT_STATES or opp not in FOOT_STATES:
+        raise ValueError(f"foot states must be one of {FOOT_STATES}, got {ref!r}, {opp!r}")
+    return _Z_TABLE.get((ref, opp))
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactState:
+    """Contact situation of the robot.
+
+    Attributes:
+      z: the paper's mode 0..6, or ``None`` when both feet touch the ground.
+      ref, opp: state of the reference and the opposite foot, one of ``FOOT_STATES``.
+      ground_contact: a link, or a foot's top face, touches the floor (the robot has fallen).
+    """
+
+    z: int | None
+    ref: str
+    opp: str
+    ground_contact: bool = False
+
+    @property
+    def stance(self) -> str | None:
+        """``"ref"`` or ``"opp"``: the one foot in contact, ``None`` in flight or double support."""
+        if self.z is None or self.z == 0:
+            return None
+        return "ref" if self.z <= 3 else "opp"
+
+
+class ContactClassifier:
+    """Classifies contacts of one model; ids are looked up once (use it in loops).
+
+    Args:
+      model: a compiled tiltbot model.
+      force_threshold: contacts whose normal force (N) is at or below this are ignored; the
+        default is 1e-3 of the robot's weight.
+    """
+
+    def __init__(self, model: mujoco.MjModel, force_threshold: float | None = None):
+        check_model(model)
+        self.model = model
+        self.floor = model.geom("floor").id
+        self.foot_geoms = (model.geom("foot_ref").id, model.geom("foot_opp").id)
+        self.foot_bodies = (model.body("foot_ref").id, model.body("foot_opp").id)
+        self.link_geoms = tuple(model.geom(n).id for n in LINK_NAMES)
+        self.edge_sites = tuple(
+            (model.site(f"{p}_edge_neg").id, model.site(f"{p}_edge_pos").id) for p in ("ref", "opp")
+        )
+        weight = float(np.sum(model.body_mass) * np.linalg.norm(model.opt.gravity))
+        self.force_threshold = 1e-3 * weight if force_threshold is None else float(force_threshold)
+        # Half the foot's height: a contact above it in the foot frame is on the top face.
+        self.sole_tolerance = float(model.body_pos[model.body("link1").id][2]) / 2
+        self._elliptic = model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        self._force6 = np.zeros(6)
+
+    def normal_forces(self, data: mujoco.MjData) -> np.ndarray:
+        """Normal force (N) of each of the ``data.ncon`` contacts, shape ``(ncon,)``."""
+        n = data.ncon
+        if n == 0:
+            return np.zeros(0)
+        adr = data.contact.efc_address[:n]
+        out = np.zeros(n)
+        if self._elliptic:
+            ok = adr >= 0
+            out[ok] = data.efc_force[adr[ok]]
+            return out
+        for i in range(n):
+            if adr[i] >= 0:
+                mujoco.mj_contactForce(self.model, data, i, self._force6)
+                out[i] = self._force6[0]
+        return out
+
+    def classify(self, data: mujoco.MjData) -> ContactState:
+        """The contact state of ``data`` (after ``mj_forward`` or ``mj_step``)."""
+        n = data.ncon
+        states = ["none", "none"]
+        ground = False
+        if n:
+            geom = data.contact.geom[:n]
+            fn = self.normal_forces(data)
+            floor_side = (geom[:, 0] == self.floor) | (geom[:, 1] == self.floor)
+            other = np.where(geom[:, 0] == self.floor, geom[:, 1], geom[:, 0])
+            loaded = floor_side & (fn > self.force_threshold)
+            if np.any(loaded & np.isin(other, self.link_geoms)):
+                ground = True
+            for k in (0, 1):
+                sel = loaded & (other == self.foot_geoms[k])
+                if not np.any(sel):
+                    continue
+                body = self.foot_bodies[k]
+                rel = data.contact.pos[:n][sel] - data.xpos[body]
+                local = rel @ data.xmat[body].reshape(3, 3)  # rows: R^T p
+                sole = local[:, 2] < self.sole_tolerance
+                if not np.all(sole):
+                    ground = True
+                if not np.any(sole):
+                    continue
+                neg = bool(np.any(local[sole, 0] < 0))
+                pos = bool(np.any(local[sole, 0] >= 0))
+                if neg and pos:
+                    states[k] = "flat"
+                else:
+                    s_neg, s_pos = self.edge_sites[k]
+                    x_neg = data.site_xpos[s_neg, 0]
+                    x_pos = data.site_xpos[s_pos, 0]
+                    touching_is_neg = neg
+                    x_touch, x_free = (x_neg, x_pos) if touching_is_neg else (x_pos, x_neg)
+                    states[k] = "left" if x_touch < x_free else "right"
+        return ContactState(z=_Z_TABLE.get((states[0], states[1])), ref=states[0], opp=states[1],
+                            ground_contact=ground)
+
+
+def classify(model: mujoco.MjModel, data: mujoco.MjData, force_threshold: float | None = None
+             ) -> ContactState:
+    """Contact state of the robot in ``data``: ``s.z`` in 0..6 or ``None``, ``s.ref``, ``s.opp``.
+
+    A convenience wrapper around :class:`ContactClassifier`; in a loop, build the classifier once.
+    """
+    return ContactClassifier(model, force_threshold).classify(data)
