@@ -21,6 +21,8 @@ NJ = 5
 
 def _as_matrix(name: str, value, k: int | None = None) -> np.ndarray:
     a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full((NJ, 1), float(a))
     if a.ndim == 1:
         a = a[:, None]
     if a.ndim != 2 or a.shape[0] != NJ:
@@ -42,8 +44,8 @@ class CosineTrajectory:
     Attributes:
       offset: (5,) constant part, rad.
       amplitude: (5,) or (5, K) cosine amplitudes, rad.
-      frequency: (5,) or (5, K) frequencies, Hz (broadcast over harmonics).
-      phase: (5,) or (5, K) phases, rad (broadcast over harmonics).
+      frequency: scalar, (5,) or (5, K) frequencies, Hz (broadcast over joints and harmonics).
+      phase: scalar, (5,) or (5, K) phases, rad (broadcast over joints and harmonics).
       t_start, t_end: active window, s; the trajectory holds outside it.
     """
 
