@@ -1,0 +1,223 @@
+"""dm_control tasks: dm_env conformance, and the Physics accessors against independent values."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from absl.testing import absltest
+from dm_env import test_utils
+
+import tiltbot_mj  # noqa: F401  (selects the EGL backend before dm_control loads mujoco)
+from tiltbot_mj import env
+from tiltbot_mj.contact import classify
+
+L, LF, HF = 0.205, 0.2, 0.00706
+M_LINK, M_FOOT = 0.107, 0.299
+
+# ------------------------------------------------------------------ dm_env conformance
+
+_SHORT = 0.05  # s: ten control steps per episode keeps the conformance tests fast
+
+
+class _Conformance(test_utils.EnvironmentTestMixin):
+    task = None
+
+    def make_object_under_test(self):
+        return env.load(self.task, task_kwargs={"time_limit": _SHORT, "random": 0})
+
+    def make_action_sequence(self):
+        # Long enough to pass the end of an episode twice (time limit or a fall).
+        rng = np.random.default_rng(1)
+        for _ in range(25):
+            yield rng.uniform(-env.TORQUE_LIMIT, env.TORQUE_LIMIT, 5)
+
+
+class StandConformance(_Conformance, absltest.TestCase):
+    task = "stand"
+
+
+class StepoverConformance(_Conformance, absltest.TestCase):
+    task = "stepover"
+
+
+class WalkConformance(_Conformance, absltest.TestCase):
+    task = "walk"
+
+
+# ------------------------------------------------------------------ helpers
+
+
+def _rot(theta):
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s], [s, c]])
+
+
+def _geometric_coms(q):
+    """Body COMs (x, z) and masses from the geometry in CONVENTIONS.md, without MuJoCo."""
+    xi, eta, alpha, *beta = q
+    o = np.array([xi, eta])
+    coms = [o + _rot(alpha) @ [0, HF / 2]]
+    masses = [M_FOOT]
+    p = o + _rot(alpha) @ [0, HF]
+    theta = alpha
+    for i in range(4):
+        theta += beta[i]
+        coms.append(p + _rot(theta) @ [0, L / 2])
+        masses.append(M_LINK)
+        p = p + _rot(theta) @ [0, L]
+    coms.append(p + _rot(theta + beta[4]) @ [0, HF / 2])
+    masses.append(M_FOOT)
+    return np.array(coms), np.array(masses)
+
+
+def _set(physics, q, ctrl=None):
+    physics.data.qpos[:] = q
+    physics.data.qvel[:] = 0
+    physics.data.ctrl[:] = 0 if ctrl is None else ctrl
+    physics.forward()
+
+
+@pytest.fixture()
+def physics():
+    return env.Physics.from_xml_string(*env.get_model_and_assets())
+
+
+# ------------------------------------------------------------------ accessors
+
+
+def test_com_is_mass_weighted_sum_of_geometric_body_coms(physics):
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-math.pi, math.pi, 6)])
+        _set(physics, q)
+        coms, masses = _geometric_coms(q)
+        np.testing.assert_allclose(physics.com(), masses @ coms / masses.sum(), atol=1e-12)
+
+
+def test_foot_angle_is_alpha_and_opposite_foot_angle_matches_its_body_frame(physics):
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        q = np.concatenate([[0.0, 0.5], rng.uniform(-3, 3, 6)])
+        _set(physics, q)
+        assert physics.foot_angle("ref") == pytest.approx(env._wrap(q[2]), abs=1e-12)
+        assert physics.foot_angle("ref") == pytest.approx(
+            math.atan2(math.sin(physics.data.qpos[2]), math.cos(physics.data.qpos[2])), abs=1e-12)
+        # Angle of the opposite foot's local x axis in the world x-z plane, read from MuJoCo.
+        xmat = physics.named.data.xmat["foot_opp"].reshape(3, 3)
+        phi = math.atan2(xmat[2, 0], xmat[0, 0])
+        assert abs(env._wrap(physics.foot_angle("opp") - phi)) < 1e-9
+
+
+def _standing_q(beta=(0, 0, 0, 0, 0), xi=0.0, sink=-env._INIT_ETA):
+    return np.array([xi, -sink, 0.0, *beta])
+
+
+@pytest.mark.parametrize("name, q, z, feet", [
+    ("flat on ref", _standing_q(), 2, ("flat", "none")),
+    # alpha > 0 lowers the -x edge: tilted about the left edge, z = 3; the mirror is z = 1.
+    ("left edge", np.array([0, 0.1 * math.sin(0.2) - 2e-5, 0.2, -0.2, 0, 0, 0, 0]), 3,
+     ("left", "none")),
+    ("right edge", np.array([0, 0.1 * math.sin(0.2) - 2e-5, -0.2, 0.2, 0, 0, 0, 0]), 1,
+     ("right", "none")),
+    # Upside down: alpha = pi hangs the chain below the reference foot, the opposite foot flat.
+    ("flat on opp", np.array([0, 2 * HF + 4 * L - 2e-5, math.pi, 0, 0, 0, 0, 0]), 5,
+     ("none", "flat")),
+    # An arch: up, across 2 l, down; both soles flat on the floor (double support).
+    ("arch", np.array([0, -2e-5, 0, 0, -math.pi / 2, 0, -math.pi / 2, 0]), None,
+     ("flat", "flat")),
+])
+def test_contact_mode_in_known_configurations(physics, name, q, z, feet):
+    _set(physics, q)
+    state = physics.contact_state()
+    assert (state.z, state.ref, state.opp) == (z, *feet), name
+    assert physics.contact_mode() == z
+    assert physics.contact_mode() == classify(physics.model.ptr, physics.data.ptr).z
+    assert not physics.fallen()
+
+
+def test_contact_mode_equals_classify_along_an_episode():
+    e = env.load("walk", task_kwargs={"time_limit": 1.0, "random": 2})
+    e.reset()
+    seen = set()
+    ts = None
+    while ts is None or not ts.last():
+        ts = e.step(np.zeros(5))
+        p = e.physics
+        z = p.contact_mode()
+        # The same data through a fresh forward pass of a copy: an independent evaluation.
+        m, d = p.model.ptr, mujoco.MjData(p.model.ptr)
+        d.qpos[:], d.qvel[:], d.ctrl[:], d.time = p.data.qpos, p.data.qvel, p.data.ctrl, p.data.time
+        mujoco.mj_forward(m, d)
+        assert z == classify(m, d).z
+        assert ts.observation["contact_mode"].sum() == 1
+        assert ts.observation["contact_mode"][7 if z is None else z] == 1
+        seen.add(z)
+    assert 2 in seen  # it stood on the reference foot before collapsing
+
+
+def test_support_and_security_bounds_of_a_flat_foot(physics):
+    _set(physics, _standing_q(xi=0.3))
+    np.testing.assert_allclose(physics.support(), [0.3 - LF / 2, 0.3 + LF / 2], atol=1e-12)
+    np.testing.assert_allclose(physics.security_bounds(0.02), [0.3 - LF / 2 + 0.02,
+                                                                0.3 + LF / 2 - 0.02], atol=1e-12)
+    with pytest.raises(ValueError, match="margin"):
+        physics.security_bounds(0.2)
+    _set(physics, np.array([0, 0.5, 0, 0, 0, 0, 0, 0]))  # in the air
+    assert physics.support() is None and physics.zmp() is None
+
+
+def test_zmp_is_under_the_com_in_static_balance(physics):
+    """Joint torques = gravity torques at rest: static balance, so the ZMP lies under the COM."""
+    beta = np.array([0.15, -0.2, 0.1, 0.05, -0.1])
+    q = _standing_q(beta)
+    _set(physics, q)
+    tau = physics.data.qfrc_bias[3:8].copy()  # at qvel = 0 this is the gravity torque G
+    _set(physics, q, tau)
+    coms, masses = _geometric_coms(q)
+    com_x = (masses @ coms / masses.sum())[0]
+    assert abs(com_x) > 0.02  # the test means something only if the COM is off the centre
+    # 0.5 mm: the soft contact lets the resting foot accelerate slightly (alpha_ddot ~ 0.5).
+    assert physics.zmp() == pytest.approx(com_x, abs=5e-4)
+
+
+def test_actions_are_bounded_and_checked():
+    e = env.load("stand", task_kwargs={"time_limit": 0.1, "torque_limit": 2.0, "random": 0})
+    spec = e.action_spec()
+    np.testing.assert_array_equal(spec.minimum, -2.0)
+    np.testing.assert_array_equal(spec.maximum, 2.0)
+    e.reset()
+    e.step(np.array([5.0, -5.0, 1.0, 0.0, -1.0]))
+    np.testing.assert_array_equal(e.physics.data.ctrl, [2.0, -2.0, 1.0, 0.0, -1.0])
+    with pytest.raises(ValueError, match="shape"):
+        e.step(np.zeros(4))
+    with pytest.raises(ValueError, match="finite"):
+        e.step(np.array([np.nan, 0, 0, 0, 0]))
+    with pytest.raises(ValueError, match="unknown task"):
+        env.load("run")
+    with pytest.raises(ValueError, match="torque_limit"):
+        env.load("walk", task_kwargs={"torque_limit": -1})
+
+
+def test_zero_torque_collapses_and_ends_the_episode_with_zero_reward():
+    """An unactuated inverted chain cannot stand: it must fall before the time limit."""
+    e = env.load("stand", task_kwargs={"time_limit": 3.0, "random": 0})
+    ts = e.reset()
+    n = 0
+    while not ts.last():
+        ts = e.step(np.zeros(5))
+        n += 1
+        assert 0.0 <= ts.reward <= 1.0
+    assert e.physics.fallen()
+    assert ts.discount == 0.0 and ts.reward == 0.0
+    assert n * env.CONTROL_TIMESTEP < 3.0
+
+
+def test_stand_reward_is_one_when_standing_straight_with_the_zmp_inside():
+    e = env.load("stand", task_kwargs={"time_limit": 1.0, "random": 0, "init_noise": 0.0})
+    e.reset()
+    p = e.physics
+    assert p.com()[1] > env._STAND_HEIGHT
+    b = p.security_bounds()
+    assert b[0] <= p.zmp() <= b[1]
+    assert e.task.get_reward(p) == pytest.approx(1.0)
