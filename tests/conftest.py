@@ -1,9 +1,11 @@
 """Shared fixtures."""
 
+# tiltbot_mj first: it selects MUJOCO_GL=egl, which mujoco reads when it is first imported
+# (imported after mujoco, rendering tests would get GLFW and fail without a display).
+import tiltbot_mj  # noqa: I001
+
 import mujoco
 import pytest
-
-import tiltbot_mj
 
 
 @pytest.fixture(scope="session")
