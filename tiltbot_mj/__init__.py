@@ -7,6 +7,8 @@ happen before ``mujoco`` is imported anywhere in the process.
 
 import os as _os
 
+# Whether the user chose the backend (tiltbot_mj.render only falls back when they did not).
+_MUJOCO_GL_FROM_USER = "MUJOCO_GL" in _os.environ
 _os.environ.setdefault("MUJOCO_GL", "egl")
 if _os.environ["MUJOCO_GL"] in ("egl", "osmesa"):
     _os.environ.setdefault("PYOPENGL_PLATFORM", _os.environ["MUJOCO_GL"])

@@ -1,0 +1,8 @@
+"""``python -m tiltbot_mj``: the ``tiltbot`` command line."""
+
+import sys
+
+from tiltbot_mj.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,243 @@
+"""Offscreen rendering of a logged rollout to an H.264 MP4.
+
+Backend: MuJoCo picks its OpenGL backend from ``MUJOCO_GL`` when it is first imported; the
+package sets ``egl`` unless the user chose one (``tiltbot_mj/__init__.py``). When EGL cannot
+create a context and the user did not choose the backend, :func:`probe` reports it and the
+command line restarts itself once with ``MUJOCO_GL=osmesa`` (a backend cannot be switched inside
+a process that has already loaded OpenGL).
+
+Frames are rendered at the video rate from the logged states (set ``qpos``, ``mj_kinematics``,
+render with the tracking camera ``track``), not at every physics step. The ZMP (red sphere) and
+the security bounds b_lower, b_upper (blue posts) are added to the scene as user geoms; the mode
+z and the time are drawn into the image's top-left corner with PIL.
+
+Video: ``mediapy.VideoWriter`` (H.264, yuv420p) with the ffmpeg binary shipped by
+``imageio-ffmpeg`` (mediapy only looks on PATH otherwise).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+import typing
+
+import mujoco
+import numpy as np
+
+from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
+
+MAX_WIDTH, MAX_HEIGHT = 3840, 2160
+DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_FPS = 640, 480, 30
+CAMERA = "track"
+ZMP_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
+BOUND_RGBA = np.array([0.1, 0.3, 0.9, 0.8], dtype=np.float32)
+
+
+class RenderUnavailable(ValueError):
+    """No OpenGL backend can render here (the message says which and how to fix it)."""
+
+
+def check_size(width, height, fps=None) -> None:
+    """``ValueError`` unless width, height (pixels) and fps are positive integers in range.
+
+    H.264 in yuv420p needs even sizes; at most 3840 x 2160.
+    """
+    for name, v in (("--width", width), ("--height", height)) + ((("--fps", fps),) if fps is not None else ()):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise TypeError(f"{name} must be an integer, got {v!r}")
+        if v <= 0:
+            raise ValueError(f"{name} must be positive, got {v}; give e.g. {name} "
+                             f"{ {'--width': 640, '--height': 480, '--fps': 30}[name] }")
+    if width > MAX_WIDTH or height > MAX_HEIGHT:
+        raise ValueError(f"frame {width}x{height} is larger than {MAX_WIDTH}x{MAX_HEIGHT}; "
+                         "choose a smaller --width/--height")
+    if width % 2 or height % 2:
+        raise ValueError(f"frame {width}x{height} has an odd side; H.264 needs even "
+                         "--width and --height")
+    if fps is not None and fps > 1000:
+        raise ValueError(f"--fps {fps} exceeds the 1 kHz log rate; choose --fps <= 1000")
+
+
+def backend() -> str:
+    """The OpenGL backend MuJoCo uses in this process (``MUJOCO_GL``)."""
+    return os.environ.get("MUJOCO_GL", "")
+
+
+def user_chose_backend() -> bool:
+    """Whether ``MUJOCO_GL`` was set before the package was imported."""
+    import tiltbot_mj
+    return bool(getattr(tiltbot_mj, "_MUJOCO_GL_FROM_USER", True))
+
+
+def probe(model: mujoco.MjModel) -> None:
+    """Render one tiny frame; ``RenderUnavailable`` with a one-line message if that fails."""
+    try:
+        r = mujoco.Renderer(model, 32, 32)
+        try:
+            d = mujoco.MjData(model)
+            mujoco.mj_forward(model, d)
+            r.update_scene(d, CAMERA)
+            r.render()
+        finally:
+            r.close()
+    except Exception as exc:  # any backend failure: missing library, no device, bad context
+        msg = " ".join(str(exc).split())[:160]
+        raise RenderUnavailable(
+            f"offscreen rendering with MUJOCO_GL={backend() or 'default'} failed ({msg}); install "
+            "Mesa EGL or OSMesa (scripts/install-system-deps.sh) or set MUJOCO_GL=osmesa") from None
+
+
+def ffmpeg_exe() -> str:
+    """Path of the ffmpeg binary of ``imageio-ffmpeg`` (also given to mediapy)."""
+    import imageio_ffmpeg
+    import mediapy
+    exe = imageio_ffmpeg.get_ffmpeg_exe()
+    mediapy.set_ffmpeg(exe)
+    return exe
+
+
+def frame_times(t_end: float, fps: int) -> np.ndarray:
+    """Video frame times 0, 1/fps, ... up to ``t_end`` included, shape (F,)."""
+    n = int(math.floor(t_end * fps + 1e-9)) + 1
+    return np.arange(n) / fps
+
+
+def frame_rows(t: np.ndarray, fps: int) -> np.ndarray:
+    """Log row of each video frame: the last row at or before the frame time, shape (F,)."""
+    t = np.asarray(t)
+    if t.size == 0:
+        return np.zeros(0, dtype=int)
+    ft = frame_times(float(t[-1] - t[0]), fps) + t[0]
+    return np.clip(np.searchsorted(t, ft + 1e-9, side="right") - 1, 0, len(t) - 1)
+
+
+def _font(size: int):
+    from PIL import ImageFont
+    try:
+        return ImageFont.load_default(size=size)
+    except TypeError:  # Pillow < 10.1
+        return ImageFont.load_default()
+
+
+class FrameRenderer:
+    """Renders poses of one model with the markers and the text overlay.
+
+    Args:
+      model: a compiled tiltbot model (not modified: a copy gets a larger offscreen buffer
+        when the frame needs it).
+      width, height: frame size, pixels.
+      camera: camera name (default the tracking camera ``track``).
+    """
+
+    def __init__(self, model: mujoco.MjModel, width: int = DEFAULT_WIDTH,
+                 height: int = DEFAULT_HEIGHT, camera: str = CAMERA):
+        check_size(width, height)
+        m = model
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            m = copy.copy(model)
+            m.vis.global_.offwidth = max(width, model.vis.global_.offwidth)
+            m.vis.global_.offheight = max(height, model.vis.global_.offheight)
+        self.model = m
+        self.data = mujoco.MjData(m)
+        self.width, self.height, self.camera = width, height, camera
+        self.renderer = mujoco.Renderer(m, height, width)
+        self._font = _font(max(12, height // 28))
+        self._mat = np.eye(3).reshape(-1)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _add_geom(self, gtype, size, pos, rgba) -> None:
+        scn = self.renderer.scene
+        if scn.ngeom >= scn.maxgeom:
+            return
+        g = scn.geoms[scn.ngeom]
+        mujoco.mjv_initGeom(g, gtype, np.asarray(size, float), np.asarray(pos, float),
+                            self._mat, rgba)
+        g.category = mujoco.mjtCatBit.mjCAT_DECOR
+        scn.ngeom += 1
+
+    def render(self, q: np.ndarray, zmp: float = math.nan,
+               bounds: typing.Sequence[float] = (math.nan, math.nan),
+               text: str | None = None) -> np.ndarray:
+        """One frame of pose ``q`` (8,): uint8 (height, width, 3).
+
+        ``zmp`` and ``bounds`` (world x, m; NaN: not drawn) become scene markers, ``text`` the
+        overlay.
+        """
+        d = self.data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)  # subtree COM for the tracking camera
+        mujoco.mj_camlight(self.model, d)
+        self.renderer.update_scene(d, self.camera)
+        for b in bounds:
+            if math.isfinite(b):
+                self._add_geom(mujoco.mjtGeom.mjGEOM_BOX, (0.003, 0.06, 0.025), (b, 0.0, 0.025),
+                               BOUND_RGBA)
+        if math.isfinite(zmp):
+            self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, (0.009, 0, 0), (zmp, 0.0, 0.009),
+                           ZMP_RGBA)
+        img = self.renderer.render()
+        if text:
+            img = self._overlay(img, text)
+        return img
+
+    def _overlay(self, img: np.ndarray, text: str) -> np.ndarray:
+        from PIL import Image, ImageDraw
+        im = Image.fromarray(img)
+        dr = ImageDraw.Draw(im)
+        pad = max(4, self.height // 80)
+        box = dr.multiline_textbbox((pad, pad), text, font=self._font)
+        dr.rectangle((box[0] - pad // 2, box[1] - pad // 2, box[2] + pad // 2, box[3] + pad // 2),
+                     fill=(255, 255, 255))
+        dr.multiline_text((pad, pad), text, fill=(0, 0, 0), font=self._font)
+        return np.asarray(im)
+
+
+def overlay_text(t: float, z: int) -> str:
+    """The corner text: time and mode."""
+    mode = "both feet" if z == DOUBLE_SUPPORT else f"z = {int(z)}"
+    return f"t = {t:6.3f} s\n{mode}"
+
+
+def write_video(model: mujoco.MjModel, log: RolloutLog, path, fps: int = DEFAULT_FPS,
+                width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT,
+                progress: typing.Callable[[int, int], None] | None = None) -> int:
+    """Render the log at ``fps`` and write an H.264 MP4 to ``path``; returns the frame count.
+
+    The file at ``path`` is written directly; callers wanting atomicity pass a temporary name
+    (``tiltbot_mj.io.atomic_path``).
+    """
+    import mediapy
+    check_size(width, height, fps)
+    ffmpeg_exe()
+    rows = frame_rows(log.t, fps)
+    z = np.asarray(log.z)
+    with FrameRenderer(model, width, height) as fr, \
+            mediapy.VideoWriter(str(path), shape=(height, width), fps=fps, codec="h264",
+                                encoded_format="yuv420p") as w:
+        for k, r in enumerate(rows):
+            img = fr.render(log.q[r], float(log.zmp[r]), log.zmp_bounds[r],
+                            overlay_text(float(log.t[r]), int(z[r])))
+            w.add_image(img)
+            if progress is not None:
+                progress(k + 1, len(rows))
+    return len(rows)
+
+
+def read_video(path) -> tuple[np.ndarray, float]:
+    """Frames (F, H, W, 3) uint8 and fps of an MP4, read with imageio-ffmpeg's own reader."""
+    import imageio_ffmpeg
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3) for f in gen]
+    return np.stack(frames) if frames else np.zeros((0, h, w, 3), np.uint8), float(meta["fps"])

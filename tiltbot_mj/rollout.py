@@ -1,0 +1,275 @@
+"""Closed-loop rollouts of a scenario: the MuJoCo loop, and the hand-off to the hybrid engine.
+
+MuJoCo loop, per control step k (time t_k = k * control_dt)::
+
+    mj_step1                       positions, velocities, M, qfrc_bias at t_k
+    tau = ctrl.step(t_k, d, z)     z: the mode classified at the previous step (None: double support)
+    d.ctrl[:] = tau ; mj_step2     forward dynamics at t_k (contacts, forces), then integrate
+    mj_rnePostConstraint           cfrc_ext of the forces at t_k (for the measured ZMP)
+    classify, measure ZMP          mode z_k and zmp_k of the state at t_k under tau_k
+    (nstep - 1) x mj_step          only when control_dt > timestep, ctrl held
+
+``mj_step2`` integrates ``qpos``/``qvel`` but leaves the kinematics and contact data of t_k in
+``d``; therefore row k of the log holds one consistent instant: (t_k, q_k, qd_k, tau_k, z_k,
+zmp_k). The last row (t = duration) is computed with ``mj_forward`` and not integrated.
+
+Ends of a run:
+- a fall (a link or a foot's top face touches the floor, ``ContactState.ground_contact``) ends
+  the run at that row with ``fell=True`` and ``fall_time``; not an error;
+- divergence ends it with ``incomplete=True`` and ``error`` naming the time and the mode: a
+  MuJoCo warning (bad qacc/qpos/qvel; MuJoCo resets the state after these, so they are checked
+  every step), a non-finite state or torque, or a speed above ``MAX_SPEED`` (an assumption:
+  no motion of this 1 kg robot is physical beyond it). Rows before it are kept.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import time
+import typing
+
+import mujoco
+import numpy as np
+
+from tiltbot_mj.contact import ContactClassifier
+from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
+from tiltbot_mj.model import EDGE_SITES, check_model
+from tiltbot_mj.scenario import Scenario, resolve_timing
+from tiltbot_mj.zmp import ZmpMeter
+
+ENGINES = ("mujoco", "hybrid")
+MAX_SPEED = 1e3  # |qd| in m/s or rad/s above which the run counts as diverged
+# MuJoCo's contact is soft: a sole exactly at z = 0 carries no force until it sinks in. A
+# "standing" start (place = "ref_flat", clearance 0) is therefore sunk by this much, about the
+# static penetration of the default contact (6e-6 m measured), so the first row is already in
+# stable contact. An assumption of the MuJoCo engine only; the hybrid engine gets eta = 0.
+STAND_SINK = 1e-5
+_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+             mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL)
+_WARNING_TEXT = {mujoco.mjtWarning.mjWARN_BADQACC: "bad qacc (unstable accelerations)",
+                 mujoco.mjtWarning.mjWARN_BADQPOS: "bad qpos",
+                 mujoco.mjtWarning.mjWARN_BADQVEL: "bad qvel",
+                 mujoco.mjtWarning.mjWARN_BADCTRL: "bad ctrl"}
+
+
+class SimulationDiverged(RuntimeError):
+    """The rollout stopped on a divergence; ``log`` holds the rows up to it."""
+
+    def __init__(self, message: str, log: RolloutLog):
+        super().__init__(message)
+        self.log = log
+
+
+def prepare_model(model: mujoco.MjModel, scenario: Scenario) -> tuple[mujoco.MjModel, float, int]:
+    """A copy of ``model`` with the scenario's timestep; returns ``(model, control_dt, nstep)``."""
+    check_model(model)
+    ts, cdt, nstep = resolve_timing(scenario, model.opt.timestep)
+    m = copy.copy(model)
+    m.opt.timestep = ts
+    return m, cdt, nstep
+
+
+def initial_state(model: mujoco.MjModel, scenario: Scenario, seed: int = 0
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Initial ``(q0, qd0)``, each (8,), from ``[initial]`` and the seed.
+
+    Noise: ``beta += noise * N(0, 1)`` and ``beta_dot += noise_qd * N(0, 1)`` (five draws each,
+    always drawn so the stream does not depend on the settings) from
+    ``numpy.random.default_rng(seed)``; then the placement (module ``scenario``) is applied.
+    ``lowest_edge`` uses the four sole edge sites only (assumption: the feet are the lowest
+    points of the robot, true unless a link hangs below a foot).
+    """
+    ini = scenario.initial
+    q = np.array(ini.q0, dtype=float)
+    qd = np.array(ini.qd0, dtype=float)
+    rng = np.random.default_rng(seed)
+    dq, dqd = rng.standard_normal(5), rng.standard_normal(5)
+    q[3:] += ini.noise * dq
+    qd[3:] += ini.noise_qd * dqd
+    if ini.place == "ref_flat":
+        q[2] = 0.0
+        q[1] = ini.clearance
+    elif ini.place == "lowest_edge":
+        d = mujoco.MjData(model)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        low = min(d.site(n).xpos[2] for n in EDGE_SITES)
+        q[1] += ini.clearance - low
+    return q, qd
+
+
+def make_controller(model: mujoco.MjModel, scenario: Scenario):
+    """The scenario's ``tiltbot_mj.control.Controller``."""
+    from tiltbot_mj.control import Controller  # imported late: the module may still be missing
+    return Controller(model, scenario.trajectory_obj(), **scenario.controller_kwargs())
+
+
+def run(model: mujoco.MjModel, scenario: Scenario, engine: str = "mujoco", seed: int = 0,
+        progress: typing.Callable[[int, int], None] | None = None,
+        controller=None) -> RolloutLog:
+    """Simulate ``scenario`` in closed loop and return the log.
+
+    Args:
+      model: a compiled tiltbot model (not modified; a copy gets the scenario's timestep).
+      scenario: the checked scenario.
+      engine: ``"mujoco"`` or ``"hybrid"`` (``tiltbot_mj.hybrid.rollout``).
+      seed: seed of the initial perturbation (``[initial] noise``).
+      progress: called as ``progress(rows_done, rows_total)`` about a hundred times.
+      controller: a controller with ``step(t, data, z) -> tau (5,)`` and ``last``; default: the
+        scenario's ``tiltbot_mj.control.Controller``.
+
+    Returns:
+      :class:`RolloutLog` with one row per control step (N = duration / control_dt + 1 rows
+      unless the robot fell or the run diverged).
+
+    Raises:
+      ValueError: unknown engine, hybrid engine missing, bad timing.
+      SimulationDiverged: with ``.log`` (incomplete) when the simulation diverged.
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
+        raise TypeError(f"seed must be an integer, got {seed!r}")
+    m, cdt, nstep = prepare_model(model, scenario)
+    if engine == "hybrid":
+        return _run_hybrid(m, scenario, seed, controller)
+    return _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller)
+
+
+def hybrid_available() -> bool:
+    """Whether ``tiltbot_mj.hybrid.rollout`` can be imported."""
+    try:
+        from tiltbot_mj import hybrid
+    except ImportError:
+        return False
+    return hasattr(hybrid, "rollout")
+
+
+def _run_hybrid(m, scenario, seed, controller) -> RolloutLog:
+    if not hybrid_available():
+        raise ValueError("engine 'hybrid' is not available (tiltbot_mj.hybrid.rollout missing); "
+                         "use --engine mujoco")
+    from tiltbot_mj import hybrid
+    q0, qd0 = initial_state(m, scenario, seed)
+    # The hybrid engine gets the resolved start (noise and placement applied) as a plain q0/qd0.
+    resolved = dataclasses.replace(
+        scenario, initial=dataclasses.replace(scenario.initial, q0=q0.tolist(), qd0=qd0.tolist(),
+                                              place="as_given", clearance=0.0, noise=0.0,
+                                              noise_qd=0.0))
+    ctrl = controller if controller is not None else make_controller(m, scenario)
+    log = hybrid.rollout(m, resolved, ctrl)
+    if log.incomplete:
+        raise SimulationDiverged(log.error or "hybrid simulation failed", log)
+    return log
+
+
+def _mode_text(z) -> str:
+    return "double support" if z is None or z == DOUBLE_SUPPORT else f"z = {int(z)}"
+
+
+def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutLog:
+    d = mujoco.MjData(m)
+    q0, qd0 = initial_state(m, scenario, seed)
+    if scenario.initial.place == "ref_flat" and scenario.initial.clearance == 0.0:
+        q0[1] -= STAND_SINK
+    d.qpos[:] = q0
+    d.qvel[:] = qd0
+    ctrl = controller if controller is not None else make_controller(m, scenario)
+    classifier = ContactClassifier(m)
+    zmp_meter = ZmpMeter(m, classifier)
+    measure = zmp_meter.measure
+    nan = np.nan
+
+    n_rows = int(round(scenario.sim.duration / cdt)) + 1
+    t = np.arange(n_rows) * cdt
+    q = np.zeros((n_rows, 8))
+    qd = np.zeros((n_rows, 8))
+    tau = np.zeros((n_rows, 5))
+    z = np.zeros(n_rows, dtype=np.int8)
+    zmp = np.full(n_rows, np.nan)
+    filt = np.zeros(n_rows, dtype=bool)
+    bounds = np.full((n_rows, 2), np.nan)
+    sat = np.zeros(n_rows, dtype=bool)
+
+    # Mode of the initial state, for the controller's first call.
+    mujoco.mj_forward(m, d)
+    z_prev = classifier.classify(d).z
+    for w in _WARNINGS:
+        d.warning[w].number = 0
+
+    step1, step2, step, post = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step, \
+        mujoco.mj_rnePostConstraint
+    forward = mujoco.mj_forward
+    classify = classifier.classify
+    warn = [d.warning[w] for w in _WARNINGS]
+    isfinite = np.isfinite
+    ctrl_step = ctrl.step
+    qpos, qvel, dctrl = d.qpos, d.qvel, d.ctrl
+    every = max(1, n_rows // 100)
+    fell, fall_time, error = False, float("nan"), ""
+    rows = n_rows
+    steps = 0
+    wall0 = time.perf_counter()
+    for k in range(n_rows):
+        tk = t[k]
+        d.time = tk
+        step1(m, d)
+        q[k] = qpos
+        qd[k] = qvel
+        u = ctrl_step(tk, d, z_prev)
+        tau[k] = u
+        dctrl[:] = u
+        last = k == n_rows - 1
+        if last:
+            forward(m, d)
+        else:
+            step2(m, d)
+            steps += 1
+        post(m, d)
+        cs = classify(d)
+        zk = cs.z
+        z[k] = DOUBLE_SUPPORT if zk is None else zk
+        p = measure(d, cs)
+        zmp[k] = nan if p is None else p
+        info = ctrl.last
+        filt[k] = info.filter_active
+        bounds[k] = info.bounds
+        sat[k] = info.saturated
+        # Divergence: MuJoCo's warnings (it resets the state after them), then the numbers.
+        bad = ""
+        for wi, wst in enumerate(warn):
+            if wst.number:
+                bad = _WARNING_TEXT[_WARNINGS[wi]]
+                break
+        if not bad and not (isfinite(u).all() and isfinite(qpos).all() and isfinite(qvel).all()):
+            bad = "non-finite state or torque"
+        if not bad and np.abs(qvel).max() > MAX_SPEED:
+            bad = f"speed above {MAX_SPEED:g} (m or rad)/s"
+        if bad:
+            rows = k  # row k is not trustworthy
+            error = (f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
+                     f"({bad}); lower sim.timestep or the control gains")
+            break
+        if cs.ground_contact:
+            fell, fall_time = True, float(tk)
+            rows = k + 1
+            break
+        z_prev = zk
+        if nstep > 1 and not last:
+            for _ in range(nstep - 1):
+                step(m, d)
+            steps += nstep - 1
+        if progress is not None and k % every == 0:
+            progress(k + 1, n_rows)
+    wall = time.perf_counter() - wall0
+    if progress is not None:
+        progress(rows, n_rows)
+
+    log = RolloutLog(t=t[:rows], q=q[:rows], qd=qd[:rows], tau=tau[:rows], z=z[:rows],
+                     zmp=zmp[:rows], filter_active=filt[:rows], zmp_bounds=bounds[:rows],
+                     fell=fell, fall_time=fall_time, incomplete=bool(error), error=error,
+                     steps=steps, sim_wall_s=wall, saturated=sat[:rows])
+    if error:
+        raise SimulationDiverged(error, log)
+    return log
