@@ -1,0 +1,830 @@
+"""Event-driven simulator of the paper's hybrid model (sections 2.1-2.3), free of MuJoCo.
+
+The hybrid state is zeta = (q, qd, z): ``q = (xi, eta, alpha, beta1..beta5)`` (8,), its
+velocity ``qd`` (8,) and the contact mode ``z`` in 0..6 (CONVENTIONS.md). Points are world
+``(x, z)``; edges are ordered ``ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos``
+(indices 0..3; foot ``f`` owns edges ``2f`` and ``2f + 1``).
+
+Continuous dynamics (eq. 4), per mode
+    M(q) qdd + bias(q, qd) = S^T tau + J_c^T lam,      J_c qdd + Jdot_c qd = 0,
+solved together as one KKT system for ``qdd`` and ``lam``. The constraints of a mode are
+"this point does not move": a tilted foot constrains its tilting edge (2 rows, ``lam`` = the
+edge force (f_x, f_z)); a flat foot constrains its neg edge (2 rows) and its angle (1 row,
+``lam[2]`` = a couple on the foot, CCW positive); flight has none.
+Assumption (paper): friction always holds, so a contact point never slides; states where the
+force leaves the friction cone |f_x| <= mu f_z are reported in ``traj.warnings``.
+
+Constraint drift: after every control interval and every event, ``q`` is projected back onto
+the mode's position constraints (Newton steps in the metric of M) and ``qd`` onto
+``J_c qd = 0`` (the M-orthogonal projection, i.e. a plastic impact of the drift). The drift
+is thus reset each millisecond and stays at the integrator's tolerance (tested).
+
+Transitions (eq. s_ij = 0), located by ``scipy.integrate.solve_ivp`` event functions (root
+finding on the dense output, to machine precision of that interpolant):
+- flat -> tilted (smooth, only z changes): the ZMP reaches an edge of the sole. For a flat foot
+  the wrench (f_x, f_z, couple) is equivalent to two normal forces at the edges,
+  ``n_pos = couple / (x_pos - x_neg)``, ``n_neg = f_z - n_pos`` (the foot is flat, so both edges
+  are at z = 0), and ``zmp = (n_neg x_neg + n_pos x_pos) / f_z``. Hence "the ZMP reaches the
+  pos edge" is exactly "n_neg reaches 0"; the event functions are n_neg and n_pos.
+- contact -> flight (smooth): the normal force of a tilted foot's edge reaches 0 (a flat foot
+  always passes through tilted first, except in the measure-zero case n_neg = n_pos = 0).
+- touchdown (impact): the height of an edge that is not in contact reaches 0: a swing foot
+  landing, a tilted foot rolling down flat, a landing from flight.
+- fall (terminal, ``fell=True``): a knee, the hip, or a corner of a foot's top face reaches
+  the ground (height <= ``fall_height``); links are straight segments between the joints, so a
+  link reaches the ground first at one of its joints (or through its foot).
+An edge or force that sits at 0 at the start of a segment (just after a smooth switch) would
+trigger its own event again at once; such event functions are offset by a slack
+(``touch_slack`` m, ``force_slack`` N), i.e. the transition surface is moved by 1e-9.
+
+Impact map (Grizzle et al. 2001): plastic impact onto the new mode's constraints,
+    [M  -J^T] [qd+]   [M qd-]
+    [J    0 ] [Lam] = [  0  ],
+with the new stance foot alone in contact (a swing foot landing releases the old stance foot,
+as in the paper). Choice of the new mode, first consistent candidate wins (consistent: no
+normal impulse pulls on the ground, i.e. every normal impulse >= 0):
+- a tilted foot whose free edge lands: flat on that foot; else (the old edge's impulse would
+  pull) tilted about the landing edge (the foot rocks over);
+- another foot (or any foot in flight) lands with both edges: flat; else tilted about the edge
+  that approaches faster, then about the other; with one edge: tilted about it;
+- if no candidate is consistent the first one is used and the impact is flagged
+  ``consistent=False`` in its event.
+After an impact, and at the start of every control interval (the torque changes there), the
+mode's forces are checked: a flat foot with a negative edge force tilts about the other edge,
+a tilted foot with a negative normal force lifts off (smooth switches, repeated until
+consistent, at most three times).
+
+Zeno / chattering: two impacts of the same foot closer than ``zeno_dt`` with both of its
+edges on the ground settle that foot flat (a plastic impact onto the flat constraints, event
+``kind="zeno_settle"``); in a settled flat mode the tilt switch needs an edge force below
+``-settle_force`` (default 1e-3 of the weight) instead of 0, so that the chatter cannot
+restart at once. An edge that lifts off and lands again within ``zeno_dt`` (with friction
+holding, the edge would have to pull on the ground: the friction paradox of a sticking edge;
+the real foot would slide) keeps its tilted contact, flagged ``pulling_contact`` in
+``traj.warnings``, until its normal force is positive again. More than ``max_events`` events end the run with an error; so does a step-size
+collapse of the integrator (the error names the time and the mode).
+
+Output: every control step (``control_dt``), like the MuJoCo rollout's log; the torque is
+computed at the start of each control interval and held over it (zero-order hold).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+import typing
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from tiltbot_mj.contact import mode_from_feet
+from tiltbot_mj.log import RolloutLog
+
+NQ = 8
+NU = 5
+EDGE_NAMES = ("ref_edge_neg", "ref_edge_pos", "opp_edge_neg", "opp_edge_pos")
+FLIGHT, TILTED, FLAT = "flight", "tilted", "flat"
+
+DEFAULT_OPTIONS = dict(
+    method="DOP853",      # explicit Runge-Kutta of order 8 with dense output
+    rtol=1e-10,
+    atol=1e-11,
+    touch_slack=1e-9,     # m: offset of a touchdown surface for an edge that starts on the ground
+    force_slack=1e-9,     # N: offset of a force surface for a force that starts at 0
+    touch_tol=1e-8,       # m: edges this close to the ground at a touchdown land together
+    start_tol=1e-6,       # m: edges this close to the ground in q0 are in contact (z0=None)
+    zeno_dt=2e-4,         # s: impacts of one foot closer than this settle it flat
+    settle_force=None,    # N: tilt threshold of a settled flat foot (None: 1e-3 of the weight)
+    max_events=5000,
+    fall_height=0.0,      # m: a knee, the hip or a foot's top corner at or below this is a fall
+    mu=None,              # friction coefficient for the cone report (None: no report)
+)
+
+
+# ============================================================================ modes
+
+@dataclasses.dataclass(frozen=True)
+class Mode:
+    """A contact mode with its anchor.
+
+    Attributes:
+      kind: ``"flight"``, ``"tilted"`` or ``"flat"``.
+      foot: 0 (reference), 1 (opposite), -1 in flight.
+      point: index 0..3 of the constrained edge (the tilting edge; the neg edge when flat).
+      anchor: (2,) world (x, z) where that edge is held (z = 0: on the ground).
+      angle: the flat foot's angle target (a multiple of 2 pi); NaN otherwise.
+      z: the paper's mode number 0..6.
+      settled: a flat mode entered by the Zeno rule (tilt threshold ``settle_force``).
+    """
+
+    kind: str
+    foot: int = -1
+    point: int = -1
+    anchor: tuple = (math.nan, math.nan)
+    angle: float = math.nan
+    z: int = 0
+    settled: bool = False
+
+    @property
+    def edges(self) -> tuple[int, ...]:
+        """Edge indices in contact."""
+        if self.kind == FLAT:
+            return (2 * self.foot, 2 * self.foot + 1)
+        if self.kind == TILTED:
+            return (self.point,)
+        return ()
+
+    @property
+    def ncon(self) -> int:
+        return {FLIGHT: 0, TILTED: 2, FLAT: 3}[self.kind]
+
+
+FLIGHT_MODE = Mode(FLIGHT)
+
+
+def _foot_name(f):
+    return "ref" if f == 0 else "opp"
+
+
+def _make_tilted(edge: int, edge_xz: np.ndarray) -> Mode:
+    """Tilted about ``edge``; left/right from the world x order of the foot's two edges now."""
+    foot = edge // 2
+    other = edge ^ 1
+    side = "left" if edge_xz[edge, 0] < edge_xz[other, 0] else "right"
+    feet = (side, "none") if foot == 0 else ("none", side)
+    return Mode(TILTED, foot, edge, (float(edge_xz[edge, 0]), 0.0), math.nan,
+                mode_from_feet(*feet))
+
+
+def _make_flat(foot: int, edge_xz: np.ndarray, foot_angle: float, settled=False) -> Mode:
+    """Flat on ``foot``, held at its neg edge's current x and the nearest multiple of 2 pi."""
+    feet = ("flat", "none") if foot == 0 else ("none", "flat")
+    target = 2 * math.pi * round(foot_angle / (2 * math.pi))
+    return Mode(FLAT, foot, 2 * foot, (float(edge_xz[2 * foot, 0]), 0.0), target,
+                mode_from_feet(*feet), settled)
+
+
+# ============================================================================ results
+
+@dataclasses.dataclass
+class HybridTrajectory:
+    """Result of :func:`simulate`, one row per control step (N rows).
+
+    Attributes:
+      t: (N,) s. q, qd: (N, 8). tau: (N, 5) N m, applied from the row to the next.
+      z: (N,) mode 0..6 at the row (after any event at that instant).
+      zmp: (N,) world x of the ZMP, m, from the contact forces (NaN in flight).
+      lam: (N, 4, 2) force of the ground on each edge, world (f_x, f_z), N; for a flat foot the
+        tangential force (statically indeterminate) is split in proportion to the normal forces.
+      energy: (N,) kinetic + potential energy, J.
+      filter_active: (N,) bool, zmp_bounds: (N, 2): from ``torque.last`` when it has them.
+      saturated: (N,) bool from ``torque.last`` (False otherwise).
+      events: mode transitions at their exact times: dicts with ``t``, ``z_from``, ``z_to``,
+        ``kind`` (``tilt``, ``lift_off``, ``touchdown``, ``zeno_settle``, ``initial_impact``,
+        ``fall``) and for impacts ``impulse`` (Lam), ``energy_lost`` (J, >= 0), ``consistent``.
+      warnings: dicts (``t``, ``kind``, ``detail``): friction-cone exits, inconsistent impacts.
+      fell, fall_time: the run ended in a fall at ``fall_time`` (NaN otherwise).
+      error: non-empty if the run stopped early on a numerical failure.
+      steps: accepted integrator steps.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    tau: np.ndarray
+    z: np.ndarray
+    zmp: np.ndarray
+    lam: np.ndarray
+    energy: np.ndarray
+    filter_active: np.ndarray
+    zmp_bounds: np.ndarray
+    saturated: np.ndarray
+    events: list
+    warnings: list
+    fell: bool = False
+    fall_time: float = math.nan
+    error: str = ""
+    steps: int = 0
+    wall_s: float = 0.0
+
+    def modes(self) -> list[list[float]]:
+        """Mode sequence ``[[t_start, z], ...]`` with exact event times."""
+        out = [[float(self.t[0]), int(self.z[0])]] if len(self.t) else []
+        for e in self.events:
+            if e["z_to"] != e["z_from"] and e["kind"] != "fall":
+                out.append([float(e["t"]), int(e["z_to"])])
+        return out
+
+    def to_log(self) -> RolloutLog:
+        """The shared :class:`~tiltbot_mj.log.RolloutLog` (``z`` as int8, events kept)."""
+        return RolloutLog(t=self.t, q=self.q, qd=self.qd, tau=self.tau,
+                          z=self.z.astype(np.int8), zmp=self.zmp,
+                          filter_active=self.filter_active, zmp_bounds=self.zmp_bounds,
+                          fell=self.fell, fall_time=self.fall_time, incomplete=bool(self.error),
+                          error=self.error, steps=self.steps, sim_wall_s=self.wall_s,
+                          events=list(self.events), saturated=self.saturated)
+
+
+# ============================================================================ helpers
+
+def _vec(name: str, v, n: int) -> np.ndarray:
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of {n} numbers, got {type(v).__name__}") from None
+    if a.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {a.shape}; pass {n} numbers")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a}; replace nan/inf")
+    return a.copy()
+
+
+def _attr(obj, name, default):
+    if obj is None:
+        return default
+    if isinstance(obj, dict):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+class _Event:
+    """An event function for solve_ivp, with its meaning."""
+
+    def __init__(self, fn, kind, index, terminal=True, direction=-1.0):
+        self.fn, self.kind, self.index = fn, kind, index
+        self.terminal, self.direction = terminal, direction
+
+    def __call__(self, t, y):
+        return self.fn(t, y)
+
+
+# ============================================================================ simulator
+
+class HybridSimulator:
+    """The hybrid model of one robot.
+
+    Args:
+      am: the rigid-body model; needs ``mass_matrix(q) (8, 8)``, ``bias(q, qd) (8,)``,
+        ``edge_positions(q) (4, 2)``, ``edge_jacobians(q) (4, 2, 8)``, ``edge_bias(q, qd)
+        (4, 2)``, ``foot_angles(q) (2,)``, ``foot_angle_jacobians() (2, 8)``,
+        ``joint_positions(q) (5, 2)``, ``kinetic_energy``, ``potential_energy`` (the interface
+        of :class:`tiltbot_mj.analytic.AnalyticModel`).
+      **options: see ``DEFAULT_OPTIONS`` (integrator, tolerances, Zeno threshold, mu, ...).
+    """
+
+    def __init__(self, am, **options):
+        unknown = set(options) - set(DEFAULT_OPTIONS)
+        if unknown:
+            raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))}; known: "
+                            f"{', '.join(DEFAULT_OPTIONS)}")
+        self.am = am
+        self.opt = {**DEFAULT_OPTIONS, **options}
+        params = getattr(am, "params", None)
+        self.foot_height = float(getattr(params, "foot_height", 0.00706))
+        m_total = float(getattr(params, "total_mass", 1.026))
+        g = float(getattr(params, "gravity", 9.81))
+        self.weight = m_total * g
+        if self.opt["settle_force"] is None:
+            self.opt["settle_force"] = 1e-3 * self.weight
+        self._ja = np.asarray(am.foot_angle_jacobians(), float)
+        self._S = np.zeros((NQ, NU))
+        self._S[3:, :] = np.eye(NU)
+
+    # ------------------------------------------------------------------ constraints
+    def _jac(self, mode: Mode, q, qd=None):
+        """(J_c (k, 8), Jdot_c qd (k,)) of ``mode`` (k = 0, 2 or 3)."""
+        if mode.kind == FLIGHT:
+            return np.zeros((0, NQ)), np.zeros(0)
+        J = self.am.edge_jacobians(q)[mode.point]
+        b = self.am.edge_bias(q, qd)[mode.point] if qd is not None else None
+        if mode.kind == FLAT:
+            J = np.vstack([J, self._ja[mode.foot]])
+            if b is not None:
+                b = np.append(b, 0.0)  # the foot angle is linear in q
+        return J, b
+
+    def _cval(self, mode: Mode, q):
+        """Position constraint violation of ``mode``, (k,)."""
+        if mode.kind == FLIGHT:
+            return np.zeros(0)
+        e = self.am.edge_positions(q)[mode.point] - np.asarray(mode.anchor)
+        if mode.kind == FLAT:
+            e = np.append(e, self.am.foot_angles(q)[mode.foot] - mode.angle)
+        return e
+
+    def accelerations(self, mode: Mode, q, qd, tau):
+        """KKT solve of eq. (4) with ``J qdd + Jdot qd = 0``: returns ``(qdd (8,), lam (k,))``."""
+        M = self.am.mass_matrix(q)
+        rhs = self._S @ tau - self.am.bias(q, qd)
+        if mode.kind == FLIGHT:
+            return np.linalg.solve(M, rhs), np.zeros(0)
+        J, b = self._jac(mode, q, qd)
+        k = J.shape[0]
+        K = np.zeros((NQ + k, NQ + k))
+        K[:NQ, :NQ] = M
+        K[:NQ, NQ:] = -J.T
+        K[NQ:, :NQ] = J
+        sol = np.linalg.solve(K, np.concatenate([rhs, -b]))
+        return sol[:NQ], sol[NQ:]
+
+    def edge_forces(self, mode: Mode, q, lam) -> np.ndarray:
+        """Ground force on each edge, world (f_x, f_z), (4, 2), from the multipliers ``lam``."""
+        f = np.zeros((4, 2))
+        if mode.kind == TILTED:
+            f[mode.point] = lam
+        elif mode.kind == FLAT:
+            e = self.am.edge_positions(q)
+            i, j = 2 * mode.foot, 2 * mode.foot + 1
+            n_pos = lam[2] / (e[j, 0] - e[i, 0])
+            n_neg = lam[1] - n_pos
+            fz = lam[1]
+            share = 0.5 if abs(fz) < 1e-300 else n_neg / fz
+            f[i] = (lam[0] * share, n_neg)
+            f[j] = (lam[0] * (1 - share), n_pos)
+        return f
+
+    def zmp(self, mode: Mode, q, lam) -> float:
+        """World x of the ZMP for the multipliers ``lam`` (NaN in flight or without load)."""
+        if mode.kind == FLIGHT:
+            return math.nan
+        e = self.am.edge_positions(q)
+        if mode.kind == TILTED:
+            return float(e[mode.point, 0])
+        if lam[1] <= 0:
+            return math.nan
+        return float(e[mode.point, 0] + lam[2] / lam[1])
+
+    def impact(self, q, qd_minus, z_plus) -> np.ndarray:
+        """Plastic impact onto mode ``z_plus``'s constraints at ``q``: ``qd_plus`` (8,).
+
+        No guard or sign checks (the simulator does those). For a tilted mode the edge
+        (left/right of ``z_plus``) is picked by the world x order of the foot's edges at ``q``.
+        """
+        q = _vec("q", q, NQ)
+        qd_minus = _vec("qd_minus", qd_minus, NQ)
+        mode = self.mode_of_z(q, z_plus)
+        return self._impact(mode, q, qd_minus)[0]
+
+    def mode_of_z(self, q, z) -> Mode:
+        """The :class:`Mode` of number ``z`` (0..6) at configuration ``q``, anchored there."""
+        if z not in range(7):
+            raise ValueError(f"z must be a mode number 0..6, got {z!r}")
+        if z == 0:
+            return FLIGHT_MODE
+        e = self.am.edge_positions(q)
+        foot = 0 if z <= 3 else 1
+        if z in (2, 5):
+            return _make_flat(foot, e, float(self.am.foot_angles(q)[foot]))
+        left = z in (3, 6)
+        i, j = 2 * foot, 2 * foot + 1
+        neg_is_left = e[i, 0] < e[j, 0]
+        edge = i if neg_is_left == left else j
+        return _make_tilted(edge, e)
+
+    def _impact(self, mode: Mode, q, qd_minus):
+        """(qd_plus, Lam) of the plastic impact onto ``mode``."""
+        if mode.kind == FLIGHT:
+            return qd_minus.copy(), np.zeros(0)
+        M = self.am.mass_matrix(q)
+        J, _ = self._jac(mode, q)
+        k = J.shape[0]
+        K = np.zeros((NQ + k, NQ + k))
+        K[:NQ, :NQ] = M
+        K[:NQ, NQ:] = -J.T
+        K[NQ:, :NQ] = J
+        sol = np.linalg.solve(K, np.concatenate([M @ qd_minus, np.zeros(k)]))
+        return sol[:NQ], sol[NQ:]
+
+    def _normal_values(self, mode: Mode, q, lam) -> np.ndarray:
+        """Normal components of a force or impulse ``lam`` at the mode's contact edges."""
+        if mode.kind == FLIGHT:
+            return np.zeros(0)
+        f = self.edge_forces(mode, q, lam)
+        return f[list(mode.edges), 1]
+
+    def project(self, mode: Mode, q, qd):
+        """Project ``(q, qd)`` onto the mode's position and velocity constraints (M metric)."""
+        if mode.kind == FLIGHT:
+            return q, qd
+        q = q.copy()
+        for _ in range(6):
+            c = self._cval(mode, q)
+            if np.max(np.abs(c)) < 1e-14:
+                break
+            M = self.am.mass_matrix(q)
+            J, _ = self._jac(mode, q)
+            MiJt = np.linalg.solve(M, J.T)
+            q = q - MiJt @ np.linalg.solve(J @ MiJt, c)
+        qd_plus, _ = self._impact(mode, q, qd)
+        return q, qd_plus
+
+    # ------------------------------------------------------------------ geometry
+    def fall_heights(self, q) -> np.ndarray:
+        """Heights (m) of knee1, hip, knee2 and the four top corners of the feet, (7,)."""
+        jp = self.am.joint_positions(q)
+        e = self.am.edge_positions(q)
+        ang = self.am.foot_angles(q)
+        h = self.foot_height
+        # A top corner is the sole edge + R(foot angle) (0, h_f); its z is + h cos(angle).
+        tops = e[:, 1] + h * np.cos(np.repeat(ang, 2))
+        return np.concatenate([jp[1:4, 1], tops])
+
+    def infer_mode(self, q, qd=None) -> Mode:
+        """Mode of ``q``: edges within ``start_tol`` of the ground (and, if ``qd`` is given, not
+        moving up) are in contact; both edges of a foot mean flat, one means tilted.
+
+        Raises ValueError if an edge is below the ground or both feet touch (double support is
+        not among the paper's seven modes).
+        """
+        tol = self.opt["start_tol"]
+        e = self.am.edge_positions(q)
+        if np.min(e[:, 1]) < -tol:
+            k = int(np.argmin(e[:, 1]))
+            raise ValueError(f"{EDGE_NAMES[k]} is {-e[k, 1]:.3g} m below the ground in q0; "
+                             "raise eta so that no edge penetrates")
+        on = e[:, 1] <= tol
+        if qd is not None:
+            vz = np.einsum("kij,j->ki", self.am.edge_jacobians(q), qd)[:, 1]
+            on &= vz <= 1e-9
+        feet = [f for f in (0, 1) if on[2 * f] or on[2 * f + 1]]
+        if len(feet) == 2:
+            raise ValueError("both feet touch the ground in q0 (double support is not one of "
+                             "the seven modes); lift one foot or pass z0")
+        if not feet:
+            return FLIGHT_MODE
+        f = feet[0]
+        if on[2 * f] and on[2 * f + 1]:
+            return _make_flat(f, e, float(self.am.foot_angles(q)[f]))
+        return _make_tilted(2 * f if on[2 * f] else 2 * f + 1, e)
+
+    # ------------------------------------------------------------------ simulation
+    def simulate(self, q0, qd0, t_end, torque=None, control_dt=0.001, z0=None
+                 ) -> HybridTrajectory:
+        """Simulate from ``(q0, qd0)`` for ``t_end`` seconds.
+
+        Args:
+          q0, qd0: (8,) initial state.
+          t_end: duration, s (> 0).
+          torque: ``torque(t, q, qd, z) -> (5,)`` joint torques (N m), called once per control
+            interval at its start and held (zero-order hold); ``None``: zero torque. If it has
+            an attribute ``last`` (``filter_active``, ``bounds``, ``saturated``) it is logged.
+          control_dt: control period and output spacing, s.
+          z0: initial mode 0..6; ``None``: inferred from the geometry of ``q0`` (edges within
+            ``start_tol`` of the ground and not moving up are in contact; see infer_mode).
+        Returns:
+          :class:`HybridTrajectory`.
+        """
+        q0 = _vec("q0", q0, NQ)
+        qd0 = _vec("qd0", qd0, NQ)
+        if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > 0):
+            raise ValueError(f"duration must be a positive finite number of seconds, got {t_end!r}")
+        if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt)
+                and 0 < control_dt <= t_end):
+            raise ValueError(f"control_dt must be in (0, duration], got {control_dt!r}")
+        if torque is not None and not callable(torque):
+            raise TypeError(f"torque must be a callable torque(t, q, qd, z) or None, got "
+                            f"{type(torque).__name__}")
+        return _Run(self, torque).run(q0, qd0, float(t_end), float(control_dt), z0)
+
+
+class _Run:
+    """One simulation run (mutable bookkeeping kept out of the simulator)."""
+
+    def __init__(self, sim: HybridSimulator, torque):
+        self.sim, self.am, self.opt = sim, sim.am, sim.opt
+        self.torque = torque
+        self.events: list = []
+        self.warnings: list = []
+        self.last_impact = {0: -math.inf, 1: -math.inf}
+        self.steps = 0
+        self.outside_cone = False
+        self._cache_key = None
+        self._cache_val = None
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _event(self, t, z_from, z_to, kind, **extra):
+        self.events.append(dict(t=float(t), z_from=int(z_from), z_to=int(z_to), kind=kind,
+                                **extra))
+        if len(self.events) > self.opt["max_events"]:
+            raise _Stop(f"more than {self.opt['max_events']} events by t = {t:.6f} s (mode "
+                        f"z = {z_to}, last kind {kind}); chattering that the Zeno rule does not "
+                        "catch: raise zeno_dt or max_events")
+
+    def _tau(self, t, q, qd, z):
+        if self.torque is None:
+            return np.zeros(NU), None
+        u = self.torque(t, q.copy(), qd.copy(), int(z))
+        try:
+            u = np.asarray(u, dtype=float).reshape(NU)
+        except (TypeError, ValueError):
+            raise ValueError(f"torque(t, q, qd, z) must return 5 numbers, got {u!r}") from None
+        if not np.all(np.isfinite(u)):
+            raise _Stop(f"non-finite torque {u} at t = {t:.6f} s in mode z = {z}")
+        return u, getattr(self.torque, "last", None)
+
+    # ------------------------------------------------------------------ forces
+    def _forces(self, mode, q, qd, tau):
+        """(qdd, lam, edge forces (4, 2)) with a one-entry cache on the state."""
+        key = (mode, q.tobytes(), qd.tobytes())
+        if key == self._cache_key:
+            return self._cache_val
+        qdd, lam = self.sim.accelerations(mode, q, qd, tau)
+        f = self.sim.edge_forces(mode, q, lam)
+        self._cache_key, self._cache_val = key, (qdd, lam, f)
+        return self._cache_val
+
+    def _consistent(self, t, mode, q, qd, tau):
+        """Re-pick smoothly while the mode's normal forces are negative (<= 3 times)."""
+        for _ in range(3):
+            if mode.kind == FLIGHT:
+                return mode
+            _, lam, f = self._forces(mode, q, qd, tau)
+            thr = -self.opt["settle_force"] if mode.settled else -self.opt["force_slack"]
+            if mode.kind == TILTED:
+                if mode.settled:  # a kept pulling contact: released once it pushes again
+                    if f[mode.point, 1] > 0:
+                        mode = dataclasses.replace(mode, settled=False)
+                    return mode
+                if f[mode.point, 1] >= thr:
+                    return mode
+                new, kind = FLIGHT_MODE, "lift_off"
+            else:
+                i, j = 2 * mode.foot, 2 * mode.foot + 1
+                if f[i, 1] >= thr and f[j, 1] >= thr:
+                    return mode
+                keep = j if f[i, 1] < f[j, 1] else i
+                new, kind = _make_tilted(keep, self.am.edge_positions(q)), "tilt"
+            self._event(t, mode.z, new.z, kind, zmp=self.sim.zmp(mode, q, lam))
+            mode = new
+        return mode
+
+    # ------------------------------------------------------------------ impacts
+    def _touchdown(self, t, mode, q, qd, touching):
+        """Impact when the edges ``touching`` land; returns (mode, q, qd)."""
+        e = self.am.edge_positions(q)
+        J4 = self.am.edge_jacobians(q)
+        vz = np.einsum("kij,j->ki", J4, qd)[:, 1]
+        foot = touching[0] // 2
+        both = all(e[k, 1] <= self.opt["touch_tol"] + self.opt["touch_slack"]
+                   for k in (2 * foot, 2 * foot + 1))
+        ang = float(self.am.foot_angles(q)[foot])
+        cands = []
+        if foot == mode.foot and mode.kind == TILTED:
+            new_edge = mode.point ^ 1
+            cands = [_make_flat(foot, e, ang), _make_tilted(new_edge, e)]
+        elif both:
+            i, j = 2 * foot, 2 * foot + 1
+            first, second = (i, j) if vz[i] <= vz[j] else (j, i)
+            cands = [_make_flat(foot, e, ang), _make_tilted(first, e), _make_tilted(second, e)]
+        else:
+            cands = [_make_tilted(touching[0], e)]
+        zeno = t - self.last_impact[foot] < self.opt["zeno_dt"]
+        self.last_impact[foot] = t
+        T_minus = self.am.kinetic_energy(q, qd)
+        if zeno:
+            chosen = dataclasses.replace(cands[0], settled=True)
+            qd_plus, Lam = self.sim._impact(chosen, q, qd)
+            consistent = bool(np.all(self.sim._normal_values(chosen, q, Lam) >= 0))
+            kind = "zeno_settle"
+            if chosen.kind == TILTED:
+                self.warnings.append(dict(
+                    t=float(t), kind="pulling_contact",
+                    detail=f"{EDGE_NAMES[chosen.point]} lifts off and lands again within "
+                           f"zeno_dt: with friction holding the edge would have to pull (the "
+                           f"real foot would slide); contact kept until it pushes again"))
+        else:
+            chosen = None
+            for c in cands:
+                qd_plus, Lam = self.sim._impact(c, q, qd)
+                if np.all(self.sim._normal_values(c, q, Lam) >= 0):
+                    chosen, consistent = c, True
+                    break
+            if chosen is None:
+                chosen, consistent = cands[0], False
+                qd_plus, Lam = self.sim._impact(chosen, q, qd)
+                self.warnings.append(dict(t=float(t), kind="inconsistent_impact",
+                                          detail=f"no mode without a pulling impulse for "
+                                                 f"edges {[EDGE_NAMES[k] for k in touching]}; "
+                                                 f"used z = {chosen.z}"))
+            kind = "touchdown"
+        T_plus = self.am.kinetic_energy(q, qd_plus)
+        self._event(t, mode.z, chosen.z, kind, impulse=Lam.tolist(),
+                    energy_lost=float(T_minus - T_plus), consistent=consistent,
+                    edges=[EDGE_NAMES[k] for k in touching])
+        q, qd_plus = self.sim.project(chosen, q, qd_plus)
+        return chosen, q, qd_plus
+
+    # ------------------------------------------------------------------ segment
+    def _segment(self, t0, t1, mode, q, qd, tau):
+        """Integrate in ``mode`` from t0 until t1 or the first terminal event.
+
+        Returns (t, q, qd, fired) with fired a list of (_Event) that fired at t (empty at t1).
+        """
+        am, sim, opt = self.am, self.sim, self.opt
+        y0 = np.concatenate([q, qd])
+
+        def rhs(t, y):
+            qdd, _, _ = self._forces(mode, y[:NQ], y[NQ:], tau)
+            return np.concatenate([y[NQ:], qdd])
+
+        events = []
+        h0 = am.edge_positions(q)[:, 1]
+        slack_t = opt["touch_slack"]
+        for k in range(4):
+            if k in mode.edges:
+                continue
+            d = (slack_t - min(h0[k], 0.0)) if h0[k] < slack_t else 0.0
+            events.append(_Event(lambda t, y, k=k, d=d: am.edge_positions(y[:NQ])[k, 1] + d,
+                                 "touchdown", k))
+        if mode.kind != FLIGHT and not (mode.kind == TILTED and mode.settled):
+            _, _, f0 = self._forces(mode, q, qd, tau)
+            base = opt["settle_force"] if mode.settled else 0.0
+            for k in mode.edges:
+                n0 = f0[k, 1] + base
+                d = base + ((opt["force_slack"] - min(n0, 0.0)) if n0 < opt["force_slack"]
+                            else 0.0)
+                events.append(_Event(
+                    lambda t, y, k=k, d=d: self._forces(mode, y[:NQ], y[NQ:], tau)[2][k, 1] + d,
+                    "force", k))
+        fh0 = sim.fall_heights(q) - opt["fall_height"]
+        for k in range(7):
+            if fh0[k] > 0:
+                events.append(_Event(lambda t, y, k=k: sim.fall_heights(y[:NQ])[k]
+                                     - opt["fall_height"], "fall", k))
+        if opt["mu"] is not None and mode.kind != FLIGHT:
+            mu = float(opt["mu"])
+
+            def cone(t, y):
+                f = self._forces(mode, y[:NQ], y[NQ:], tau)[2].sum(axis=0)
+                return mu * f[1] - abs(f[0])
+            events.append(_Event(cone, "cone", -1, terminal=False, direction=0.0))
+            self._cone_check(t0, cone(t0, y0))
+
+        sol = solve_ivp(rhs, (t0, t1), y0, method=opt["method"], rtol=opt["rtol"],
+                        atol=opt["atol"], events=events, first_step=min(t1 - t0, 1e-3))
+        self.steps += max(len(sol.t) - 1, 0)
+        if sol.status == -1:
+            raise _Stop(f"integration failed at t = {sol.t[-1]:.6f} s in mode z = {mode.z} "
+                        f"({sol.message}); tighten or loosen rtol/atol, or check the torque")
+        for ev, te, ye in zip(events, sol.t_events, sol.y_events):
+            if ev.kind == "cone":
+                for tt, yy in zip(te, ye):
+                    self._cone_check(tt, cone(tt, yy), force_flip=True)
+        t = float(sol.t[-1])
+        y = sol.y[:, -1]
+        fired = []
+        if sol.status == 1:
+            for ev, te in zip(events, sol.t_events):
+                if ev.terminal and len(te) and abs(te[-1] - t) <= 1e-12 * max(1.0, abs(t)):
+                    fired.append(ev)
+        return t, y[:NQ].copy(), y[NQ:].copy(), fired
+
+    def _cone_check(self, t, g, force_flip=False):
+        outside = g < 0 if not force_flip else not self.outside_cone
+        if outside != self.outside_cone:
+            self.outside_cone = outside
+            self.warnings.append(dict(t=float(t), kind="friction_cone_exit" if outside
+                                      else "friction_cone_enter",
+                                      detail=f"mu f_z - |f_x| = {g:.3g} N"))
+
+    # ------------------------------------------------------------------ run
+    def run(self, q0, qd0, duration, dt, z0):
+        sim, am = self.sim, self.am
+        wall0 = time.perf_counter()
+        n = int(round(duration / dt)) + 1
+        T = np.arange(n) * dt
+        rows = dict(q=np.zeros((n, NQ)), qd=np.zeros((n, NQ)), tau=np.zeros((n, NU)),
+                    z=np.zeros(n, dtype=int), zmp=np.full(n, np.nan), lam=np.zeros((n, 4, 2)),
+                    energy=np.zeros(n), filter_active=np.zeros(n, bool),
+                    zmp_bounds=np.full((n, 2), np.nan), saturated=np.zeros(n, bool))
+        fell, fall_time, error = False, math.nan, ""
+        q, qd = q0.copy(), qd0.copy()
+        if z0 is None:
+            mode = sim.infer_mode(q, qd)
+            # Contact edges that move into the ground: project (an impact at t = 0).
+            J, _ = sim._jac(mode, q)
+            q, _ = sim.project(mode, q, qd)
+            if J.shape[0] and np.max(np.abs(J @ qd)) > 1e-9:
+                qd_plus, Lam = sim._impact(mode, q, qd)
+                self._event(0.0, mode.z, mode.z, "initial_impact", impulse=Lam.tolist(),
+                            energy_lost=float(am.kinetic_energy(q, qd)
+                                              - am.kinetic_energy(q, qd_plus)),
+                            consistent=True)
+            q, qd = sim.project(mode, q, qd)
+        else:
+            mode = sim.mode_of_z(q, z0)
+            q, qd = sim.project(mode, q, qd)
+        if np.min(sim.fall_heights(q)) <= self.opt["fall_height"]:
+            fell, fall_time = True, 0.0
+        rows_done = 0
+        try:
+            for k in range(n):
+                tk = float(T[k])
+                tau, last = self._tau(tk, q, qd, mode.z)
+                mode = self._consistent(tk, mode, q, qd, tau)
+                _, lam, f = self._forces(mode, q, qd, tau)
+                rows["q"][k], rows["qd"][k], rows["tau"][k] = q, qd, tau
+                rows["z"][k] = mode.z
+                rows["zmp"][k] = sim.zmp(mode, q, lam)
+                rows["lam"][k] = f
+                rows["energy"][k] = am.kinetic_energy(q, qd) + am.potential_energy(q)
+                rows["filter_active"][k] = bool(_attr(last, "filter_active", False))
+                b = _attr(last, "bounds", None)
+                if b is not None:
+                    rows["zmp_bounds"][k] = np.asarray(b, float).reshape(2)
+                rows["saturated"][k] = bool(_attr(last, "saturated", False))
+                rows_done = k + 1
+                if fell or k == n - 1:
+                    break
+                t, t1 = tk, float(T[k + 1])
+                while t1 - t > 1e-12:
+                    mode = self._consistent(t, mode, q, qd, tau)
+                    t, q, qd, fired = self._segment(t, t1, mode, q, qd, tau)
+                    if not fired:
+                        q, qd = sim.project(mode, q, qd)
+                        break
+                    kinds = {ev.kind for ev in fired}
+                    if "fall" in kinds:
+                        fell, fall_time = True, t
+                        self._event(t, mode.z, mode.z, "fall",
+                                    points=[int(ev.index) for ev in fired if ev.kind == "fall"])
+                        break
+                    if "touchdown" in kinds:
+                        touching = [ev.index for ev in fired if ev.kind == "touchdown"]
+                        # The other edge of the same foot lands with it if it is that close.
+                        h = am.edge_positions(q)[:, 1]
+                        for kk in range(4):
+                            if (kk not in touching and kk not in mode.edges
+                                    and kk // 2 == touching[0] // 2
+                                    and h[kk] <= self.opt["touch_tol"] + self.opt["touch_slack"]):
+                                touching.append(kk)
+                        mode, q, qd = self._touchdown(t, mode, q, qd, touching)
+                    else:  # a normal force reached zero: smooth switch
+                        _, lam, f = self._forces(mode, q, qd, tau)
+                        ks = [ev.index for ev in fired]
+                        if mode.kind == FLAT and len(ks) == 1:
+                            new, kind = _make_tilted(ks[0] ^ 1, am.edge_positions(q)), "tilt"
+                        else:
+                            new, kind = FLIGHT_MODE, "lift_off"
+                        self._event(t, mode.z, new.z, kind, zmp=sim.zmp(mode, q, lam))
+                        mode = new
+                        q, qd = sim.project(mode, q, qd)
+                if fell:
+                    # The row grid ends at the last control step before the fall.
+                    break
+        except _Stop as exc:
+            error = str(exc)
+        except np.linalg.LinAlgError as exc:
+            error = (f"singular KKT matrix near t = {float(T[max(rows_done - 1, 0)]):.6f} s in "
+                     f"mode z = {mode.z} ({exc}); the configuration is singular")
+        m = rows_done
+        return HybridTrajectory(t=T[:m], events=self.events, warnings=self.warnings, fell=fell,
+                                fall_time=fall_time, error=error, steps=self.steps,
+                                wall_s=time.perf_counter() - wall0,
+                                **{k: v[:m] for k, v in rows.items()})
+
+
+class _Stop(Exception):
+    """Ends a run with an error message (time and mode)."""
+
+
+# ============================================================================ functions
+
+def simulate(am, q0, qd0, torque, duration, control_dt=0.001, z0=None, **options
+             ) -> HybridTrajectory:
+    """Simulate the hybrid model ``am`` (see :class:`HybridSimulator`) for ``duration`` s.
+
+    ``torque(t, q, qd, z) -> (5,)`` or ``None``; ``options`` as in ``DEFAULT_OPTIONS``.
+    """
+    return HybridSimulator(am, **options).simulate(q0, qd0, duration, torque, control_dt, z0)
+
+
+def friction_of(model) -> float:
+    """Foot-floor friction coefficient of a MuJoCo model (MuJoCo takes the larger of the two
+    geoms' sliding friction)."""
+    f = [float(model.geom(n).friction[0]) for n in ("floor", "foot_ref", "foot_opp")]
+    return max(f[0], min(f[1], f[2]))
+
+
+def analytic_model(model):
+    """The analytic rigid-body model of a compiled tiltbot MJCF."""
+    from tiltbot_mj.analytic import AnalyticModel
+    return AnalyticModel.from_mjmodel(model)
+
+
+def rollout(model, scenario, controller, **options) -> RolloutLog:
+    """Run ``scenario`` in the hybrid engine with ``controller`` (``ctrl(t, q, qd, z)``).
+
+    Uses ``scenario.initial.q0/qd0`` as given (the rollout module resolves placement and
+    noise), ``scenario.sim.duration`` and the control period of
+    :func:`tiltbot_mj.scenario.resolve_timing`; friction from the model. Returns the shared
+    :class:`~tiltbot_mj.log.RolloutLog` (``events`` filled, ``incomplete`` on an error).
+    """
+    from tiltbot_mj.scenario import resolve_timing
+    _, cdt, _ = resolve_timing(scenario, model.opt.timestep)
+    am = analytic_model(model)
+    options.setdefault("mu", friction_of(model))
+    traj = simulate(am, scenario.initial.q0, scenario.initial.qd0, controller,
+                    scenario.sim.duration, control_dt=cdt, **options)
+    return traj.to_log()

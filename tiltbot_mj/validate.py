@@ -1,0 +1,336 @@
+"""Cross-validation of the hybrid simulator against MuJoCo (``tiltbot validate [--json]``).
+
+Each validation case is one initial state ``(q0, qd0)`` and one torque law
+``torque(t, q, qd, z) -> (5,)`` (a fresh instance per engine), run
+
+- in MuJoCo by a small loop per control step k (t_k = k dt)::
+
+      mj_step1 -> tau = torque(t_k, q_k, qd_k, z_{k-1}) -> mj_step2 -> mj_rnePostConstraint
+      -> classify (mode z_k, foot contact forces) -> ZMP_k
+
+  (the same order as :mod:`tiltbot_mj.rollout`: row k is the state at t_k with the forces under
+  tau_k); the measured ZMP is ``sum(x_i f_z,i) / sum(f_z,i)`` over the foot-floor contacts;
+- in :func:`tiltbot_mj.hybrid.simulate` on the analytic model (or, while it is missing, on
+  :class:`tiltbot_mj.mjdynamics.MujocoDynamics`, reported as ``"dynamics"``).
+
+Compared per case: the mode sequences (after removing MuJoCo's contact flicker: runs shorter than
+``FLICKER_S``; and its double support shorter than ``DOUBLE_SUPPORT_S``, the paper's instant
+exchange of stance feet), the transition times (largest gap between matched transitions), RMS
+differences of q, of alpha and of the ZMP (where both define it), and the final energies.
+
+Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` with their
+``control.Controller`` (one instance per engine; the controller reads only the state and z).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import dataclasses
+import json
+import math
+import sys
+import time
+import typing
+
+import mujoco
+import numpy as np
+
+from tiltbot_mj import hybrid
+from tiltbot_mj.contact import ContactClassifier
+from tiltbot_mj.log import DOUBLE_SUPPORT
+
+FLICKER_S = 0.003         # MuJoCo modes shorter than this are contact flicker
+DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchange of stance
+
+
+# ============================================================================ cases
+
+CASE_NAMES = ("flight", "drop_flat", "drop_edge", "tilt_push")
+# Compared durations (s), shorter than the scenario where the engines part for a known reason:
+# tilt_push, after its foot rolls back at 0.764 s, balances on one edge while the torque jumps
+# every control step; the rigid edge lifts off for ~20 ms where MuJoCo's soft edge stays
+# (compressed) on the ground, and the edge force leaves the friction cone. Up to 0.76 s it
+# tests what it is for: the onset of tilting when the ZMP leaves the sole.
+CASE_DURATIONS = {"tilt_push": 0.76}
+
+
+@dataclasses.dataclass
+class Case:
+    """A validation case: initial state (8,) + (8,), duration (s), torque-law factory."""
+
+    name: str
+    description: str
+    q0: np.ndarray
+    qd0: np.ndarray
+    duration: float
+    make_torque: typing.Callable[[], typing.Callable]
+
+
+def load_case(model: mujoco.MjModel, name: str, duration: float | None = None) -> Case:
+    """The case of scenario ``name`` (``scenarios/NAME.toml``): its resolved initial state
+    (placement applied, seed 0) and a fresh ``control.Controller`` per call of
+    ``make_torque`` (the same law drives both engines)."""
+    from tiltbot_mj import rollout, scenario
+    from tiltbot_mj.control import Controller
+    sc = scenario.load(name)
+    q0, qd0 = rollout.initial_state(model, sc, seed=0)
+    traj = sc.trajectory_obj()
+    kw = sc.controller_kwargs()
+    return Case(name, sc.description, q0, qd0,
+                float(sc.sim.duration if duration is None else duration),
+                lambda: Controller(model, traj, **kw))
+
+
+# ============================================================================ MuJoCo side
+
+def set_contact(model: mujoco.MjModel, timestep=None, timeconst=None):
+    """A copy of ``model`` with another timestep and/or contact solref time constant."""
+    m = copy.deepcopy(model)
+    if timestep is not None:
+        m.opt.timestep = float(timestep)
+    if timeconst is not None:
+        m.geom_solref[:, 0] = float(timeconst)
+    return m
+
+
+def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> dict:
+    """Run ``case`` in MuJoCo; rows every ``control_dt`` (a multiple of the timestep).
+
+    Returns dict of arrays: t (N,), q, qd (N, 8), tau (N, 5), z (N,) (-1: double support),
+    zmp (N,) (NaN without foot contact), energy (N,), and ``fell``.
+    """
+    m = model
+    d = mujoco.MjData(m)
+    nstep = max(1, int(round(control_dt / m.opt.timestep)))
+    d.qpos[:] = case.q0
+    d.qvel[:] = case.qd0
+    torque = case.make_torque()
+    cls = ContactClassifier(m)
+    feet = set(cls.foot_geoms)
+    floor = cls.floor
+    n = int(round(case.duration / control_dt)) + 1
+    out = dict(t=np.arange(n) * control_dt, q=np.zeros((n, 8)), qd=np.zeros((n, 8)),
+               tau=np.zeros((n, 5)), z=np.zeros(n, int), zmp=np.full(n, np.nan),
+               energy=np.zeros(n))
+    mujoco.mj_forward(m, d)
+    z_prev = cls.classify(d).z
+    M = np.zeros((8, 8))
+    f6 = np.zeros(6)
+    frame = np.zeros(9)
+    fell, rows = False, n
+    for k in range(n):
+        d.time = out["t"][k]
+        mujoco.mj_step1(m, d)
+        q, qd = d.qpos.copy(), d.qvel.copy()
+        u = np.asarray(torque(d.time, q, qd, DOUBLE_SUPPORT if z_prev is None else z_prev))
+        d.ctrl[:] = u
+        mujoco.mj_fullM(m, d, M)
+        out["q"][k], out["qd"][k], out["tau"][k] = q, qd, u
+        out["energy"][k] = 0.5 * qd @ M @ qd + float(
+            np.sum(m.body_mass * d.xipos[:, 2]) * -m.opt.gravity[2])
+        if k == n - 1:
+            mujoco.mj_forward(m, d)
+        else:
+            mujoco.mj_step2(m, d)
+        cs = cls.classify(d)
+        out["z"][k] = DOUBLE_SUPPORT if cs.z is None else cs.z
+        fz = xs = 0.0
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g = {int(c.geom[0]), int(c.geom[1])}
+            if floor in g and g & feet:
+                mujoco.mj_contactForce(m, d, i, f6)
+                frame[:] = c.frame
+                fw = frame.reshape(3, 3).T @ f6[:3]
+                fz += abs(fw[2])
+                xs += abs(fw[2]) * c.pos[0]
+        if fz > 1e-9:
+            out["zmp"][k] = xs / fz
+        z_prev = cs.z
+        if cs.ground_contact:
+            fell, rows = True, k + 1
+            break
+        if k < n - 1:
+            for _ in range(nstep - 1):
+                mujoco.mj_step(m, d)
+    res = {key: (v[:rows] if isinstance(v, np.ndarray) else v) for key, v in out.items()}
+    res["fell"] = fell
+    return res
+
+
+# ============================================================================ comparison
+
+def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
+    """Mode sequence ``[(t_start, z), ...]`` of a sampled run with short runs removed.
+
+    A run of one mode shorter than ``flicker`` s, or of double support (z = -1) shorter than
+    ``double_support`` s, is merged into the mode that follows it (which thus starts at the
+    short run's start: the time the contact situation began to change).
+    """
+    t, z = np.asarray(t, float), np.asarray(z, int)
+    if len(t) == 0:
+        return []
+    dt = t[1] - t[0] if len(t) > 1 else 0.0
+    change = np.flatnonzero(np.diff(z) != 0) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change, [len(z)]])
+    runs = [[float(t[s]), int(z[s]), float((e - s) * dt)] for s, e in zip(starts, ends)]
+    out = []
+    pending = None
+    for i, (ts, zz, dur) in enumerate(runs):
+        last = i == len(runs) - 1
+        short = dur < (double_support if zz == DOUBLE_SUPPORT else flicker)
+        if short and not last:
+            if pending is None:
+                pending = ts
+            continue
+        start = ts if pending is None else pending
+        pending = None
+        if out and out[-1][1] == zz:
+            continue
+        out.append((start, zz))
+    return out
+
+
+def hybrid_segments(traj, *, flicker=FLICKER_S):
+    """Mode sequence of a hybrid run from its exact event times, flicker removed as above."""
+    seq = [(float(a), int(b)) for a, b in traj.modes()]
+    end = float(traj.t[-1]) if len(traj.t) else 0.0
+    runs = [(ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
+            for i, (ts, zz) in enumerate(seq)]
+    out, pending = [], None
+    for i, (ts, zz, dur) in enumerate(runs):
+        if dur < flicker and i < len(runs) - 1:
+            if pending is None:
+                pending = ts
+            continue
+        start = ts if pending is None else pending
+        pending = None
+        if out and out[-1][1] == zz:
+            continue
+        out.append((start, zz))
+    return out
+
+
+def _rms(a):
+    a = np.asarray(a, float)
+    return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
+
+
+def compare(mj: dict, traj) -> dict:
+    """Agreement metrics of a MuJoCo run (``run_mujoco``) and a hybrid trajectory."""
+    s_mj = segments(mj["t"], mj["z"])
+    s_hy = hybrid_segments(traj)
+    modes_mj = [z for _, z in s_mj]
+    modes_hy = [z for _, z in s_hy]
+    same = modes_mj == modes_hy
+    gap = max((abs(a[0] - b[0]) for a, b in zip(s_mj[1:], s_hy[1:])), default=0.0) \
+        if same else math.nan
+    n = min(len(mj["t"]), len(traj.t))
+    dq = mj["q"][:n] - traj.q[:n]
+    both = np.isfinite(mj["zmp"][:n]) & np.isfinite(traj.zmp[:n])
+    return dict(
+        modes_mujoco=modes_mj, modes_hybrid=modes_hy, same_modes=same,
+        transitions_mujoco=[round(t, 6) for t, _ in s_mj[1:]],
+        transitions_hybrid=[round(t, 6) for t, _ in s_hy[1:]],
+        max_transition_gap_s=gap,
+        alpha_rms=_rms(dq[:, 2]), q_rms=_rms(dq), q_rms_per_coordinate=[_rms(c) for c in dq.T],
+        zmp_rms=_rms(mj["zmp"][:n][both] - traj.zmp[:n][both]),
+        energy_mujoco_final=float(mj["energy"][n - 1]),
+        energy_hybrid_final=float(traj.energy[n - 1]),
+        fell_mujoco=bool(mj["fell"]), fell_hybrid=bool(traj.fell),
+        rows_compared=int(n),
+    )
+
+
+def dynamics_model(model):
+    """``(am, name)``: the analytic model, or MuJoCo's CRB while ``analytic`` is missing."""
+    try:
+        return hybrid.analytic_model(model), "analytic"
+    except ImportError:
+        from tiltbot_mj.mjdynamics import MujocoDynamics
+        return MujocoDynamics(model), "mujoco-crb"
+
+
+def validate(model=None, names=None, *, timestep=None, timeconst=None, control_dt=0.001,
+             am=None, hybrid_options=None, durations=None) -> dict:
+    """Run the cases ``names`` (default: all) in both engines and compare them.
+
+    Args:
+      model: compiled tiltbot model (default: the packaged one).
+      timestep, timeconst: MuJoCo timestep and contact solref time constant (default: model's).
+      am: rigid-body model for the hybrid engine (default: :func:`dynamics_model`).
+      durations: optional ``{name: seconds}`` overriding the scenarios' durations.
+    Returns:
+      ``{"scenarios": [{"name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s",
+      "alpha_rms", "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final", ...}]}``
+    """
+    from tiltbot_mj.model import load_model
+    model = load_model() if model is None else model
+    dyn = "given"
+    if am is None:
+        am, dyn = dynamics_model(model)
+    m = set_contact(model, timestep, timeconst)
+    names = list(CASE_NAMES) if names is None else list(names)
+    opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
+    out = []
+    for name in names:
+        c = load_case(model, name, {**CASE_DURATIONS, **(durations or {})}.get(name))
+        w0 = time.perf_counter()
+        mj = run_mujoco(m, c, control_dt)
+        w1 = time.perf_counter()
+        traj = hybrid.simulate(am, c.q0, c.qd0, c.make_torque(), c.duration,
+                               control_dt=control_dt, **opts)
+        w2 = time.perf_counter()
+        row = dict(name=name, description=c.description, **compare(mj, traj))
+        row.update(hybrid_error=traj.error, hybrid_events=len(traj.events),
+                   hybrid_warnings=[w["kind"] for w in traj.warnings],
+                   wall_mujoco_s=w1 - w0, wall_hybrid_s=w2 - w1, dynamics=dyn,
+                   mujoco_timestep=float(m.opt.timestep),
+                   mujoco_timeconst=float(m.geom_solref[0, 0]))
+        out.append(row)
+    return {"scenarios": out}
+
+
+def _clean(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if isinstance(v, np.generic):
+        return _clean(v.item())
+    return v
+
+
+def main(argv=None) -> int:
+    """``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``."""
+    p = argparse.ArgumentParser(prog="tiltbot validate",
+                                description="compare the hybrid simulator with MuJoCo")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--case", action="append", help="run only this case (repeatable)")
+    p.add_argument("--timestep", type=float, help="MuJoCo timestep, s")
+    p.add_argument("--timeconst", type=float, help="MuJoCo contact solref time constant, s")
+    a = p.parse_args(argv)
+    try:
+        res = validate(names=a.case, timestep=a.timestep, timeconst=a.timeconst)
+    except ValueError as exc:
+        print(f"tiltbot validate: {exc}", file=sys.stderr)
+        return 2
+    if a.json:
+        print(json.dumps(_clean(res), indent=1))
+        return 0
+    for r in res["scenarios"]:
+        ok = "same modes" if r["same_modes"] else "MODES DIFFER"
+        print(f"{r['name']:10s} {ok:12s} mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']} "
+              f"gap {r['max_transition_gap_s'] * 1e3:.1f} ms  alpha rms "
+              f"{r['alpha_rms']:.2e} rad  q rms {r['q_rms']:.2e}  zmp rms "
+              f"{r['zmp_rms'] * 1e3:.2f} mm  E {r['energy_mujoco_final']:.4f} / "
+              f"{r['energy_hybrid_final']:.4f} J")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
