@@ -179,6 +179,24 @@ def test_zmp_is_under_the_com_in_static_balance(physics):
     assert abs(com_x) > 0.02  # the test means something only if the COM is off the centre
     # 0.5 mm: the soft contact lets the resting foot accelerate slightly (alpha_ddot ~ 0.5).
     assert physics.zmp() == pytest.approx(com_x, abs=5e-4)
+    assert physics.center_of_pressure() == pytest.approx(com_x, abs=5e-4)
+
+
+def test_measured_zmp_equals_the_centre_of_pressure_along_an_episode():
+    """cfrc_ext route (zmp) against the sum over contact normal forces (center_of_pressure)."""
+    e = env.load("stand", task_kwargs={"time_limit": 1.0, "random": 3})
+    e.reset()
+    rng = np.random.default_rng(0)
+    compared = 0
+    ts = None
+    while ts is None or not ts.last():
+        ts = e.step(rng.uniform(-0.3, 0.3, 5))
+        zmp, cop = e.physics.zmp(), e.physics.center_of_pressure()
+        assert (zmp is None) == (cop is None)
+        if zmp is not None:
+            assert zmp == pytest.approx(cop, abs=3e-4)  # moments of the sub-mm penetration
+            compared += 1
+    assert compared > 10
 
 
 def test_actions_are_bounded_and_checked():

@@ -40,8 +40,8 @@ Modelling assumptions of the tasks (each also noted where it is used):
 - a fall is a contact of a link or of a foot's top face with the floor
   (``ContactState.ground_contact``); ``stand`` and ``walk`` end the episode there
   (discount 0), ``stepover`` too;
-- the ZMP is the centre of pressure of the foot-floor normal contact forces (on flat ground
-  the two coincide); it is defined only while exactly one foot touches the floor.
+- the ZMP is the project's measured ZMP (``tiltbot_mj.zmp``, from ``cfrc_ext``); it is
+  defined only while exactly one foot touches the floor.
 """
 
 from __future__ import annotations
@@ -60,6 +60,7 @@ from dm_env import specs
 from tiltbot_mj import paths
 from tiltbot_mj.contact import ContactClassifier, ContactState
 from tiltbot_mj.model import EDGE_SITES, NU
+from tiltbot_mj.zmp import ZmpMeter
 
 _DEFAULT_TIME_LIMIT = {"stand": 5.0, "stepover": 3.0, "walk": 10.0}  # s
 CONTROL_TIMESTEP = 0.005  # s: five 1 ms physics steps per action
@@ -107,7 +108,8 @@ class Physics(mujoco.Physics):
     """Physics of the tilting robot with accessors named after the paper.
 
     Derived quantities (positions of edges and of the centre of mass, ``contact_state``,
-    ``contact_mode``, ``zmp``, ``com_velocity``) are computed from a forward pass (``mj_forward``, then ``mj_subtreeVel``)
+    ``contact_mode``, ``zmp``, ``com_velocity``) are computed from a forward pass
+    (``mj_forward``, then ``mj_subtreeVel`` and ``mj_rnePostConstraint``)
     at the current ``qpos``, ``qvel`` and ``ctrl``; it is rerun only when these change. It
     writes derived fields only (accelerations, contact forces), never the state, so calling an
     accessor does not change the simulation.
@@ -124,6 +126,7 @@ class Physics(mujoco.Physics):
         m = self.model.ptr
         _mujoco.mj_forward(m, d)
         _mujoco.mj_subtreeVel(m, d)
+        _mujoco.mj_rnePostConstraint(m, d)  # cfrc_ext, for the measured ZMP
         self._synced_key = key
         self._synced_data = d
 
@@ -133,6 +136,7 @@ class Physics(mujoco.Physics):
         if c is None or c.model is not m:
             c = ContactClassifier(m)
             self._contact_classifier = c
+            self._zmp_meter = ZmpMeter(m, classifier=c)
             ids = [m.site(n).id for n in EDGE_SITES]
             self._edge_ids = np.array(ids)
             self._foot_ids = np.array([m.body("foot_ref").id, m.body("foot_opp").id])
@@ -247,21 +251,30 @@ class Physics(mujoco.Physics):
         return np.array([s[0] + margin, s[1] - margin])
 
     def zmp(self) -> float | None:
-        """The ZMP, world x (m), while exactly one foot touches the floor; else ``None``.
+        """The measured ZMP, world x (m), while exactly one foot touches the floor; else ``None``.
 
-        Assumption: on flat ground the ZMP is the centre of pressure of the normal forces of
-        the foot-floor contacts, ``sum_i f_n,i x_i / sum_i f_n,i`` over the loaded contacts
-        (the tangential forces act in the ground plane and add no moment about it, up to the
-        sub-millimetre penetration). Link contacts (a fall) leave it undefined.
+        :class:`tiltbot_mj.zmp.ZmpMeter`: from ``cfrc_ext`` of the stance foot (filled by
+        ``mj_rnePostConstraint`` in the forward pass), the point of the ground line about which
+        the contact wrench has no moment.
         """
         state = self.contact_state()
-        if state.stance is None or state.ground_contact:
+        self._classifier()
+        return self._zmp_meter.measure(self.data.ptr, state)
+
+    def center_of_pressure(self) -> float | None:
+        """Centre of pressure of the stance foot's floor contacts, world x (m); else ``None``.
+
+        ``sum_i f_n,i x_i / sum_i f_n,i`` over the stance foot's loaded contacts, from the
+        contact normal forces. Assumption: the floor is the plane z = 0, so the tangential
+        forces act in it and add no moment about the ground line (up to the sub-millimetre
+        penetration). An independent route to the ZMP of a foot on flat ground.
+        """
+        state = self.contact_state()
+        if state.stance is None:
             return None
         c = self._classifier()
         d = self.data.ptr
         n = d.ncon
-        if n == 0:
-            return None
         geom = d.contact.geom[:n]
         other = np.where(geom[:, 0] == c.floor, geom[:, 1], geom[:, 0])
         on_floor = (geom[:, 0] == c.floor) | (geom[:, 1] == c.floor)
