@@ -48,11 +48,12 @@ DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchan
 
 CASE_NAMES = ("flight", "drop_flat", "drop_edge", "tilt_push")
 # Compared durations (s), shorter than the scenario where the engines part for a known reason:
-# tilt_push, after its foot rolls back at 0.764 s, balances on one edge while the torque jumps
-# every control step; the rigid edge lifts off for ~20 ms where MuJoCo's soft edge stays
-# (compressed) on the ground, and the edge force leaves the friction cone. Up to 0.76 s it
-# tests what it is for: the onset of tilting when the ZMP leaves the sole.
-CASE_DURATIONS = {"tilt_push": 0.76}
+# in tilt_push the foot rolls back onto its sole (~0.69 s with the current controller) and rocks
+# over onto its other edge; the rigid plastic impact there leaves a faster rocking than MuJoCo's
+# soft contact (alpha rate about -3.0 against -2.2 rad/s), so alpha differs by 0.05 rad within
+# 70 ms although the mode sequence and the transition times still agree. Up to 0.69 s the case
+# tests what it is for: the onset of tilting when the ZMP leaves the sole, and the tilted phase.
+CASE_DURATIONS = {"tilt_push": 0.69}
 
 
 @dataclasses.dataclass

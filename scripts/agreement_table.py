@@ -1,0 +1,51 @@
+"""Agreement of the hybrid simulator with MuJoCo against MuJoCo's timestep and contact solref.
+
+Prints a Markdown table: for each validation case and each (timestep, solref time constant),
+whether the mode sequences agree, the largest transition gap, and the RMS of alpha, q and the
+ZMP. Run: ``python scripts/agreement_table.py`` (about a minute).
+
+A solref time constant below two timesteps is not stable in MuJoCo; such pairs are skipped.
+"""
+
+import sys
+import time
+
+import numpy as np
+
+import tiltbot_mj
+from tiltbot_mj import validate
+
+TIMESTEPS = (0.0005, 0.001, 0.002)
+TIMECONSTS = (0.002, 0.004, 0.008)
+
+
+def main(argv=None):
+    model = tiltbot_mj.load_model()
+    am, dyn = validate.dynamics_model(model)
+    w0 = time.perf_counter()
+    rows = []
+    for ts in TIMESTEPS:
+        for tc in TIMECONSTS:
+            if tc < 2 * ts - 1e-12:
+                continue
+            res = validate.validate(model, timestep=ts, timeconst=tc, am=am,
+                                    control_dt=max(ts, 0.001))
+            for r in res["scenarios"]:
+                rows.append((r["name"], ts, tc, r))
+    print(f"Hybrid ({dyn} dynamics) vs MuJoCo; control step 1 ms (2 ms for timestep 2 ms).\n")
+    print("| case | timestep ms | timeconst ms | modes agree | max gap ms | alpha RMS rad "
+          "| q RMS | ZMP RMS mm | E final MuJoCo / hybrid J |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, ts, tc, r in sorted(rows, key=lambda x: (validate.CASE_NAMES.index(x[0]), x[1], x[2])):
+        gap = r["max_transition_gap_s"]
+        zr = r["zmp_rms"]
+        print(f"| {name} | {ts * 1e3:g} | {tc * 1e3:g} | "
+              f"{'yes' if r['same_modes'] else 'no: ' + str(r['modes_mujoco'])} | "
+              f"{'-' if not np.isfinite(gap) else f'{gap * 1e3:.1f}'} | {r['alpha_rms']:.1e} | "
+              f"{r['q_rms']:.1e} | {'-' if not np.isfinite(zr) else f'{zr * 1e3:.2f}'} | "
+              f"{r['energy_mujoco_final']:.4f} / {r['energy_hybrid_final']:.4f} |")
+    print(f"\n({time.perf_counter() - w0:.0f} s)", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

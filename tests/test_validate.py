@@ -1,0 +1,60 @@
+"""MuJoCo vs hybrid agreement on the validation scenarios (issue 5's acceptance criteria).
+
+Tolerances: the mode sequences must be identical after removing MuJoCo's contact flicker
+(< 3 ms) and short double support (< 20 ms); transitions within 5 ms (MuJoCo's soft contact,
+time constant 4 ms, and its 1 ms sampling shift a touchdown by a few ms); alpha within
+0.01 rad RMS (the soft contact's sub-millimetre penetration over a 0.2 m foot gives ~1e-3 rad,
+and MuJoCo's first-order integrator another ~1e-3 rad over a flight).
+"""
+
+import math
+
+import pytest
+
+import tiltbot_mj
+from tiltbot_mj import validate
+
+
+@pytest.fixture(scope="module")
+def results():
+    return {r["name"]: r for r in validate.validate(tiltbot_mj.load_model())["scenarios"]}
+
+
+@pytest.mark.parametrize("name", validate.CASE_NAMES)
+def test_engines_agree(results, name):
+    r = results[name]
+    assert r["hybrid_error"] == ""
+    assert r["modes_mujoco"] == r["modes_hybrid"], (r["transitions_mujoco"],
+                                                    r["transitions_hybrid"])
+    assert r["max_transition_gap_s"] <= 0.005
+    assert r["alpha_rms"] <= 0.01
+    assert r["fell_mujoco"] == r["fell_hybrid"]
+
+
+def test_cases_contain_their_transitions(results):
+    # Each case exercises what it is for (so an agreement cannot come from doing nothing).
+    assert results["flight"]["modes_hybrid"] == [0]
+    assert results["drop_flat"]["modes_hybrid"][:2] == [0, 2]
+    assert results["drop_edge"]["modes_hybrid"][:2] == [0, 3]
+    assert results["tilt_push"]["modes_hybrid"][:2] == [2, 3]
+
+
+def test_segments_filters_flicker_and_short_double_support():
+    t = [i * 0.001 for i in range(40)]
+    z = [0] * 10 + [3] * 2 + [0] * 3 + [-1] * 10 + [5] * 15
+    # [3]*2 is flicker (2 ms), the 10 ms double support an exchange: both merge forward.
+    # The 3 ms flight after the flicker is kept but merges with the flight before it.
+    seg = validate.segments(t, z)
+    assert [zz for _, zz in seg] == [0, 5] and seg[1][0] == pytest.approx(0.015)
+    assert [zz for _, zz in validate.segments(t, z, flicker=0, double_support=0)] == \
+        [0, 3, 0, -1, 5]
+
+
+def test_main_json(capsys):
+    assert validate.main(["--json", "--case", "flight"]) == 0
+    out = capsys.readouterr().out
+    import json
+    row = json.loads(out)["scenarios"][0]
+    for key in ("name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s", "alpha_rms",
+                "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final"):
+        assert key in row
