@@ -28,11 +28,13 @@ from tiltbot_mj.model import NU, Params
 __all__ = ["AnalyticModel"]
 
 _isfinite = math.isfinite
+_F64 = np.dtype(np.float64)
+_fromiter = np.fromiter
 
 
 def _vector(x, name: str, n: int, what: str) -> list[float]:
     """``x`` as a list of ``n`` finite floats, else a one-line ValueError / TypeError."""
-    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,):
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == (n,):
         values = x.tolist()
     else:
         if isinstance(x, (str, bytes)) or np.iscomplexobj(x):
@@ -45,10 +47,20 @@ def _vector(x, name: str, n: int, what: str) -> list[float]:
         if arr.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},) {what}; got shape {arr.shape}")
         values = arr.tolist()
-    for v in values:
-        if not _isfinite(v):
-            raise ValueError(f"{name} must be finite {what}; got {x!r}".replace("\n", " "))
+    total = sum(values)
+    if total - total != 0.0:  # cheap screen: nan or inf somewhere (or a sum that overflows)
+        for v in values:
+            if not _isfinite(v):
+                raise ValueError(f"{name} must be finite {what}; "
+                                 f"got {np.array2string(np.asarray(values), max_line_width=10**6)}")
     return values
+
+
+def _array(values, shape):
+    """Float64 array of ``shape`` from a flat tuple of generated values."""
+    a = _fromiter(values, _F64, len(values))
+    a.shape = shape
+    return a
 
 
 _Q = "= (xi, eta, alpha, beta1..beta5) [m, m, rad x 6]"
@@ -104,23 +116,23 @@ class AnalyticModel:
     # -- dynamics ------------------------------------------------------------------------------
     def mass_matrix(self, q) -> np.ndarray:
         """Mass matrix M(q), (8, 8), symmetric positive definite (MuJoCo's ``mj_fullM``)."""
-        return np.array(self._mass_matrix(_vector(q, "q", 8, _Q))).reshape(8, 8)
+        return _array(self._mass_matrix(_vector(q, "q", 8, _Q)), (8, 8))
 
     def bias(self, q, qd) -> np.ndarray:
         """N(q, qd) + G(q), (8,): Coriolis, centrifugal and gravity terms of eq. (1), with the
         sign of MuJoCo's ``qfrc_bias`` (M qdd + bias = tau)."""
-        return np.array(self._bias(_vector(q, "q", 8, _Q), _vector(qd, "qd", 8, _QD)))
+        return _fromiter(self._bias(_vector(q, "q", 8, _Q), _vector(qd, "qd", 8, _QD)), _F64, 8)
 
     def gravity(self, q) -> np.ndarray:
         """G(q) = dV/dq, (8,) (generalized gravity force with the sign of ``qfrc_bias``)."""
-        return np.array(self._gravity(_vector(q, "q", 8, _Q)))
+        return _fromiter(self._gravity(_vector(q, "q", 8, _Q)), _F64, 8)
 
     def dynamics(self, q, qd, tau5) -> np.ndarray:
         """Flight (z = 0) accelerations qdd, (8,): M qdd = (0, 0, 0, tau1..tau5) - bias."""
         qv = _vector(q, "q", 8, _Q)
         tau = _vector(tau5, "tau5", NU, _TAU)
-        m = np.array(self._mass_matrix(qv)).reshape(8, 8)
-        rhs = -np.array(self._bias(qv, _vector(qd, "qd", 8, _QD)))
+        m = _array(self._mass_matrix(qv), (8, 8))
+        rhs = -_fromiter(self._bias(qv, _vector(qd, "qd", 8, _QD)), _F64, 8)
         rhs[3:] += tau
         return np.linalg.solve(m, rhs)
 
@@ -136,25 +148,25 @@ class AnalyticModel:
     def edge_positions(self, q) -> np.ndarray:
         """World (x, z) of the sole edges, (4, 2): ref_edge_neg, ref_edge_pos, opp_edge_neg,
         opp_edge_pos (the sites of models/tiltbot.xml)."""
-        return np.array(self._edge_positions(_vector(q, "q", 8, _Q))).reshape(4, 2)
+        return _array(self._edge_positions(_vector(q, "q", 8, _Q)), (4, 2))
 
     def edge_jacobians(self, q) -> np.ndarray:
         """d(edge x, z)/dq, (4, 2, 8), edges in the order of ``edge_positions``."""
-        return np.array(self._edge_jacobians(_vector(q, "q", 8, _Q))).reshape(4, 2, 8)
+        return _array(self._edge_jacobians(_vector(q, "q", 8, _Q)), (4, 2, 8))
 
     def edge_bias(self, q, qd) -> np.ndarray:
         """Jdot qd of each edge point, (4, 2): edge acceleration = J qdd + Jdot qd."""
-        return np.array(self._edge_bias(_vector(q, "q", 8, _Q),
-                                        _vector(qd, "qd", 8, _QD))).reshape(4, 2)
+        return _array(self._edge_bias(_vector(q, "q", 8, _Q), _vector(qd, "qd", 8, _QD)),
+                      (4, 2))
 
     def sole_centres(self, q) -> np.ndarray:
         """World (x, z) of the reference and opposite sole centres, (2, 2)."""
-        return np.array(self._sole_centres(_vector(q, "q", 8, _Q))).reshape(2, 2)
+        return _array(self._sole_centres(_vector(q, "q", 8, _Q)), (2, 2))
 
     def foot_angles(self, q) -> np.ndarray:
         """Foot frame angles (alpha, phi), (2,), phi = alpha + beta1 + ... + beta5 + pi
         (not wrapped). Each foot's local +x points along R(angle)(1, 0)."""
-        return np.array(self._foot_angles(_vector(q, "q", 8, _Q)))
+        return _fromiter(self._foot_angles(_vector(q, "q", 8, _Q)), _F64, 2)
 
     def foot_angle_jacobians(self) -> np.ndarray:
         """d(alpha, phi)/dq, (2, 8) (constant)."""
@@ -163,12 +175,12 @@ class AnalyticModel:
     def joint_positions(self, q) -> np.ndarray:
         """World (x, z) of the joints A1 (beta1), knee (beta2), hip (beta3), knee (beta4),
         A2 (beta5), (5, 2)."""
-        return np.array(self._joint_positions(_vector(q, "q", 8, _Q))).reshape(5, 2)
+        return _array(self._joint_positions(_vector(q, "q", 8, _Q)), (5, 2))
 
     def com(self, q) -> np.ndarray:
         """World (x, z) of the robot's total centre of mass, (2,)."""
-        return np.array(self._com(_vector(q, "q", 8, _Q)))
+        return _fromiter(self._com(_vector(q, "q", 8, _Q)), _F64, 2)
 
     def com_jacobian(self, q) -> np.ndarray:
         """d(com x, z)/dq, (2, 8)."""
-        return np.array(self._com_jacobian(_vector(q, "q", 8, _Q))).reshape(2, 8)
+        return _array(self._com_jacobian(_vector(q, "q", 8, _Q)), (2, 8))
