@@ -26,7 +26,8 @@ import typing
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 2, 3
 OUTPUT_FILES = ("log.npz", "log.csv", "summary.json", "plot.png", "snapshots.png", "video.mp4")
-PLUGINS: tuple[str, ...] = ()  # modules that register further commands when imported
+# Modules that register further commands when imported.
+PLUGINS: tuple[str, ...] = ("tiltbot_mj.sweep",)
 
 _COMMANDS: dict[str, tuple[typing.Callable, typing.Callable, str]] = {}
 

@@ -1,0 +1,659 @@
+"""Parameter sweeps: one closed-loop rollout per parameter set, locally or on a dask cluster.
+
+Command line::
+
+    tiltbot sweep walk --param trajectory.frequency=0.3:0.5:5 \\
+                       --param "trajectory.amplitude[0]=-1.3:-1.0:4" --workers 4 --out runs/sw
+    tiltbot sweep walk --param control.kp=200:800 --random 32 --seed 1
+    tiltbot sweep walk --param control.margin=0:0.04:5 --dask-scheduler tcp://10.0.0.5:8786
+
+Parameters: ``KEY=LO:HI:N`` takes N evenly spaced values from LO to HI (both included); the
+grid is the Cartesian product, the first ``--param`` varying slowest. With ``--random K`` each
+of the K sets draws every parameter uniformly from [LO, HI] (N may be left out) with
+``numpy.random.default_rng(S)`` (``--seed S``). ``KEY`` is any numeric scenario key
+(``tiltbot run --help`` lists them) or one element of an array key, ``KEY[i]`` or
+``KEY[i,k]`` (e.g. ``trajectory.amplitude[2]``): the rest of the array keeps the scenario's
+values. ``--set KEY=VALUE`` changes the base scenario of every job. Every rollout uses seed 0
+for the scenario's initial perturbation.
+
+Execution: a ``concurrent.futures.ProcessPoolExecutor`` of ``--workers`` processes (spawned,
+each imports the package once), or the workers of an existing ``dask.distributed`` cluster with
+``--dask-scheduler ADDRESS`` (the workers need ``tiltbot_mj`` installed; each job carries its
+scenario as data, so no file needs to be shared).
+
+Outputs in ``--out`` (default ``runs/sweep-SCENARIO``):
+
+- ``journal.jsonl``: one JSON line per finished job, appended as it finishes (a single
+  ``write`` of one line to a file opened with ``O_APPEND``, then ``fsync``). Rerunning the same
+  sweep into the same directory skips the jobs found there; a different sweep is refused
+  unless ``--force``.
+- ``results.csv`` and ``results.parquet``: one row per job, sorted by job index, so that one
+  worker, two or a cluster give the same table (``wall_s`` excepted). Columns: ``job``, one
+  per ``--param`` named by its key, then :data:`METRICS`.
+- ``sweep.json``: ``jobs``, ``workers``, ``elapsed_s`` (wall time of the jobs phase: from the
+  first submission to the last result, after the workers have started; jobs found in the
+  journal are not rerun and not counted), ``resumed`` (jobs taken from the journal), the
+  parameters and the base scenario.
+- ``summary.png``: the outcome over the first two parameters (or over the one).
+
+Metrics of a rollout (:func:`metrics`):
+
+- ``fell``, ``fall_time`` (s, NaN when it did not fall), ``incomplete`` (the run diverged);
+- ``stance_changes``: ``RolloutLog.stance_changes()``;
+- ``distance``: world x of the hip (the joint beta3, origin of ``link3``) at the end minus at
+  the start, m; it moves with the body whichever foot stands (as ``tiltbot run``'s summary);
+- ``zmp_margin``: the smallest distance of the ZMP inside the security interval
+  [b_lower, b_upper] over the rows where both are defined, m; negative when the ZMP left it,
+  NaN when there was no stable contact;
+- ``filter_active_fraction``: share of control steps in which the ZMP filter acted;
+- ``wall_s``: wall-clock seconds of the rollout in its worker.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import functools
+import hashlib
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import pathlib
+import re
+import time
+import typing
+
+import numpy as np
+
+METRICS = ("fell", "fall_time", "stance_changes", "distance", "zmp_margin",
+           "filter_active_fraction", "incomplete", "wall_s")
+JOURNAL = "journal.jsonl"
+OUTPUTS = ("results.csv", "results.parquet", "sweep.json", "summary.png")
+
+_PARAM_RE = re.compile(r"^(?P<key>[A-Za-z_][\w.]*)(?:\[(?P<idx>\s*\d+\s*(?:,\s*\d+\s*)?)\])?"
+                       r"=(?P<lo>[^:]+):(?P<hi>[^:]+)(?::(?P<n>[^:]+))?$")
+
+
+# ----------------------------------------------------------------------------- parameters
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One swept parameter.
+
+    Attributes:
+      key: the column name, e.g. ``control.kp`` or ``trajectory.amplitude[2]``.
+      path: the scenario key without the index, e.g. ``trajectory.amplitude``.
+      index: ``()`` for a scalar key, ``(i,)`` or ``(i, k)`` for an array element.
+      lo, hi: the range (lo <= hi).
+      n: number of grid values (``None``: random sampling only).
+    """
+
+    key: str
+    path: str
+    index: tuple[int, ...]
+    lo: float
+    hi: float
+    n: int | None
+
+    def grid(self) -> np.ndarray:
+        """The N grid values, shape (N,)."""
+        if self.n is None:
+            raise ValueError(f"--param {self.key} has no N; write {self.key}=LO:HI:N for a grid "
+                             "or use --random K")
+        return np.linspace(self.lo, self.hi, self.n)
+
+
+def parse_param(text: str) -> Param:
+    """Parse ``KEY=LO:HI:N``, ``KEY=LO:HI`` or ``KEY[i]=LO:HI:N``; ``ValueError`` if malformed."""
+    m = _PARAM_RE.match(text.strip())
+    if not m:
+        raise ValueError(f"--param {text!r} is not KEY=LO:HI:N; write e.g. "
+                         "--param trajectory.frequency=0.3:0.5:5")
+    try:
+        lo, hi = float(m["lo"]), float(m["hi"])
+    except ValueError:
+        raise ValueError(f"--param {text!r}: LO and HI must be numbers") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"--param {text!r}: LO and HI must be finite")
+    if lo > hi:
+        raise ValueError(f"--param {text!r}: LO > HI; swap them")
+    n = None
+    if m["n"] is not None:
+        try:
+            n = int(m["n"])
+        except ValueError:
+            raise ValueError(f"--param {text!r}: N must be a positive integer") from None
+        if n < 1:
+            raise ValueError(f"--param {text!r}: N must be a positive integer")
+        if n == 1 and lo != hi:
+            raise ValueError(f"--param {text!r}: N = 1 needs LO = HI; give N >= 2")
+    idx = tuple(int(x) for x in m["idx"].split(",")) if m["idx"] else ()
+    key = m["key"] + (f"[{','.join(map(str, idx))}]" if idx else "")
+    return Param(key=key, path=m["key"], index=idx, lo=lo, hi=hi, n=n)
+
+
+def plan(params: typing.Sequence[Param], random: int | None = None, seed: int = 0
+         ) -> list[dict[str, float]]:
+    """The parameter sets, one dict ``{key: value}`` per job, in job order.
+
+    Grid (``random`` is None): the Cartesian product of each parameter's grid, the first
+    parameter varying slowest. Random: ``random`` sets, each value uniform in [lo, hi], drawn
+    from ``numpy.random.default_rng(seed)`` job by job, parameter by parameter.
+    """
+    if not params:
+        raise ValueError("give at least one --param KEY=LO:HI:N")
+    keys = [p.key for p in params]
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"--param keys repeat ({', '.join(keys)}); give each key once")
+    if random is None:
+        grids = [p.grid() for p in params]
+        return [dict(zip(keys, map(float, vals))) for vals in itertools.product(*grids)]
+    if random < 1:
+        raise ValueError(f"--random must be a positive integer, got {random}")
+    rng = np.random.default_rng(seed)
+    lo = np.array([p.lo for p in params])
+    hi = np.array([p.hi for p in params])
+    draws = lo + (hi - lo) * rng.random((random, len(params)))
+    return [dict(zip(keys, map(float, row))) for row in draws]
+
+
+# ----------------------------------------------------------------------------- jobs
+
+def _get_path(obj, path: str):
+    """The value of the dotted scenario key ``path``; ``ValueError`` for an unknown key."""
+    for part in path.split("."):
+        if not dataclasses.is_dataclass(obj) or part not in {
+                f.name for f in dataclasses.fields(obj)}:
+            raise ValueError(f"unknown scenario key {path!r} in --param; `tiltbot run --help` "
+                             "lists the settable keys")
+        obj = getattr(obj, part)
+    if dataclasses.is_dataclass(obj):
+        raise ValueError(f"--param {path} names a section; sweep one of its keys")
+    return obj
+
+
+def _toml(v) -> str:
+    """A TOML literal of a number or a nested list of numbers."""
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(float(v))
+
+
+def job_overrides(base, values: dict[str, float], params: typing.Sequence[Param]) -> list[str]:
+    """``--set`` assignments that put ``values`` into the base scenario ``base``.
+
+    An array element ``KEY[i]`` becomes ``KEY=[...]`` with the base array's other elements.
+    """
+    out = []
+    by_path: dict[str, typing.Any] = {}
+    for p in params:
+        v = values[p.key]
+        if not p.index:
+            current = _get_path(base, p.path)
+            if isinstance(current, list):
+                raise ValueError(f"--param {p.key}: the key holds an array; sweep one element, "
+                                 f"e.g. {p.path}[0]")
+            out.append(f"{p.path}={_toml(v)}")
+            continue
+        arr = by_path.get(p.path)
+        if arr is None:
+            current = _get_path(base, p.path)
+            if not isinstance(current, list):
+                raise ValueError(f"--param {p.key}: {p.path} is a number in the scenario, not "
+                                 f"an array; drop the index")
+            arr = json.loads(json.dumps(current))  # a deep copy of the nested list
+            by_path[p.path] = arr
+        node = arr
+        for depth, i in enumerate(p.index):
+            if not isinstance(node, list) or i >= len(node):
+                raise ValueError(f"--param {p.key}: index out of range for {p.path} of shape "
+                                 f"{np.shape(_get_path(base, p.path))}")
+            if depth == len(p.index) - 1:
+                if isinstance(node[i], list):
+                    raise ValueError(f"--param {p.key}: {p.path} is 2-D; give both indices, "
+                                     f"e.g. {p.path}[{i},0]")
+                node[i] = v
+            else:
+                node = node[i]
+    out += [f"{path}={_toml(arr)}" for path, arr in by_path.items()]
+    return out
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=repr).encode()).hexdigest()[:16]
+
+
+def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str, float]],
+              overrides: typing.Sequence[str] = (), engine: str = "mujoco") -> list[dict]:
+    """One job dict per parameter set, each checked by building its scenario.
+
+    A job carries its scenario as the TOML data with all overrides applied (``data``), so a
+    worker on another machine needs no file. Raises ``ValueError`` for a bad key or value.
+    """
+    from tiltbot_mj import scenario as scn
+    path = scn.find(scenario)
+    base = scn.load(str(path), list(overrides))
+    model = base.sim.model
+    if model and not pathlib.Path(model).is_absolute():  # relative to the scenario file
+        model = str((path.parent / model).resolve())
+    jobs = []
+    for i, values in enumerate(sets):
+        data = scn.read_toml(path)
+        if "name" not in data:
+            data["name"] = path.stem
+        sets_i = list(overrides) + job_overrides(base, values, params)
+        for a in sets_i:
+            scn.apply_override(data, a)
+        if model:
+            data.setdefault("sim", {})["model"] = model
+        try:
+            scn.from_dict(data, source=str(path))
+        except ValueError as exc:
+            raise ValueError(f"job {i} ({', '.join(f'{k}={v:g}' for k, v in values.items())}): "
+                             f"{exc}") from None
+        job = {"index": i, "values": values, "data": data, "engine": engine, "seed": 0}
+        job["hash"] = _digest({k: job[k] for k in ("values", "data", "engine", "seed")})
+        jobs.append(job)
+    return jobs
+
+
+@functools.lru_cache(maxsize=4)
+def _model(path: str | None):
+    from tiltbot_mj.model import load_model
+    return load_model(path)
+
+
+def _init_worker() -> None:
+    """Import the simulation stack and compile the default model once per worker process."""
+    from tiltbot_mj import control, rollout, scenario  # noqa: F401
+    _model(None)
+
+
+def _ping(_: int) -> int:
+    time.sleep(0.05)  # long enough that every worker takes one (they all start and import)
+    return os.getpid()
+
+
+def metrics(model, log) -> dict:
+    """The sweep metrics of one rollout log (see the module docstring); pure."""
+    import mujoco
+    n = len(log.t)
+    distance = 0.0
+    if n:
+        d = mujoco.MjData(model)
+        link3 = model.body("link3").id
+        hip = []
+        for q in (log.q[0], log.q[-1]):
+            d.qpos[:] = q
+            mujoco.mj_kinematics(model, d)
+            hip.append(float(d.xpos[link3, 0]))
+        distance = hip[1] - hip[0]
+    zmp = np.asarray(log.zmp, float)
+    b = np.asarray(log.zmp_bounds, float).reshape(-1, 2)
+    ok = np.isfinite(zmp) & np.all(np.isfinite(b), axis=1) if n else np.zeros(0, bool)
+    margin = float(np.min(np.minimum(zmp[ok] - b[ok, 0], b[ok, 1] - zmp[ok]))) if ok.any() \
+        else math.nan
+    return {
+        "fell": bool(log.fell),
+        "fall_time": float(log.fall_time) if log.fell else math.nan,
+        "stance_changes": int(log.stance_changes()),
+        "distance": float(distance),
+        "zmp_margin": margin,
+        "filter_active_fraction": float(np.mean(log.filter_active)) if n else 0.0,
+        "incomplete": bool(log.incomplete),
+    }
+
+
+def run_job(job: dict) -> dict:
+    """Run one job (a dict from :func:`make_jobs`) and return its result row."""
+    from tiltbot_mj import rollout
+    from tiltbot_mj import scenario as scn
+    t0 = time.perf_counter()
+    sc = scn.from_dict(job["data"])
+    model = _model(sc.sim.model)
+    try:
+        log = rollout.run(model, sc, engine=job["engine"], seed=job["seed"])
+    except rollout.SimulationDiverged as exc:
+        log = exc.log
+        log.incomplete = True
+    row = {"job": job["index"], **job["values"], **metrics(model, log)}
+    row["wall_s"] = time.perf_counter() - t0
+    return row
+
+
+# ----------------------------------------------------------------------------- journal
+
+class Journal:
+    """Append-only JSON-lines record of finished jobs of one sweep (``sweep_id``)."""
+
+    def __init__(self, path: pathlib.Path, sweep_id: str):
+        self.path = pathlib.Path(path)
+        self.sweep_id = sweep_id
+
+    def read(self) -> tuple[dict[str, dict], set[str]]:
+        """``({job hash: row}, {sweep ids found})``; a torn last line is ignored."""
+        rows, ids = {}, set()
+        if not self.path.exists():
+            return rows, ids
+        for line in self.path.read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by a crash: that job is simply rerun
+            ids.add(rec.get("sweep"))
+            if rec.get("sweep") == self.sweep_id:
+                rows[rec["hash"]] = rec["row"]
+        return rows, ids
+
+    def append(self, job_hash: str, row: dict) -> None:
+        """Append one finished row as a single line (one ``write``, then ``fsync``)."""
+        line = json.dumps({"sweep": self.sweep_id, "hash": job_hash, "row": _json_row(row)},
+                          allow_nan=False) + "\n"
+        fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            size = os.fstat(fd).st_size
+            if size and os.pread(fd, 1, size - 1) != b"\n":
+                line = "\n" + line  # end a line torn by a crash, so this one stays whole
+            os.write(fd, line.encode())
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def _json_row(row: dict) -> dict:
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in row.items()}
+
+
+def _from_json_row(row: dict) -> dict:
+    return {k: (math.nan if v is None else v) for k, v in row.items()}
+
+
+# ----------------------------------------------------------------------------- execution
+
+@dataclasses.dataclass
+class SweepResult:
+    """Rows sorted by job index, the column names, and the timing of the jobs phase."""
+
+    rows: list[dict]
+    columns: list[str]
+    workers: int
+    elapsed_s: float
+    resumed: int
+
+
+def _execute_local(todo, workers, on_row):
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                                initializer=_init_worker) as pool:
+        list(pool.map(_ping, range(workers)))
+        t0 = time.perf_counter()
+        futures = {pool.submit(run_job, job): job for job in todo}
+        try:
+            for fut in concurrent.futures.as_completed(futures):
+                on_row(futures[fut], fut.result())
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+        return time.perf_counter() - t0
+
+
+def _execute_dask(todo, address, on_row):
+    from distributed import Client, as_completed
+    with Client(address, timeout="10s") as client:
+        workers = sum(client.nthreads().values())
+        if workers == 0:
+            raise ValueError(f"the dask cluster at {address} has no workers; start some with "
+                             "`dask worker ADDRESS`")
+        client.run(_init_worker)
+        t0 = time.perf_counter()
+        futures = [client.submit(run_job, job, pure=False, key=f"tiltbot-{job['hash']}")
+                   for job in todo]
+        by_key = {f.key: job for f, job in zip(futures, todo)}
+        try:
+            for fut in as_completed(futures):
+                on_row(by_key[fut.key], fut.result())
+        except BaseException:
+            client.cancel(futures)
+            raise
+        return workers, time.perf_counter() - t0
+
+
+def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathLike, *,
+              overrides: typing.Sequence[str] = (), random: int | None = None, seed: int = 0,
+              workers: int = 1, dask_scheduler: str | None = None, engine: str = "mujoco",
+              force: bool = False, progress: typing.Callable[[int, int], None] | None = None
+              ) -> SweepResult:
+    """Run (or resume) a sweep and write its outputs into ``out``; see the module docstring.
+
+    Raises ``ValueError`` for bad parameters, a bad scenario, or a directory that holds a
+    different sweep (unless ``force``, which discards that journal).
+    """
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
+        raise ValueError(f"--workers must be a positive integer, got {workers!r}")
+    try:
+        import pyarrow  # noqa: F401  (results.parquet; checked before any job runs)
+    except ImportError:
+        raise ValueError("results.parquet needs pyarrow; install the extra: "
+                         "pip install 'tiltbot_mj[cluster]'") from None
+    sets = plan(params, random, seed)
+    jobs = make_jobs(scenario, params, sets, overrides, engine)
+    sweep_id = _digest([j["hash"] for j in jobs])
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    journal = Journal(out / JOURNAL, sweep_id)
+    done, ids = journal.read()
+    if ids - {sweep_id}:
+        if not force:
+            raise ValueError(f"{out} holds the journal of a different sweep; choose another "
+                             "--out or pass --force to discard it")
+        journal.path.unlink()
+        done = {}
+    rows = {j["index"]: _from_json_row(done[j["hash"]]) for j in jobs if j["hash"] in done}
+    resumed = len(rows)
+    todo = [j for j in jobs if j["index"] not in rows]
+    total = len(jobs)
+
+    def on_row(job, row):
+        journal.append(job["hash"], row)
+        rows[job["index"]] = row
+        if progress:
+            progress(len(rows), total)
+
+    if progress:
+        progress(len(rows), total)
+    elapsed = 0.0
+    n_workers = workers
+    if todo:
+        if dask_scheduler:
+            n_workers, elapsed = _execute_dask(todo, dask_scheduler, on_row)
+        else:
+            elapsed = _execute_local(todo, workers, on_row)
+    columns = ["job"] + [p.key for p in params] + list(METRICS)
+    ordered = [rows[i] for i in sorted(rows)]
+    result = SweepResult(rows=ordered, columns=columns, workers=n_workers, elapsed_s=elapsed,
+                         resumed=resumed)
+    write_outputs(out, result, params, {
+        "scenario": scenario, "overrides": list(overrides), "random": random, "seed": seed,
+        "engine": engine, "dask_scheduler": dask_scheduler, "sweep_id": sweep_id,
+        "base": jobs[0]["data"] if jobs else None})
+    return result
+
+
+# ----------------------------------------------------------------------------- outputs
+
+def write_outputs(out: pathlib.Path, result: SweepResult, params: typing.Sequence[Param],
+                  meta: dict) -> None:
+    """``results.csv``, ``results.parquet``, ``sweep.json`` and ``summary.png``, atomically."""
+    from tiltbot_mj import io
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    cols = result.columns
+    with io.atomic_path(out / "results.csv") as tmp:
+        with open(tmp, "w", newline="") as f:
+            f.write(",".join(cols) + "\n")
+            for r in result.rows:
+                f.write(",".join(_csv_cell(r[c]) for c in cols) + "\n")
+    types = {"job": pa.int64(), "fell": pa.bool_(), "incomplete": pa.bool_(),
+             "stance_changes": pa.int64()}
+    table = pa.table({c: pa.array([r[c] for r in result.rows], type=types.get(c, pa.float64()))
+                      for c in cols})
+    with io.atomic_path(out / "results.parquet") as tmp:
+        pq.write_table(table, tmp)
+    io.write_json(out / "sweep.json", {
+        "jobs": len(result.rows), "workers": result.workers, "elapsed_s": result.elapsed_s,
+        "resumed": result.resumed,
+        "params": [dataclasses.asdict(p) for p in params], **meta})
+    from tiltbot_mj import plots
+    with io.atomic_path(out / "summary.png") as tmp:
+        plots.save(plot_summary(result.rows, params, meta.get("scenario", "")), tmp)
+
+
+def _csv_cell(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def plot_summary(rows: list[dict], params: typing.Sequence[Param], title: str = ""):
+    """Figure: where the robot stays up. Two or more parameters: the first two as axes, each
+    job a marker coloured by ``distance`` (filled: did not fall; x: fell). One parameter:
+    ``distance`` and ``fall_time`` against it."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fell = np.array([bool(r["fell"]) for r in rows], bool)
+    dist = np.array([r["distance"] for r in rows], float)
+    if len(params) >= 2:
+        fig, ax = plt.subplots(figsize=(6.4, 5.0), layout="constrained")
+        x = np.array([r[params[0].key] for r in rows], float)
+        y = np.array([r[params[1].key] for r in rows], float)
+        lim = max(float(np.nanmax(np.abs(dist))) if len(dist) else 0.0, 1e-6)
+        sc = ax.scatter(x[~fell], y[~fell], c=dist[~fell], cmap="coolwarm", vmin=-lim, vmax=lim,
+                        s=80, marker="o", edgecolors="k", label="stays up")
+        ax.scatter(x[fell], y[fell], c=dist[fell], cmap="coolwarm", vmin=-lim, vmax=lim, s=60,
+                   marker="X", label="falls")
+        fig.colorbar(sc, ax=ax, label="distance of the hip, m")
+        ax.set_xlabel(params[0].key)
+        ax.set_ylabel(params[1].key)
+        ax.legend(loc="best", fontsize="small")
+        ups = int(np.count_nonzero(~fell))
+        ax.set_title(f"{title}: {ups} of {len(rows)} stay up" + (
+            f" (other parameters: {', '.join(p.key for p in params[2:])})" if len(params) > 2
+            else ""), fontsize="medium")
+    else:
+        fig, ax = plt.subplots(figsize=(6.4, 4.2), layout="constrained")
+        x = np.array([r[params[0].key] for r in rows], float)
+        order = np.argsort(x, kind="stable")
+        ax.plot(x[order], dist[order], "-", color="0.6")
+        ax.scatter(x[~fell], dist[~fell], marker="o", color="tab:blue", label="stays up")
+        ax.scatter(x[fell], dist[fell], marker="X", color="tab:red", label="falls")
+        ax.set_xlabel(params[0].key)
+        ax.set_ylabel("distance of the hip, m")
+        ax.legend(loc="best", fontsize="small")
+        ax.set_title(f"{title}: {int(np.count_nonzero(~fell))} of {len(rows)} stay up",
+                     fontsize="medium")
+    return fig
+
+
+# ----------------------------------------------------------------------------- command line
+
+def add_arguments(p) -> None:
+    """Options of ``tiltbot sweep``."""
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario name or path to a .toml file")
+    p.add_argument("--param", action="append", required=True, metavar="KEY=LO:HI:N",
+                   help="a swept scenario key: N values from LO to HI (grid), or LO:HI with "
+                        "--random; KEY[i] sweeps one array element (repeatable)")
+    p.add_argument("--random", type=int, metavar="K",
+                   help="K random parameter sets instead of the grid")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="seed of the random parameter sets (default 0)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                   help="local worker processes (default: the number of CPUs)")
+    p.add_argument("--dask-scheduler", metavar="ADDRESS",
+                   help="run the jobs on the dask.distributed cluster at ADDRESS instead "
+                        "(e.g. tcp://10.0.0.5:8786; needs the extra 'cluster')")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a key of the base scenario of every job (repeatable)")
+    p.add_argument("--engine", default="mujoco", choices=("mujoco", "hybrid"),
+                   help="simulator (default mujoco)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default runs/sweep-SCENARIO)")
+    p.add_argument("--force", action="store_true",
+                   help="discard the journal of a different sweep in DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
+
+
+def add_parser(subparsers):
+    """Add ``sweep`` to an argparse ``subparsers`` object; returns the subparser."""
+    p = subparsers.add_parser("sweep", help=HELP, description=HELP)
+    add_arguments(p)
+    p.set_defaults(_run=main)
+    return p
+
+
+HELP = "run one rollout per parameter set (grid or random), locally or on a dask cluster"
+
+
+def main(args) -> int:
+    """Run ``tiltbot sweep``; returns the exit status (0, or 2 for bad input via ValueError)."""
+    import sys
+
+    from tiltbot_mj import cli
+    try:
+        params = [parse_param(t) for t in args.param]
+        if args.dask_scheduler:
+            try:
+                import distributed  # noqa: F401
+            except ImportError:
+                raise ValueError("--dask-scheduler needs dask.distributed; install the extra: "
+                                 "pip install 'tiltbot_mj[cluster]'") from None
+        out = pathlib.Path(args.out or f"runs/sweep-{pathlib.Path(args.scenario).stem}")
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"output path {out} exists and is not a directory; choose another "
+                             "--out")
+        bar = None
+        if not args.quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+            bar = tqdm(total=1, desc=f"sweep {args.scenario}", unit="job", leave=False)
+
+        def progress(done, total):
+            if bar is not None:
+                bar.total = total
+                bar.n = done
+                bar.refresh()
+        try:
+            res = run_sweep(args.scenario, params, out, overrides=args.set or [],
+                            random=args.random, seed=args.seed, workers=args.workers,
+                            dask_scheduler=args.dask_scheduler, engine=args.engine,
+                            force=args.force, progress=progress)
+        finally:
+            if bar is not None:
+                bar.close()
+    except (ValueError, TypeError) as exc:
+        raise cli.BadInput(str(exc)) from None
+    except OSError as exc:
+        raise cli.BadInput(f"cannot connect or write ({exc}); check --dask-scheduler and "
+                           "--out") from None
+    if not args.quiet:
+        ups = sum(not r["fell"] for r in res.rows)
+        print(f"sweep {args.scenario}: {len(res.rows)} jobs ({res.resumed} from the journal), "
+              f"{ups} stayed up; {res.workers} workers, {res.elapsed_s:.2f} s; outputs in {out}")
+    return 0
+
+
+def _register() -> None:
+    """Register ``sweep`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
+    from tiltbot_mj import cli
+    cli.command("sweep", help=HELP, arguments=add_arguments)(main)
+
+
+_register()
