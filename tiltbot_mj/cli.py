@@ -389,7 +389,11 @@ def _reexec_osmesa() -> typing.NoReturn:
 
 def build_parser() -> argparse.ArgumentParser:
     for mod in PLUGINS:
-        importlib.import_module(mod)
+        try:
+            importlib.import_module(mod)
+        except ModuleNotFoundError as exc:  # a command module not (yet) shipped: skip it
+            if exc.name != mod:
+                raise
     parser = _Parser(prog="tiltbot", description=(
         "Simulate and control the planar five-joint tilting robot (IFAC 2005 paper). "
         "Exit status: 0 ok (a fall is a result), 2 bad input, 3 diverged."))

@@ -144,6 +144,11 @@ class FrameRenderer:
         self.renderer = mujoco.Renderer(m, height, width)
         self._font = _font(max(12, height // 28))
         self._mat = np.eye(3).reshape(-1)
+        # The very first render of a context differs slightly (floor reflection and shadow
+        # buffers are set up then); render once so every frame is drawn the same way.
+        mujoco.mj_forward(m, self.data)
+        self.renderer.update_scene(self.data, camera)
+        self.renderer.render()
 
     def close(self) -> None:
         self.renderer.close()
