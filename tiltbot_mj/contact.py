@@ -107,6 +107,16 @@ class ContactClassifier:
         self.sole_tolerance = float(model.body_pos[model.body("link1").id][2]) / 2
         self._elliptic = model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
         self._force6 = np.zeros(6)
+        # geom id -> 0 reference foot, 1 opposite foot, 2 link, -1 anything else
+        self._geom_kind = np.full(model.ngeom, -1, dtype=np.int64)
+        self._geom_kind[list(self.foot_geoms)] = (0, 1)
+        self._geom_kind[list(self.link_geoms)] = 2
+        self._kind_list = self._geom_kind.tolist()
+        # the 32 possible results, built once (ContactState is immutable)
+        self._states = {
+            (r, o, g): ContactState(z=_Z_TABLE.get((r, o)), ref=r, opp=o, ground_contact=g)
+            for r in FOOT_STATES for o in FOOT_STATES for g in (False, True)
+        }
 
     def normal_forces(self, data: mujoco.MjData) -> np.ndarray:
         """Normal force (N) of each of the ``data.ncon`` contacts, shape ``(ncon,)``."""
@@ -126,43 +136,71 @@ class ContactClassifier:
         return out
 
     def classify(self, data: mujoco.MjData) -> ContactState:
-        """The contact state of ``data`` (after ``mj_forward`` or ``mj_step``)."""
+        """The contact state of ``data`` (after ``mj_forward`` or ``mj_step``).
+
+        A plain loop over the few contacts (at most a handful): on such short arrays it is
+        several times cheaper than vectorised numpy, and this runs at every control step.
+        """
         n = data.ncon
-        states = ["none", "none"]
+        if n == 0:
+            return self._states[("none", "none", False)]
+        con = data.contact
+        geom = con.geom.tolist()
+        if self._elliptic:
+            adr = con.efc_address.tolist()
+            efc = data.efc_force
+            fn = [efc[a] if a >= 0 else 0.0 for a in adr]
+        else:
+            fn = self.normal_forces(data).tolist()
+        floor, kinds, thr = self.floor, self._kind_list, self.force_threshold
         ground = False
-        if n:
-            geom = data.contact.geom[:n]
-            fn = self.normal_forces(data)
-            floor_side = (geom[:, 0] == self.floor) | (geom[:, 1] == self.floor)
-            other = np.where(geom[:, 0] == self.floor, geom[:, 1], geom[:, 0])
-            loaded = floor_side & (fn > self.force_threshold)
-            if np.any(loaded & np.isin(other, self.link_geoms)):
+        # per foot: (any sole contact on the local -x half, on the local +x half)
+        neg = [False, False]
+        pos_edge = [False, False]
+        frames = [None, None]
+        positions = None
+        for i in range(n):
+            g0, g1 = geom[i]
+            if g0 == floor:
+                k = kinds[g1]
+            elif g1 == floor:
+                k = kinds[g0]
+            else:
+                continue
+            if k < 0 or fn[i] <= thr:
+                continue
+            if k == 2:
                 ground = True
-            for k in (0, 1):
-                sel = loaded & (other == self.foot_geoms[k])
-                if not np.any(sel):
-                    continue
+                continue
+            if positions is None:
+                positions = con.pos.tolist()
+            if frames[k] is None:
                 body = self.foot_bodies[k]
-                rel = data.contact.pos[:n][sel] - data.xpos[body]
-                local = rel @ data.xmat[body].reshape(3, 3)  # rows: R^T p
-                sole = local[:, 2] < self.sole_tolerance
-                if not np.all(sole):
-                    ground = True
-                if not np.any(sole):
-                    continue
-                neg = bool(np.any(local[sole, 0] < 0))
-                pos = bool(np.any(local[sole, 0] >= 0))
-                if neg and pos:
-                    states[k] = "flat"
-                else:
-                    s_neg, s_pos = self.edge_sites[k]
-                    x_neg = data.site_xpos[s_neg, 0]
-                    x_pos = data.site_xpos[s_pos, 0]
-                    touching_is_neg = neg
-                    x_touch, x_free = (x_neg, x_pos) if touching_is_neg else (x_pos, x_neg)
-                    states[k] = "left" if x_touch < x_free else "right"
-        return ContactState(z=_Z_TABLE.get((states[0], states[1])), ref=states[0], opp=states[1],
-                            ground_contact=ground)
+                frames[k] = (data.xpos[body].tolist(), data.xmat[body].tolist())
+            (ox, oy, oz), r = frames[k]
+            px, py, pz = positions[i]
+            dx, dy, dz = px - ox, py - oy, pz - oz
+            # foot-frame coordinates: local x = R[:, 0] . d, local z = R[:, 2] . d
+            lz = r[2] * dx + r[5] * dy + r[8] * dz
+            if lz >= self.sole_tolerance:
+                ground = True  # the foot's top face: the foot has turned over
+                continue
+            lx = r[0] * dx + r[3] * dy + r[6] * dz
+            if lx < 0:
+                neg[k] = True
+            else:
+                pos_edge[k] = True
+        states = ["none", "none"]
+        for k in (0, 1):
+            if neg[k] and pos_edge[k]:
+                states[k] = "flat"
+            elif neg[k] or pos_edge[k]:
+                s_neg, s_pos = self.edge_sites[k]
+                x_neg = data.site_xpos[s_neg, 0]
+                x_pos = data.site_xpos[s_pos, 0]
+                x_touch, x_free = (x_neg, x_pos) if neg[k] else (x_pos, x_neg)
+                states[k] = "left" if x_touch < x_free else "right"
+        return self._states[(states[0], states[1], ground)]
 
 
 def classify(model: mujoco.MjModel, data: mujoco.MjData, force_threshold: float | None = None
