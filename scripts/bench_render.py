@@ -38,7 +38,9 @@ def main():
         r = mujoco.Renderer(model, a.height, a.width)
         d = mujoco.MjData(model)
         mujoco.mj_forward(model, d)
-        r.update_scene(d, render.CAMERA)
+        cam = render.follow_camera()
+        root = model.body("foot_ref").id
+        r.update_scene(d, cam)
         r.render()  # same warm-up as FrameRenderer
         t0 = time.perf_counter()
         for k in rows:
@@ -46,7 +48,8 @@ def main():
             mujoco.mj_kinematics(model, d)
             mujoco.mj_comPos(model, d)
             mujoco.mj_camlight(model, d)
-            r.update_scene(d, render.CAMERA)
+            cam.lookat[0] = d.subtree_com[root][0]
+            r.update_scene(d, cam)
             r.render()
         dt = time.perf_counter() - t0
         r.close()

@@ -125,14 +125,16 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
         width = t[-1] - t[0] if t[-1] > t[0] else 1.0
         ylim = ax_a.get_ylim()
         ytext = ylim[1] - 0.12 * (ylim[1] - ylim[0])
-        last_x = -np.inf
+        last_x, last_z = -np.inf, None
         for a, b, zz in spans:
             mid = 0.5 * (a + b)
-            if b - a > 0.025 * width and mid - last_x > 0.03 * width:
+            # Label a span when it is wide enough and not a return to the mode just labelled
+            # after a flicker of a millisecond or two.
+            if b - a > 0.025 * width and mid - last_x > 0.03 * width and zz != last_z:
                 label = "ds" if zz == DOUBLE_SUPPORT else str(zz)
                 ax_a.text(mid, ytext, label, ha="center", va="center", fontsize=8,
                           bbox=dict(boxstyle="circle,pad=0.2", fc="white", ec="0.3", lw=0.6))
-                last_x = mid
+                last_x, last_z = mid, zz
     ax_a.set_ylabel("tilting angle α (rad)")
     handles = [Patch(color=MODE_COLORS.get(zz, "#fff"), alpha=0.6, label=MODE_LABELS.get(zz, str(zz)))
                for zz in sorted(used)]
@@ -206,7 +208,12 @@ def plot_snapshots(log: RolloutLog, n: int = 8, params: Params | None = None, ti
     pts = pose_points(q, p) if len(idx) else None
     if spread is None:
         travel = float(np.ptp(np.asarray(log.q)[:, 0])) if len(log.t) else 0.0
-        spread = 0.0 if travel > 0.5 else 0.55
+        if pts is None or travel > 0.5:
+            spread = 0.0
+        else:  # the widest pose plus a gap, so that neighbours do not overlap
+            allx = np.concatenate([pts["joints"][..., 0], pts["ref_foot"][..., 0],
+                                   pts["opp_foot"][..., 0]], axis=1)
+            spread = float(np.ptp(allx, axis=1).max()) + 0.08
     fig, ax = plt.subplots(figsize=(min(2.0 + 1.6 * max(len(idx), 1), 16), 4.2))
     ax.axhline(0.0, color="0.3", lw=1.0)
     ax.fill_between([-10, 10], -0.05, 0.0, color="0.85", zorder=0)

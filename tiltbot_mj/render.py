@@ -7,7 +7,8 @@ command line restarts itself once with ``MUJOCO_GL=osmesa`` (a backend cannot be
 a process that has already loaded OpenGL).
 
 Frames are rendered at the video rate from the logged states (set ``qpos``, ``mj_kinematics``,
-render with the tracking camera ``track``), not at every physics step. The ZMP (red sphere) and
+render with a camera that follows the robot's centre of mass along x), not at every physics
+step. The ZMP (red sphere) and
 the security bounds b_lower, b_upper (blue posts) are added to the scene as user geoms; the mode
 z and the time are drawn into the image's top-left corner with PIL.
 
@@ -29,7 +30,14 @@ from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
 
 MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_FPS = 640, 480, 30
-CAMERA = "track"
+CAMERA = "track"  # the model's camera (trackcom); FrameRenderer's default is FOLLOW instead
+FOLLOW = "follow"
+# The follow camera: looks along +y at (COM x, 0, FOLLOW_HEIGHT) from FOLLOW_DISTANCE, slightly
+# from above. The model's ``track`` camera keeps a fixed offset to the COM and at 4:3 cuts off
+# the top of the stretched robot (0.83 m), so the video uses this one.
+FOLLOW_HEIGHT = 0.40
+FOLLOW_DISTANCE = 1.5
+FOLLOW_ELEVATION = -4.0
 ZMP_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
 BOUND_RGBA = np.array([0.1, 0.3, 0.9, 0.8], dtype=np.float32)
 
@@ -112,6 +120,15 @@ def frame_rows(t: np.ndarray, fps: int) -> np.ndarray:
     return np.clip(np.searchsorted(t, ft + 1e-9, side="right") - 1, 0, len(t) - 1)
 
 
+def follow_camera(com_x: float = 0.0) -> mujoco.MjvCamera:
+    """The free camera of the video, looking along +y at (com_x, 0, FOLLOW_HEIGHT)."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.azimuth, cam.elevation, cam.distance = 90.0, FOLLOW_ELEVATION, FOLLOW_DISTANCE
+    cam.lookat[:] = (com_x, 0.0, FOLLOW_HEIGHT)
+    return cam
+
+
 def _font(size: int):
     from PIL import ImageFont
     try:
@@ -127,11 +144,12 @@ class FrameRenderer:
       model: a compiled tiltbot model (not modified: a copy gets a larger offscreen buffer
         when the frame needs it).
       width, height: frame size, pixels.
-      camera: camera name (default the tracking camera ``track``).
+      camera: ``"follow"`` (default: a free camera following the centre of mass along x, see
+        ``FOLLOW_*``) or the name of a model camera such as ``"track"``.
     """
 
     def __init__(self, model: mujoco.MjModel, width: int = DEFAULT_WIDTH,
-                 height: int = DEFAULT_HEIGHT, camera: str = CAMERA):
+                 height: int = DEFAULT_HEIGHT, camera: str = FOLLOW):
         check_size(width, height)
         m = model
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
@@ -140,14 +158,20 @@ class FrameRenderer:
             m.vis.global_.offheight = max(height, model.vis.global_.offheight)
         self.model = m
         self.data = mujoco.MjData(m)
-        self.width, self.height, self.camera = width, height, camera
+        self.width, self.height = width, height
+        if camera == FOLLOW:
+            self.camera = follow_camera()
+        else:
+            self.camera = camera
+        self._follow = camera == FOLLOW
+        self._root = m.body("foot_ref").id
         self.renderer = mujoco.Renderer(m, height, width)
         self._font = _font(max(12, height // 28))
         self._mat = np.eye(3).reshape(-1)
         # The very first render of a context differs slightly (floor reflection and shadow
         # buffers are set up then); render once so every frame is drawn the same way.
         mujoco.mj_forward(m, self.data)
-        self.renderer.update_scene(self.data, camera)
+        self.renderer.update_scene(self.data, self.camera)
         self.renderer.render()
 
     def close(self) -> None:
@@ -182,6 +206,8 @@ class FrameRenderer:
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_comPos(self.model, d)  # subtree COM for the tracking camera
         mujoco.mj_camlight(self.model, d)
+        if self._follow:
+            self.camera.lookat[0] = d.subtree_com[self._root][0]
         self.renderer.update_scene(d, self.camera)
         for b in bounds:
             if math.isfinite(b):
