@@ -1,0 +1,29 @@
+"""Smoke test of ``tiltbot bench --json --quick`` (no timing asserts: speed is for the bench)."""
+
+import json
+import subprocess
+import sys
+
+SECTIONS = ("machine", "closed_loop", "analytic", "hybrid", "render", "sweep", "goals")
+
+
+def test_bench_quick_json_runs_and_prints_every_section():
+    out = subprocess.run([sys.executable, "-m", "tiltbot_mj", "bench", "--json", "--quick"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    r = json.loads(out.stdout)
+    assert set(SECTIONS) <= set(r)
+    for name in SECTIONS[1:-1]:
+        assert not (set(r[name]) == {"error"}), (name, r[name])
+    cl = r["closed_loop"]
+    for key in ("ratio", "steps_per_s", "bare_steps_per_s", "realtime_factor",
+                "closed_us_per_step", "bare_us_per_step"):
+        assert cl[key] > 0, key
+    # The bare loop ran as many physics steps as the closed loop: one step per timestep.
+    assert cl["physics_steps"] == round(cl["simulated_s"] / cl["timestep"])
+    assert cl["ratio"] == cl["closed_us_per_step"] / cl["bare_us_per_step"]
+    if r["analytic"]["available"]:
+        assert r["analytic"]["agree"] is True  # both sides computed the same M and N + G
+    sw = r["sweep"]
+    assert sw["speedup"] == sw["elapsed_s_1"] / sw["elapsed_s_2"]
+    assert set(r["goals"]) == {"closed_loop_ratio", "stepover_realtime_factor", "sweep_speedup"}

@@ -1,0 +1,381 @@
+"""``tiltbot bench``: what the simulation costs, each figure beside a bare baseline of the same run.
+
+    tiltbot bench            # a table
+    tiltbot bench --json     # the same numbers as one JSON object on stdout
+    tiltbot bench --quick    # shorter runs and fewer repeats (a smoke test, noisy numbers)
+
+Sections (keys of the JSON object):
+
+``closed_loop``
+    The default stepover scenario with correction through :func:`tiltbot_mj.rollout.run`: the
+    full loop (computed torque, ZMP filter, mode classification, measured ZMP, logging), timed
+    by the rollout itself (``RolloutLog.sim_wall_s``). Beside it a bare loop of the same model
+    and timestep from the same initial state: ``d.ctrl[:] = tau``; ``mj_step`` with the logged
+    torques replayed, as many physics steps. ``ratio`` = closed-loop time per physics step /
+    bare time per physics step (goal <= 3); ``realtime_factor`` = simulated time / loop wall
+    time (goal >= 20); ``realtime_factor_end_to_end`` includes the rollout's set-up.
+``analytic``
+    ``AnalyticModel.mass_matrix(q) + bias(q, qd)`` (M and N + G) in microseconds per call on
+    random states, beside MuJoCo's cheapest sequence for the dense M and ``qfrc_bias``
+    (``mj_kinematics, mj_comPos, mj_crb, mj_fullM, mj_comVel, mj_rne``); absent module:
+    ``{"available": false}``.
+``hybrid``
+    Real-time factor of the hybrid simulator (``engine="hybrid"``) on the same stepover.
+``render``
+    Milliseconds per frame of :class:`tiltbot_mj.render.FrameRenderer` (markers and text)
+    beside a bare ``mujoco.Renderer`` (``update_scene`` + ``render``) on the same poses.
+``sweep``
+    ``elapsed_s`` of the same sweep of short walks on 1 and on 2 worker processes;
+    ``speedup`` = elapsed(1) / elapsed(2) (goal >= 1.8 for 16 walks).
+
+Every time is the best of several repeats (the least disturbed one). Other load on the machine
+makes the numbers worse, never better; ``machine`` records the CPU count and versions.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HELP = "measure simulation, control, rendering and sweep costs beside bare baselines"
+GOALS = {"closed_loop_ratio_max": 3.0, "stepover_realtime_factor_min": 20.0,
+         "sweep_speedup_min": 1.8}
+
+
+def _best(fn, repeats: int) -> float:
+    """Smallest wall time of ``repeats`` calls of ``fn()``, s."""
+    return _best_pair(fn, None, repeats)[0]
+
+
+def _best_pair(fa, fb, repeats: int) -> tuple[float, float]:
+    """Smallest wall times (s) of ``fa()`` and ``fb()``, called alternately ``repeats`` times
+    each, so that a burst of load on the machine hits both alike."""
+    ta = tb = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fa()
+        ta = min(ta, time.perf_counter() - t0)
+        if fb is not None:
+            t0 = time.perf_counter()
+            fb()
+            tb = min(tb, time.perf_counter() - t0)
+    return ta, tb
+
+
+def bench_closed_loop(model, quick: bool = False) -> dict:
+    """Closed-loop stepover beside a bare ``mj_step`` loop (see the module docstring)."""
+    import mujoco
+
+    from tiltbot_mj import rollout, scenario
+    overrides = ["control.correction=true"] + (["sim.duration=0.5"] if quick else [])
+    sc = scenario.load("stepover", overrides)
+    repeats = 2 if quick else 5
+    log = rollout.run(model, sc)  # the torques the bare loop replays
+    m, cdt, nstep = rollout.prepare_model(model, sc)
+    q0, qd0 = log.q[0], log.qd[0]
+    steps = int(log.steps)
+    d = mujoco.MjData(m)
+    taus = np.asarray(log.tau)
+    rows = len(taus)
+
+    def bare():
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:] = q0, qd0
+        done = 0
+        for k in range(rows):
+            if done >= steps:
+                break
+            d.ctrl[:] = taus[k]
+            n = min(nstep, steps - done)
+            mujoco.mj_step(m, d, n)
+            done += n
+
+    loop_walls = []
+
+    def closed():
+        loop_walls.append(rollout.run(model, sc).sim_wall_s)
+
+    t_end_to_end, t_bare = _best_pair(closed, bare, repeats)
+    t_loop = min(loop_walls)
+    sim_time = float(log.t[-1]) if rows else 0.0
+    per_closed = t_loop / max(steps, 1)
+    per_bare = t_bare / max(steps, 1)
+    return {
+        "scenario": sc.name, "correction": sc.control.correction, "simulated_s": sim_time,
+        "fell": bool(log.fell), "physics_steps": steps, "timestep": float(m.opt.timestep),
+        "control_dt": cdt,
+        "closed_us_per_step": per_closed * 1e6, "bare_us_per_step": per_bare * 1e6,
+        "steps_per_s": 1.0 / per_closed, "bare_steps_per_s": 1.0 / per_bare,
+        "ratio": per_closed / per_bare,
+        "realtime_factor": sim_time / t_loop if t_loop else float("nan"),
+        "realtime_factor_end_to_end": sim_time / t_end_to_end,
+        "bare_realtime_factor": sim_time / t_bare if t_bare else float("nan"),
+        "repeats": repeats,
+    }
+
+
+def bench_analytic(model, quick: bool = False) -> dict:
+    """Analytic M + N + G per call beside MuJoCo's minimal sequence, microseconds."""
+    if importlib.util.find_spec("tiltbot_mj.analytic") is None:
+        return {"available": False}
+    import mujoco
+
+    from tiltbot_mj.analytic import AnalyticModel
+    am = AnalyticModel.from_mjmodel(model)
+    d = mujoco.MjData(model)
+    calls = 500 if quick else 5000
+    repeats = 2 if quick else 5
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(-np.pi, np.pi, (calls, 8))
+    qds = rng.uniform(-10, 10, (calls, 8))
+    full, bias = np.zeros((8, 8)), np.zeros(8)
+
+    def analytic():
+        for q, qd in zip(qs, qds):
+            am.mass_matrix(q)
+            am.bias(q, qd)
+
+    def mj():
+        for q, qd in zip(qs, qds):
+            d.qpos[:], d.qvel[:] = q, qd
+            mujoco.mj_kinematics(model, d)
+            mujoco.mj_comPos(model, d)
+            mujoco.mj_crb(model, d)
+            mujoco.mj_fullM(model, d, full)
+            mujoco.mj_comVel(model, d)
+            mujoco.mj_rne(model, d, 0, bias)
+
+    # The two compute the same thing (a benchmark of different numbers would mean nothing).
+    mj_q, mj_qd = qs[0], qds[0]
+    d.qpos[:], d.qvel[:] = mj_q, mj_qd
+    mujoco.mj_forward(model, d)
+    mujoco.mj_fullM(model, d, full)
+    agree = bool(np.allclose(am.mass_matrix(mj_q), full, atol=1e-10)
+                 and np.allclose(am.bias(mj_q, mj_qd), d.qfrc_bias, atol=1e-8))
+    t_a, t_m = (t / calls * 1e6 for t in _best_pair(analytic, mj, repeats))
+    return {"available": True, "analytic_us": t_a, "mujoco_us": t_m, "ratio": t_a / t_m,
+            "calls": calls, "agree": agree}
+
+
+def bench_hybrid(model, quick: bool = False) -> dict:
+    """Real-time factor of the hybrid simulator on the stepover."""
+    from tiltbot_mj import rollout, scenario
+    if not rollout.hybrid_available():
+        return {"available": False}
+    sc = scenario.load("stepover", ["sim.duration=0.2"] if quick else [])
+    t0 = time.perf_counter()
+    error = ""
+    try:
+        log = rollout.run(model, sc, engine="hybrid")
+    except rollout.SimulationDiverged as exc:
+        log, error = exc.log, str(exc)
+    wall = time.perf_counter() - t0
+    sim_time = float(log.t[-1]) if len(log.t) else 0.0
+    return {"available": True, "simulated_s": sim_time, "wall_s": wall,
+            "realtime_factor": sim_time / wall if wall else float("nan"),
+            "fell": bool(log.fell), "events": len(log.events), "error": error}
+
+
+def bench_render(model, quick: bool = False, width: int = 640, height: int = 480) -> dict:
+    """Per-frame cost of FrameRenderer beside a bare mujoco.Renderer on the same poses, ms."""
+    import mujoco
+
+    from tiltbot_mj import render, rollout, scenario
+    sc = scenario.load("stepover", ["sim.duration=0.5"] if quick else [])
+    log = rollout.run(model, sc)
+    rows = render.frame_rows(log.t, 30)
+    repeats = 2 if quick else 3
+    if quick:  # a few small frames: software OpenGL takes tens of ms per frame
+        rows, width, height = rows[:6], 320, 240
+    try:
+        bare_r = mujoco.Renderer(model, height, width)
+        # The model's camera for both, so the ratio is the cost of markers and text alone.
+        fr = render.FrameRenderer(model, width, height, camera=render.CAMERA)
+    except Exception as exc:  # no OpenGL backend here: report it, do not fail the bench
+        return {"available": False, "error": " ".join(str(exc).split())[:200],
+                "backend": render.backend()}
+    d = mujoco.MjData(model)
+
+    def bare():
+        for k in rows:
+            d.qpos[:] = log.q[k]
+            mujoco.mj_kinematics(model, d)
+            mujoco.mj_comPos(model, d)
+            mujoco.mj_camlight(model, d)
+            bare_r.update_scene(d, render.CAMERA)
+            bare_r.render()
+
+    def full():
+        for k in rows:
+            fr.render(log.q[k], float(log.zmp[k]), tuple(log.zmp_bounds[k]),
+                      text=f"t = {log.t[k]:.2f} s  z = {int(log.z[k])}")
+
+    try:
+        bare()  # warm-up of both (first frames compile shaders)
+        full()
+        t_b, t_f = (t / max(len(rows), 1) * 1e3 for t in _best_pair(bare, full, repeats))
+    finally:
+        bare_r.close()
+        fr.close()
+    return {"available": True, "backend": render.backend(), "frames": int(len(rows)),
+            "width": width, "height": height, "frame_ms": t_f, "bare_ms": t_b,
+            "ratio": t_f / t_b}
+
+
+def bench_sweep(quick: bool = False) -> dict:
+    """The same sweep of short walks on 1 and 2 workers: elapsed_s of the jobs phase."""
+    from tiltbot_mj import sweep
+    n = 4 if quick else 16
+    params = [sweep.parse_param(f"control.kp=300:600:{n}")]
+    overrides = ["sim.duration=0.3"] if quick else ["sim.duration=1.0"]
+    repeats = 1 if quick else 3
+    out = {"elapsed_s_1": float("inf"), "elapsed_s_2": float("inf"), "all_elapsed_s_1": [],
+           "all_elapsed_s_2": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for rep in range(repeats):  # alternately, so that load on the machine hits both alike
+            for w in (1, 2):
+                res = sweep.run_sweep("walk", params, os.path.join(tmp, f"w{w}-{rep}"),
+                                      overrides=overrides, workers=w)
+                out[f"elapsed_s_{w}"] = min(out[f"elapsed_s_{w}"], res.elapsed_s)
+                out[f"all_elapsed_s_{w}"].append(res.elapsed_s)
+    out.update({"jobs": n, "scenario": "walk", "overrides": overrides, "repeats": repeats,
+                "speedup": out["elapsed_s_1"] / out["elapsed_s_2"],
+                "cpus": os.cpu_count()})
+    return out
+
+
+def run_all(quick: bool = False) -> dict:
+    """Every section; a section that raises is reported as ``{"error": ...}``."""
+    import mujoco
+
+    from tiltbot_mj.model import load_model
+    model = load_model()
+    result = {"machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
+                          "cpus": os.cpu_count(), "platform": platform.platform(),
+                          "quick": quick}}
+    sections = (("closed_loop", lambda: bench_closed_loop(model, quick)),
+                ("analytic", lambda: bench_analytic(model, quick)),
+                ("hybrid", lambda: bench_hybrid(model, quick)),
+                ("render", lambda: bench_render(model, quick)),
+                ("sweep", lambda: bench_sweep(quick)))
+    for name, fn in sections:
+        try:
+            result[name] = fn()
+        except Exception as exc:  # keep the other measurements
+            result[name] = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+    cl, sw = result["closed_loop"], result["sweep"]
+    result["goals"] = {
+        "closed_loop_ratio": _goal(cl.get("ratio"), GOALS["closed_loop_ratio_max"], "max"),
+        "stepover_realtime_factor": _goal(cl.get("realtime_factor"),
+                                          GOALS["stepover_realtime_factor_min"], "min"),
+        "sweep_speedup": _goal(sw.get("speedup"), GOALS["sweep_speedup_min"], "min"),
+    }
+    return result
+
+
+def _finite(v):
+    """``v`` with NaN/inf floats replaced by ``None`` (strict JSON)."""
+    if isinstance(v, dict):
+        return {k: _finite(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_finite(x) for x in v]
+    if isinstance(v, (float, np.floating)):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _goal(value, bound, kind) -> dict:
+    if value is None or not np.isfinite(value):
+        return {"value": None, "goal": bound, "met": None}
+    met = value <= bound if kind == "max" else value >= bound
+    return {"value": float(value), "goal": f"{'<=' if kind == 'max' else '>='} {bound}",
+            "met": bool(met)}
+
+
+def format_table(r: dict) -> str:
+    """The results as a short human-readable report."""
+    lines = [f"tiltbot bench ({'quick' if r['machine']['quick'] else 'full'}; "
+             f"{r['machine']['cpus']} CPUs, mujoco {r['machine']['mujoco']}, "
+             f"Python {r['machine']['python']})"]
+
+    def sec(name, fmt):
+        s = r.get(name, {})
+        if "error" in s and len(s) == 1:
+            lines.append(f"  {name}: failed: {s['error']}")
+            return
+        if s.get("available") is False:
+            lines.append(f"  {name}: not available" + (f" ({s['error']})" if s.get("error")
+                                                       else ""))
+        else:
+            lines.append(fmt(s))
+
+    sec("closed_loop", lambda s: (
+        f"  closed loop ({s['scenario']}, correction {'on' if s['correction'] else 'off'}, "
+        f"{s['physics_steps']} steps): {s['closed_us_per_step']:.1f} us/step vs bare mj_step "
+        f"{s['bare_us_per_step']:.1f} us/step = {s['ratio']:.2f}x; "
+        f"{s['steps_per_s']:.0f} steps/s, {s['realtime_factor']:.1f}x real time "
+        f"({s['realtime_factor_end_to_end']:.1f}x end to end)"))
+    sec("analytic", lambda s: (
+        f"  M + N + G: analytic {s['analytic_us']:.2f} us vs MuJoCo {s['mujoco_us']:.2f} us "
+        f"per call = {s['ratio']:.2f}x"))
+    sec("hybrid", lambda s: (
+        f"  hybrid simulator: {s['simulated_s']:.2f} s simulated in {s['wall_s']:.2f} s = "
+        f"{s['realtime_factor']:.2f}x real time" + (f" (stopped: {s['error']})" if s["error"]
+                                                      else "")))
+    sec("render", lambda s: (
+        f"  render {s['width']}x{s['height']} ({s['backend']}): {s['frame_ms']:.2f} ms/frame vs "
+        f"bare Renderer {s['bare_ms']:.2f} ms = {s['ratio']:.2f}x"))
+    sec("sweep", lambda s: (
+        f"  sweep of {s['jobs']} walks: {s['elapsed_s_1']:.2f} s on 1 worker, "
+        f"{s['elapsed_s_2']:.2f} s on 2 = {s['speedup']:.2f}x"))
+    for k, g in r["goals"].items():
+        state = {True: "met", False: "NOT met", None: "not measured"}[g["met"]]
+        v = "-" if g["value"] is None else f"{g['value']:.2f}"
+        lines.append(f"  goal {k} {g['goal']}: {v} ({state})")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- command line
+
+def add_arguments(p) -> None:
+    """Options of ``tiltbot bench``."""
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    p.add_argument("--quick", action="store_true",
+                   help="short runs, few repeats (seconds; for smoke tests, numbers are noisy)")
+
+
+def add_parser(subparsers):
+    """Add ``bench`` to an argparse ``subparsers`` object; returns the subparser."""
+    p = subparsers.add_parser("bench", help=HELP, description=HELP)
+    add_arguments(p)
+    p.set_defaults(_run=main)
+    return p
+
+
+def main(args) -> int:
+    """Run ``tiltbot bench``; prints the table or the JSON object; returns 0."""
+    r = run_all(quick=args.quick)
+    if args.json:
+        print(json.dumps(_finite(r), indent=2, allow_nan=False))
+    else:
+        print(format_table(r))
+    sys.stdout.flush()
+    return 0
+
+
+def _register() -> None:
+    """Register ``bench`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
+    from tiltbot_mj import cli
+    cli.command("bench", help=HELP, arguments=add_arguments)(main)
+
+
+_register()
