@@ -21,9 +21,9 @@ def test_bench_quick_json_runs_and_prints_every_section():
         assert cl[key] > 0, key
     # The bare loop ran as many physics steps as the closed loop: one step per timestep.
     assert cl["physics_steps"] == round(cl["simulated_s"] / cl["timestep"])
-    assert cl["ratio"] == cl["closed_us_per_step"] / cl["bare_us_per_step"]
+    assert abs(cl["ratio"] - cl["closed_us_per_step"] / cl["bare_us_per_step"]) < 1e-9 * cl["ratio"]
     if r["analytic"]["available"]:
         assert r["analytic"]["agree"] is True  # both sides computed the same M and N + G
     sw = r["sweep"]
-    assert sw["speedup"] == sw["elapsed_s_1"] / sw["elapsed_s_2"]
+    assert abs(sw["speedup"] - sw["elapsed_s_1"] / sw["elapsed_s_2"]) < 1e-9 * sw["speedup"]
     assert set(r["goals"]) == {"closed_loop_ratio", "stepover_realtime_factor", "sweep_speedup"}

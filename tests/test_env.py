@@ -239,3 +239,13 @@ def test_stand_reward_is_one_when_standing_straight_with_the_zmp_inside():
     b = p.security_bounds()
     assert b[0] <= p.zmp() <= b[1]
     assert e.task.get_reward(p) == pytest.approx(1.0)
+
+
+def test_a_second_reset_to_the_same_state_measures_the_zmp_again():
+    """A reset zeroes cfrc_ext; the accessors must not reuse the previous forward pass."""
+    e = env.load("stand", task_kwargs={"time_limit": 0.1, "random": 0, "init_noise": 0.0})
+    a = e.reset().observation
+    b = e.reset().observation
+    assert a["zmp"][1] == 1.0  # standing flat: the ZMP is defined
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)

@@ -117,6 +117,24 @@ class Physics(mujoco.Physics):
 
     # --------------------------------------------------------------------- internal helpers
 
+    # Every dm_control entry point that rewrites mjData invalidates the cached forward pass
+    # (a reset zeroes cfrc_ext even when the state comes out equal to the cached one).
+    def reset(self, *args, **kwargs):
+        self._synced_key = None
+        return super().reset(*args, **kwargs)
+
+    def after_reset(self):
+        self._synced_key = None
+        return super().after_reset()
+
+    def forward(self):
+        self._synced_key = None
+        return super().forward()
+
+    def step(self, *args, **kwargs):
+        self._synced_key = None
+        return super().step(*args, **kwargs)
+
     def _sync(self) -> None:
         """Make contact forces and velocities of ``data`` consistent with the current state."""
         d = self.data.ptr

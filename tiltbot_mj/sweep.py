@@ -547,7 +547,14 @@ def plot_summary(rows: list[dict], params: typing.Sequence[Param], title: str = 
         ax.set_ylabel(params[1].key)
         ax.legend(loc="best", fontsize="small")
         ups = int(np.count_nonzero(~fell))
-        ax.set_title(f"{title}: {ups} of {len(rows)} stay up" + (
+        stances = np.array([r["stance_changes"] for r in rows], int)
+        walks = int(np.count_nonzero(~fell & (stances >= 2)))
+        for xi, yi, k in zip(x, y, stances):  # how often the stance foot changed
+            if k:
+                ax.annotate(str(k), (xi, yi), textcoords="offset points", xytext=(6, 6),
+                            fontsize="x-small")
+        ax.set_title(f"{title}: {ups} of {len(rows)} stay up, {walks} walk\n(walk: no fall and "
+                     ">= 2 stance changes; labels: stance changes)" + (
             f" (other parameters: {', '.join(p.key for p in params[2:])})" if len(params) > 2
             else ""), fontsize="medium")
     else:
