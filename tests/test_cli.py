@@ -276,3 +276,35 @@ def test_hybrid_engine(tmp_path, capsys, monkeypatch):
                           "--quiet"], capsys)
     assert rc == 2 and "use --engine mujoco" in err
     assert not (tmp_path / "h").exists()
+
+
+def test_progress_bar_only_on_a_terminal(tmp_path):
+    """Pipes: no bar, no notes (stderr empty). A pseudo-terminal: tqdm's bar; --quiet: none."""
+    import pty
+    p = run_proc(["run", "stand", "--duration", "0.2", "--out", tmp_path / "a"])
+    assert p.returncode == 0 and p.stderr == ""
+    assert len(p.stdout.strip().splitlines()) == 1
+
+    def on_tty(extra, out):
+        master, slave = pty.openpty()
+        proc = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", "run", "stand", "--duration",
+                                 "2", "--out", str(out), *extra], cwd=REPO, stdin=slave,
+                                stdout=slave, stderr=slave)
+        os.close(slave)
+        chunks = []
+        while True:
+            try:
+                data = os.read(master, 4096)
+            except OSError:
+                break
+            if not data:
+                break
+            chunks.append(data)
+        proc.wait(timeout=60)
+        os.close(master)
+        return proc.returncode, b"".join(chunks).decode(errors="replace")
+
+    rc, text = on_tty([], tmp_path / "b")
+    assert rc == 0 and "step" in text and "%|" in text
+    rc, text = on_tty(["--quiet"], tmp_path / "c")
+    assert rc == 0 and text.strip() == ""

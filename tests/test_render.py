@@ -98,3 +98,29 @@ def test_probe_reports_a_missing_backend(model, monkeypatch):
         render.probe(model)
     msg = str(exc.value)
     assert "no EGL device" in msg and "MUJOCO_GL=osmesa" in msg and "\n" not in msg
+
+
+def test_falls_back_to_osmesa_when_egl_fails(tmp_path):
+    """EGL made unusable (no vendor library): the command restarts itself with OSMesa."""
+    import os
+    import subprocess
+    import sys
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "TILTBOT_GL_FALLBACK")}
+    env["__EGL_VENDOR_LIBRARY_FILENAMES"] = str(tmp_path / "none.json")
+    out = tmp_path / "o"
+    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "run", "flight", "--render",
+                        "--duration", "0.1", "--width", "64", "--height", "48", "--out", str(out)],
+                       env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert "using OSMesa" in p.stderr
+    frames, _ = render.read_video(out / "video.mp4")
+    assert frames.shape == (4, 48, 64, 3)
+    # A backend the user chose is respected: no fallback, a one-line error, nothing written.
+    env["MUJOCO_GL"] = "egl"
+    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "run", "flight", "--render",
+                        "--out", str(tmp_path / "p")], env=env, capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2 and "MUJOCO_GL=egl failed" in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "p").exists()

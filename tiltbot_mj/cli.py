@@ -77,7 +77,11 @@ class _Progress:
         self.bar = None
         if not quiet and _is_tty():
             from tqdm import tqdm
-            self.bar = tqdm(total=1, desc=desc, unit=unit, leave=False, dynamic_ncols=True)
+            # A terminal that reports a 0 x 0 size (a fresh pseudo-terminal) makes tqdm hide
+            # its bar; shutil falls back to 80 x 24 then.
+            size = shutil.get_terminal_size((80, 24))
+            self.bar = tqdm(total=1, desc=desc, unit=unit, leave=False, ncols=size.columns,
+                            nrows=size.lines)
 
     def __call__(self, done: int, total: int) -> None:
         if self.bar is not None:
@@ -259,6 +263,8 @@ def cmd_run(args) -> int:
         for name, v in (("--width", args.width), ("--height", args.height), ("--fps", args.fps)):
             if v <= 0:
                 raise BadInput(f"{name} must be positive, got {v}")
+    if args.render and os.environ.get("TILTBOT_GL_FALLBACK"):
+        _note("EGL could not render here; using OSMesa (set MUJOCO_GL to choose)", quiet)
     for w in scn.warnings(sc):
         _note(w, quiet)
 

@@ -90,7 +90,8 @@ def probe(model: mujoco.MjModel) -> None:
         finally:
             r.close()
     except Exception as exc:  # any backend failure: missing library, no device, bad context
-        msg = " ".join(str(exc).split())[:160]
+        msg = " ".join(str(exc).split())
+        msg = msg.split(". ")[0][:160]  # the first sentence says what failed
         raise RenderUnavailable(
             f"offscreen rendering with MUJOCO_GL={backend() or 'default'} failed ({msg}); install "
             "Mesa EGL or OSMesa (scripts/install-system-deps.sh) or set MUJOCO_GL=osmesa") from None

@@ -18,14 +18,16 @@ Ends of a run:
   the run at that row with ``fell=True`` and ``fall_time``; not an error;
 - divergence ends it with ``incomplete=True`` and ``error`` naming the time and the mode: a
   MuJoCo warning (bad qacc/qpos/qvel; MuJoCo resets the state after these, so they are checked
-  every step), a non-finite state or torque, or a speed above ``MAX_SPEED`` (an assumption:
-  no motion of this 1 kg robot is physical beyond it). Rows before it are kept.
+  every step), a non-finite state or torque, or a speed ``|qd|`` (Euclidean norm) above
+  ``MAX_SPEED`` (an assumption: no motion of this 1 kg robot is physical beyond it). Rows
+  before it are kept.
 """
 
 from __future__ import annotations
 
 import copy
 import dataclasses
+import math
 import time
 import typing
 
@@ -204,6 +206,9 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
     classify = classifier.classify
     warn = [d.warning[w] for w in _WARNINGS]
     isfinite = np.isfinite
+    isfinite_scalar = math.isfinite
+    dot = np.dot
+    max_speed2 = MAX_SPEED**2
     ctrl_step = ctrl.step
     qpos, qvel, dctrl = d.qpos, d.qvel, d.ctrl
     every = max(1, n_rows // 100)
@@ -242,10 +247,13 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
             if wst.number:
                 bad = _WARNING_TEXT[_WARNINGS[wi]]
                 break
-        if not bad and not (isfinite(u).all() and isfinite(qpos).all() and isfinite(qvel).all()):
-            bad = "non-finite state or torque"
-        if not bad and np.abs(qvel).max() > MAX_SPEED:
-            bad = f"speed above {MAX_SPEED:g} (m or rad)/s"
+        # One cheap test per step (NaN fails every comparison); the reason only on failure.
+        if not bad and not (dot(qvel, qvel) < max_speed2 and
+                            isfinite_scalar(dot(u, u) + qpos.sum())):
+            if not (isfinite(u).all() and isfinite(qpos).all() and isfinite(qvel).all()):
+                bad = "non-finite state or torque"
+            else:
+                bad = f"speed above {MAX_SPEED:g} (m or rad)/s"
         if bad:
             rows = k  # row k is not trustworthy
             error = (f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
