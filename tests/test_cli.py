@@ -239,7 +239,8 @@ def test_signal_during_simulation_leaves_nothing(tmp_path, sig):
     p = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", "run", "stand", "--duration", "200",
                           "--out", str(out), "--quiet"], cwd=REPO, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)  # imports done, well inside the 200 s simulation (about 30 s here)
+    time.sleep(2.5)  # imports done, well inside the 200 s simulation (about 10 s here)
+    assert p.poll() is None  # still simulating
     p.send_signal(sig)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 128 + sig, err

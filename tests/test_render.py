@@ -69,6 +69,11 @@ def test_markers_and_overlay_are_drawn(model):
     corner = texted[2:20, 2:40]
     assert (corner == 255).all(axis=2).mean() > 0.4 and (corner.sum(axis=2) < 200).any()
     assert np.array_equal(texted[120:], plain[120:])
+    with render.FrameRenderer(model, 64, 48) as fr:
+        with pytest.raises(ValueError, match="q must be 8 finite numbers"):
+            fr.render(np.zeros(7))
+        with pytest.raises(ValueError, match="q must be 8 finite numbers"):
+            fr.render(np.full(8, np.nan))
 
 
 def test_frames_bigger_than_the_offscreen_buffer(model):

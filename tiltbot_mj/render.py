@@ -202,6 +202,10 @@ class FrameRenderer:
         ``zmp`` and ``bounds`` (world x, m; NaN: not drawn) become scene markers, ``text`` the
         overlay.
         """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (8,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"q must be 8 finite numbers (xi, eta, alpha, beta1..5), got shape "
+                             f"{q.shape}; pass one row of the logged q")
         d = self.data
         d.qpos[:] = q
         mujoco.mj_kinematics(self.model, d)
