@@ -111,6 +111,7 @@ _MODE_CONSTRAINTS = {
 }
 STABLE_MODES = {2: 0, 5: 1}  # z -> stance foot index
 VARIANTS = ("all", "ankle")
+DOUBLE_SUPPORT_RULES = ("last", "com")  # which foot the controller holds in double support
 # Default threshold of the control error norm ||e||, e = K_P (beta_d - beta) + K_D (beta_d' -
 # beta'), rad/s^2, above which the filter is kept off (after a collision). 50 rad/s^2 is e.g. a
 # joint-velocity jump of 1.25 rad/s at K_D = 40: above what the filter's own corrections leave
@@ -720,6 +721,8 @@ class Controller:
       margin, variant: of the :class:`ZmpFilter`.
       error_threshold: the filter stays off while ``||e||`` exceeds this (rad/s^2), i.e. after
         a collision (paper, section 3.2); ``math.inf`` never switches it off.
+      double_support: which foot is held in double support: ``"last"`` (the last
+        single-support stance foot) or ``"com"`` (the foot nearer to the COM in world x).
 
     Use ``ctrl(t, q, qd, z)`` from a state (it fills an internal scratch ``MjData``), or
     ``ctrl.step(t, data, z)`` inside a MuJoCo loop. ``z`` is the mode 0..6, or ``None`` (or -1)
@@ -729,8 +732,18 @@ class Controller:
 
     def __init__(self, model: mujoco.MjModel, trajectory, kp=400.0, kd=40.0,
                  torque_limit=None, correction: bool = True, margin: float = 0.02,
-                 variant: str = "all", error_threshold: float = DEFAULT_ERROR_THRESHOLD):
+                 variant: str = "all", error_threshold: float = DEFAULT_ERROR_THRESHOLD,
+                 double_support: str = "last"):
         check_model(model)
+        if double_support not in DOUBLE_SUPPORT_RULES:
+            raise ValueError(f"double_support must be one of {DOUBLE_SUPPORT_RULES}, got "
+                             f"{double_support!r}")
+        # "last": hold the last single-support stance foot (module docstring); "com": hold the
+        # foot whose sole centre is nearer (in world x) to the robot's COM, i.e. the foot that
+        # carries most of the weight in a slow weight shift. Assumption of "com": the stance
+        # of a closed chain is decided by where the COM is, not by the contact forces.
+        self.double_support = double_support
+        self._root = model.body("foot_ref").id
         if not callable(trajectory):
             raise TypeError("trajectory must be callable as trajectory(t) -> (beta_d, "
                             "beta_d_dot, beta_d_ddot); pass a CosineTrajectory")
@@ -784,6 +797,11 @@ class Controller:
     def step(self, t: float, data: mujoco.MjData, z) -> np.ndarray:
         """Torques (5,) N m from ``data`` after ``mj_step1`` (or ``mj_forward``) in mode ``z``."""
         if z is None or z == -1:
+            if self.double_support == "com":
+                sole = self.kin.sole_sites
+                cx = data.subtree_com[self._root, 0]
+                self._held_foot = int(abs(data.site_xpos[sole[1], 0] - cx)
+                                      < abs(data.site_xpos[sole[0], 0] - cx))
             foot, kind = self._held_foot, "flat"
         else:
             try:

@@ -18,7 +18,8 @@ Sections (SI units, angles in rad)::
     [control]     kp, kd, torque_limit, correction, margin, variant ("all" | "ankle"),
                   error_threshold (the keyword arguments of ``control.Controller``)
     [trajectory]  offset (5), amplitude, frequency, phase ((5,) or (5, K); frequency and
-                  phase also a scalar), t_start, t_end (a ``CosineTrajectory``)
+                  phase also a scalar), t_start, t_end (a ``CosineTrajectory``); or key poses:
+                  poses (K+1, 5), durations (K,), loop_from (a ``CosineBlendTrajectory``)
 
 ``place`` states how ``eta`` (and for ``ref_flat`` also ``alpha``) is set so that the start is
 consistent with the ground: ``ref_flat`` puts the reference foot's sole flat (alpha = 0) at
@@ -90,6 +91,8 @@ class ControlConfig:
     variant: str = _f("all", choices=VARIANTS, doc="filter corrects all joints or the ankle")
     error_threshold: float | None = _f(None, positive=True,
                                        doc="filter off while |e| exceeds this (none: always on)")
+    double_support: str = _f("last", choices=("last", "com"),
+                             doc="foot held in double support: last stance foot or nearer the COM")
 
 
 @dataclasses.dataclass
@@ -100,6 +103,12 @@ class TrajectoryConfig:
     phase: float | list = _f(0.0, shape=((), (5,), (5, None)), doc="phases, rad")
     t_start: float = _f(0.0, doc="start of the motion, s")
     t_end: float = _f(math.inf, doc="end of the motion, s (inf: never)")
+    # Key-pose form (optional; when ``poses`` is given it replaces the cosine sums above):
+    # a ``CosineBlendTrajectory`` through the poses, starting at t_start.
+    poses: list | None = _f(None, shape=((None, 5),), doc="key poses beta (K+1, 5), rad "
+                            "(replaces offset/amplitude: half-cosine legs between them)")
+    durations: list | None = _f(None, shape=((None,),), doc="leg durations (K,), s")
+    loop_from: int | None = _f(None, doc="periodic: repeat legs from this key pose (none: hold)")
 
 
 @dataclasses.dataclass
@@ -130,8 +139,14 @@ class Scenario:
 
     def trajectory_obj(self):
         """The :class:`~tiltbot_mj.trajectories.CosineTrajectory` of ``[trajectory]``."""
-        from tiltbot_mj.trajectories import CosineTrajectory
+        from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory
         tr = self.trajectory
+        if tr.poses is not None:
+            if tr.durations is None:
+                raise ValueError("trajectory.poses needs trajectory.durations (one per leg)")
+            return CosineBlendTrajectory(poses=np.asarray(tr.poses, float),
+                                         durations=np.asarray(tr.durations, float),
+                                         t_start=tr.t_start, loop_from=tr.loop_from)
         return CosineTrajectory(offset=np.asarray(tr.offset, float),
                                 amplitude=np.asarray(tr.amplitude, float),
                                 frequency=np.asarray(tr.frequency, float),
@@ -145,6 +160,8 @@ class Scenario:
                   margin=c.margin, variant=c.variant)
         if c.error_threshold is not None:
             kw["error_threshold"] = c.error_threshold
+        if c.double_support != "last":
+            kw["double_support"] = c.double_support
         return kw
 
 

@@ -93,3 +93,98 @@ class CosineTrajectory:
         if np.allclose(ratios, np.round(ratios), atol=1e-9):
             return 1.0 / base
         return math.inf
+
+
+@dataclasses.dataclass(frozen=True)
+class CosineBlendTrajectory:
+    """Joint trajectory through key poses, each leg a half cosine (the stepover and walk shape).
+
+    Between key pose ``P_k`` (at ``t_k``) and ``P_(k+1)`` (at ``t_k + T_k``) every joint follows
+
+        beta_d(t) = P_k + (P_(k+1) - P_k) * (1 - cos(pi * s)) / 2,    s = (t - t_k) / T_k,
+
+    a cosine of amplitude ``(P_(k+1) - P_k) / 2`` and frequency ``1 / (2 T_k)``, so the velocity
+    is zero at every key pose and the acceleration is piecewise cosine (it jumps at the key
+    poses; the computed-torque law follows such jumps exactly). Before ``t_start`` the
+    trajectory holds ``P_0``; after the last leg it holds the last pose, or, with
+    ``loop_from = j``, repeats the legs ``j .. K-1`` for ever (the last pose must then equal
+    ``P_j``: a periodic gait).
+
+    Attributes:
+      poses: (K+1, 5) key poses beta, rad.
+      durations: (K,) leg durations, s, each > 0.
+      t_start: time of ``P_0``, s.
+      loop_from: ``None`` (hold at the end) or the index of the key pose the cycle restarts at.
+    """
+
+    poses: np.ndarray
+    durations: np.ndarray
+    t_start: float = 0.0
+    loop_from: int | None = None
+
+    def __post_init__(self):
+        p = np.asarray(self.poses, dtype=float)
+        if p.ndim != 2 or p.shape[1] != NJ or p.shape[0] < 2:
+            raise ValueError(f"poses must have shape (K+1, 5) with K >= 1, got {p.shape}; "
+                             "give one row of five joint angles per key pose")
+        dur = np.asarray(self.durations, dtype=float).reshape(-1)
+        if dur.shape != (p.shape[0] - 1,):
+            raise ValueError(f"durations must have one entry per leg ({p.shape[0] - 1}), got "
+                             f"{dur.shape[0]}; give K durations for K+1 poses")
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dur)) and np.all(dur > 0)):
+            raise ValueError("poses must be finite and durations finite and positive; fix the "
+                             "[trajectory] poses / durations")
+        if not math.isfinite(self.t_start):
+            raise ValueError(f"t_start must be finite, got {self.t_start}")
+        if self.loop_from is not None:
+            j = int(self.loop_from)
+            if not 0 <= j < p.shape[0] - 1:
+                raise ValueError(f"loop_from must index a key pose 0..{p.shape[0] - 2}, got {j}")
+            if not np.allclose(p[-1], p[j], atol=1e-6):
+                raise ValueError(f"a periodic trajectory must end at its pose {j}; make the last "
+                                 "pose equal to poses[loop_from]")
+            object.__setattr__(self, "loop_from", j)
+        object.__setattr__(self, "poses", p)
+        object.__setattr__(self, "durations", dur)
+        object.__setattr__(self, "_times", self.t_start + np.concatenate([[0.0], np.cumsum(dur)]))
+
+    @property
+    def t_end(self) -> float:
+        """End of the last leg (s); ``inf`` for a periodic trajectory."""
+        return math.inf if self.loop_from is not None else float(self._times[-1])
+
+    def period(self) -> float:
+        """Duration of the repeated cycle (s); ``inf`` if not periodic."""
+        if self.loop_from is None:
+            return math.inf
+        return float(np.sum(self.durations[self.loop_from:]))
+
+    def leg_at(self, t: float) -> tuple[int, float]:
+        """``(k, s)``: the leg index and its normalised time ``s`` in [0, 1) at time ``t``;
+        ``k = -1`` before the start and ``k = K`` after the end (no loop)."""
+        times = self._times
+        if t < times[0]:
+            return -1, 0.0
+        if t >= times[-1]:
+            if self.loop_from is None:
+                return len(self.durations), 0.0
+            t0 = times[self.loop_from]
+            t = t0 + (t - t0) % (times[-1] - t0)
+        k = int(np.searchsorted(times, t, side="right") - 1)
+        k = min(k, len(self.durations) - 1)
+        return k, (t - times[k]) / self.durations[k]
+
+    def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
+        k, s = self.leg_at(t)
+        if k < 0:
+            return self.poses[0].copy(), np.zeros(NJ), np.zeros(NJ)
+        if k >= len(self.durations):
+            return self.poses[-1].copy(), np.zeros(NJ), np.zeros(NJ)
+        half = 0.5 * (self.poses[k + 1] - self.poses[k])
+        w = math.pi / self.durations[k]
+        c = math.cos(math.pi * s)
+        pos = self.poses[k] + half * (1.0 - c)
+        vel = half * w * math.sin(math.pi * s)
+        acc = half * w * w * c
+        return pos, vel, acc

@@ -1,0 +1,118 @@
+"""Stepover motion: key-pose design, the key-pose trajectory and the behaviour in MuJoCo.
+
+Every check compares against an independent computation: MuJoCo's kinematics for the pose
+helper, finite differences for the trajectory, the geometry of the role swap, and, for the
+behaviour, the rollout log read against the bounds the controller itself logged.
+"""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from tiltbot_mj import load_model, motions
+from tiltbot_mj import scenario as S
+from tiltbot_mj.rollout import run
+from tiltbot_mj.trajectories import CosineBlendTrajectory
+
+ZMP_TOL = 1e-3  # m: soft contact lets the measured ZMP sit this far past the bound it is held at
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+def test_pose_matches_mujoco_kinematics(model):
+    d = mujoco.MjData(model)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = rng.normal(size=8)
+        d.qpos[:] = q
+        mujoco.mj_fwdPosition(model, d)
+        p = motions.pose(q)
+        np.testing.assert_allclose(p.com, d.subtree_com[model.body("foot_ref").id][[0, 2]],
+                                   atol=1e-12)
+        np.testing.assert_allclose(p.opp_sole, d.site("opp_sole").xpos[[0, 2]], atol=1e-12)
+        np.testing.assert_allclose(p.opp_edges[1], d.site("opp_edge_pos").xpos[[0, 2]],
+                                   atol=1e-12)
+
+
+def test_swap_describes_the_same_shape_from_the_other_foot():
+    rng = np.random.default_rng(4)
+    beta = rng.normal(size=5)
+    p = motions.pose(np.r_[0.0, 0.0, 0.0, beta])
+    # the opposite foot as the reference: its sole centre and angle
+    q2 = np.r_[p.opp_sole, p.opp_angle, motions.swap(beta)]
+    p2 = motions.pose(q2)
+    np.testing.assert_allclose(p2.opp_sole, p.ref_sole, atol=1e-12)
+    np.testing.assert_allclose(p2.joints, p.joints[::-1], atol=1e-12)
+    np.testing.assert_allclose(p2.com, p.com, atol=1e-12)
+    np.testing.assert_allclose(motions.swap(motions.swap(beta)), beta)
+
+
+def test_stepover_poses_meet_their_constraints():
+    P = motions.stepover_poses(step=0.09, lift=0.04, press=0.002)
+    s = motions.pose(np.r_[0.0, 0.0, 0.0, P["start"]])
+    assert s.opp_sole == pytest.approx([-0.09, 0.04], abs=1e-4)
+    assert abs(s.com[0]) < 1e-4 and abs(s.opp_angle) < 1e-3
+    assert np.all(P["swing"][len(P["swing"]) // 2] == 0.0)     # through the stretched pose
+    sh = motions.pose(np.r_[0.0, 0.0, 0.0, P["shift"][-1]])
+    assert sh.com[0] == pytest.approx(0.09, abs=1e-4)          # COM over the new stance foot
+    assert sh.opp_sole == pytest.approx([0.09, -0.002], abs=1e-4)
+
+
+def test_blend_trajectory_derivatives_and_poses():
+    rng = np.random.default_rng(5)
+    poses = rng.normal(size=(4, 5))
+    poses[-1] = poses[1]
+    tr = CosineBlendTrajectory(poses, [0.3, 0.5, 0.4], t_start=0.2, loop_from=1)
+    for k, tk in enumerate([0.2, 0.5, 1.0]):
+        np.testing.assert_allclose(tr(tk)[0], poses[k], atol=1e-12)
+    h = 1e-6
+    for t in (0.33, 0.71, 1.2, 2.9):
+        pos, vel, acc = tr(t)
+        np.testing.assert_allclose(vel, (tr(t + h)[0] - tr(t - h)[0]) / (2 * h), atol=1e-6)
+        np.testing.assert_allclose(acc, (tr(t + h)[1] - tr(t - h)[1]) / (2 * h), atol=1e-4)
+    np.testing.assert_allclose(tr(0.5 + 0.3)[0], tr(0.5 + 0.3 + tr.period())[0], atol=1e-12)
+    with pytest.raises(ValueError):
+        CosineBlendTrajectory(poses, [0.3, 0.5], t_start=0.0)
+
+
+def test_tilt_alternations_counts_side_changes():
+    z = np.array([2, -1, 4, 4, 5, 6, 6, -1, 4, 5, 5])
+    assert motions.tilt_alternations(z) == 2
+    assert motions.tilt_alternations(z, "ref") == 0
+    assert motions.landing_time(np.arange(z.size) * 0.1, z) == pytest.approx(0.1)
+
+
+def _stepover(model, correction: bool):
+    sc = S.load("stepover", [f"control.correction={'true' if correction else 'false'}"])
+    return sc, run(model, sc)
+
+
+def test_stepover_with_correction_ends_in_stable_contact(model):
+    sc, log = _stepover(model, True)
+    t_land = motions.landing_time(log.t, log.z)
+    assert not log.fell and not log.incomplete
+    assert log.t[-1] - t_land >= 1.5                      # at least 1.5 s past the landing
+    assert log.stance_changes() >= 1                      # the opposite foot stands
+    # the last second in stable contact on the opposite foot
+    assert np.all(log.z[log.t > log.t[-1] - 1.0] == 5)
+    # the filter acted, and wherever it did the measured ZMP is within [b_*, b^*]
+    fa = log.filter_active
+    assert fa.any()
+    p, b = log.zmp[fa], log.zmp_bounds[fa]
+    ok = np.isfinite(p)
+    assert ok.mean() > 0.9
+    assert np.all(p[ok] >= b[ok, 0] - ZMP_TOL) and np.all(p[ok] <= b[ok, 1] + ZMP_TOL)
+
+
+def test_stepover_without_correction_rocks_after_landing(model):
+    sc, log = _stepover(model, False)
+    t_land = motions.landing_time(log.t, log.z)
+    assert math.isfinite(t_land)
+    after = log.t > t_land
+    assert motions.tilt_alternations(log.z[after]) >= 2   # tilted right <-> left on the new foot
+    assert not log.filter_active.any()
