@@ -49,6 +49,7 @@
   </visual>
 
   <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.93 0.95 0.98" rgb2="0.62 0.70 0.80" width="512" height="512"/>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.84 0.86" rgb2="0.72 0.74 0.77"
              width="300" height="300" mark="edge" markrgb="0.55 0.57 0.6"/>
     <material name="grid" texture="grid" texrepeat="8 8" texuniform="true" reflectance="0.05"/>
@@ -56,6 +57,7 @@
     <material name="foot_ref" rgba="0.12 0.12 0.12 1"/>
     <material name="foot_opp" rgba="0.95 0.95 0.95 1"/>
     <material name="edge" rgba="0.9 0.2 0.1 1"/>
+    <material name="joint" rgba="0.25 0.25 0.28 1"/>
   </asset>
 
   <default>
@@ -69,8 +71,19 @@
         <geom type="box" size="0.1 0.04 0.00353"/>
       </default>
       <default class="link">
-        <!-- thin capsule kept clear of the joints: it only touches the floor in a fall -->
-        <geom type="capsule" size="0.006" fromto="0 0 0.014 0 0 0.191" material="link"/>
+        <!-- collision: a thin capsule kept clear of the joints, so it only touches the floor in a
+             fall; hidden (group 3) -->
+        <geom type="capsule" size="0.006" fromto="0 0 0.014 0 0 0.191" material="link" group="3"/>
+      </default>
+      <default class="visual">
+        <!-- drawn only: no contact, no mass (the bodies carry explicit inertials) -->
+        <geom contype="0" conaffinity="0" group="1" mass="0"/>
+        <default class="link_visual">
+          <geom type="capsule" size="0.007" fromto="0 0 0 0 0 0.205" material="link"/>
+        </default>
+        <default class="joint_visual">
+          <geom type="cylinder" size="0.011 0.012" zaxis="0 1 0" material="joint"/>
+        </default>
       </default>
     </default>
   </default>
@@ -95,25 +108,34 @@
         <joint name="beta1"/>
         <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
         <geom name="link1" class="link"/>
+        <geom name="link1_visual" class="link_visual"/>
+        <geom name="joint1_visual" class="joint_visual"/>
 
         <body name="link2" pos="0 0 0.205">
           <joint name="beta2"/>
           <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
           <geom name="link2" class="link"/>
+          <geom name="link2_visual" class="link_visual"/>
+          <geom name="joint2_visual" class="joint_visual"/>
 
           <body name="link3" pos="0 0 0.205">
             <joint name="beta3"/>
             <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
             <geom name="link3" class="link"/>
+            <geom name="link3_visual" class="link_visual"/>
+            <geom name="joint3_visual" class="joint_visual"/>
 
             <body name="link4" pos="0 0 0.205">
               <joint name="beta4"/>
               <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
               <geom name="link4" class="link"/>
+              <geom name="link4_visual" class="link_visual"/>
+              <geom name="joint4_visual" class="joint_visual"/>
 
               <!-- origin at the sole centre, turned by pi about y: sole up when beta = 0 -->
               <body name="foot_opp" pos="0 0 0.21206" quat="0 0 1 0">
                 <joint name="beta5" pos="0 0 0.00706"/>
+                <geom name="joint5_visual" class="joint_visual" pos="0 0 0.00706"/>
                 <inertial pos="0 0 0.00353" mass="0.299" diaginertia="9.979086030333336e-04 9.979086030333336e-04 9.979086030333336e-04"/>
                 <geom name="foot_opp" class="foot" pos="0 0 0.00353" material="foot_opp"/>
                 <site name="opp_edge_neg" pos="-0.1 0 0"/>
