@@ -76,7 +76,9 @@ import time
 import typing
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import DOP853, RK23, RK45, solve_ivp
+from scipy.linalg.lapack import dgesv as _dgesv, dposv as _dposv
+from scipy.optimize import brentq
 
 from tiltbot_mj.contact import mode_from_feet
 from tiltbot_mj.log import RolloutLog
@@ -137,10 +139,11 @@ class Mode:
 
     @property
     def ncon(self) -> int:
-        return {FLIGHT: 0, TILTED: 2, FLAT: 3}[self.kind]
+        return _NCON[self.kind]
 
 
 FLIGHT_MODE = Mode(FLIGHT)
+_NCON = {FLIGHT: 0, TILTED: 2, FLAT: 3}
 
 
 def _foot_name(f):
@@ -248,6 +251,187 @@ def _attr(obj, name, default):
     return getattr(obj, name, default)
 
 
+_F64 = np.dtype(np.float64)
+_fromiter = np.fromiter
+_EMPTY = np.zeros(0)
+_EPS = np.finfo(float).eps
+
+
+def _raw_functions(am) -> dict:
+    """The rigid-body functions of ``am`` on plain lists of floats, returning flat sequences.
+
+    For :class:`tiltbot_mj.analytic.AnalyticModel` these are its generated straight-line
+    functions (no input checks: the simulator checks q0, qd0 and the torque once, and the
+    integrator rejects a step with a non-finite state). Any other model with the same public
+    interface (e.g. :class:`tiltbot_mj.mjdynamics.MujocoDynamics`) is wrapped.
+    Keys: mm (64,) row-major M, bias (8,), ep (8,) edges (4, 2) flat, ej (64,) edge Jacobians
+    (4, 2, 8) flat, eb (8,) edge Jdot qd, fa (2,) foot angles, jp (10,) joints (5, 2) flat,
+    ke, pe (floats).
+    """
+    try:
+        from tiltbot_mj.analytic import AnalyticModel
+    except ImportError:  # pragma: no cover - the analytic model is part of the package
+        AnalyticModel = None
+    if AnalyticModel is not None and type(am) is AnalyticModel:
+        return dict(mm=am._mass_matrix, bias=am._bias, ep=am._edge_positions,
+                    ej=am._edge_jacobians, eb=am._edge_bias, fa=am._foot_angles,
+                    jp=am._joint_positions, ke=am._kinetic_energy, pe=am._potential_energy)
+
+    def flat(fn):
+        return lambda *a: np.asarray(fn(*(np.asarray(x, float) for x in a)), float).ravel()
+
+    return dict(mm=flat(am.mass_matrix), bias=flat(am.bias), ep=flat(am.edge_positions),
+                ej=flat(am.edge_jacobians), eb=flat(am.edge_bias), fa=flat(am.foot_angles),
+                jp=flat(am.joint_positions),
+                ke=lambda q, qd: am.kinetic_energy(np.asarray(q, float), np.asarray(qd, float)),
+                pe=lambda q: am.potential_energy(np.asarray(q, float)))
+
+
+class _Tableau:
+    """Butcher tableau, error estimator and dense output of one of scipy's explicit
+    Runge-Kutta methods (``RK23``, ``RK45``, ``DOP853``), for :func:`_integrate`."""
+
+    METHODS = {"RK23": RK23, "RK45": RK45, "DOP853": DOP853}
+
+    def __init__(self, name):
+        c = self.METHODS[name]
+        self.name = name
+        self.n = int(c.n_stages)
+        self.A = [np.array(c.A[s, :s], float) for s in range(self.n)]
+        self.B = np.array(c.B, float)
+        self.C = np.array(c.C[:self.n], float)
+        self.exponent = -1.0 / (c.error_estimator_order + 1)
+        self.dop = name == "DOP853"
+        if self.dop:
+            self.E3, self.E5, self.D = (np.array(x, float) for x in (c.E3, c.E5, c.D))
+            self.A_extra = [np.array(a, float) for a in c.A_EXTRA]
+            self.C_extra = np.array(c.C_EXTRA, float)
+        else:
+            self.E, self.P = np.array(c.E, float), np.array(c.P, float)
+
+    def error_norm(self, K, h, scale):
+        """scipy's error norm of the step (accepted when < 1)."""
+        if self.dop:
+            e5 = (self.E5 @ K) / scale
+            e3 = (self.E3 @ K) / scale
+            n5, n3 = float(e5 @ e5), float(e3 @ e3)
+            if n5 == 0.0 and n3 == 0.0:
+                return 0.0
+            return abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * len(scale))
+        e = (self.E @ K) * h / scale
+        return math.sqrt(float(e @ e) / len(scale))
+
+    def dense(self, fun, t_old, t, y_old, y, f_old, f, K, h):
+        """Dense output ``sol(t') -> y (16,)`` on [t_old, t] (DOP853: 3 extra stages)."""
+        if self.dop:
+            Kx = np.empty((self.n + 1 + len(self.A_extra), len(y)))
+            Kx[:self.n + 1] = K
+            for s, (a, c) in enumerate(zip(self.A_extra, self.C_extra), start=self.n + 1):
+                Kx[s] = fun(t_old + c * h, y_old + (a[:s] @ Kx[:s]) * h)
+            dy = y - y_old
+            F = [dy, h * f_old - dy, 2 * dy - h * (f + f_old)] + list(h * (self.D @ Kx))
+            F.reverse()
+
+            def sol(tt):
+                x = (tt - t_old) / h
+                out = np.zeros_like(y_old)
+                for i, fi in enumerate(F):
+                    out += fi
+                    out *= x if i % 2 == 0 else 1 - x
+                return out + y_old
+            return sol
+        Q = K.T @ self.P
+
+        def sol(tt):
+            x = (tt - t_old) / h
+            return y_old + h * (Q @ np.cumprod(np.full(Q.shape[1], x)))
+        return sol
+
+
+_TABLEAUS: dict = {}
+
+
+def _tableau(name):
+    if name not in _TABLEAUS:
+        _TABLEAUS[name] = _Tableau(name)
+    return _TABLEAUS[name]
+
+
+def _integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step):
+    """Integrate ``y' = fun(t, y)`` from t0 to t1, stopping at the first terminal event.
+
+    The algorithm of ``scipy.integrate.solve_ivp`` with an explicit Runge-Kutta method (same
+    step-size control, error norm, dense output and event location by ``brentq`` on the dense
+    output to 4 eps), without its per-call overhead, and with all event functions evaluated
+    together: ``gfun(t, y) -> (n_events,)``. ``direction`` (n_events,) as solve_ivp's (-1:
+    falling zero crossings only, 0: both), ``terminal`` (n_events,) bool.
+
+    Returns ``(status, t, y, steps, t_events, y_events, message)``: status 0 (reached t1),
+    1 (terminal event at t), -1 (step size collapsed); t_events / y_events per event.
+    """
+    t, y = t0, y0
+    f = fun(t, y)
+    h_abs = first_step
+    g = gfun(t, y)
+    nev = len(g)
+    t_events = [[] for _ in range(nev)]
+    y_events = [[] for _ in range(nev)]
+    K = np.empty((tab.n + 1, len(y0)))
+    A, B, C, n, expo = tab.A, tab.B, tab.C, tab.n, tab.exponent
+    steps = 0
+    while t < t1:
+        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
+        if h_abs < min_step:
+            h_abs = min_step
+        rejected = False
+        while True:
+            if h_abs < min_step:
+                return (-1, t, y, steps, t_events, y_events,
+                        "Required step size is less than spacing between numbers.")
+            t_new = t + h_abs
+            if t_new > t1:
+                t_new = t1
+            h = t_new - t
+            h_abs = abs(h)
+            K[0] = f
+            for s in range(1, n):
+                K[s] = fun(t + C[s] * h, y + (A[s] @ K[:s]) * h)
+            y_new = y + (B @ K[:n]) * h
+            f_new = fun(t_new, y_new)
+            K[n] = f_new
+            scale = atol + np.maximum(np.abs(y), np.abs(y_new)) * rtol
+            err = tab.error_norm(K, h, scale)
+            if err < 1:
+                factor = 10.0 if err == 0 else min(10.0, 0.9 * err ** expo)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                break
+            # also a non-finite error (a state that blew up) rejects the step
+            h_abs *= max(0.2, 0.9 * err ** expo) if math.isfinite(err) else 0.2
+            rejected = True
+        steps += 1
+        g_new = gfun(t_new, y_new)
+        active = np.nonzero(((g <= 0) & (g_new >= 0) & (direction >= 0))
+                            | ((g >= 0) & (g_new <= 0) & (direction <= 0)))[0]
+        if active.size:
+            sol = tab.dense(fun, t, t_new, y, y_new, f, f_new, K, h)
+            roots = np.array([brentq(lambda tt, i=i: gfun(tt, sol(tt))[i], t, t_new,
+                                     xtol=4 * _EPS, rtol=4 * _EPS) for i in active])
+            term = terminal[active]
+            stop = math.inf
+            if term.any():
+                stop = float(np.min(roots[term]))
+            for i, r in zip(active, roots):
+                if r <= stop:
+                    t_events[i].append(float(r))
+                    y_events[i].append(sol(r))
+            if stop < math.inf:
+                return 1, stop, sol(stop), steps, t_events, y_events, "event"
+        t, y, f, g = t_new, y_new, f_new, g_new
+    return 0, t, y, steps, t_events, y_events, "reached t1"
+
+
 class _Event:
     """An event function for solve_ivp, with its meaning."""
 
@@ -290,14 +474,24 @@ class HybridSimulator:
         self._ja = np.asarray(am.foot_angle_jacobians(), float)
         self._S = np.zeros((NQ, NU))
         self._S[3:, :] = np.eye(NU)
+        self._fn = _raw_functions(am)
+        if self.opt["method"] in _Tableau.METHODS:
+            self._tab = _tableau(self.opt["method"])
+        else:  # any other solve_ivp method (implicit ones, LSODA): through solve_ivp
+            self._tab = None
 
     # ------------------------------------------------------------------ constraints
     def _jac(self, mode: Mode, q, qd=None):
         """(J_c (k, 8), Jdot_c qd (k,)) of ``mode`` (k = 0, 2 or 3)."""
         if mode.kind == FLIGHT:
             return np.zeros((0, NQ)), np.zeros(0)
-        J = self.am.edge_jacobians(q)[mode.point]
-        b = self.am.edge_bias(q, qd)[mode.point] if qd is not None else None
+        ql = np.asarray(q, float).tolist()
+        p = mode.point
+        J = _fromiter(self._fn["ej"](ql), _F64, 64)[16 * p:16 * p + 16].reshape(2, NQ)
+        b = None
+        if qd is not None:
+            eb = self._fn["eb"](ql, np.asarray(qd, float).tolist())
+            b = np.array([eb[2 * p], eb[2 * p + 1]])
         if mode.kind == FLAT:
             J = np.vstack([J, self._ja[mode.foot]])
             if b is not None:
@@ -308,35 +502,88 @@ class HybridSimulator:
         """Position constraint violation of ``mode``, (k,)."""
         if mode.kind == FLIGHT:
             return np.zeros(0)
-        e = self.am.edge_positions(q)[mode.point] - np.asarray(mode.anchor)
+        ql = np.asarray(q, float).tolist()
+        e = self._fn["ep"](ql)
+        p = mode.point
+        c = [e[2 * p] - mode.anchor[0], e[2 * p + 1] - mode.anchor[1]]
         if mode.kind == FLAT:
-            e = np.append(e, self.am.foot_angles(q)[mode.foot] - mode.angle)
-        return e
+            c.append(self._fn["fa"](ql)[mode.foot] - mode.angle)
+        return np.array(c)
+
+    def _mass(self, ql):
+        M = _fromiter(self._fn["mm"](ql), _F64, 64)
+        M.shape = (NQ, NQ)
+        return M
+
+    def _kkt_matrix(self, mode: Mode, ql, M):
+        """[[M, -J^T], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array)."""
+        k = _NCON[mode.kind]
+        K = np.zeros((NQ + k, NQ + k))
+        K[:NQ, :NQ] = M
+        p = mode.point
+        J = _fromiter(self._fn["ej"](ql), _F64, 64)[16 * p:16 * p + 16]
+        J.shape = (2, NQ)
+        K[NQ:NQ + 2, :NQ] = J
+        K[:NQ, NQ:NQ + 2] = -J.T
+        if k == 3:
+            ja = self._ja[mode.foot]
+            K[NQ + 2, :NQ] = ja
+            K[:NQ, NQ + 2] = -ja
+        return K
+
+    def _kkt(self, mode: Mode, ql, qdl, tau_full):
+        """KKT solve of eq. (4) on plain lists ``ql``, ``qdl`` (8 floats each) with the
+        generalized torque ``tau_full`` = S tau (8,): ``(qdd (8,), lam (k,))``.
+
+        Flight: Cholesky solve of M qdd = S tau - bias. Contact: one LU solve of the
+        (8 + k)-square KKT system (LAPACK gesv, the routine behind numpy.linalg.solve).
+        Raises numpy.linalg.LinAlgError if the matrix is singular.
+        """
+        fn = self._fn
+        M = _fromiter(fn["mm"](ql), _F64, 64)
+        M.shape = (NQ, NQ)
+        kind = mode.kind
+        if kind == FLIGHT:
+            r = tau_full - _fromiter(fn["bias"](ql, qdl), _F64, NQ)
+            _, x, info = _dposv(M, r)
+            if info:
+                raise np.linalg.LinAlgError("mass matrix not positive definite")
+            return x, _EMPTY
+        K = self._kkt_matrix(mode, ql, M)
+        eb = fn["eb"](ql, qdl)
+        p2 = 2 * mode.point
+        rhs = np.empty(NQ + _NCON[kind])
+        rhs[:NQ] = tau_full
+        rhs[:NQ] -= _fromiter(fn["bias"](ql, qdl), _F64, NQ)
+        rhs[NQ] = -eb[p2]
+        rhs[NQ + 1] = -eb[p2 + 1]
+        if kind == FLAT:
+            rhs[NQ + 2] = 0.0  # the foot angle is linear in q: its Jdot qd is 0
+        _, _, x, info = _dgesv(K, rhs)
+        if info:
+            raise np.linalg.LinAlgError("singular KKT matrix")
+        return x[:NQ], x[NQ:]
 
     def accelerations(self, mode: Mode, q, qd, tau):
         """KKT solve of eq. (4) with ``J qdd + Jdot qd = 0``: returns ``(qdd (8,), lam (k,))``."""
-        M = self.am.mass_matrix(q)
-        rhs = self._S @ tau - self.am.bias(q, qd)
-        if mode.kind == FLIGHT:
-            return np.linalg.solve(M, rhs), np.zeros(0)
-        J, b = self._jac(mode, q, qd)
-        k = J.shape[0]
-        K = np.zeros((NQ + k, NQ + k))
-        K[:NQ, :NQ] = M
-        K[:NQ, NQ:] = -J.T
-        K[NQ:, :NQ] = J
-        sol = np.linalg.solve(K, np.concatenate([rhs, -b]))
-        return sol[:NQ], sol[NQ:]
+        tau_full = np.zeros(NQ)
+        tau_full[3:] = tau
+        return self._kkt(mode, np.asarray(q, float).tolist(), np.asarray(qd, float).tolist(),
+                         tau_full)
 
     def edge_forces(self, mode: Mode, q, lam) -> np.ndarray:
         """Ground force on each edge, world (f_x, f_z), (4, 2), from the multipliers ``lam``."""
+        return self._edge_forces(mode, self._fn["ep"](np.asarray(q, float).tolist()), lam)
+
+    @staticmethod
+    def _edge_forces(mode: Mode, e, lam) -> np.ndarray:
+        """``edge_forces`` with the edge positions ``e`` given flat, (8,)."""
         f = np.zeros((4, 2))
         if mode.kind == TILTED:
             f[mode.point] = lam
         elif mode.kind == FLAT:
-            e = self.am.edge_positions(q)
             i, j = 2 * mode.foot, 2 * mode.foot + 1
-            n_pos = lam[2] / (e[j, 0] - e[i, 0])
+            n_pos = lam[2] / (e[2 * j] - e[2 * i])
             n_neg = lam[1] - n_pos
             fz = lam[1]
             share = 0.5 if abs(fz) < 1e-300 else n_neg / fz
@@ -386,14 +633,14 @@ class HybridSimulator:
         """(qd_plus, Lam) of the plastic impact onto ``mode``."""
         if mode.kind == FLIGHT:
             return qd_minus.copy(), np.zeros(0)
-        M = self.am.mass_matrix(q)
-        J, _ = self._jac(mode, q)
-        k = J.shape[0]
-        K = np.zeros((NQ + k, NQ + k))
-        K[:NQ, :NQ] = M
-        K[:NQ, NQ:] = -J.T
-        K[NQ:, :NQ] = J
-        sol = np.linalg.solve(K, np.concatenate([M @ qd_minus, np.zeros(k)]))
+        ql = np.asarray(q, float).tolist()
+        M = self._mass(ql)
+        K = self._kkt_matrix(mode, ql, M)
+        rhs = np.zeros(NQ + mode.ncon)
+        rhs[:NQ] = M @ qd_minus
+        _, _, sol, info = _dgesv(K, rhs)
+        if info:
+            raise np.linalg.LinAlgError("singular impact matrix")
         return sol[:NQ], sol[NQ:]
 
     def _normal_values(self, mode: Mode, q, lam) -> np.ndarray:
@@ -412,7 +659,7 @@ class HybridSimulator:
             c = self._cval(mode, q)
             if np.max(np.abs(c)) < 1e-14:
                 break
-            M = self.am.mass_matrix(q)
+            M = self._mass(q.tolist())
             J, _ = self._jac(mode, q)
             MiJt = np.linalg.solve(M, J.T)
             q = q - MiJt @ np.linalg.solve(J @ MiJt, c)
@@ -422,13 +669,18 @@ class HybridSimulator:
     # ------------------------------------------------------------------ geometry
     def fall_heights(self, q) -> np.ndarray:
         """Heights (m) of knee1, hip, knee2 and the four top corners of the feet, (7,)."""
-        jp = self.am.joint_positions(q)
-        e = self.am.edge_positions(q)
-        ang = self.am.foot_angles(q)
+        return np.array(self._fall_heights(np.asarray(q, float).tolist()))
+
+    def _fall_heights(self, ql, e=None):
+        """``fall_heights`` on a list ``ql`` (edge positions ``e`` flat if known): a list."""
+        jp = self._fn["jp"](ql)
+        if e is None:
+            e = self._fn["ep"](ql)
+        a0, a1 = self._fn["fa"](ql)
         h = self.foot_height
         # A top corner is the sole edge + R(foot angle) (0, h_f); its z is + h cos(angle).
-        tops = e[:, 1] + h * np.cos(np.repeat(ang, 2))
-        return np.concatenate([jp[1:4, 1], tops])
+        c0, c1 = h * math.cos(a0), h * math.cos(a1)
+        return [jp[3], jp[5], jp[7], e[1] + c0, e[3] + c0, e[5] + c1, e[7] + c1]
 
     def infer_mode(self, q, qd=None) -> Mode:
         """Mode of ``q``: edges within ``start_tol`` of the ground (and, if ``qd`` is given, not
@@ -525,12 +777,15 @@ class _Run:
 
     # ------------------------------------------------------------------ forces
     def _forces(self, mode, q, qd, tau):
-        """(qdd, lam, edge forces (4, 2)) with a one-entry cache on the state."""
-        key = (mode, q.tobytes(), qd.tobytes())
+        """(qdd, lam, edge forces (4, 2)) with a one-entry cache on the state and torque."""
+        key = (mode, q.tobytes(), qd.tobytes(), tau.tobytes())
         if key == self._cache_key:
             return self._cache_val
-        qdd, lam = self.sim.accelerations(mode, q, qd, tau)
-        f = self.sim.edge_forces(mode, q, lam)
+        tau_full = np.zeros(NQ)
+        tau_full[3:] = tau
+        ql = q.tolist()
+        qdd, lam = self.sim._kkt(mode, ql, qd.tolist(), tau_full)
+        f = self.sim._edge_forces(mode, self.sim._fn["ep"](ql), lam)
         self._cache_key, self._cache_val = key, (qdd, lam, f)
         return self._cache_val
 
@@ -620,23 +875,50 @@ class _Run:
         """Integrate in ``mode`` from t0 until t1 or the first terminal event.
 
         Returns (t, q, qd, fired) with fired a list of (_Event) that fired at t (empty at t1).
+
+        The right-hand side and all event functions share one evaluation per state y: the
+        KKT solve (accelerations and contact forces) is cached on y, and the event values
+        (edge heights, normal forces, fall heights, friction margin) are computed together in
+        one pass; only the events that can fire in this mode are set up (no touchdown of an
+        edge in contact, no force event in flight, no fall event of a point already down).
         """
-        am, sim, opt = self.am, self.sim, self.opt
+        sim, opt = self.sim, self.opt
+        fn = sim._fn
+        ep = fn["ep"]
         y0 = np.concatenate([q, qd])
+        tau_full = np.zeros(NQ)
+        tau_full[3:] = tau
+        kkt, edge_forces, fall = sim._kkt, sim._edge_forces, sim._fall_heights
+        cache = [None, None]  # key, (dy, lam, f)
+
+        def evaluate(y):
+            key = y.tobytes()
+            if key == cache[0]:
+                return cache[1]
+            yl = y.tolist()
+            ql, qdl = yl[:NQ], yl[NQ:]
+            qdd, lam = kkt(mode, ql, qdl, tau_full)
+            dy = np.empty(2 * NQ)
+            dy[:NQ] = y[NQ:]
+            dy[NQ:] = qdd
+            val = (dy, lam, ql)
+            cache[0], cache[1] = key, val
+            return val
 
         def rhs(t, y):
-            qdd, _, _ = self._forces(mode, y[:NQ], y[NQ:], tau)
-            return np.concatenate([y[NQ:], qdd])
+            return evaluate(y)[0]
 
         events = []
-        h0 = am.edge_positions(q)[:, 1]
+        touch, force, falls = [], [], []   # (event position, index, offset)
+        h0 = ep(q.tolist())
         slack_t = opt["touch_slack"]
         for k in range(4):
             if k in mode.edges:
                 continue
-            d = (slack_t - min(h0[k], 0.0)) if h0[k] < slack_t else 0.0
-            events.append(_Event(lambda t, y, k=k, d=d: am.edge_positions(y[:NQ])[k, 1] + d,
-                                 "touchdown", k))
+            hk = h0[2 * k + 1]
+            d = (slack_t - min(hk, 0.0)) if hk < slack_t else 0.0
+            touch.append((k, d))
+            events.append(_Event(None, "touchdown", k))
         if mode.kind != FLIGHT and not (mode.kind == TILTED and mode.settled):
             _, _, f0 = self._forces(mode, q, qd, tau)
             base = opt["settle_force"] if mode.settled else 0.0
@@ -644,38 +926,83 @@ class _Run:
                 n0 = f0[k, 1] + base
                 d = base + ((opt["force_slack"] - min(n0, 0.0)) if n0 < opt["force_slack"]
                             else 0.0)
-                events.append(_Event(
-                    lambda t, y, k=k, d=d: self._forces(mode, y[:NQ], y[NQ:], tau)[2][k, 1] + d,
-                    "force", k))
-        fh0 = sim.fall_heights(q) - opt["fall_height"]
+                force.append((k, d))
+                events.append(_Event(None, "force", k))
+        fh0 = fall(q.tolist(), h0)
+        fh_min = opt["fall_height"]
         for k in range(7):
-            if fh0[k] > 0:
-                events.append(_Event(lambda t, y, k=k: sim.fall_heights(y[:NQ])[k]
-                                     - opt["fall_height"], "fall", k))
-        if opt["mu"] is not None and mode.kind != FLIGHT:
-            mu = float(opt["mu"])
+            if fh0[k] - fh_min > 0:
+                falls.append(k)
+                events.append(_Event(None, "fall", k))
+        cone_on = opt["mu"] is not None and mode.kind != FLIGHT
+        mu = float(opt["mu"]) if cone_on else 0.0
+        if cone_on:
+            events.append(_Event(None, "cone", -1, terminal=False, direction=0.0))
+        need_forces = bool(force) or cone_on
+        gcache = [None, None]
 
-            def cone(t, y):
-                f = self._forces(mode, y[:NQ], y[NQ:], tau)[2].sum(axis=0)
-                return mu * f[1] - abs(f[0])
-            events.append(_Event(cone, "cone", -1, terminal=False, direction=0.0))
+        def gfun(t, y):
+            """All event values at y, (n_events,) (each falls through 0 at its surface)."""
+            key = y.tobytes()
+            if key == gcache[0]:
+                return gcache[1]
+            if need_forces:
+                _, lam, ql = evaluate(y)
+            else:
+                ql = y[:NQ].tolist()
+            e = ep(ql)
+            g = [e[2 * k + 1] + d for k, d in touch]
+            if need_forces:
+                f = edge_forces(mode, e, lam)
+                g += [f[k, 1] + d for k, d in force]
+            if falls:
+                fh = fall(ql, e)
+                g += [fh[k] - fh_min for k in falls]
+            if cone_on:
+                fx, fz = f.sum(axis=0)
+                g.append(mu * fz - abs(fx))
+            out = np.array(g)
+            gcache[0], gcache[1] = key, out
+            return out
+
+        def cone(t, y):
+            return float(gfun(t, y)[-1])
+
+        if cone_on:
             self._cone_check(t0, cone(t0, y0))
 
-        sol = solve_ivp(rhs, (t0, t1), y0, method=opt["method"], rtol=opt["rtol"],
-                        atol=opt["atol"], events=events, first_step=min(t1 - t0, 1e-3))
-        self.steps += max(len(sol.t) - 1, 0)
-        if sol.status == -1:
-            raise _Stop(f"integration failed at t = {sol.t[-1]:.6f} s in mode z = {mode.z} "
-                        f"({sol.message}); tighten or loosen rtol/atol, or check the torque")
-        for ev, te, ye in zip(events, sol.t_events, sol.y_events):
+        first = min(t1 - t0, 1e-3)
+        if sim._tab is not None and events:
+            direction = np.array([ev.direction for ev in events])
+            terminal = np.array([ev.terminal for ev in events], bool)
+            status, t, y, nsteps, t_events, y_events, message = _integrate(
+                rhs, gfun, t0, t1, y0, direction, terminal, sim._tab, opt["rtol"],
+                opt["atol"], first)
+        else:  # no events (cannot happen with fall events unless all points are down) or
+            # an implicit method: scipy's solve_ivp with one wrapper per event
+            evs = []
+            for i, ev in enumerate(events):
+                w = (lambda t, y, i=i: gfun(t, y)[i])
+                w.terminal, w.direction = ev.terminal, ev.direction
+                evs.append(w)
+            sol = solve_ivp(rhs, (t0, t1), y0, method=opt["method"], rtol=opt["rtol"],
+                            atol=opt["atol"], events=evs or None, first_step=first)
+            status, t, y, message = sol.status, float(sol.t[-1]), sol.y[:, -1], sol.message
+            nsteps = max(len(sol.t) - 1, 0)
+            t_events = sol.t_events if evs else []
+            y_events = sol.y_events if evs else []
+        self.steps += nsteps
+        if status == -1:
+            raise _Stop(f"integration failed at t = {t:.6f} s in mode z = {mode.z} "
+                        f"({message}); tighten or loosen rtol/atol, or check the torque")
+        for ev, te, ye in zip(events, t_events, y_events):
             if ev.kind == "cone":
                 for tt, yy in zip(te, ye):
-                    self._cone_check(tt, cone(tt, yy), force_flip=True)
-        t = float(sol.t[-1])
-        y = sol.y[:, -1]
+                    self._cone_check(tt, cone(tt, np.asarray(yy)), force_flip=True)
+        t = float(t)
         fired = []
-        if sol.status == 1:
-            for ev, te in zip(events, sol.t_events):
+        if status == 1:
+            for ev, te in zip(events, t_events):
                 if ev.terminal and len(te) and abs(te[-1] - t) <= 1e-12 * max(1.0, abs(t)):
                     fired.append(ev)
         return t, y[:NQ].copy(), y[NQ:].copy(), fired
@@ -728,7 +1055,9 @@ class _Run:
                 rows["z"][k] = mode.z
                 rows["zmp"][k] = sim.zmp(mode, q, lam)
                 rows["lam"][k] = f
-                rows["energy"][k] = am.kinetic_energy(q, qd) + am.potential_energy(q)
+                ql = q.tolist()
+                rows["energy"][k] = float(sim._fn["ke"](ql, qd.tolist())) + float(
+                    sim._fn["pe"](ql))
                 rows["filter_active"][k] = bool(_attr(last, "filter_active", False))
                 b = _attr(last, "bounds", None)
                 if b is not None:
