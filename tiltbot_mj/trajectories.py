@@ -68,19 +68,31 @@ class CosineTrajectory:
         object.__setattr__(self, "phase", _as_matrix("phase", self.phase, k))
         if not (math.isfinite(self.t_start) and self.t_end > self.t_start):
             raise ValueError(f"need a finite t_start < t_end, got {self.t_start}, {self.t_end}")
+        # per-call constants: amplitude, angular frequency 2 pi f, phase; (5,) for one harmonic
+        w = 2.0 * np.pi * self.frequency
+        flat = (self.amplitude, w, self.phase)
+        if self.amplitude.shape[1] == 1:
+            flat = tuple(a[:, 0].copy() for a in flat)
+        object.__setattr__(self, "_flat", flat)
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
         moving = self.t_start <= t <= self.t_end
         tau = min(max(t, self.t_start), self.t_end) - self.t_start
-        w = 2.0 * np.pi * self.frequency
-        arg = w * tau + self.phase
+        amp, w, phase = self._flat
+        arg = w * tau + phase
         c = np.cos(arg)
-        pos = self.offset + np.sum(self.amplitude * c, axis=1)
+        ac = amp * c
+        if amp.ndim == 1:  # one harmonic: no reduction over k
+            pos = self.offset + ac
+            if not moving:
+                return pos, np.zeros(NJ), np.zeros(NJ)
+            return pos, -(amp * w) * np.sin(arg), -(w * w) * ac
+        pos = self.offset + ac.sum(axis=1)
         if not moving:
             return pos, np.zeros(NJ), np.zeros(NJ)
-        vel = -np.sum(self.amplitude * w * np.sin(arg), axis=1)
-        acc = -np.sum(self.amplitude * w * w * c, axis=1)
+        vel = -(amp * w * np.sin(arg)).sum(axis=1)
+        acc = -(w * w * ac).sum(axis=1)
         return pos, vel, acc
 
     def period(self) -> float:
