@@ -357,13 +357,15 @@ def _tableau(name):
     return _TABLEAUS[name]
 
 
-def _integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step):
+def _integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step,
+               gone=None):
     """Integrate ``y' = fun(t, y)`` from t0 to t1, stopping at the first terminal event.
 
     The algorithm of ``scipy.integrate.solve_ivp`` with an explicit Runge-Kutta method (same
     step-size control, error norm, dense output and event location by ``brentq`` on the dense
     output to 4 eps), without its per-call overhead, and with all event functions evaluated
-    together: ``gfun(t, y) -> (n_events,)``. ``direction`` (n_events,) as solve_ivp's (-1:
+    together: ``gfun(t, y) -> (n_events,)``; ``gone(i, t, y)`` (optional) is event i alone,
+    used by the root refinement (a touchdown root needs no contact forces). ``direction`` (n_events,) as solve_ivp's (-1:
     falling zero crossings only, 0: both), ``terminal`` (n_events,) bool.
 
     Returns ``(status, t, y, steps, t_events, y_events, message)``: status 0 (reached t1),
@@ -379,6 +381,7 @@ def _integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, firs
     K = np.empty((tab.n + 1, len(y0)))
     A, B, C, n, expo = tab.A, tab.B, tab.C, tab.n, tab.exponent
     steps = 0
+    snap = 1e-13 * max(1.0, abs(t1))
     while t < t1:
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         if h_abs < min_step:
@@ -389,7 +392,7 @@ def _integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, firs
                 return (-1, t, y, steps, t_events, y_events,
                         "Required step size is less than spacing between numbers.")
             t_new = t + h_abs
-            if t_new > t1:
+            if t_new > t1 - snap:  # (also: do not leave a sliver of a few ulps to t1)
                 t_new = t1
             h = t_new - t
             h_abs = abs(h)
@@ -416,7 +419,9 @@ def _integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, firs
                             | ((g >= 0) & (g_new <= 0) & (direction <= 0)))[0]
         if active.size:
             sol = tab.dense(fun, t, t_new, y, y_new, f, f_new, K, h)
-            roots = np.array([brentq(lambda tt, i=i: gfun(tt, sol(tt))[i], t, t_new,
+            if gone is None:
+                gone = lambda i, tt, yy: gfun(tt, yy)[i]  # noqa: E731
+            roots = np.array([brentq(lambda tt, i=i: gone(i, tt, sol(tt)), t, t_new,
                                      xtol=4 * _EPS, rtol=4 * _EPS) for i in active])
             term = terminal[active]
             stop = math.inf
@@ -908,6 +913,13 @@ class _Run:
         def rhs(t, y):
             return evaluate(y)[0]
 
+        # The run loop has just solved the KKT system at (q, qd, tau) (cached): reuse it.
+        qdd0, lam0, _ = self._forces(mode, q, qd, tau)
+        dy0 = np.empty(2 * NQ)
+        dy0[:NQ] = qd
+        dy0[NQ:] = qdd0
+        cache[0], cache[1] = y0.tobytes(), (dy0, lam0, y0[:NQ].tolist())
+
         events = []
         touch, force, falls = [], [], []   # (event position, index, offset)
         h0 = ep(q.tolist())
@@ -965,6 +977,18 @@ class _Run:
             gcache[0], gcache[1] = key, out
             return out
 
+        n_touch, n_force = len(touch), len(force)
+
+        def gone(i, t, y):
+            """Event i alone at y (the same value as ``gfun(t, y)[i]``)."""
+            if i < n_touch:
+                k, d = touch[i]
+                return ep(y[:NQ].tolist())[2 * k + 1] + d
+            j = i - n_touch
+            if j >= n_force and j - n_force < len(falls):
+                return fall(y[:NQ].tolist())[falls[j - n_force]] - fh_min
+            return gfun(t, y)[i]
+
         def cone(t, y):
             return float(gfun(t, y)[-1])
 
@@ -977,7 +1001,7 @@ class _Run:
             terminal = np.array([ev.terminal for ev in events], bool)
             status, t, y, nsteps, t_events, y_events, message = _integrate(
                 rhs, gfun, t0, t1, y0, direction, terminal, sim._tab, opt["rtol"],
-                opt["atol"], first)
+                opt["atol"], first, gone)
         else:  # no events (cannot happen with fall events unless all points are down) or
             # an implicit method: scipy's solve_ivp with one wrapper per event
             evs = []
