@@ -94,7 +94,7 @@
           condim="3" friction="1.0 0.005 0.0001" solref="0.004 2" solimp="0.95 0.99 0.0005 0.5 2"/>
 
     <body name="foot_ref" childclass="tiltbot">
-      <camera name="track" mode="trackcom" pos="0 -1.6 0.25" xyaxes="1 0 0 0 0 1" fovy="40"/>
+      <camera name="track" mode="trackcom" pos="0 -2.4 0.5" xyaxes="1 0 0 0 0.12 1" fovy="35"/>
       <joint name="xi" type="slide" axis="1 0 0"/>
       <joint name="eta" type="slide" axis="0 0 1"/>
       <joint name="alpha"/>
