@@ -25,6 +25,7 @@ Ends of a run:
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import math
@@ -134,9 +135,35 @@ def run(model: mujoco.MjModel, scenario: Scenario, engine: str = "mujoco", seed:
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool):
         raise TypeError(f"seed must be an integer, got {seed!r}")
     m, cdt, nstep = prepare_model(model, scenario)
-    if engine == "hybrid":
-        return _run_hybrid(m, scenario, seed, controller)
-    return _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller)
+    # A diverging run is detected and reported below (SimulationDiverged); numpy's overflow
+    # warnings and MuJoCo's printed warning (plus its MUJOCO_LOG.TXT in the working directory)
+    # would only add stray lines to stderr and a stray file, so both are silenced here.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"), _quiet_mujoco_warnings():
+        if engine == "hybrid":
+            return _run_hybrid(m, scenario, seed, controller)
+        return _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller)
+
+
+def _swallow_warning(text: str) -> None:
+    """MuJoCo warning handler of a rollout: the loop reads ``d.warning`` counters instead."""
+
+
+@contextlib.contextmanager
+def _quiet_mujoco_warnings():
+    """Route MuJoCo's warnings to :func:`_swallow_warning` for the duration of a rollout.
+
+    MuJoCo's handler is process-global; the previous one is restored afterwards (if two
+    threads overlap, the handler may stay installed, which only keeps warnings quiet).
+    """
+    old = mujoco.get_mju_user_warning()
+    if old is _swallow_warning:
+        yield
+        return
+    mujoco.set_mju_user_warning(_swallow_warning)
+    try:
+        yield
+    finally:
+        mujoco.set_mju_user_warning(old)
 
 
 def hybrid_available() -> bool:

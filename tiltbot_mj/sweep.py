@@ -234,6 +234,7 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
     A job carries its scenario as the TOML data with all overrides applied (``data``), so a
     worker on another machine needs no file. Raises ``ValueError`` for a bad key or value.
     """
+    from tiltbot_mj import rollout
     from tiltbot_mj import scenario as scn
     path = scn.find(scenario)
     base = scn.load(str(path), list(overrides))
@@ -251,7 +252,10 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
         if model:
             data.setdefault("sim", {})["model"] = model
         try:
-            scn.from_dict(data, source=str(path))
+            sc = scn.from_dict(data, source=str(path))
+            # The model and the timing are checked here too, before any output or worker
+            # exists (a worker would only find them at its first job).
+            rollout.prepare_model(_model(sc.sim.model), sc)
         except ValueError as exc:
             raise ValueError(f"job {i} ({', '.join(f'{k}={v:g}' for k, v in values.items())}): "
                              f"{exc}") from None
@@ -624,9 +628,8 @@ def main(args) -> int:
                 raise ValueError("--dask-scheduler needs dask.distributed; install the extra: "
                                  "pip install 'tiltbot_mj[cluster]'") from None
         out = pathlib.Path(args.out or f"runs/sweep-{pathlib.Path(args.scenario).stem}")
-        if out.exists() and not out.is_dir():
-            raise ValueError(f"output path {out} exists and is not a directory; choose another "
-                             "--out")
+        from tiltbot_mj import io
+        io.check_writable_dir(out, force=True)  # an existing directory is resumed, not refused
         bar = None
         if not args.quiet and sys.stderr.isatty():
             from tqdm import tqdm
