@@ -19,8 +19,18 @@ the mode's position constraints (Newton steps in the metric of M) and ``qd`` ont
 ``J_c qd = 0`` (the M-orthogonal projection, i.e. a plastic impact of the drift). The drift
 is thus reset each millisecond and stays at the integrator's tolerance (tested).
 
-Transitions (eq. s_ij = 0), located by ``scipy.integrate.solve_ivp`` event functions (root
-finding on the dense output, to machine precision of that interpolant):
+Integration: per control interval (the torque is held, so the dynamics are smooth inside it),
+an explicit Runge-Kutta method (``method``, default DOP853) with the step-size control, error
+norm and dense output of ``scipy.integrate.solve_ivp``, run by a loop of this module
+(:func:`_integrate`) instead of one solve_ivp call per interval: the same steps and roots, less
+overhead. One KKT solve per state serves the right-hand side and all event functions (cached on
+y); the event values are computed together in one pass; a root is refined on its event alone.
+With 1 ms control intervals a DOP853 step spans the whole interval at rtol 1e-10 (its error
+estimate there is far below 1), so the tolerances only matter for longer intervals. Other
+solve_ivp methods (Radau, BDF, LSODA) go through solve_ivp itself.
+
+Transitions (eq. s_ij = 0), located as solve_ivp's events (``brentq`` root finding on the
+dense output, to 4 machine epsilons of time):
 - flat -> tilted (smooth, only z changes): the ZMP reaches an edge of the sole. For a flat foot
   the wrench (f_x, f_z, couple) is equivalent to two normal forces at the edges,
   ``n_pos = couple / (x_pos - x_neg)``, ``n_neg = f_z - n_pos`` (the foot is flat, so both edges
@@ -89,7 +99,8 @@ EDGE_NAMES = ("ref_edge_neg", "ref_edge_pos", "opp_edge_neg", "opp_edge_pos")
 FLIGHT, TILTED, FLAT = "flight", "tilted", "flat"
 
 DEFAULT_OPTIONS = dict(
-    method="DOP853",      # explicit Runge-Kutta of order 8 with dense output
+    method="DOP853",      # explicit Runge-Kutta of order 8 with dense output (RK45: ~1.4x faster,
+                          # differs by up to ~1e-11 rad in smooth runs, ~1e-9 in chatter)
     rtol=1e-10,
     atol=1e-11,
     touch_slack=1e-9,     # m: offset of a touchdown surface for an edge that starts on the ground
