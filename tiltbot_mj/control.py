@@ -723,6 +723,12 @@ class Controller:
         a collision (paper, section 3.2); ``math.inf`` never switches it off.
       double_support: which foot is held in double support: ``"last"`` (the last
         single-support stance foot) or ``"com"`` (the foot nearer to the COM in world x).
+      correction_legs: ``None`` (the filter may act at any time) or the indices of the legs
+        of a key-pose trajectory (``trajectory.leg_at(t)``, e.g. a
+        :class:`~tiltbot_mj.trajectories.CosineBlendTrajectory`) in which the filter may act;
+        outside them it stays off, for gaits with intended tilting (paper, section 3.2: "activity
+        of the tilting avoidance controller must be restricted to time ranges, where tilting is
+        not wanted").
 
     Use ``ctrl(t, q, qd, z)`` from a state (it fills an internal scratch ``MjData``), or
     ``ctrl.step(t, data, z)`` inside a MuJoCo loop. ``z`` is the mode 0..6, or ``None`` (or -1)
@@ -733,7 +739,7 @@ class Controller:
     def __init__(self, model: mujoco.MjModel, trajectory, kp=400.0, kd=40.0,
                  torque_limit=None, correction: bool = True, margin: float = 0.02,
                  variant: str = "all", error_threshold: float = DEFAULT_ERROR_THRESHOLD,
-                 double_support: str = "last"):
+                 double_support: str = "last", correction_legs=None):
         check_model(model)
         if double_support not in DOUBLE_SUPPORT_RULES:
             raise ValueError(f"double_support must be one of {DOUBLE_SUPPORT_RULES}, got "
@@ -760,6 +766,19 @@ class Controller:
                                  f"got {torque_limit}")
             self.torque_limit = lim
         self.correction = bool(correction)
+        self.correction_legs = None
+        if correction_legs is not None:
+            if not hasattr(trajectory, "leg_at"):
+                raise TypeError("correction_legs needs a key-pose trajectory with leg_at(t) "
+                                "(CosineBlendTrajectory); drop correction_legs or give poses")
+            try:
+                legs = np.asarray(correction_legs, dtype=float).reshape(-1)
+            except (TypeError, ValueError):
+                raise TypeError("correction_legs must be a list of leg indices") from None
+            if not np.all(np.isfinite(legs)) or np.any(legs != np.round(legs)) or np.any(legs < 0):
+                raise ValueError(f"correction_legs must be non-negative integers, got "
+                                 f"{correction_legs}; give leg indices 0..K-1")
+            self.correction_legs = frozenset(int(k) for k in legs)
         self.filter = ZmpFilter(model, margin=margin, variant=variant)
         try:
             self.error_threshold = float(error_threshold)
@@ -777,7 +796,12 @@ class Controller:
 
     @staticmethod
     def _gain(name, value) -> np.ndarray | float:
-        a = np.asarray(value, dtype=float)
+        if isinstance(value, (str, bytes)) or value is None:
+            raise TypeError(f"{name} must be a number or 5 numbers, got {type(value).__name__}")
+        try:
+            a = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise TypeError(f"{name} must be a number or 5 numbers, got {value!r}") from None
         if a.shape not in ((), (NU,)) or not np.all(np.isfinite(a)) or np.any(a < 0):
             raise ValueError(f"{name} must be a non-negative finite scalar or (5,), got {value}")
         return float(a) if a.shape == () else a.copy()
@@ -838,7 +862,9 @@ class Controller:
                 coef = _zmp_coefficients(M, bias, Jc, jd, s_x, s_z)
             b_lower, b_upper = self.filter._bounds(data, foot)
             bounds = np.array((b_lower, b_upper))
-            if self.correction and error_norm <= self.error_threshold:
+            if (self.correction and error_norm <= self.error_threshold
+                    and (self.correction_legs is None
+                         or self.trajectory.leg_at(t)[0] in self.correction_legs)):
                 v, active = _correct(coef, v_n, b_lower, b_upper, self.filter._free[foot])[:2]
             zmp_pred = coef.zmp(v)
 

@@ -19,8 +19,33 @@ import numpy as np
 NJ = 5
 
 
+def _floats(name: str, value) -> np.ndarray:
+    """``value`` as a float array; ``TypeError`` (one line, naming ``name``) if it is not
+    numbers, ``ValueError`` if it is a ragged nested list."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be numbers (an array of shape (5,) or (5, K)), got "
+                        f"{type(value).__name__}")
+    try:
+        return np.asarray(value, dtype=float)
+    except TypeError:
+        raise TypeError(f"{name} must be numbers, got {value!r}") from None
+    except ValueError:
+        raise ValueError(f"{name} must be a rectangular array of numbers (5,) or (5, K), got "
+                         f"{value!r}") from None
+
+
+def _time(name: str, value) -> float:
+    """``value`` as a float; ``TypeError`` naming ``name`` if it is not a real number."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise TypeError(f"{name} must be a real number (s), got {type(value).__name__}")
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a real number (s), got {value!r}") from None
+
+
 def _as_matrix(name: str, value, k: int | None = None) -> np.ndarray:
-    a = np.asarray(value, dtype=float)
+    a = _floats(name, value)
     if a.ndim == 0:
         a = np.full((NJ, 1), float(a))
     if a.ndim == 1:
@@ -57,7 +82,7 @@ class CosineTrajectory:
     t_end: float = math.inf
 
     def __post_init__(self):
-        off = np.asarray(self.offset, dtype=float).reshape(-1)
+        off = _floats("offset", self.offset).reshape(-1)
         if off.shape != (NJ,) or not np.all(np.isfinite(off)):
             raise ValueError(f"offset must be 5 finite numbers, got {self.offset}")
         amp = _as_matrix("amplitude", self.amplitude)
@@ -66,6 +91,8 @@ class CosineTrajectory:
         object.__setattr__(self, "amplitude", amp)
         object.__setattr__(self, "frequency", _as_matrix("frequency", self.frequency, k))
         object.__setattr__(self, "phase", _as_matrix("phase", self.phase, k))
+        object.__setattr__(self, "t_start", _time("t_start", self.t_start))
+        object.__setattr__(self, "t_end", _time("t_end", self.t_end))
         if not (math.isfinite(self.t_start) and self.t_end > self.t_start):
             raise ValueError(f"need a finite t_start < t_end, got {self.t_start}, {self.t_end}")
         # per-call constants: amplitude, angular frequency 2 pi f, phase; (5,) for one harmonic
@@ -77,6 +104,12 @@ class CosineTrajectory:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
+        try:
+            finite = math.isfinite(t)
+        except TypeError:
+            raise TypeError(f"t must be a real number (s), got {type(t).__name__}") from None
+        if not finite:
+            raise ValueError(f"t must be finite, got {t}; pass the time in s")
         moving = self.t_start <= t <= self.t_end
         tau = min(max(t, self.t_start), self.t_end) - self.t_start
         amp, w, phase = self._flat
@@ -188,6 +221,12 @@ class CosineBlendTrajectory:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
+        try:
+            finite = math.isfinite(t)
+        except TypeError:
+            raise TypeError(f"t must be a real number (s), got {type(t).__name__}") from None
+        if not finite:
+            raise ValueError(f"t must be finite, got {t}; pass the time in s")
         k, s = self.leg_at(t)
         if k < 0:
             return self.poses[0].copy(), np.zeros(NJ), np.zeros(NJ)
