@@ -221,3 +221,182 @@ def test_infer_mode_and_errors():
         hybrid.simulate(AM, np.zeros(8), np.zeros(8), 3.0, 0.1)
     with pytest.raises(TypeError, match="unknown option"):
         hybrid.simulate(AM, np.zeros(8), np.zeros(8), None, 0.1, foo=1)
+
+
+# ============================================================================ double support
+# (an extension of the paper's seven modes: both feet in contact, z = -1)
+
+def aframe(a, b, c, lift=0.0):
+    """Both feet flat, reference foot at the origin: link angles theta = (-a, -b, -(pi - c),
+    -(pi - d)) with d such that sum(l cos theta) = -lift, i.e. the opposite ankle is ``lift``
+    above ankle height (its sole ``lift`` above the ground, sole facing down)."""
+    d = math.acos(math.cos(a) + math.cos(b) - math.cos(c) - lift / P.link_length)
+    th = np.array([-a, -b, -(math.pi - c), -(math.pi - d)])
+    beta = np.concatenate([[th[0]], np.diff(th), [-math.pi - th[3]]])
+    return np.concatenate([[0.0, 0.0, 0.0], beta])
+
+
+def static_double_support_torque(q):
+    """Joint torques (5,) that hold q still with both feet flat and zero ankle torques: the
+    statics G(q) = S tau + J^T lam (J: both feet's neg edges and angles) solved by least squares
+    over (tau2, tau3, tau4, lam); independent of the simulator's KKT code."""
+    ej = AM.edge_jacobians(q)
+    ja = AM.foot_angle_jacobians()
+    J = np.vstack([ej[0], ja[0], ej[2], ja[1]])  # (6, 8)
+    S = np.zeros((8, 3))
+    S[4:7] = np.eye(3)  # beta2..beta4
+    A = np.hstack([S, J.T])
+    x, *_ = np.linalg.lstsq(A, AM.gravity(q), rcond=None)
+    assert np.allclose(A @ x, AM.gravity(q), atol=1e-12)
+    return np.array([0.0, x[0], x[1], x[2], 0.0])
+
+
+def mujoco_com_x(q):
+    model = tiltbot_mj.load_model()
+    d = mujoco.MjData(model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    mujoco.mj_comPos(model, d)
+    return float(d.subtree_com[model.body("foot_ref").id, 0])
+
+
+@pytest.mark.parametrize("c", [0.8, 0.6])  # 0.8: symmetric pose; 0.6: COM off the middle
+def test_double_support_stands_still_with_lever_rule_forces(c):
+    q0 = aframe(0.3, 0.8, c)
+    tau = static_double_support_torque(q0)
+    sim = hybrid.HybridSimulator(AM)
+    mode = sim.infer_mode(q0)
+    assert mode.z == -1 and [p.kind for p in mode.parts] == ["flat", "flat"]
+    assert sim.constraint_rank(mode, q0)[0] == 6
+    seen = []
+    law = lambda t, q, qd, z: (seen.append(z), tau)[1]
+    tr = hybrid.simulate(AM, q0, np.zeros(8), law, 0.2)
+    assert tr.error == "" and not tr.events and np.all(tr.z == -1)
+    assert set(seen) == {None}  # the controller gets z = None in double support (as MuJoCo's)
+    assert np.max(np.abs(tr.q - q0)) < 1e-10 and np.max(np.abs(tr.qd)) < 1e-9
+    # Statics: total normal force = m g, no net tangential force, and with zero ankle torques
+    # each foot's load acts under its ankle (= sole centre): the lever rule about the COM.
+    f = tr.lam[-1]
+    x_ref, x_opp = 0.0, float(AM.edge_positions(q0)[2:, 0].mean())
+    x_com = mujoco_com_x(q0)
+    n_opp = MTOT * G * (x_com - x_ref) / (x_opp - x_ref)
+    assert f[:, 1].sum() == pytest.approx(MTOT * G, rel=1e-10)
+    assert abs(f[:, 0].sum()) < 1e-9
+    assert f[2:, 1].sum() == pytest.approx(n_opp, rel=1e-9)
+    assert f[:2, 1].sum() == pytest.approx(MTOT * G - n_opp, rel=1e-9)
+    if c == 0.8:
+        assert f[:2, 1].sum() == pytest.approx(0.5 * MTOT * G, rel=1e-9)
+    # The ZMP of double support: the centre of the normal forces = the COM's x (statics).
+    assert tr.zmp[-1] == pytest.approx(x_com, abs=1e-9)
+
+
+def test_double_support_impact_is_the_plastic_projection_onto_both_feet():
+    sim = hybrid.HybridSimulator(AM)
+    q = aframe(0.3, 0.8, 0.6)
+    rng = np.random.default_rng(1)
+    M = AM.mass_matrix(q)
+    Mi = np.linalg.inv(M)
+    e = AM.edge_positions(q)
+    ej, ja = AM.edge_jacobians(q), AM.foot_angle_jacobians()
+    flat0 = hybrid._make_flat(0, e, 0.0)
+    for opp, J in ((hybrid._make_flat(1, e, 0.0), np.vstack([ej[0], ja[0], ej[2], ja[1]])),
+                   (hybrid._make_tilted(3, e), np.vstack([ej[0], ja[0], ej[3]]))):
+        mode = hybrid._make_double(opp, flat0)  # any order: the reference foot first
+        assert mode.z == -1 and mode.ncon == J.shape[0] and mode.parts[0] is not opp
+        for _ in range(5):
+            qd = rng.normal(size=8)
+            qd_plus, _ = sim._impact(mode, q, qd)
+            expect = qd - Mi @ J.T @ np.linalg.solve(J @ Mi @ J.T, J @ qd)
+            assert np.allclose(qd_plus, expect, atol=1e-10)
+            assert 0.5 * qd_plus @ M @ qd_plus <= 0.5 * qd @ M @ qd + 1e-15
+    assert np.max(np.abs(np.vstack([ej[0], ej[2], ej[3]]) @ sim.impact(q, qd, -1))) < 1e-10
+
+
+def test_double_support_singular_chain_is_reported_with_the_time():
+    # Both feet flat and the four links stretched horizontally between them: the opposite
+    # foot cannot move along the chain, so J (6, 8) has rank 5.
+    q = np.array([0.0, 0.0, 0.0, -math.pi / 2, 0.0, 0.0, 0.0, -math.pi / 2])
+    sim = hybrid.HybridSimulator(AM)
+    mode = sim.mode_of_z(q, -1)
+    assert sim.constraint_rank(mode, q)[0] == 5
+    tr = hybrid.simulate(AM, q, np.zeros(8), None, 0.01, z0=-1)
+    assert "lose rank at t = 0.000000 s" in tr.error
+
+
+# Both feet flat, the opposite foot 0.22 m ahead, the COM (x = 0.05 m) over the reference foot
+# (found once by a constrained minimisation of the COM's x with all joints 8 cm up).
+STEP_POSE = np.array([0.0, 0.0, 0.0, 1.207, -1.688, -1.8991, 0.2641, -1.0256])
+
+
+def lifted(q, dz):
+    """q with beta changed (least norm, Newton) so that the opposite sole is dz above the
+    ground and flat (foot angle a multiple of 2 pi)."""
+    q = q.copy()
+    a = AM.foot_angles(q)[1]
+    target = np.array([AM.edge_positions(q)[2, 0], dz, 2 * math.pi * round(a / (2 * math.pi))])
+    for _ in range(20):
+        r = target - np.array([*AM.edge_positions(q)[2], AM.foot_angles(q)[1]])
+        J = np.vstack([AM.edge_jacobians(q)[2], AM.foot_angle_jacobians()[1]])[:, 3:]
+        q[3:] += np.linalg.lstsq(J, r, rcond=None)[0]
+    return q
+
+
+def ref_flat_law(q_target, kp=100.0, kd=20.0):
+    """Computed torque for the reference foot held flat (the paper's (5)-(6)): tau = M_s v + N_s
+    + G_s with M_s = M[3:, 3:], v = kp (beta* - beta) - kd beta_dot (kept in double support)."""
+    def law(t, q, qd, z):
+        v = kp * (q_target[3:] - q[3:]) - kd * qd[3:]
+        return AM.mass_matrix(q)[3:, 3:] @ v + AM.bias(q, qd)[3:]
+    return law
+
+
+def test_swing_foot_landing_on_loaded_stance_ends_in_double_support():
+    # Reference foot flat and loaded, opposite foot flat 4 mm up; the law lowers the leg onto
+    # the ground. The paper's impact map would release the stance foot, whose edges would then
+    # sink at once (chatter); here the landing ends in double support and stays there.
+    q0 = lifted(STEP_POSE, 0.004)
+    assert AM.edge_positions(q0)[2:, 1] == pytest.approx([0.004, 0.004], abs=1e-12)
+    law = ref_flat_law(lifted(STEP_POSE, -0.003))  # aims 3 mm below: it lands and presses
+    tr = hybrid.simulate(AM, q0, np.zeros(8), law, 0.5, mu=1.0)
+    assert tr.error == "" and not tr.fell
+    assert tr.z[0] == 2 and tr.z[-1] == -1
+    assert 1 <= len(tr.events) <= 8, [(e["t"], e["z_from"], e["z_to"], e["kind"])
+                                      for e in tr.events]
+    td = [e for e in tr.events if e["kind"] in ("touchdown", "zeno_settle")]
+    assert all(e["energy_lost"] >= -1e-12 for e in td)
+    assert td[0]["z_from"] == 2 and td[0]["z_to"] == -1 and td[0]["consistent"]
+    # Both soles on the ground at the end; the stance foot never left it.
+    assert np.max(np.abs(AM.edge_positions(tr.q[-1])[:, 1])) < 1e-10
+    assert np.max(np.abs(np.array([AM.edge_positions(q)[:2, 1] for q in tr.q]))) < 1e-10
+    # MuJoCo, same start and law: in double support too at the end (classifier z = None).
+    model = tiltbot_mj.load_model()
+    d = mujoco.MjData(model)
+    d.qpos[:] = q0
+    d.qpos[1] -= 1e-5  # soft contact: sink the stance sole to its static penetration
+    from tiltbot_mj.contact import ContactClassifier
+    cls = ContactClassifier(model)
+    for _ in range(500):
+        d.ctrl[:] = law(d.time, d.qpos.copy(), d.qvel.copy(), None)
+        mujoco.mj_step(model, d)
+    assert cls.classify(d).z is None
+
+
+def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
+    # The stepover lands its swing foot while the old stance foot still carries weight. Before
+    # double support was modelled the run chattered (thousands of Zeno settlements) into the
+    # event limit. Duration: up to half a second after MuJoCo's first double support (found
+    # from the scenario as it is, so a re-tuned motion is still covered).
+    from tiltbot_mj import rollout, scenario
+    model = tiltbot_mj.load_model()
+    sc = scenario.load("stepover")
+    mj = rollout.run(model, sc, engine="mujoco")
+    ds = np.flatnonzero(mj.z == -1)
+    assert ds.size, "the stepover has no double support in MuJoCo"
+    t_end = min(float(sc.sim.duration), float(mj.t[ds[0]]) + 0.5)
+    sc = scenario.load("stepover", [f"sim.duration={t_end:.3f}"])
+    log = rollout.run(model, sc, engine="hybrid")  # raises SimulationDiverged on an error
+    assert not log.incomplete and log.t[-1] == pytest.approx(t_end)
+    assert np.any(log.z == -1)
+    assert len(log.events) < 300
+    impacts = [e for e in log.events if "energy_lost" in e]
+    assert impacts and all(e["energy_lost"] >= -1e-12 for e in impacts)

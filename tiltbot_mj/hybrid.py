@@ -1,7 +1,8 @@
 """Event-driven simulator of the paper's hybrid model (sections 2.1-2.3), free of MuJoCo.
 
 The hybrid state is zeta = (q, qd, z): ``q = (xi, eta, alpha, beta1..beta5)`` (8,), its
-velocity ``qd`` (8,) and the contact mode ``z`` in 0..6 (CONVENTIONS.md). Points are world
+velocity ``qd`` (8,) and the contact mode ``z`` in 0..6 (CONVENTIONS.md), or -1 for double
+support (see below). Points are world
 ``(x, z)``; edges are ordered ``ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos``
 (indices 0..3; foot ``f`` owns edges ``2f`` and ``2f + 1``).
 
@@ -13,6 +14,18 @@ edge force (f_x, f_z)); a flat foot constrains its neg edge (2 rows) and its ang
 ``lam[2]`` = a couple on the foot, CCW positive); flight has none.
 Assumption (paper): friction always holds, so a contact point never slides; states where the
 force leaves the friction cone |f_x| <= mu f_z are reported in ``traj.warnings``.
+
+Double support (an extension outside the paper's seven modes, which have at most one foot in
+contact): both feet in contact, each flat (3 rows) or on one edge (2 rows), their constraints
+stacked (4 to 6 rows on 8 coordinates), logged as z = -1 (``tiltbot_mj.log.DOUBLE_SUPPORT``, as
+MuJoCo's contact classifier reports it); the torque callable gets ``z = None`` there, as in the
+MuJoCo rollout. The KKT matrix is nonsingular iff J_c has full row rank; the rank is checked
+(singular values, ``HybridSimulator.constraint_rank``) when double support is entered and at
+every control step in it, and a loss of rank (the closed chain between the feet is singular)
+ends the run with an error naming the time. It is entered only at impacts (see the impact
+map) and left like any contact: a contact edge whose normal force reaches 0 leaves the ground
+(a flat foot tilts about its other edge, a foot on one edge lifts off, leaving the other foot's
+single-foot mode).
 
 Constraint drift: after every control interval and every event, ``q`` is projected back onto
 the mode's position constraints (Newton steps in the metric of M) and ``qd`` onto
@@ -50,28 +63,40 @@ trigger its own event again at once; such event functions are offset by a slack
 Impact map (Grizzle et al. 2001): plastic impact onto the new mode's constraints,
     [M  -J^T] [qd+]   [M qd-]
     [J    0 ] [Lam] = [  0  ],
-with the new stance foot alone in contact (a swing foot landing releases the old stance foot,
-as in the paper). Choice of the new mode, first consistent candidate wins (consistent: no
+with the new stance foot alone in contact first (a swing foot landing releases the old stance
+foot, as in the paper). Choice of the new mode, first consistent candidate wins (consistent: no
 normal impulse pulls on the ground, i.e. every normal impulse >= 0):
 - a tilted foot whose free edge lands: flat on that foot; else (the old edge's impulse would
   pull) tilted about the landing edge (the foot rocks over);
 - another foot (or any foot in flight) lands with both edges: flat; else tilted about the edge
   that approaches faster, then about the other; with one edge: tilted about it;
+- only if the other foot is in contact (extension): after these single-foot candidates, double
+  support of each of them with the other foot's contact, and, for a flat other foot, with each
+  of its edges alone. A candidate that releases edges of the other foot is consistent only if
+  those edges leave the ground (normal velocity after the impact >= -``release_vtol``; else
+  they would penetrate at once: the paper's map applied where it is not consistent is what
+  made the stepover chatter). These candidates are first tried with the force condition as
+  well (just after the impact no contact force of the candidate below -``force_slack`` and no
+  released edge at rest accelerating into the ground), then without it; so the paper's
+  exchange of stance feet is kept wherever it is consistent;
 - if no candidate is consistent the first one is used and the impact is flagged
   ``consistent=False`` in its event.
 After an impact, and at the start of every control interval (the torque changes there), the
-mode's forces are checked: a flat foot with a negative edge force tilts about the other edge,
-a tilted foot with a negative normal force lifts off (smooth switches, repeated until
-consistent, at most three times).
+mode's forces are checked: the contact edge with the most negative normal force leaves the
+ground (a flat foot tilts about its other edge, a tilted foot lifts off), and the forces are
+solved again (smooth switches, one edge at a time, at most four times).
 
-Zeno / chattering: two impacts of the same foot closer than ``zeno_dt`` with both of its
-edges on the ground settle that foot flat (a plastic impact onto the flat constraints, event
-``kind="zeno_settle"``); in a settled flat mode the tilt switch needs an edge force below
-``-settle_force`` (default 1e-3 of the weight) instead of 0, so that the chatter cannot
-restart at once. An edge that lifts off and lands again within ``zeno_dt`` (with friction
-holding, the edge would have to pull on the ground: the friction paradox of a sticking edge;
-the real foot would slide) keeps its tilted contact, flagged ``pulling_contact`` in
-``traj.warnings``, until its normal force is positive again. More than ``max_events`` events end the run with an error; so does a step-size
+Zeno / chattering: two impacts of the same foot, or impacts of the two feet in turn, closer
+than ``zeno_dt`` settle (a plastic impact onto the settled mode, event ``kind="zeno_settle"``):
+in double support of the landing foot's first candidate and the other foot's contact if the
+other foot is in contact (extension: feet that alternate every few microseconds, each impact
+releasing the other foot, end in double support), else the landing foot alone (flat if both
+of its edges are down). In a settled flat mode or settled double support the release of an
+edge needs an edge force below ``-settle_force`` (default 1e-3 of the weight) instead of 0, so
+that the chatter cannot restart at once. An edge that lifts off and lands again within
+``zeno_dt`` (with friction holding, the edge would have to pull on the ground: the friction
+paradox of a sticking edge; the real foot would slide) keeps its tilted contact, flagged
+``pulling_contact`` in ``traj.warnings``, until its normal force is positive again. More than ``max_events`` events end the run with an error; so does a step-size
 collapse of the integrator (the error names the time and the mode).
 
 Output: every control step (``control_dt``), like the MuJoCo rollout's log; the torque is
@@ -91,12 +116,12 @@ from scipy.linalg.lapack import dgesv as _dgesv, dposv as _dposv
 from scipy.optimize import brentq
 
 from tiltbot_mj.contact import mode_from_feet
-from tiltbot_mj.log import RolloutLog
+from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
 
 NQ = 8
 NU = 5
 EDGE_NAMES = ("ref_edge_neg", "ref_edge_pos", "opp_edge_neg", "opp_edge_pos")
-FLIGHT, TILTED, FLAT = "flight", "tilted", "flat"
+FLIGHT, TILTED, FLAT, DOUBLE = "flight", "tilted", "flat", "double"
 
 DEFAULT_OPTIONS = dict(
     method="DOP853",      # explicit Runge-Kutta of order 8 with dense output (RK45: ~1.4x faster,
@@ -107,7 +132,10 @@ DEFAULT_OPTIONS = dict(
     force_slack=1e-9,     # N: offset of a force surface for a force that starts at 0
     touch_tol=1e-8,       # m: edges this close to the ground at a touchdown land together
     start_tol=1e-6,       # m: edges this close to the ground in q0 are in contact (z0=None)
-    zeno_dt=2e-4,         # s: impacts of one foot closer than this settle it flat
+    zeno_dt=2e-4,         # s: impacts of one foot closer than this settle it flat; impacts
+                          # of the two feet closer than this settle in double support
+    release_vtol=1e-9,    # m/s: a released edge of the other foot may move down this fast
+                          # after an impact and still count as leaving the ground
     settle_force=None,    # N: tilt threshold of a settled flat foot (None: 1e-3 of the weight)
     max_events=5000,
     fall_height=0.0,      # m: a knee, the hip or a foot's top corner at or below this is a fall
@@ -122,13 +150,17 @@ class Mode:
     """A contact mode with its anchor.
 
     Attributes:
-      kind: ``"flight"``, ``"tilted"`` or ``"flat"``.
-      foot: 0 (reference), 1 (opposite), -1 in flight.
+      kind: ``"flight"``, ``"tilted"``, ``"flat"`` (one foot in contact: the paper's seven
+        modes) or ``"double"`` (both feet in contact: double support, an extension).
+      foot: 0 (reference), 1 (opposite), -1 in flight and double support.
       point: index 0..3 of the constrained edge (the tilting edge; the neg edge when flat).
       anchor: (2,) world (x, z) where that edge is held (z = 0: on the ground).
       angle: the flat foot's angle target (a multiple of 2 pi); NaN otherwise.
-      z: the paper's mode number 0..6.
-      settled: a flat mode entered by the Zeno rule (tilt threshold ``settle_force``).
+      z: the paper's mode number 0..6; -1 (``DOUBLE_SUPPORT``) in double support.
+      settled: entered by the Zeno rule (force thresholds ``settle_force``, see the module).
+      parts: in double support the two single-foot modes (reference foot first), each
+        ``"tilted"`` or ``"flat"``; their constraints are stacked in this order (5 or 6
+        rows); empty otherwise.
     """
 
     kind: str
@@ -138,6 +170,7 @@ class Mode:
     angle: float = math.nan
     z: int = 0
     settled: bool = False
+    parts: tuple = ()
 
     @property
     def edges(self) -> tuple[int, ...]:
@@ -146,15 +179,50 @@ class Mode:
             return (2 * self.foot, 2 * self.foot + 1)
         if self.kind == TILTED:
             return (self.point,)
+        if self.kind == DOUBLE:
+            return self.parts[0].edges + self.parts[1].edges
         return ()
 
     @property
     def ncon(self) -> int:
+        if self.kind == DOUBLE:
+            return self.parts[0].ncon + self.parts[1].ncon
         return _NCON[self.kind]
+
+    def part(self, foot: int):
+        """The single-foot mode of ``foot`` within this mode (None if it is not in contact)."""
+        if self.kind == DOUBLE:
+            return self.parts[foot]
+        if self.kind in (TILTED, FLAT) and self.foot == foot:
+            return self
+        return None
 
 
 FLIGHT_MODE = Mode(FLIGHT)
 _NCON = {FLIGHT: 0, TILTED: 2, FLAT: 3}
+
+
+def _make_double(a: Mode, b: Mode, settled=False) -> Mode:
+    """Double support from two single-foot modes of different feet (any order).
+
+    Extension of the paper's seven modes (which have at most one foot in contact): both
+    feet's constraints hold together (flat: 3 rows, tilted: 2 rows), z = -1 as in
+    :mod:`tiltbot_mj.log` and MuJoCo's contact classifier.
+    """
+    if a.foot == b.foot or a.kind not in (TILTED, FLAT) or b.kind not in (TILTED, FLAT):
+        raise ValueError("double support needs one tilted or flat mode of each foot")
+    a, b = (a, b) if a.foot == 0 else (b, a)
+    a, b = dataclasses.replace(a, settled=False), dataclasses.replace(b, settled=False)
+    return Mode(DOUBLE, z=DOUBLE_SUPPORT, settled=settled, parts=(a, b))
+
+
+def _combine(parts, settled=False) -> Mode:
+    """The mode of a list of 0, 1 or 2 single-foot modes (of different feet)."""
+    if not parts:
+        return FLIGHT_MODE
+    if len(parts) == 1:
+        return dataclasses.replace(parts[0], settled=False)
+    return _make_double(parts[0], parts[1], settled)
 
 
 def _foot_name(f):
@@ -187,7 +255,7 @@ class HybridTrajectory:
 
     Attributes:
       t: (N,) s. q, qd: (N, 8). tau: (N, 5) N m, applied from the row to the next.
-      z: (N,) mode 0..6 at the row (after any event at that instant).
+      z: (N,) mode 0..6 at the row (after any event at that instant); -1 in double support.
       zmp: (N,) world x of the ZMP, m, from the contact forces (NaN in flight).
       lam: (N, 4, 2) force of the ground on each edge, world (f_x, f_z), N; for a flat foot the
         tangential force (statically indeterminate) is split in proportion to the normal forces.
@@ -498,9 +566,13 @@ class HybridSimulator:
 
     # ------------------------------------------------------------------ constraints
     def _jac(self, mode: Mode, q, qd=None):
-        """(J_c (k, 8), Jdot_c qd (k,)) of ``mode`` (k = 0, 2 or 3)."""
+        """(J_c (k, 8), Jdot_c qd (k,)) of ``mode`` (k = 0, 2 or 3; 4, 5 or 6 in double
+        support: the parts' rows stacked, reference foot first)."""
         if mode.kind == FLIGHT:
             return np.zeros((0, NQ)), np.zeros(0)
+        if mode.kind == DOUBLE:
+            (Ja, ba), (Jb, bb) = (self._jac(m, q, qd) for m in mode.parts)
+            return np.vstack([Ja, Jb]), (None if qd is None else np.concatenate([ba, bb]))
         ql = np.asarray(q, float).tolist()
         p = mode.point
         J = _fromiter(self._fn["ej"](ql), _F64, 64)[16 * p:16 * p + 16].reshape(2, NQ)
@@ -518,6 +590,8 @@ class HybridSimulator:
         """Position constraint violation of ``mode``, (k,)."""
         if mode.kind == FLIGHT:
             return np.zeros(0)
+        if mode.kind == DOUBLE:
+            return np.concatenate([self._cval(m, q) for m in mode.parts])
         ql = np.asarray(q, float).tolist()
         e = self._fn["ep"](ql)
         p = mode.point
@@ -526,6 +600,22 @@ class HybridSimulator:
             c.append(self._fn["fa"](ql)[mode.foot] - mode.angle)
         return np.array(c)
 
+    def constraint_rank(self, mode: Mode, q) -> tuple[int, float]:
+        """``(rank, smallest singular value)`` of the mode's constraint Jacobian J_c (k, 8).
+
+        The KKT matrix [[M, -J^T], [J, 0]] is nonsingular exactly when J_c has full row rank
+        (M is positive definite). Single-foot modes always have it (their rows are the
+        coordinates xi, eta, alpha up to a change of variables); double support (5 or 6 rows
+        on 8 coordinates) loses it where the closed chain between the feet is singular.
+        Rank tolerance: singular values below ``1e-8`` times the largest (J is in m per rad
+        and 1 per rad, O(1) entries).
+        """
+        J, _ = self._jac(mode, q)
+        if J.shape[0] == 0:
+            return 0, math.inf
+        s = np.linalg.svd(J, compute_uv=False)
+        return int(np.sum(s > 1e-8 * s[0])), float(s[-1])
+
     def _mass(self, ql):
         M = _fromiter(self._fn["mm"](ql), _F64, 64)
         M.shape = (NQ, NQ)
@@ -533,18 +623,23 @@ class HybridSimulator:
 
     def _kkt_matrix(self, mode: Mode, ql, M):
         """[[M, -J^T], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array)."""
-        k = _NCON[mode.kind]
+        k = mode.ncon
         K = np.zeros((NQ + k, NQ + k))
         K[:NQ, :NQ] = M
-        p = mode.point
-        J = _fromiter(self._fn["ej"](ql), _F64, 64)[16 * p:16 * p + 16]
-        J.shape = (2, NQ)
-        K[NQ:NQ + 2, :NQ] = J
-        K[:NQ, NQ:NQ + 2] = -J.T
-        if k == 3:
-            ja = self._ja[mode.foot]
-            K[NQ + 2, :NQ] = ja
-            K[:NQ, NQ + 2] = -ja
+        ej = _fromiter(self._fn["ej"](ql), _F64, 64)
+        r = NQ
+        for part in (mode.parts if mode.kind == DOUBLE else (mode,)):
+            p = part.point
+            J = ej[16 * p:16 * p + 16]
+            J.shape = (2, NQ)
+            K[r:r + 2, :NQ] = J
+            K[:NQ, r:r + 2] = -J.T
+            r += 2
+            if part.kind == FLAT:
+                ja = self._ja[part.foot]
+                K[r, :NQ] = ja
+                K[:NQ, r] = -ja
+                r += 1
         return K
 
     def _kkt(self, mode: Mode, ql, qdl, tau_full):
@@ -567,14 +662,25 @@ class HybridSimulator:
             return x, _EMPTY
         K = self._kkt_matrix(mode, ql, M)
         eb = fn["eb"](ql, qdl)
-        p2 = 2 * mode.point
-        rhs = np.empty(NQ + _NCON[kind])
+        rhs = np.empty(NQ + mode.ncon)
         rhs[:NQ] = tau_full
         rhs[:NQ] -= _fromiter(fn["bias"](ql, qdl), _F64, NQ)
-        rhs[NQ] = -eb[p2]
-        rhs[NQ + 1] = -eb[p2 + 1]
-        if kind == FLAT:
-            rhs[NQ + 2] = 0.0  # the foot angle is linear in q: its Jdot qd is 0
+        if kind == DOUBLE:
+            r = NQ
+            for part in mode.parts:
+                p2 = 2 * part.point
+                rhs[r] = -eb[p2]
+                rhs[r + 1] = -eb[p2 + 1]
+                r += 2
+                if part.kind == FLAT:
+                    rhs[r] = 0.0  # the foot angle is linear in q: its Jdot qd is 0
+                    r += 1
+        else:
+            p2 = 2 * mode.point
+            rhs[NQ] = -eb[p2]
+            rhs[NQ + 1] = -eb[p2 + 1]
+            if kind == FLAT:
+                rhs[NQ + 2] = 0.0  # the foot angle is linear in q: its Jdot qd is 0
         _, _, x, info = _dgesv(K, rhs)
         if info:
             raise np.linalg.LinAlgError("singular KKT matrix")
@@ -592,9 +698,10 @@ class HybridSimulator:
         return self._edge_forces(mode, self._fn["ep"](np.asarray(q, float).tolist()), lam)
 
     @staticmethod
-    def _edge_forces(mode: Mode, e, lam) -> np.ndarray:
+    def _edge_forces(mode: Mode, e, lam, f=None) -> np.ndarray:
         """``edge_forces`` with the edge positions ``e`` given flat, (8,)."""
-        f = np.zeros((4, 2))
+        if f is None:
+            f = np.zeros((4, 2))
         if mode.kind == TILTED:
             f[mode.point] = lam
         elif mode.kind == FLAT:
@@ -605,15 +712,30 @@ class HybridSimulator:
             share = 0.5 if abs(fz) < 1e-300 else n_neg / fz
             f[i] = (lam[0] * share, n_neg)
             f[j] = (lam[0] * (1 - share), n_pos)
+        elif mode.kind == DOUBLE:
+            a, b = mode.parts
+            k = a.ncon
+            HybridSimulator._edge_forces(a, e, lam[:k], f)
+            HybridSimulator._edge_forces(b, e, lam[k:], f)
         return f
 
     def zmp(self, mode: Mode, q, lam) -> float:
-        """World x of the ZMP for the multipliers ``lam`` (NaN in flight or without load)."""
+        """World x of the ZMP for the multipliers ``lam`` (NaN in flight or without load).
+
+        In double support: the centre of the normal edge forces of both feet,
+        ``sum(x_k n_k) / sum(n_k)`` (all contact edges are at z = 0), as MuJoCo's measured ZMP.
+        """
         if mode.kind == FLIGHT:
             return math.nan
         e = self.am.edge_positions(q)
         if mode.kind == TILTED:
             return float(e[mode.point, 0])
+        if mode.kind == DOUBLE:
+            f = self._edge_forces(mode, e.ravel().tolist(), lam)
+            n = f[:, 1]
+            if n.sum() <= 0:
+                return math.nan
+            return float(n @ e[:, 0] / n.sum())
         if lam[1] <= 0:
             return math.nan
         return float(e[mode.point, 0] + lam[2] / lam[1])
@@ -630,9 +752,17 @@ class HybridSimulator:
         return self._impact(mode, q, qd_minus)[0]
 
     def mode_of_z(self, q, z) -> Mode:
-        """The :class:`Mode` of number ``z`` (0..6) at configuration ``q``, anchored there."""
+        """The :class:`Mode` of number ``z`` (0..6, or -1 for double support) at configuration
+        ``q``, anchored there. For z = -1 the feet's contacts come from the geometry: edges
+        within ``start_tol`` of the ground (both edges of a foot: flat; one: tilted)."""
+        if z == DOUBLE_SUPPORT:
+            mode = self._mode_from_edges(q, self._edges_on_ground(q))
+            if mode.kind != DOUBLE:
+                raise ValueError("z = -1 (double support) needs both feet within start_tol of "
+                                 "the ground in q; lower the raised foot or pick a mode 0..6")
+            return mode
         if z not in range(7):
-            raise ValueError(f"z must be a mode number 0..6, got {z!r}")
+            raise ValueError(f"z must be a mode number 0..6 or -1 (double support), got {z!r}")
         if z == 0:
             return FLIGHT_MODE
         e = self.am.edge_positions(q)
@@ -644,6 +774,28 @@ class HybridSimulator:
         neg_is_left = e[i, 0] < e[j, 0]
         edge = i if neg_is_left == left else j
         return _make_tilted(edge, e)
+
+    def _edges_on_ground(self, q, qd=None) -> np.ndarray:
+        """(4,) bool: edges within ``start_tol`` of the ground (and not moving up if ``qd``)."""
+        e = self.am.edge_positions(q)
+        on = e[:, 1] <= self.opt["start_tol"]
+        if qd is not None:
+            vz = np.einsum("kij,j->ki", self.am.edge_jacobians(q), qd)[:, 1]
+            on &= vz <= 1e-9
+        return on
+
+    def _mode_from_edges(self, q, on) -> Mode:
+        """The mode whose contact edges are ``on`` (4,) bool, anchored at ``q``."""
+        e = self.am.edge_positions(q)
+        ang = self.am.foot_angles(q)
+        parts = []
+        for f in (0, 1):
+            i, j = 2 * f, 2 * f + 1
+            if on[i] and on[j]:
+                parts.append(_make_flat(f, e, float(ang[f])))
+            elif on[i] or on[j]:
+                parts.append(_make_tilted(i if on[i] else j, e))
+        return _combine(parts)
 
     def _impact(self, mode: Mode, q, qd_minus):
         """(qd_plus, Lam) of the plastic impact onto ``mode``."""
@@ -700,10 +852,10 @@ class HybridSimulator:
 
     def infer_mode(self, q, qd=None) -> Mode:
         """Mode of ``q``: edges within ``start_tol`` of the ground (and, if ``qd`` is given, not
-        moving up) are in contact; both edges of a foot mean flat, one means tilted.
+        moving up) are in contact; both edges of a foot mean flat, one means tilted; both feet
+        in contact mean double support (z = -1, an extension of the paper's seven modes).
 
-        Raises ValueError if an edge is below the ground or both feet touch (double support is
-        not among the paper's seven modes).
+        Raises ValueError if an edge is below the ground.
         """
         tol = self.opt["start_tol"]
         e = self.am.edge_positions(q)
@@ -711,20 +863,7 @@ class HybridSimulator:
             k = int(np.argmin(e[:, 1]))
             raise ValueError(f"{EDGE_NAMES[k]} is {-e[k, 1]:.3g} m below the ground in q0; "
                              "raise eta so that no edge penetrates")
-        on = e[:, 1] <= tol
-        if qd is not None:
-            vz = np.einsum("kij,j->ki", self.am.edge_jacobians(q), qd)[:, 1]
-            on &= vz <= 1e-9
-        feet = [f for f in (0, 1) if on[2 * f] or on[2 * f + 1]]
-        if len(feet) == 2:
-            raise ValueError("both feet touch the ground in q0 (double support is not one of "
-                             "the seven modes); lift one foot or pass z0")
-        if not feet:
-            return FLIGHT_MODE
-        f = feet[0]
-        if on[2 * f] and on[2 * f + 1]:
-            return _make_flat(f, e, float(self.am.foot_angles(q)[f]))
-        return _make_tilted(2 * f if on[2 * f] else 2 * f + 1, e)
+        return self._mode_from_edges(q, self._edges_on_ground(q, qd))
 
     # ------------------------------------------------------------------ simulation
     def simulate(self, q0, qd0, t_end, torque=None, control_dt=0.001, z0=None
@@ -738,8 +877,9 @@ class HybridSimulator:
             interval at its start and held (zero-order hold); ``None``: zero torque. If it has
             an attribute ``last`` (``filter_active``, ``bounds``, ``saturated``) it is logged.
           control_dt: control period and output spacing, s.
-          z0: initial mode 0..6; ``None``: inferred from the geometry of ``q0`` (edges within
-            ``start_tol`` of the ground and not moving up are in contact; see infer_mode).
+          z0: initial mode 0..6 or -1 (double support); ``None``: inferred from the geometry
+            of ``q0`` (edges within ``start_tol`` of the ground and not moving up are in
+            contact, both feet: double support; see infer_mode).
         Returns:
           :class:`HybridTrajectory`.
         """
@@ -782,7 +922,9 @@ class _Run:
     def _tau(self, t, q, qd, z):
         if self.torque is None:
             return np.zeros(NU), None
-        u = self.torque(t, q.copy(), qd.copy(), int(z))
+        # double support: z = None, as the MuJoCo rollout passes it (the controller also
+        # takes -1)
+        u = self.torque(t, q.copy(), qd.copy(), None if z == DOUBLE_SUPPORT else int(z))
         try:
             u = np.asarray(u, dtype=float).reshape(NU)
         except (TypeError, ValueError):
@@ -806,43 +948,91 @@ class _Run:
         return self._cache_val
 
     def _consistent(self, t, mode, q, qd, tau):
-        """Re-pick smoothly while the mode's normal forces are negative (<= 3 times)."""
-        for _ in range(3):
+        """Re-pick smoothly while the mode's normal forces are negative: release the edge with
+        the most negative normal force and solve again (<= 4 times: an active-set step per
+        edge; a flat foot tilts about its other edge, a tilted foot lifts off)."""
+        for _ in range(4):
             if mode.kind == FLIGHT:
                 return mode
             _, lam, f = self._forces(mode, q, qd, tau)
             thr = -self.opt["settle_force"] if mode.settled else -self.opt["force_slack"]
-            if mode.kind == TILTED:
-                if mode.settled:  # a kept pulling contact: released once it pushes again
-                    if f[mode.point, 1] > 0:
-                        mode = dataclasses.replace(mode, settled=False)
-                    return mode
-                if f[mode.point, 1] >= thr:
-                    return mode
-                new, kind = FLIGHT_MODE, "lift_off"
-            else:
-                i, j = 2 * mode.foot, 2 * mode.foot + 1
-                if f[i, 1] >= thr and f[j, 1] >= thr:
-                    return mode
-                keep = j if f[i, 1] < f[j, 1] else i
-                new, kind = _make_tilted(keep, self.am.edge_positions(q)), "tilt"
-            self._event(t, mode.z, new.z, kind, zmp=self.sim.zmp(mode, q, lam))
+            if mode.kind == TILTED and mode.settled:
+                # a kept pulling contact: released once it pushes again
+                if f[mode.point, 1] > 0:
+                    mode = dataclasses.replace(mode, settled=False)
+                return mode
+            edges = mode.edges
+            worst = edges[0]
+            for k in edges[1:]:
+                if f[k, 1] <= f[worst, 1]:
+                    worst = k
+            if f[worst, 1] >= thr:
+                return mode
+            new, kind = self._release(mode, (worst,), q)
+            self._event(t, mode.z, new.z, kind, zmp=self.sim.zmp(mode, q, lam),
+                        edges=[EDGE_NAMES[worst]])
             mode = new
         return mode
 
+    def _release(self, mode, ks, q):
+        """``(new mode, kind)`` after the contact edges ``ks`` leave the ground (smoothly).
+
+        A flat foot that keeps one edge tilts about it (``"tilt"``); a foot that keeps no edge
+        leaves the contact (``"lift_off"``): double support becomes the other foot's
+        single-foot mode, a single-foot mode becomes flight. A settled double support that
+        stays double keeps its Zeno thresholds.
+        """
+        e = self.am.edge_positions(q)
+        parts, lost = [], False
+        for f in (0, 1):
+            p = mode.part(f)
+            if p is None:
+                continue
+            keep = [k for k in p.edges if k not in ks]
+            if len(keep) == len(p.edges):
+                parts.append(p)
+            elif keep:
+                parts.append(_make_tilted(keep[0], e))
+            else:
+                lost = True
+        new = _combine(parts, settled=mode.settled and mode.kind == DOUBLE)
+        return new, ("lift_off" if lost else "tilt")
+
+    def _check_rank(self, t, mode, q):
+        """Raise ``_Stop`` (naming the time) if a double support's J_c lacks full row rank."""
+        if mode.kind != DOUBLE:
+            return
+        r, smin = self.sim.constraint_rank(mode, q)
+        if r < mode.ncon:
+            raise _Stop(f"double support constraints lose rank at t = {t:.6f} s ({r} of "
+                        f"{mode.ncon} independent rows, smallest singular value {smin:.2e}): "
+                        "the closed chain between the feet is singular; the KKT system has no "
+                        "unique solution there")
+
     # ------------------------------------------------------------------ impacts
-    def _touchdown(self, t, mode, q, qd, touching):
-        """Impact when the edges ``touching`` land; returns (mode, q, qd)."""
+    def _touchdown(self, t, mode, q, qd, touching, tau):
+        """Impact when the edges ``touching`` land; returns (mode, q, qd).
+
+        Candidates, first consistent one wins (see the module docstring): the landing foot
+        alone (the paper's exchange of stance feet; the old stance foot is released), then,
+        if the other foot is in contact, double-support sets (each landing-foot candidate with
+        the other foot's contact, and for a flat other foot also with each of its edges
+        alone). Consistent: every normal impulse of the candidate >= 0 and every released
+        edge of the other foot leaves the ground (normal velocity after the impact >= 0;
+        otherwise it would penetrate at once: the impact LCP's complementarity).
+        """
+        sim = self.sim
         e = self.am.edge_positions(q)
         J4 = self.am.edge_jacobians(q)
         vz = np.einsum("kij,j->ki", J4, qd)[:, 1]
         foot = touching[0] // 2
+        other = 1 - foot
         both = all(e[k, 1] <= self.opt["touch_tol"] + self.opt["touch_slack"]
                    for k in (2 * foot, 2 * foot + 1))
         ang = float(self.am.foot_angles(q)[foot])
-        cands = []
-        if foot == mode.foot and mode.kind == TILTED:
-            new_edge = mode.point ^ 1
+        own, held = mode.part(foot), mode.part(other)
+        if own is not None and own.kind == TILTED:
+            new_edge = own.point ^ 1
             cands = [_make_flat(foot, e, ang), _make_tilted(new_edge, e)]
         elif both:
             i, j = 2 * foot, 2 * foot + 1
@@ -850,13 +1040,54 @@ class _Run:
             cands = [_make_flat(foot, e, ang), _make_tilted(first, e), _make_tilted(second, e)]
         else:
             cands = [_make_tilted(touching[0], e)]
+        held_edges = held.edges if held is not None else ()
+        if held is not None:
+            others = [held]
+            if held.kind == FLAT:
+                others += [_make_tilted(2 * other, e), _make_tilted(2 * other + 1, e)]
+            cands = cands + [_make_double(c, o) for c in cands for o in others]
         zeno = t - self.last_impact[foot] < self.opt["zeno_dt"]
+        # Zeno rule for alternating feet: the other foot, still in contact, had its own
+        # impact less than zeno_dt ago -> settle into double support with both.
+        zeno_alt = held is not None and t - self.last_impact[other] < self.opt["zeno_dt"]
         self.last_impact[foot] = t
         T_minus = self.am.kinetic_energy(q, qd)
-        if zeno:
-            chosen = dataclasses.replace(cands[0], settled=True)
-            qd_plus, Lam = self.sim._impact(chosen, q, qd)
-            consistent = bool(np.all(self.sim._normal_values(chosen, q, Lam) >= 0))
+        vtol = self.opt["release_vtol"]
+        tau_full = np.zeros(NQ)
+        tau_full[3:] = tau
+
+        def consistent_with(c, qd_plus, Lam, forces=False):
+            """Impulse LCP: no pulling impulse, no released edge of the other foot moving
+            down. With ``forces`` also the force LCP just after the impact: no contact force
+            of ``c`` below -force_slack, no released edge at rest accelerating down."""
+            if np.any(sim._normal_values(c, q, Lam) < 0):
+                return False
+            released = [k for k in held_edges if k not in c.edges]
+            v = np.einsum("kj,j->k", J4[released, 1, :], qd_plus) if released else _EMPTY
+            if np.any(v < -vtol):
+                return False
+            if forces:
+                ql, qdl = q.tolist(), qd_plus.tolist()
+                qdd, lam = sim._kkt(c, ql, qdl, tau_full)
+                f = sim._edge_forces(c, sim._fn["ep"](ql), lam)
+                if np.any(f[list(c.edges), 1] < -self.opt["force_slack"]):
+                    return False
+                rest = [k for k, vk in zip(released, v) if vk <= vtol]
+                if rest:
+                    eb = sim._fn["eb"](ql, qdl)
+                    a = [J4[k, 1] @ qdd + eb[2 * k + 1] for k in rest]
+                    if min(a) < 0:
+                        return False
+            return True
+
+        if zeno_alt or zeno:
+            if held is not None:  # the other foot is in contact: settle in double support
+                chosen = _make_double(cands[0], held, settled=True)
+                self._check_rank(t, chosen, q)
+            else:
+                chosen = dataclasses.replace(cands[0], settled=True)
+            qd_plus, Lam = sim._impact(chosen, q, qd)
+            consistent = consistent_with(chosen, qd_plus, Lam)
             kind = "zeno_settle"
             if chosen.kind == TILTED:
                 self.warnings.append(dict(
@@ -866,14 +1097,23 @@ class _Run:
                            f"real foot would slide); contact kept until it pushes again"))
         else:
             chosen = None
-            for c in cands:
-                qd_plus, Lam = self.sim._impact(c, q, qd)
-                if np.all(self.sim._normal_values(c, q, Lam) >= 0):
-                    chosen, consistent = c, True
+            # With the other foot in contact, a candidate must also be consistent at the force
+            # level (else it would switch again at once: chatter); failing that, the first
+            # candidate consistent at the impulse level.
+            passes = (True, False) if held is not None else (False,)
+            for forces in passes:
+                for c in cands:
+                    if c.kind == DOUBLE and sim.constraint_rank(c, q)[0] < c.ncon:
+                        continue  # a singular closed chain: not a usable contact set
+                    qd_plus, Lam = sim._impact(c, q, qd)
+                    if consistent_with(c, qd_plus, Lam, forces):
+                        chosen, consistent = c, True
+                        break
+                if chosen is not None:
                     break
             if chosen is None:
                 chosen, consistent = cands[0], False
-                qd_plus, Lam = self.sim._impact(chosen, q, qd)
+                qd_plus, Lam = sim._impact(chosen, q, qd)
                 self.warnings.append(dict(t=float(t), kind="inconsistent_impact",
                                           detail=f"no mode without a pulling impulse for "
                                                  f"edges {[EDGE_NAMES[k] for k in touching]}; "
@@ -883,7 +1123,7 @@ class _Run:
         self._event(t, mode.z, chosen.z, kind, impulse=Lam.tolist(),
                     energy_lost=float(T_minus - T_plus), consistent=consistent,
                     edges=[EDGE_NAMES[k] for k in touching])
-        q, qd_plus = self.sim.project(chosen, q, qd_plus)
+        q, qd_plus = sim.project(chosen, q, qd_plus)
         return chosen, q, qd_plus
 
     # ------------------------------------------------------------------ segment
@@ -962,6 +1202,7 @@ class _Run:
         if cone_on:
             events.append(_Event(None, "cone", -1, terminal=False, direction=0.0))
         need_forces = bool(force) or cone_on
+        double = mode.kind == DOUBLE
         gcache = [None, None]
 
         def gfun(t, y):
@@ -982,8 +1223,12 @@ class _Run:
                 fh = fall(ql, e)
                 g += [fh[k] - fh_min for k in falls]
             if cone_on:
-                fx, fz = f.sum(axis=0)
-                g.append(mu * fz - abs(fx))
+                if double:  # each foot's force in its own cone
+                    g.append(min(mu * (f[0, 1] + f[1, 1]) - abs(f[0, 0] + f[1, 0]),
+                                 mu * (f[2, 1] + f[3, 1]) - abs(f[2, 0] + f[3, 0])))
+                else:
+                    fx, fz = f.sum(axis=0)
+                    g.append(mu * fz - abs(fx))
             out = np.array(g)
             gcache[0], gcache[1] = key, out
             return out
@@ -1085,6 +1330,8 @@ class _Run:
                 tk = float(T[k])
                 tau, last = self._tau(tk, q, qd, mode.z)
                 mode = self._consistent(tk, mode, q, qd, tau)
+                if mode.kind == DOUBLE:
+                    self._check_rank(tk, mode, q)
                 _, lam, f = self._forces(mode, q, qd, tau)
                 rows["q"][k], rows["qd"][k], rows["tau"][k] = q, qd, tau
                 rows["z"][k] = mode.z
@@ -1123,15 +1370,13 @@ class _Run:
                                     and kk // 2 == touching[0] // 2
                                     and h[kk] <= self.opt["touch_tol"] + self.opt["touch_slack"]):
                                 touching.append(kk)
-                        mode, q, qd = self._touchdown(t, mode, q, qd, touching)
+                        mode, q, qd = self._touchdown(t, mode, q, qd, touching, tau)
                     else:  # a normal force reached zero: smooth switch
                         _, lam, f = self._forces(mode, q, qd, tau)
                         ks = [ev.index for ev in fired]
-                        if mode.kind == FLAT and len(ks) == 1:
-                            new, kind = _make_tilted(ks[0] ^ 1, am.edge_positions(q)), "tilt"
-                        else:
-                            new, kind = FLIGHT_MODE, "lift_off"
-                        self._event(t, mode.z, new.z, kind, zmp=sim.zmp(mode, q, lam))
+                        new, kind = self._release(mode, ks, q)
+                        self._event(t, mode.z, new.z, kind, zmp=sim.zmp(mode, q, lam),
+                                    edges=[EDGE_NAMES[k] for k in ks])
                         mode = new
                         q, qd = sim.project(mode, q, qd)
                 if fell:
