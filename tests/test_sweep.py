@@ -53,7 +53,9 @@ def test_random_sets_are_seeded_uniform_draws():
     got = sweep.plan(ps, random=5, seed=11)
     u = np.random.default_rng(11).random((5, 2))
     want = [{"a.b": 1 + 2 * r[0], "c[2]": -1 + r[1]} for r in u]
-    assert got == pytest.approx(want)
+    assert [sorted(g) for g in got] == [sorted(w) for w in want]
+    for g, w in zip(got, want):
+        assert [g[k] for k in w] == pytest.approx([w[k] for k in w])
     assert sweep.plan(ps, random=5, seed=11) == got
     assert sweep.plan(ps, random=5, seed=12) != got
 
