@@ -93,6 +93,9 @@ class ControlConfig:
                                        doc="filter off while |e| exceeds this (none: always on)")
     double_support: str = _f("last", choices=("last", "com"),
                              doc="foot held in double support: last stance foot or nearer the COM")
+    correction_legs: list | None = _f(None, shape=((None,),),
+                                      doc="key-pose legs in which the filter may act "
+                                          "(none: all)")
 
 
 @dataclasses.dataclass
@@ -108,6 +111,8 @@ class TrajectoryConfig:
     poses: list | None = _f(None, shape=((None, 5),), doc="key poses beta (K+1, 5), rad "
                             "(replaces offset/amplitude: half-cosine legs between them)")
     durations: list | None = _f(None, shape=((None,),), doc="leg durations (K,), s")
+    time_scale: float = _f(1.0, positive=True, doc="key-pose form: every leg duration "
+                           "multiplied by this (a tempo knob for sweeps)")
     loop_from: int | None = _f(None, doc="periodic: repeat legs from this key pose (none: hold)")
 
 
@@ -145,7 +150,8 @@ class Scenario:
             if tr.durations is None:
                 raise ValueError("trajectory.poses needs trajectory.durations (one per leg)")
             return CosineBlendTrajectory(poses=np.asarray(tr.poses, float),
-                                         durations=np.asarray(tr.durations, float),
+                                         durations=tr.time_scale
+                                         * np.asarray(tr.durations, float),
                                          t_start=tr.t_start, loop_from=tr.loop_from)
         return CosineTrajectory(offset=np.asarray(tr.offset, float),
                                 amplitude=np.asarray(tr.amplitude, float),
@@ -162,6 +168,8 @@ class Scenario:
             kw["error_threshold"] = c.error_threshold
         if c.double_support != "last":
             kw["double_support"] = c.double_support
+        if c.correction_legs is not None:
+            kw["correction_legs"] = [int(k) for k in c.correction_legs]
         return kw
 
 
