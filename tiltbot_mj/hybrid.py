@@ -623,12 +623,26 @@ class HybridSimulator:
 
     def _kkt_matrix(self, mode: Mode, ql, M):
         """[[M, -J^T], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array)."""
+        if mode.kind != DOUBLE:  # single foot (the hot path): as few numpy calls as possible
+            k = _NCON[mode.kind]
+            K = np.zeros((NQ + k, NQ + k))
+            K[:NQ, :NQ] = M
+            p = mode.point
+            J = _fromiter(self._fn["ej"](ql), _F64, 64)[16 * p:16 * p + 16]
+            J.shape = (2, NQ)
+            K[NQ:NQ + 2, :NQ] = J
+            K[:NQ, NQ:NQ + 2] = -J.T
+            if k == 3:
+                ja = self._ja[mode.foot]
+                K[NQ + 2, :NQ] = ja
+                K[:NQ, NQ + 2] = -ja
+            return K
         k = mode.ncon
         K = np.zeros((NQ + k, NQ + k))
         K[:NQ, :NQ] = M
         ej = _fromiter(self._fn["ej"](ql), _F64, 64)
         r = NQ
-        for part in (mode.parts if mode.kind == DOUBLE else (mode,)):
+        for part in mode.parts:
             p = part.point
             J = ej[16 * p:16 * p + 16]
             J.shape = (2, NQ)
@@ -662,7 +676,7 @@ class HybridSimulator:
             return x, _EMPTY
         K = self._kkt_matrix(mode, ql, M)
         eb = fn["eb"](ql, qdl)
-        rhs = np.empty(NQ + mode.ncon)
+        rhs = np.empty(NQ + (_NCON[kind] if kind != DOUBLE else mode.ncon))
         rhs[:NQ] = tau_full
         rhs[:NQ] -= _fromiter(fn["bias"](ql, qdl), _F64, NQ)
         if kind == DOUBLE:
