@@ -15,7 +15,8 @@ L, HF = 0.205, 0.00706
 
 # Short walks that move from t = 0, so every parameter set gives a different run.
 BASE = ["sim.duration=0.2", "trajectory.t_start=0.0"]
-PARAMS = ["control.kp=200:600:2", "trajectory.amplitude[1]=1.2:1.6:2"]
+# the stand scenario: a cosine trajectory whose amplitudes matter (its file is stable)
+PARAMS = ["control.kp=200:600:2", "trajectory.amplitude[2]=0.05:0.15:2"]
 
 
 def _params(texts=PARAMS):
@@ -70,11 +71,11 @@ def test_bad_params_are_rejected(text, match):
 
 
 def test_element_override_keeps_the_other_elements():
-    base = scenario.load("walk", BASE)
+    base = scenario.load("stand", BASE)
     ps = _params(["trajectory.amplitude[1]=0:1:2", "trajectory.offset[4]=0:1:2"])
     sets = sweep.job_overrides(base, {"trajectory.amplitude[1]": 0.25,
                                       "trajectory.offset[4]": -0.5}, ps)
-    sc = scenario.load("walk", BASE + sets)
+    sc = scenario.load("stand", BASE + sets)
     want_amp = list(base.trajectory.amplitude)
     want_amp[1] = 0.25
     want_off = list(base.trajectory.offset)
@@ -100,15 +101,16 @@ def test_metrics_of_a_synthetic_log(model):
     n = 5
     zmp = np.array([0.0, 0.05, np.nan, -0.07, 0.01])
     bounds = np.array([[-0.08, 0.08]] * 2 + [[np.nan, np.nan]] + [[-0.08, 0.08]] * 2)
-    log = RolloutLog(t=np.arange(n) * 1e-3, q=np.array([q0, q0, q0, q0, q1]), qd=np.zeros((n, 8)),
+    # rows 0.05 s apart: each stance lasts 0.1 s, long enough to count as a step
+    log = RolloutLog(t=np.arange(n) * 0.05, q=np.array([q0, q0, q0, q0, q1]), qd=np.zeros((n, 8)),
                      tau=np.zeros((n, 5)), z=np.array([2, 2, 0, 5, 5]), zmp=zmp,
                      filter_active=np.array([1, 0, 0, 1, 1], bool), zmp_bounds=bounds,
-                     fell=True, fall_time=0.004)
+                     fell=True, fall_time=0.2)
     m = sweep.metrics(model, log)
     assert m["distance"] == pytest.approx(_hip_x(q1) - _hip_x(q0), abs=1e-12)
     assert m["zmp_margin"] == pytest.approx(0.01)  # row 3: -0.07 is 0.01 inside b_lower
     assert m["filter_active_fraction"] == pytest.approx(0.6)
-    assert m["stance_changes"] == 1 and m["fell"] and m["fall_time"] == 0.004
+    assert m["stance_changes"] == 1 and m["fell"] and m["fall_time"] == 0.2
 
 
 # ------------------------------------------------------------------ runs
@@ -117,26 +119,26 @@ def test_metrics_of_a_synthetic_log(model):
 @pytest.fixture(scope="module")
 def one_worker(tmp_path_factory):
     out = tmp_path_factory.mktemp("w1")
-    return out, sweep.run_sweep("walk", _params(), out, overrides=BASE, workers=1)
+    return out, sweep.run_sweep("stand", _params(), out, overrides=BASE, workers=1)
 
 
 def test_rows_match_direct_rollouts_and_files_agree(one_worker, model):
     out, res = one_worker
     assert [r["job"] for r in res.rows] == [0, 1, 2, 3]
-    # Job 2 is kp = 600, amplitude[1] = 1.2: run it here, directly.
-    base = scenario.load("walk", BASE)
-    sc = scenario.load("walk", BASE + ["control.kp=600.0"] + sweep.job_overrides(
-        base, {"control.kp": 600.0, "trajectory.amplitude[1]": 1.2}, _params()))
+    # Job 2 is kp = 600, amplitude[2] = 0.05: run it here, directly.
+    base = scenario.load("stand", BASE)
+    sc = scenario.load("stand", BASE + ["control.kp=600.0"] + sweep.job_overrides(
+        base, {"control.kp": 600.0, "trajectory.amplitude[2]": 0.05}, _params()))
     direct = sweep.metrics(model, rollout.run(model, sc))
     row = res.rows[2]
-    assert (row["control.kp"], row["trajectory.amplitude[1]"]) == (600.0, 1.2)
+    assert (row["control.kp"], row["trajectory.amplitude[2]"]) == (600.0, 0.05)
     for k, v in direct.items():
         assert row[k] == pytest.approx(v, nan_ok=True), k
     assert len({r["distance"] for r in res.rows}) == 4  # the parameters matter
 
     with open(out / "results.csv") as f:
         lines = list(csv.DictReader(f))
-    assert list(lines[0]) == ["job", "control.kp", "trajectory.amplitude[1]", "fell",
+    assert list(lines[0]) == ["job", "control.kp", "trajectory.amplitude[2]", "fell",
                               "fall_time", "stance_changes", "distance", "zmp_margin",
                               "filter_active_fraction", "incomplete", "wall_s"]
     assert [float(x["distance"]) for x in lines] == [r["distance"] for r in res.rows]
@@ -150,7 +152,7 @@ def test_rows_match_direct_rollouts_and_files_agree(one_worker, model):
 
 def test_two_workers_give_the_same_table(one_worker, tmp_path):
     _, res1 = one_worker
-    res2 = sweep.run_sweep("walk", _params(), tmp_path, overrides=BASE, workers=2)
+    res2 = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=2)
     assert res2.workers == 2
     _same(_table(res2.rows), _table(res1.rows))
 
@@ -163,7 +165,7 @@ def test_dask_local_cluster_gives_the_same_table(one_worker, tmp_path):
                                   protocol="tcp", host="127.0.0.1",
                                   dashboard_address=None) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        res = sweep.run_sweep("walk", _params(), tmp_path, overrides=BASE,
+        res = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE,
                               dask_scheduler=cluster.scheduler_address)
     assert res.workers == 2
     _same(_table(res.rows), _table(res1.rows))
@@ -177,7 +179,7 @@ def test_interrupted_sweep_resumes_and_keeps_finished_rows(one_worker, tmp_path)
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        sweep.run_sweep("walk", _params(), tmp_path, overrides=BASE, workers=1,
+        sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=1,
                         progress=stop_after_two)
     lines = (tmp_path / sweep.JOURNAL).read_text().splitlines()
     assert len(lines) >= 2 and not (tmp_path / "results.csv").exists()
@@ -185,14 +187,14 @@ def test_interrupted_sweep_resumes_and_keeps_finished_rows(one_worker, tmp_path)
     # A line torn by a crash is ignored: that job runs again.
     with open(tmp_path / sweep.JOURNAL, "a") as f:
         f.write('{"sweep": "cut in the mid')
-    res = sweep.run_sweep("walk", _params(), tmp_path, overrides=BASE, workers=1)
+    res = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=1)
     assert res.resumed == len(kept)
     _same(_table(res.rows), _table(full.rows))
     for r in res.rows:  # finished rows were taken from the journal, not rerun
         if r["job"] in kept:
             assert r["wall_s"] == kept[r["job"]]
     # A third run reruns nothing.
-    again = sweep.run_sweep("walk", _params(), tmp_path, overrides=BASE, workers=1)
+    again = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=1)
     assert again.resumed == 4 and again.elapsed_s == 0.0
 
 
@@ -200,7 +202,7 @@ def test_a_different_sweep_in_the_same_directory_needs_force(one_worker):
     out, _ = one_worker
     other = _params(["control.kp=300:400:2"])
     with pytest.raises(ValueError, match="different sweep"):
-        sweep.run_sweep("walk", other, out, overrides=BASE, workers=1)
+        sweep.run_sweep("stand", other, out, overrides=BASE, workers=1)
 
 
 def test_command_line(tmp_path, capsys):

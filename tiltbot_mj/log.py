@@ -21,6 +21,7 @@ import dataclasses
 import numpy as np
 
 DOUBLE_SUPPORT = -1
+MIN_STANCE = 0.05  # s: shorter single-foot stances are not steps (see stance_changes)
 ARRAY_FIELDS = ("t", "q", "qd", "tau", "z", "zmp", "filter_active", "zmp_bounds")
 
 
@@ -73,11 +74,23 @@ class RolloutLog:
         starts = np.concatenate([[0], change])
         return [[float(self.t[i]), int(z[i])] for i in starts]
 
-    def stance_changes(self) -> int:
+    def stance_changes(self, min_stance: float = MIN_STANCE) -> int:
         """How often the stance foot changed: the reference foot (z 1..3) to the opposite one
-        (z 4..6) or back, counted between consecutive single-foot contacts, ignoring flight and
-        double support in between."""
+        (z 4..6) or back.
+
+        Flight and double support in between are ignored. A stance that lasts less than
+        ``min_stance`` seconds in total before the other foot takes over (a brief rock onto the
+        other foot during a weight shift, contact flicker) is not counted as a step.
+        """
         z = np.asarray(self.z)
         foot = np.where((z >= 1) & (z <= 3), 0, np.where(z >= 4, 1, -1))
         foot = foot[foot >= 0]
-        return int(np.count_nonzero(np.diff(foot) != 0)) if foot.size else 0
+        if foot.size == 0:
+            return 0
+        # runs of the same stance foot, with the time each run spends in single support
+        start = np.flatnonzero(np.concatenate([[True], np.diff(foot) != 0]))
+        end = np.concatenate([start[1:], [foot.size]])
+        dt = (self.t[-1] - self.t[0]) / (len(self.t) - 1) if len(self.t) > 1 else 0.0
+        dur = (end - start) * dt  # rows are evenly spaced (one per control step)
+        runs = foot[start][dur >= min_stance]
+        return int(np.count_nonzero(np.diff(runs) != 0)) if runs.size else 0
