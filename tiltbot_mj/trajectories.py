@@ -11,6 +11,7 @@ Angles in rad, frequencies in Hz, times in s.
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 
@@ -192,6 +193,10 @@ class CosineBlendTrajectory:
         object.__setattr__(self, "poses", p)
         object.__setattr__(self, "durations", dur)
         object.__setattr__(self, "_times", self.t_start + np.concatenate([[0.0], np.cumsum(dur)]))
+        # per-call constants: leg start times and durations as floats, half steps (K, 5)
+        object.__setattr__(self, "_times_list", self._times.tolist())
+        object.__setattr__(self, "_dur_list", dur.tolist())
+        object.__setattr__(self, "_half", 0.5 * np.diff(p, axis=0))
 
     @property
     def t_end(self) -> float:
@@ -207,17 +212,16 @@ class CosineBlendTrajectory:
     def leg_at(self, t: float) -> tuple[int, float]:
         """``(k, s)``: the leg index and its normalised time ``s`` in [0, 1) at time ``t``;
         ``k = -1`` before the start and ``k = K`` after the end (no loop)."""
-        times = self._times
+        times = self._times_list
         if t < times[0]:
             return -1, 0.0
         if t >= times[-1]:
             if self.loop_from is None:
-                return len(self.durations), 0.0
+                return len(self._dur_list), 0.0
             t0 = times[self.loop_from]
             t = t0 + (t - t0) % (times[-1] - t0)
-        k = int(np.searchsorted(times, t, side="right") - 1)
-        k = min(k, len(self.durations) - 1)
-        return k, (t - times[k]) / self.durations[k]
+        k = min(bisect.bisect_right(times, t) - 1, len(self._dur_list) - 1)
+        return k, (t - times[k]) / self._dur_list[k]
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
@@ -232,10 +236,10 @@ class CosineBlendTrajectory:
             return self.poses[0].copy(), np.zeros(NJ), np.zeros(NJ)
         if k >= len(self.durations):
             return self.poses[-1].copy(), np.zeros(NJ), np.zeros(NJ)
-        half = 0.5 * (self.poses[k + 1] - self.poses[k])
-        w = math.pi / self.durations[k]
+        half = self._half[k]
+        w = math.pi / self._dur_list[k]
         c = math.cos(math.pi * s)
-        pos = self.poses[k] + half * (1.0 - c)
-        vel = half * w * math.sin(math.pi * s)
-        acc = half * w * w * c
+        pos = self.poses[k] + (1.0 - c) * half
+        vel = (w * math.sin(math.pi * s)) * half
+        acc = (w * w * c) * half
         return pos, vel, acc
