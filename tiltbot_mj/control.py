@@ -865,8 +865,13 @@ class Controller:
             if (self.correction and error_norm <= self.error_threshold
                     and (self.correction_legs is None
                          or self.trajectory.leg_at(t)[0] in self.correction_legs)):
-                v, active = _correct(coef, v_n, b_lower, b_upper, self.filter._free[foot])[:2]
-            zmp_pred = coef.zmp(v)
+                v, active, bound, p_n, _ = _correct(coef, v_n, b_lower, b_upper,
+                                                    self.filter._free[foot])
+                # the ZMP of the commanded accelerations: on the bound when corrected, the
+                # nominal one otherwise (NaN when they would unload the foot)
+                zmp_pred = bound if active else p_n
+            else:
+                zmp_pred = coef.zmp(v)
 
         if kind == "flight":
             tau = _inverse_dynamics(M, bias, _NO_ROWS, _NO_JD, v)[0]
