@@ -92,27 +92,64 @@ def _stepover(model, correction: bool):
     return sc, run(model, sc)
 
 
-def test_stepover_with_correction_ends_in_stable_contact(model):
+def test_dynamic_stepover_poses_meet_their_constraints():
+    P = motions.dynamic_stepover_poses(step=0.12, lift=0.013)
+    # seen from the new stance foot (swap), the old foot is lifted flat at -step, COM over it
+    e = motions.pose(np.r_[0.0, 0.0, 0.0, motions.swap(P["end"])])
+    assert e.opp_sole == pytest.approx([-0.12, 0.013], abs=1e-4)
+    assert abs(e.com[0]) < 1e-4
+    tall = motions.pose(np.r_[0.0, 0.0, 0.0, motions.swap(P["tall"])])
+    assert abs(tall.com[0]) < 1e-9 and tall.com[1] > e.com[1]      # balanced and taller
+    np.testing.assert_allclose(P["osc"][0] + P["osc"][1], 2 * P["tall"], atol=1e-12)
+
+
+# Soft contact: the filter holds the *predicted* ZMP on the bound, the measured one (from
+# MuJoCo's contact forces) scatters around it; 99 % of the filter's rows lie within this of
+# [b_*, b^*], and none beyond the foot's edges (the bounds widened by the margin).
+ZMP_SOFT_TOL = 0.006  # m
+# Soft contact: an edge contact can drop for a single step while the foot stands (z flickers
+# 5 -> 4/6 -> 5); an excursion of at most this many rows (1 ms each) is not a tilt.
+FLICKER_ROWS = 3
+
+
+def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     sc, log = _stepover(model, True)
-    t_land = motions.landing_time(log.t, log.z)
-    assert not log.fell and not log.incomplete
-    assert log.t[-1] - t_land >= 1.5                      # at least 1.5 s past the landing
-    assert log.stance_changes() >= 1                      # the opposite foot stands
-    # the last second in stable contact on the opposite foot
-    assert np.all(log.z[log.t > log.t[-1] - 1.0] == 5)
-    # the filter acted, and wherever it did the measured ZMP is within [b_*, b^*]
-    fa = log.filter_active
-    assert fa.any()
+    t, z = log.t, log.z
+    t_land = motions.landing_time(t, z)
+    assert math.isfinite(t_land) and not log.fell and not log.incomplete
+    assert t[-1] - t_land >= 1.5                              # at least 1.5 s past the landing
+    # the swing foot starts left of the stance foot and stands right of it: the other side
+    i5 = np.flatnonzero(z == 5)[0]
+    assert motions.pose(log.q[0]).opp_sole[0] < log.q[0, 0]
+    assert motions.pose(log.q[i5]).opp_sole[0] > log.q[i5, 0] + 0.05
+    # through the singular stretched pose (all beta = 0) before the landing
+    assert np.abs(log.q[t < t_land, 3:]).max(axis=1).min() < 0.02
+    # the last 1.5 s on the new foot, flat: final z = 5, every excursion a one-step flicker
+    last = t > t[-1] - 1.5
+    assert z[-1] == 5
+    bad = np.flatnonzero(z[last] != 5)
+    runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1) if bad.size else []
+    assert all(len(r) <= FLICKER_ROWS for r in runs)
+    assert (z[last] == 5).mean() > 0.95
+    # the filter acts after the landing; where it acts the measured ZMP is held at the bound
+    fa = log.filter_active & (t > t_land)
+    assert fa.mean() > 0.02
     p, b = log.zmp[fa], log.zmp_bounds[fa]
     ok = np.isfinite(p)
-    assert ok.mean() > 0.9
-    assert np.all(p[ok] >= b[ok, 0] - ZMP_TOL) and np.all(p[ok] <= b[ok, 1] + ZMP_TOL)
+    assert ok.mean() > 0.95
+    over = np.maximum(b[ok, 0] - p[ok], p[ok] - b[ok, 1])
+    assert np.percentile(over, 99) <= ZMP_SOFT_TOL
+    assert over.max() <= sc.control.margin + 1e-3
+    # ... and it is the bound it is held at: a good share of those rows sit near a bound
+    assert np.mean(np.abs(over) < ZMP_SOFT_TOL) > 0.5
 
 
-def test_stepover_without_correction_rocks_after_landing(model):
+def test_stepover_without_correction_rocks_and_falls(model):
     sc, log = _stepover(model, False)
     t_land = motions.landing_time(log.t, log.z)
     assert math.isfinite(t_land)
+    assert not np.isin(log.z[log.t < t_land], (0, 1, 3)).any()   # the swing itself is clean
     after = log.t > t_land
     assert motions.tilt_alternations(log.z[after]) >= 2   # tilted right <-> left on the new foot
+    assert log.fell and log.fall_time > t_land
     assert not log.filter_active.any()

@@ -28,7 +28,7 @@ EXIT_OK, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 2, 3
 OUTPUT_FILES = ("log.npz", "log.csv", "summary.json", "plot.png", "snapshots.png", "video.mp4")
 # Modules that register further commands when imported.
 PLUGINS: tuple[str, ...] = ("tiltbot_mj.sweep", "tiltbot_mj.bench", "tiltbot_mj.tune",
-                             "tiltbot_mj.analyze")
+                             "tiltbot_mj.analyze", "tiltbot_mj.validate")
 
 _COMMANDS: dict[str, tuple[typing.Callable, typing.Callable, str]] = {}
 

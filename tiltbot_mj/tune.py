@@ -1,0 +1,432 @@
+"""``tiltbot tune``: automatic tuning of a scenario's trajectory parameters (the paper's future
+work, sec. 4) by CMA-ES (the ``cma`` package).
+
+The paper tunes the amplitudes and frequencies of its cosine trajectories "by inspection in
+simulation experiments". Here the same parameters are searched by CMA-ES: each candidate is
+one closed-loop MuJoCo rollout (:func:`tiltbot_mj.rollout.run`) of the scenario with the
+candidate's values written into it, scored by :func:`objective` (lower is better).
+
+Parameters are scenario keys in the dotted form of ``--set`` with list indices, e.g.
+``trajectory.durations[2]``, ``trajectory.poses[4][2]`` or ``trajectory.amplitude[0]``, each
+with a search interval ``[lo, hi]``. CMA-ES works in the unit cube (each parameter mapped
+linearly onto [0, 1], box-bounded), starting from the scenario's own values with step size
+``sigma0`` (a fraction of the interval). Without an interval a parameter gets
+``[v / 2, 3 v / 2]`` around its value ``v`` (``[-0.1, 0.1]`` for ``v = 0``). Without any
+``--param`` the key-pose durations are searched (``trajectory.durations[*]``), or for a cosine
+trajectory its amplitudes and frequency.
+
+Objective (:func:`objective`, dimensionless, each term in [0, 1] times its weight; the intended
+mode sequence of a stepover is z = 2 on the reference foot, touchdown of the opposite foot on
+the other side, then z = 5 on it to the end)::
+
+    J = 10 fell  + 4 (1 - landed on the other side)  + 4 (final z not stable)
+        + 4 (fraction of the rows after the landing + settle time not in the final stable mode)
+        + 1 (1 - ZMP margin)  + 0.1 (mean tau^2 / tau_ref^2)
+
+``ZMP margin``: over the rows in stable contact, the mean distance of the measured ZMP from
+the nearer edge of the support, divided by half the foot length (1: at the centre, 0: at an
+edge), clipped to [0, 1]; ``tau_ref = 1 N m``. With ``goal = "stand"`` the landing terms are
+dropped and the final stable mode is the start's. A diverged rollout scores ``J = 30``.
+
+Reproducible: CMA-ES is seeded (``cma`` option ``seed = S + 1``; ``cma`` reads 0 as "from the
+clock") and a rollout is deterministic, and results are gathered in candidate order whatever
+the number of workers, so the same seed gives the same result file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import pathlib
+import re
+import sys
+import typing
+
+import numpy as np
+
+HELP = "tune a scenario's trajectory parameters by CMA-ES and write the result as a scenario"
+GOALS = ("stepover", "stand")
+DIVERGED_COST = 30.0
+SETTLE_TIME = 0.5       # s after the landing before the final stable mode is required
+TAU_REF = 1.0           # N m, torque scale of the effort term
+_KEY = re.compile(r"^([A-Za-z_][\w]*(?:\.[A-Za-z_][\w]*)*)((?:\[\d+\])*)$")
+
+
+# ----------------------------------------------------------------------------- parameters
+
+@dataclasses.dataclass(frozen=True)
+class Param:
+    """One tuned scalar: a dotted scenario key with indices and its search interval."""
+
+    key: str            # e.g. "trajectory.durations[2]"
+    path: tuple         # e.g. ("trajectory", "durations", 2)
+    lo: float
+    hi: float
+
+
+def _parse_key(key: str) -> tuple:
+    m = _KEY.match(key.strip())
+    if not m:
+        raise ValueError(f"--param key {key!r} is not of the form section.field[i][j]; write "
+                         "e.g. trajectory.durations[2]")
+    parts = tuple(m.group(1).split("."))
+    idx = tuple(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    return parts + idx
+
+
+def _get(data: dict, path: tuple, key: str):
+    node = data
+    for p in path:
+        try:
+            node = node[p]
+        except (KeyError, IndexError, TypeError):
+            raise ValueError(f"--param {key}: the scenario has no value there; use a key of "
+                             "the scenario file with valid indices, e.g. "
+                             "trajectory.durations[0]") from None
+    if isinstance(node, bool) or not isinstance(node, (int, float)):
+        raise ValueError(f"--param {key} is not a single number in the scenario; index it "
+                         "down to one number, e.g. trajectory.poses[2][0]")
+    return float(node)
+
+
+def _set(data: dict, path: tuple, value: float) -> None:
+    node = data
+    for p in path[:-1]:
+        node = node[p]
+    node[path[-1]] = float(value)
+
+
+def _check_schema(path: tuple, key: str) -> None:
+    from tiltbot_mj import scenario as scn
+    names = [p for p in path if isinstance(p, str)]
+    cls = scn.Scenario
+    for i, n in enumerate(names):
+        fields = scn._fields(cls)
+        if n not in fields:
+            raise ValueError(f"--param {key}: unknown key {'.'.join(names[:i + 1])}; known "
+                             f"here: {', '.join(fields)}")
+        tp = fields[n][1]
+        if dataclasses.is_dataclass(tp):
+            cls = tp
+        elif i != len(names) - 1:
+            raise ValueError(f"--param {key}: {'.'.join(names[:i + 1])} is not a section")
+
+
+def parse_param(text: str, data: dict) -> Param:
+    """``KEY`` or ``KEY=LO:HI`` -> :class:`Param`; ``ValueError`` with the fix on bad input."""
+    key, _, rng = text.partition("=")
+    key = key.strip()
+    path = _parse_key(key)
+    _check_schema(path, key)
+    v = _get(data, path, key)
+    if rng:
+        try:
+            lo_s, hi_s = rng.split(":")
+            lo, hi = float(lo_s), float(hi_s)
+        except ValueError:
+            raise ValueError(f"--param {text!r}: the range must be LO:HI with two numbers, e.g. "
+                             f"{key}=0.1:0.5") from None
+    elif v == 0.0:
+        lo, hi = -0.1, 0.1
+    else:
+        lo, hi = sorted((0.5 * v, 1.5 * v))
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"--param {text!r}: need finite LO < HI, got {lo}:{hi}")
+    if not lo <= v <= hi:
+        raise ValueError(f"--param {text!r}: the scenario's value {v:g} is outside "
+                         f"[{lo:g}, {hi:g}]; widen the range to contain the start")
+    return Param(key, path, lo, hi)
+
+
+def default_params(data: dict) -> list[str]:
+    """The keys tuned without ``--param``: the key-pose durations, else the cosine amplitudes
+    and the frequency (scalar or per joint)."""
+    tr = data.get("trajectory", {})
+    if tr.get("poses") is not None:
+        return [f"trajectory.durations[{i}]" for i in range(len(tr["durations"]))]
+    keys = []
+    amp = np.asarray(tr.get("amplitude", [0.0] * 5), float)
+    for idx in np.ndindex(amp.shape):
+        if amp[idx] != 0:
+            keys.append("trajectory.amplitude" + "".join(f"[{i}]" for i in idx))
+    f = tr.get("frequency", 1.0)
+    keys += (["trajectory.frequency"] if not isinstance(f, list)
+             else [f"trajectory.frequency[{i}]" for i in range(len(f))])
+    return keys
+
+
+# ----------------------------------------------------------------------------- objective
+
+def landed_other_side(log) -> bool:
+    """The opposite foot stood (z = 5) with its sole centre on the far side of where the
+    reference foot stood at the start: the sign of (x_opp - xi_0) at its first stable row is
+    opposite to the sign at t = 0. ``log``: a :class:`~tiltbot_mj.log.RolloutLog`."""
+    from tiltbot_mj.motions import pose
+    z = np.asarray(log.z)
+    idx = np.flatnonzero(z == 5)
+    if idx.size == 0 or len(z) == 0:
+        return False
+    x0 = log.q[0, 0]
+    s0 = pose(log.q[0]).opp_sole[0] - x0
+    s1 = pose(log.q[idx[0]]).opp_sole[0] - x0
+    return bool(s0 * s1 < 0)
+
+
+def objective(log, goal: str = "stepover", half_foot: float = 0.1,
+              duration: float | None = None) -> tuple[float, dict]:
+    """Cost ``J`` of a rollout log and its terms (module docstring); lower is better.
+
+    Args:
+      log: :class:`~tiltbot_mj.log.RolloutLog` (arrays (N,) / (N, k)).
+      goal: ``"stepover"`` (land on the other side, end in z = 5) or ``"stand"`` (end in the
+        start's stable mode).
+      half_foot: half the foot length, m (normalises the ZMP margin).
+      duration: the planned simulated time, s; rows a fall cut off count as off the mode.
+    """
+    from tiltbot_mj.motions import landing_time
+    if goal not in GOALS:
+        raise ValueError(f"goal must be one of {', '.join(GOALS)}, got {goal!r}")
+    if log.incomplete or len(log.t) == 0:
+        return DIVERGED_COST, {"diverged": 1.0}
+    t, z = np.asarray(log.t), np.asarray(log.z)
+    terms = {"fell": float(log.fell)}
+    if goal == "stepover":
+        target = 5
+        t_land = landing_time(t, z)
+        terms["not_landed"] = 0.0 if (math.isfinite(t_land) and landed_other_side(log)) else 1.0
+        t_from = (t_land if math.isfinite(t_land) else t[-1]) + SETTLE_TIME
+    else:
+        target = int(z[0])
+        terms["not_landed"] = 0.0
+        t_from = t[0] + SETTLE_TIME
+    terms["final_unstable"] = float(log.fell or z[-1] != target)
+    # a fall ends the log: count the missing rows up to the planned end as not stable
+    sel = t >= t_from
+    n_missing = 0
+    if log.fell and len(t) > 1 and duration is not None:
+        n_missing = max(0, int(round((duration - t[-1]) / (t[1] - t[0]))))
+    n_sel = int(sel.sum()) + n_missing
+    terms["off_mode"] = (float((np.count_nonzero(z[sel] != target) + n_missing) / n_sel)
+                         if n_sel else 1.0)
+    stable = (z == 2) | (z == 5)
+    zmp = np.asarray(log.zmp)
+    b = np.asarray(log.zmp_bounds)
+    ok = stable & np.isfinite(zmp) & np.all(np.isfinite(b), axis=1)
+    if ok.any():
+        # edges = bounds moved back out by the margin: the bounds' centre +- half the foot
+        c = 0.5 * (b[ok, 0] + b[ok, 1])
+        dist = half_foot - np.abs(zmp[ok] - c)
+        terms["zmp_margin"] = float(np.clip(np.mean(dist) / half_foot, 0.0, 1.0))
+    else:
+        terms["zmp_margin"] = 0.0
+    terms["effort"] = float(np.mean(np.sum(np.asarray(log.tau) ** 2, axis=1)) / TAU_REF**2)
+    J = (10.0 * terms["fell"] + 4.0 * terms["not_landed"] + 4.0 * terms["final_unstable"]
+         + 4.0 * terms["off_mode"] + 1.0 * (1.0 - terms["zmp_margin"])
+         + 0.1 * terms["effort"])
+    return float(J), terms
+
+
+# ----------------------------------------------------------------------------- search
+
+def _evaluate(job) -> float:
+    """One candidate: ``(data, [(path, value), ...], goal)`` -> J (module-level: picklable)."""
+    data, values, goal = job
+    import copy
+
+    from tiltbot_mj import rollout
+    from tiltbot_mj import scenario as scn
+    d = copy.deepcopy(data)
+    for path, v in values:
+        _set(d, path, v)
+    try:
+        sc = scn.from_dict(d)
+    except ValueError:
+        return DIVERGED_COST  # e.g. a loop that no longer closes: an infeasible candidate
+    model = _model_cache(sc.sim.model)
+    try:
+        log = rollout.run(model, sc)
+    except rollout.SimulationDiverged:
+        return DIVERGED_COST
+    return objective(log, goal, duration=sc.sim.duration)[0]
+
+
+_MODELS: dict = {}
+
+
+def _model_cache(path):
+    from tiltbot_mj.model import load_model
+    if path not in _MODELS:
+        _MODELS[path] = load_model(path)
+    return _MODELS[path]
+
+
+@dataclasses.dataclass
+class TuneResult:
+    """Outcome of :func:`tune`: the best values (one per parameter), their cost, the start's
+    cost, the number of rollouts, and the tuned scenario dict."""
+
+    params: list
+    x_best: np.ndarray
+    f_best: float
+    f_start: float
+    evaluations: int
+    data: dict
+
+
+def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str = "stepover",
+         workers: int = 1, sigma0: float = 0.25,
+         progress: typing.Callable[[int, int], None] | None = None) -> TuneResult:
+    """CMA-ES over ``params`` of the scenario dict ``data``; at most ``budget`` rollouts.
+
+    The start (the scenario's own values) is evaluated first and counts against the budget;
+    the result is never worse than it. Returns a :class:`TuneResult`.
+    """
+    import copy
+
+    import cma
+    if budget < 1:
+        raise ValueError(f"budget must be a positive number of rollouts, got {budget}")
+    if not params:
+        raise ValueError("no parameters to tune; give --param KEY[=LO:HI]")
+    lo = np.array([p.lo for p in params])
+    hi = np.array([p.hi for p in params])
+    x0 = np.array([_get(data, p.path, p.key) for p in params])
+    u0 = (x0 - lo) / (hi - lo)
+
+    pool = None
+    if workers > 1:
+        import multiprocessing
+        pool = multiprocessing.get_context("spawn").Pool(workers)
+    mapper = pool.map if pool is not None else map
+
+    def evaluate(U):
+        X = [lo + np.clip(u, 0.0, 1.0) * (hi - lo) for u in U]
+        jobs = [(data, [(p.path, float(v)) for p, v in zip(params, x)], goal) for x in X]
+        return X, list(mapper(_evaluate, jobs))
+
+    done = 0
+    try:
+        _, (f0,) = evaluate([u0])
+        done = 1
+        if progress:
+            progress(done, budget)
+        best_x, best_f = x0.copy(), f0
+        n = len(params)
+        popsize = 4 + int(3 * math.log(n))
+        opts = {"seed": int(seed) + 1, "bounds": [0.0, 1.0], "verbose": -9,
+                "popsize": popsize, "tolfun": 1e-9, "tolx": 1e-6}
+        if n == 1:  # cma needs two dimensions; a dummy coordinate that nothing reads
+            u0_c = np.r_[u0, 0.5]
+        else:
+            u0_c = u0
+        es = cma.CMAEvolutionStrategy(u0_c.tolist(), sigma0, opts)
+        while done < budget and not es.stop():
+            U = es.ask()
+            U = U[:budget - done]
+            X, F = evaluate([u[:n] for u in U])
+            done += len(U)
+            if len(U) == popsize:  # a cut last generation is scored but not told
+                es.tell(U, F)
+            for x, f in zip(X, F):
+                if f < best_f:
+                    best_x, best_f = np.array(x), f
+            if progress:
+                progress(done, budget)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
+
+    out = copy.deepcopy(data)
+    for p, v in zip(params, best_x):
+        _set(out, p.path, float(v))
+    return TuneResult(params, best_x, float(best_f), float(f0), done, out)
+
+
+# ----------------------------------------------------------------------------- command line
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``tiltbot tune``."""
+    from tiltbot_mj.cli import _int
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario name (see `tiltbot scenarios`) or path to a .toml file")
+    p.add_argument("--budget", type=int, default=60, metavar="N",
+                   help="number of rollouts, the start included (default 60)")
+    p.add_argument("--seed", type=_int("--seed", positive=False), default=0, metavar="S",
+                   help="seed of CMA-ES (default 0); the same seed gives the same result")
+    p.add_argument("--out", metavar="FILE",
+                   help="scenario file to write (default tuned_SCENARIO.toml)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
+    p.add_argument("--param", action="append", metavar="KEY[=LO:HI]",
+                   help="a tuned number, e.g. trajectory.durations[2]=0.1:0.4 (repeatable; "
+                        "default range [v/2, 3v/2]; default keys: the key-pose durations)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario key before tuning (as in `tiltbot run`)")
+    p.add_argument("--goal", choices=GOALS, default=None,
+                   help="intended mode sequence (default: stepover for a scenario named "
+                        "stepover*, else stand)")
+    p.add_argument("--sigma", type=float, default=0.25, metavar="F",
+                   help="initial CMA-ES step, a fraction of each range (default 0.25)")
+    p.add_argument("--workers", type=_int("--workers"), default=1, metavar="N",
+                   help="parallel rollout processes (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
+
+
+def main(args) -> int:
+    """Run ``tiltbot tune``; returns the exit status."""
+    from tiltbot_mj import cli, io, motions
+    from tiltbot_mj import scenario as scn
+    if args.budget <= 0:
+        raise cli.BadInput(f"--budget must be a positive number of rollouts, got {args.budget}")
+    if not (math.isfinite(args.sigma) and 0 < args.sigma <= 1):
+        raise cli.BadInput(f"--sigma must be in (0, 1], got {args.sigma}")
+    try:
+        path = scn.find(args.scenario)
+        data = scn.read_toml(path)
+        for a in args.set or []:
+            scn.apply_override(data, a)
+        data.setdefault("name", path.stem)
+        sc = scn.from_dict(data, source=str(path))
+        data = sc.to_dict()
+        keys = args.param or default_params(data)
+        params = [parse_param(k, data) for k in keys]
+    except ValueError as exc:
+        raise cli.BadInput(str(exc)) from None
+    if len({p.key for p in params}) != len(params):
+        raise cli.BadInput("--param lists a key twice; give each key once")
+    goal = args.goal or ("stepover" if sc.name.startswith("stepover") else "stand")
+    out = pathlib.Path(args.out) if args.out else pathlib.Path(f"tuned_{sc.name}.toml")
+    if out.exists() and not args.force:
+        raise cli.BadInput(f"{out} exists; pass --force to overwrite it or choose another --out")
+    if not out.parent.is_dir():
+        raise cli.BadInput(f"directory {out.parent} does not exist; create it or choose another "
+                           "--out")
+
+    bar = cli._Progress(f"tune {sc.name}", args.quiet, "rollout")
+    try:
+        res = tune(data, params, args.budget, seed=args.seed, goal=goal, workers=args.workers,
+                   sigma0=args.sigma, progress=bar)
+    finally:
+        bar.close()
+    values = ", ".join(f"{p.key} = {v:.6g}" for p, v in zip(res.params, res.x_best))
+    comment = (f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}, seed {args.seed}, "
+               f"{res.evaluations} rollouts)\nfrom {path.name}: objective {res.f_start:.6g} -> "
+               f"{res.f_best:.6g}\n{values}")
+    text = motions.to_toml(res.data, comment=comment)
+    scn.from_dict(scn.tomllib.loads(text))  # what is written must load back
+    io.write_bytes(out, text.encode())
+    if not args.quiet:
+        print(f"tune {sc.name}: objective {res.f_start:.4f} -> {res.f_best:.4f} after "
+              f"{res.evaluations} rollouts (goal {goal}, seed {args.seed}); wrote {out}")
+    sys.stdout.flush()
+    return 0
+
+
+def _register() -> None:
+    """Register ``tune`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
+    from tiltbot_mj import cli
+    cli.command("tune", help=HELP, arguments=add_arguments)(main)
+
+
+_register()
