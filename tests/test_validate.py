@@ -17,7 +17,9 @@ from tiltbot_mj import validate
 
 @pytest.fixture(scope="module")
 def results():
-    return {r["name"]: r for r in validate.validate(tiltbot_mj.load_model())["scenarios"]}
+    # The contact-transition cases (the motions have their own test below).
+    return {r["name"]: r for r in validate.validate(tiltbot_mj.load_model(),
+                                                    validate.CASE_NAMES)["scenarios"]}
 
 
 @pytest.mark.parametrize("name", validate.CASE_NAMES)
@@ -58,3 +60,65 @@ def test_main_json(capsys):
     for key in ("name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s", "alpha_rms",
                 "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final"):
         assert key in row
+
+
+def test_hybrid_segments_use_the_same_filter_as_mujoco():
+    # A hybrid run with an exchange of stance feet through 5 ms of double support and a
+    # 30 ms double support later: the first merges into the next mode, the second stays.
+    class Traj:
+        t = [i * 0.001 for i in range(201)]
+
+        def modes(self):
+            return [[0.0, 2], [0.050, -1], [0.055, 5], [0.100, -1], [0.130, 2]]
+
+    seg = validate.hybrid_segments(Traj())
+    assert [z for _, z in seg] == [2, 5, -1, 2]
+    assert seg[1][0] == pytest.approx(0.050) and seg[2][0] == pytest.approx(0.100)
+    assert [z for _, z in validate.hybrid_segments(Traj(), double_support=0)] == [2, -1, 5, -1, 2]
+
+
+def test_motion_cases_run_in_both_engines():
+    # The stepover and the walk (scenario files tuned elsewhere) go through the harness:
+    # both engines run them and the comparison is reported (agreement is measured, not
+    # asserted here, since the motions are still being tuned).
+    res = validate.validate(tiltbot_mj.load_model(), ["stepover", "walk"],
+                            durations={"stepover": 3.0, "walk": 1.5})
+    rows = {r["name"]: r for r in res["scenarios"]}
+    assert set(rows) == {"stepover", "walk"}
+    for r in rows.values():
+        assert r["hybrid_error"] == "", r["hybrid_error"]
+        assert r["modes_mujoco"][0] == r["modes_hybrid"][0] == 2  # both start on the ref foot
+        assert r["rows_compared"] > 1000 and math.isfinite(r["alpha_rms"])
+
+
+def _cli(*args):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "tiltbot_mj", "validate", *args],
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_command_line_json():
+    p = _cli("--json", "--case", "drop_flat")
+    assert p.returncode == 0, p.stderr
+    import json
+    rows = json.loads(p.stdout)["scenarios"]
+    assert [r["name"] for r in rows] == ["drop_flat"]
+    r = rows[0]
+    for key in ("name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s", "alpha_rms"):
+        assert key in r
+    # The two engines, independently: a drop lands flat in both.
+    assert r["modes_mujoco"] == r["modes_hybrid"] == [0, 2]
+
+
+@pytest.mark.parametrize("args, word", [(("--case", "nope"), "unknown case"),
+                                        (("--timestep", "0"), "--timestep"),
+                                        (("--timestep", "-0.001"), "--timestep"),
+                                        (("--timeconst", "nan"), "--timeconst"),
+                                        (("--timestep", "abc"), "--timestep")])
+def test_command_line_bad_input(args, word):
+    p = _cli(*args)
+    assert p.returncode == 2
+    assert p.stdout == ""
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], p.stderr

@@ -1126,7 +1126,15 @@ class _Run:
                 if chosen is not None:
                     break
             if chosen is None:
-                chosen, consistent = cands[0], False
+                # No consistent candidate (with friction holding, the impact LCP need not have
+                # a solution: the real foot would slide). Single foot: the paper's candidate.
+                # Other foot in contact: keep both feet down (settled double support, as a
+                # kept pulling contact), since releasing a foot that moves into the ground
+                # only starts a chatter of impacts.
+                doubles = [c for c in cands if c.kind == DOUBLE
+                           and sim.constraint_rank(c, q)[0] == c.ncon]
+                chosen = dataclasses.replace(doubles[0], settled=True) if doubles else cands[0]
+                consistent = False
                 qd_plus, Lam = sim._impact(chosen, q, qd)
                 self.warnings.append(dict(t=float(t), kind="inconsistent_impact",
                                           detail=f"no mode without a pulling impulse for "

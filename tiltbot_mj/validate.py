@@ -18,8 +18,20 @@ Compared per case: the mode sequences (after removing MuJoCo's contact flicker: 
 exchange of stance feet), the transition times (largest gap between matched transitions), RMS
 differences of q, of alpha and of the ZMP (where both define it), and the final energies.
 
-Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` with their
+Comparison rule (issue 5): MuJoCo's modes shorter than ``FLICKER_S`` (3 ms) are contact flicker,
+and its double support shorter than ``DOUBLE_SUPPORT_S`` (20 ms) at a touchdown is the paper's
+instant exchange of stance feet. The hybrid simulator now has double support too (z = -1, an
+extension of the seven modes), so the same two rules are applied to its exact mode sequence:
+both engines are compared after the same filter.
+
+Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` (``CASE_NAMES``,
+the contact-transition cases with agreement tests) and the motions ``stepover`` and ``walk``
+(``MOTION_CASES``; run on whatever the scenario files contain) with their
 ``control.Controller`` (one instance per engine; the controller reads only the state and z).
+
+Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``
+(registered with :mod:`tiltbot_mj.cli`; also ``python -m tiltbot_mj.validate``). Bad input (an
+unknown case, a non-positive timestep or time constant) is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -47,6 +59,8 @@ DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchan
 # ============================================================================ cases
 
 CASE_NAMES = ("flight", "drop_flat", "drop_edge", "tilt_push")
+MOTION_CASES = ("stepover", "walk")  # the paper's motions (scenario files tuned elsewhere)
+ALL_CASES = CASE_NAMES + MOTION_CASES
 # Compared durations (s), shorter than the scenario where the engines part for a known reason:
 # in tilt_push the foot rolls back onto its sole (~0.69 s with the current controller) and rocks
 # over onto its other edge; the rigid plastic impact there leaves a faster rocking than MuJoCo's
@@ -194,15 +208,18 @@ def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
     return out
 
 
-def hybrid_segments(traj, *, flicker=FLICKER_S):
-    """Mode sequence of a hybrid run from its exact event times, flicker removed as above."""
+def hybrid_segments(traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
+    """Mode sequence of a hybrid run from its exact event times, with the same filter as
+    :func:`segments` (runs shorter than ``flicker``, double support shorter than
+    ``double_support``, merged into the mode that follows)."""
     seq = [(float(a), int(b)) for a, b in traj.modes()]
     end = float(traj.t[-1]) if len(traj.t) else 0.0
     runs = [(ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
             for i, (ts, zz) in enumerate(seq)]
     out, pending = [], None
     for i, (ts, zz, dur) in enumerate(runs):
-        if dur < flicker and i < len(runs) - 1:
+        short = dur < (double_support if zz == DOUBLE_SUPPORT else flicker)
+        if short and i < len(runs) - 1:
             if pending is None:
                 pending = ts
             continue
@@ -256,24 +273,28 @@ def dynamics_model(model):
 
 def validate(model=None, names=None, *, timestep=None, timeconst=None, control_dt=0.001,
              am=None, hybrid_options=None, durations=None) -> dict:
-    """Run the cases ``names`` (default: all) in both engines and compare them.
+    """Run the cases ``names`` (default: ``ALL_CASES``) in both engines and compare them.
 
     Args:
       model: compiled tiltbot model (default: the packaged one).
       timestep, timeconst: MuJoCo timestep and contact solref time constant (default: model's).
       am: rigid-body model for the hybrid engine (default: :func:`dynamics_model`).
       durations: optional ``{name: seconds}`` overriding the scenarios' durations.
+    Raises:
+      ValueError: an unknown case name, a non-positive or non-finite timestep, time constant
+        or control step.
     Returns:
       ``{"scenarios": [{"name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s",
       "alpha_rms", "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final", ...}]}``
     """
+    names = list(ALL_CASES) if names is None else list(names)
+    check_inputs(names, timestep, timeconst, control_dt)
     from tiltbot_mj.model import load_model
     model = load_model() if model is None else model
     dyn = "given"
     if am is None:
         am, dyn = dynamics_model(model)
     m = set_contact(model, timestep, timeconst)
-    names = list(CASE_NAMES) if names is None else list(names)
     opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
     out = []
     for name in names:
@@ -306,31 +327,101 @@ def _clean(v):
     return v
 
 
-def main(argv=None) -> int:
-    """``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``."""
-    p = argparse.ArgumentParser(prog="tiltbot validate",
-                                description="compare the hybrid simulator with MuJoCo")
+def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None:
+    """Raise ValueError (one line naming the problem and the fix) for an unknown case name or a
+    timestep, time constant or control step that is not a positive finite number of seconds."""
+    for n in names:
+        if n not in ALL_CASES:
+            raise ValueError(f"unknown case {n!r}; choose from {', '.join(ALL_CASES)}")
+    for label, v in (("--timestep", timestep), ("--timeconst", timeconst),
+                     ("control_dt", control_dt)):
+        if v is None and label != "control_dt":
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v <= 0:
+            raise ValueError(f"{label} must be a positive number of seconds, got {v!r}")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Options of ``tiltbot validate``."""
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--case", action="append", help="run only this case (repeatable)")
-    p.add_argument("--timestep", type=float, help="MuJoCo timestep, s")
-    p.add_argument("--timeconst", type=float, help="MuJoCo contact solref time constant, s")
-    a = p.parse_args(argv)
-    try:
-        res = validate(names=a.case, timestep=a.timestep, timeconst=a.timeconst)
-    except ValueError as exc:
-        print(f"tiltbot validate: {exc}", file=sys.stderr)
-        return 2
-    if a.json:
+    p.add_argument("--case", action="append", metavar="NAME",
+                   help=f"run only this case (repeatable; one of {', '.join(ALL_CASES)})")
+    p.add_argument("--timestep", type=float, help="MuJoCo timestep, s (> 0)")
+    p.add_argument("--timeconst", type=float,
+                   help="MuJoCo contact solref time constant, s (> 0)")
+
+
+def _fmt(v, scale=1.0, spec=".2e", unit=""):
+    return "-" if v is None or not math.isfinite(v) else f"{v * scale:{spec}}{unit}"
+
+
+def run(args) -> int:
+    """Run ``tiltbot validate`` with parsed ``args``; returns the exit status (0).
+
+    Raises:
+      ValueError: bad input (before anything is simulated).
+    """
+    names = list(ALL_CASES) if args.case is None else list(args.case)
+    check_inputs(names, args.timestep, args.timeconst)
+    res = validate(names=names, timestep=args.timestep, timeconst=args.timeconst)
+    if args.json:
         print(json.dumps(_clean(res), indent=1))
         return 0
     for r in res["scenarios"]:
         ok = "same modes" if r["same_modes"] else "MODES DIFFER"
         print(f"{r['name']:10s} {ok:12s} mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']} "
-              f"gap {r['max_transition_gap_s'] * 1e3:.1f} ms  alpha rms "
-              f"{r['alpha_rms']:.2e} rad  q rms {r['q_rms']:.2e}  zmp rms "
-              f"{r['zmp_rms'] * 1e3:.2f} mm  E {r['energy_mujoco_final']:.4f} / "
-              f"{r['energy_hybrid_final']:.4f} J")
+              f"gap {_fmt(r['max_transition_gap_s'], 1e3, '.1f', ' ms')}  alpha rms "
+              f"{_fmt(r['alpha_rms'])} rad  q rms {_fmt(r['q_rms'])}  zmp rms "
+              f"{_fmt(r['zmp_rms'], 1e3, '.2f', ' mm')}  E {r['energy_mujoco_final']:.4f} / "
+              f"{r['energy_hybrid_final']:.4f} J" +
+              (f"  hybrid stopped: {r['hybrid_error']}" if r["hybrid_error"] else ""))
     return 0
+
+
+class _ArgError(Exception):
+    """argparse error of the stand-alone parser (one line, exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        raise _ArgError(message)
+
+
+def main(argv=None) -> int:
+    """``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``."""
+    p = _Parser(prog="tiltbot validate", description=HELP)
+    add_arguments(p)
+    try:
+        a = p.parse_args(argv)
+        names = list(ALL_CASES) if a.case is None else list(a.case)
+        check_inputs(names, a.timestep, a.timeconst)
+    except (_ArgError, ValueError) as exc:
+        print(f"tiltbot validate: {exc}", file=sys.stderr)
+        return 2
+    return run(a)
+
+
+HELP = "compare the hybrid simulator with MuJoCo on the validation cases"
+
+
+def _cli_run(args) -> int:
+    from tiltbot_mj import cli
+    try:
+        names = list(ALL_CASES) if args.case is None else list(args.case)
+        check_inputs(names, args.timestep, args.timeconst)
+    except ValueError as exc:
+        raise cli.BadInput(str(exc)) from None
+    return run(args)
+
+
+def _register() -> None:
+    """Register ``validate`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
+    from tiltbot_mj import cli
+    cli.command("validate", help=HELP, arguments=add_arguments)(_cli_run)
+
+
+_register()
 
 
 if __name__ == "__main__":
