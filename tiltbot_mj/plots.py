@@ -19,6 +19,7 @@ import matplotlib
 matplotlib.use("Agg")  # no display; must precede pyplot
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog  # noqa: E402
@@ -117,8 +118,22 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
         ax_a.axvspan(a, b, color=MODE_COLORS.get(zz, "#ffffff"), alpha=0.6, lw=0)
         if zz not in used:
             used.append(zz)
-    alpha = np.asarray(log.q)[:, 2] if len(t) else np.zeros(0)
+    qa = np.asarray(log.q)
+    alpha = qa[:, 2] if len(t) else np.zeros(0)
     ax_a.plot(t, alpha, color="k", lw=1.4)
+    # The opposite foot's angle to the ground, phi = alpha + sum(beta) + pi wrapped to
+    # (-pi, pi] (0: sole flat on the ground), drawn while that foot touches: after a stepover
+    # it is the stance foot whose tilting Fig. 4 is about.
+    if len(t):
+        phi = np.angle(np.exp(1j * (alpha + qa[:, 3:].sum(axis=1) + np.pi)))
+        on_opp = (z >= 4) | (z == DOUBLE_SUPPORT)
+        if on_opp.any():
+            ax_a.plot(t, np.where(on_opp, phi, np.nan), color="0.35", lw=1.2, ls="--")
+            line_handles = [Line2D([], [], color="k", lw=1.4, label="α, reference foot"),
+                            Line2D([], [], color="0.35", lw=1.2, ls="--",
+                                   label="opposite foot (in contact)")]
+            ax_a.add_artist(ax_a.legend(handles=line_handles, fontsize=7, loc="lower left",
+                                        frameon=True, framealpha=0.8))
     ax_a.axhline(0.0, color="k", lw=0.5, ls=":")
     # Circled mode numbers as in Fig. 4: at the middle of every span wide enough to read.
     if len(t) > 1:
@@ -135,7 +150,7 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
                 ax_a.text(mid, ytext, label, ha="center", va="center", fontsize=8,
                           bbox=dict(boxstyle="circle,pad=0.2", fc="white", ec="0.3", lw=0.6))
                 last_x, last_z = mid, zz
-    ax_a.set_ylabel("tilting angle α (rad)")
+    ax_a.set_ylabel("foot angle to ground (rad)")
     handles = [Patch(color=MODE_COLORS.get(zz, "#fff"), alpha=0.6, label=MODE_LABELS.get(zz, str(zz)))
                for zz in sorted(used)]
     if handles:
