@@ -2,11 +2,14 @@
 
 Prints a Markdown table: for each validation case and each (timestep, solref time constant),
 whether the mode sequences agree, the largest transition gap, and the RMS of alpha, q and the
-ZMP. Run: ``python scripts/agreement_table.py`` (about a minute).
+ZMP. Run: ``python scripts/agreement_table.py [--case NAME ...]`` (all cases of
+``validate.ALL_CASES`` by default, the contact-transition cases and the stepover and walk
+motions: a few minutes; the motions take most of it).
 
 A solref time constant below two timesteps is not stable in MuJoCo; such pairs are skipped.
 """
 
+import argparse
 import sys
 import time
 
@@ -19,7 +22,20 @@ TIMESTEPS = (0.0005, 0.001, 0.002)
 TIMECONSTS = (0.002, 0.004, 0.008)
 
 
+def _differ(r, n=12):
+    """'no: MuJoCo [...] / hybrid [...]', long sequences cut after n modes."""
+    def cut(seq):
+        return str(seq[:n])[:-1] + (", ...]" if len(seq) > n else "]")
+    return f"no: MuJoCo {cut(r['modes_mujoco'])} / hybrid {cut(r['modes_hybrid'])}" + (
+        f" (hybrid stopped: {r['hybrid_error'][:60]})" if r["hybrid_error"] else "")
+
+
 def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--case", action="append", choices=validate.ALL_CASES,
+                    help="only this case (repeatable)")
+    args = ap.parse_args(argv)
+    names = args.case or list(validate.ALL_CASES)
     model = tiltbot_mj.load_model()
     am, dyn = validate.dynamics_model(model)
     w0 = time.perf_counter()
@@ -28,7 +44,7 @@ def main(argv=None):
         for tc in TIMECONSTS:
             if tc < 2 * ts - 1e-12:
                 continue
-            res = validate.validate(model, timestep=ts, timeconst=tc, am=am,
+            res = validate.validate(model, names, timestep=ts, timeconst=tc, am=am,
                                     control_dt=max(ts, 0.001))
             for r in res["scenarios"]:
                 rows.append((r["name"], ts, tc, r))
@@ -36,11 +52,11 @@ def main(argv=None):
     print("| case | timestep ms | timeconst ms | modes agree | max gap ms | alpha RMS rad "
           "| q RMS | ZMP RMS mm | E final MuJoCo / hybrid J |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, ts, tc, r in sorted(rows, key=lambda x: (validate.CASE_NAMES.index(x[0]), x[1], x[2])):
+    for name, ts, tc, r in sorted(rows, key=lambda x: (validate.ALL_CASES.index(x[0]), x[1], x[2])):
         gap = r["max_transition_gap_s"]
         zr = r["zmp_rms"]
         print(f"| {name} | {ts * 1e3:g} | {tc * 1e3:g} | "
-              f"{'yes' if r['same_modes'] else 'no: ' + str(r['modes_mujoco'])} | "
+              f"{'yes' if r['same_modes'] else _differ(r)} | "
               f"{'-' if not np.isfinite(gap) else f'{gap * 1e3:.1f}'} | {r['alpha_rms']:.1e} | "
               f"{r['q_rms']:.1e} | {'-' if not np.isfinite(zr) else f'{zr * 1e3:.2f}'} | "
               f"{r['energy_mujoco_final']:.4f} / {r['energy_hybrid_final']:.4f} |")

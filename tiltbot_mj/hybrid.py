@@ -79,8 +79,10 @@ normal impulse pulls on the ground, i.e. every normal impulse >= 0):
   well (just after the impact no contact force of the candidate below -``force_slack`` and no
   released edge at rest accelerating into the ground), then without it; so the paper's
   exchange of stance feet is kept wherever it is consistent;
-- if no candidate is consistent the first one is used and the impact is flagged
-  ``consistent=False`` in its event.
+- if no candidate is consistent (with friction assumed to hold the impact LCP need not have a
+  solution; the real foot would slide) the first one is used, or, if the other foot is in
+  contact, the first double support, settled (see Zeno); the impact is flagged
+  ``consistent=False`` in its event and ``inconsistent_impact`` in ``traj.warnings``.
 After an impact, and at the start of every control interval (the torque changes there), the
 mode's forces are checked: the contact edge with the most negative normal force leaves the
 ground (a flat foot tilts about its other edge, a tilted foot lifts off), and the forces are
