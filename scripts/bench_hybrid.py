@@ -33,7 +33,7 @@ import numpy as np
 import tiltbot_mj
 from tiltbot_mj import rollout, scenario
 
-SCENARIOS = ("drop_edge", "tilt_push", "stand", "stepover")
+SCENARIOS = ("drop_edge", "tilt_push", "stand", "stepover", "walk")
 DURATIONS = {"stepover": 5.0}  # issue 5: a 5 s stepover faster than real time
 
 
