@@ -13,8 +13,13 @@ import pathlib
 
 from tiltbot_mj import gait, paths
 
-WALK = dict(time_scale=2.0)
+WALK = dict(time_scale=1.4)
 STEPS = 22
+# ZMP filter: 5 cm security margin; never switched off by the control error (the tilting
+# legs are excluded by control.correction_legs instead, and the landing's error spikes would
+# otherwise switch it off exactly when the stance foot starts to tilt unintentionally)
+MARGIN = 0.05
+ERROR_THRESHOLD = 1e6
 
 
 def main():
@@ -28,7 +33,7 @@ def main():
         k, v = s.split("=", 1)
         kw[k] = float(v)
     p = gait.WalkParams(**kw)
-    d = gait.scenario_dict(p, steps=STEPS)
+    d = gait.scenario_dict(p, steps=STEPS, margin=MARGIN, error_threshold=ERROR_THRESHOLD)
     if a.check:
         from tiltbot_mj import load_model, rollout, scenario
         from tiltbot_mj.sweep import metrics
@@ -36,7 +41,8 @@ def main():
         for corr in (True, False):
             d["control"]["correction"] = corr
             log = rollout.run(m, scenario.from_dict(d))
-            print("correction" if corr else "no correction", metrics(m, log))
+            print("correction" if corr else "no correction", metrics(m, log),
+                  "real steps", gait.real_steps(log.t, log.z))
         return
     fields = {f.name: getattr(p, f.name) for f in dataclasses.fields(p)}
     text = gait.to_toml(d, comment=(

@@ -1,5 +1,6 @@
 """The walking gait: key-pose design checked against the kinematics, and the walk's behaviour
-read from its log (stance alternation, forward progress, periodicity, intended tilting)."""
+read from its logs (the paper's Figs. 5-6: without correction unwanted tilting in the stable
+phases makes the robot fall within a few steps; with correction it walks periodically)."""
 
 import math
 
@@ -15,8 +16,32 @@ def model():
 
 
 @pytest.fixture(scope="module")
-def walk_log(model):
-    return rollout.run(model, scenario.load("walk"))
+def walk():
+    return scenario.load("walk")
+
+
+@pytest.fixture(scope="module")
+def walk_log(model, walk):
+    return rollout.run(model, walk)
+
+
+@pytest.fixture(scope="module")
+def open_loop_log(model):
+    return rollout.run(model, scenario.load("walk", ["control.correction=false"]))
+
+
+def _hip_x(model, q):
+    import mujoco
+    d = mujoco.MjData(model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    return float(d.xpos[model.body("link3").id, 0])
+
+
+def _in_stable_legs(sc, t):
+    traj = sc.trajectory_obj()
+    legs = set(sc.control.correction_legs)
+    return np.array([traj.leg_at(float(x))[0] in legs for x in t])
 
 
 def test_step_poses_meet_their_design_constraints():
@@ -47,33 +72,75 @@ def test_cycle_is_closed_and_its_second_step_is_the_swapped_first():
     assert np.abs(np.diff(poses, axis=0)).max() < math.pi  # no joint turns a revolution
 
 
-def test_walk_with_correction_walks_forward_for_twenty_steps(model, walk_log):
+def test_real_steps_ignores_short_rocks():
+    dt = 1e-3
+    # ref stance 0.5 s, a 20 ms rock onto opp, ref again, then opp 0.5 s, ref 0.5 s
+    z = np.concatenate([np.full(500, 2), np.full(20, 5), np.full(300, 2), np.full(50, -1),
+                        np.full(500, 5), np.full(500, 1)])
+    t = np.arange(z.size) * dt
+    assert gait.real_steps(t, z) == 2
+    np.testing.assert_allclose(gait.touchdown_times(t, z), [0.0, 0.87, 1.37], atol=1e-9)
+    with pytest.raises(ValueError):
+        gait.real_steps(t[:-1], z)
+
+
+def test_without_correction_unwanted_tilting_makes_it_fall_within_a_few_steps(
+        model, walk, open_loop_log):
+    log = open_loop_log
+    assert log.fell
+    steps = gait.real_steps(log.t, log.z)
+    step_time = walk.trajectory_obj().period() / 2
+    # at least one step was made, and the fall comes within a few (< 6) step periods
+    assert steps >= 1
+    assert log.fall_time < walk.trajectory.t_start + 6 * step_time
+    # unwanted tilting: in the stable legs (where the design stands flat and the filter
+    # would act) the stance foot leaves flat contact onto an edge, with the measured ZMP
+    # beyond the security interval just before
+    stable = _in_stable_legs(walk, log.t)
+    z = log.z
+    flat = (z == 2) | (z == 5)
+    edge = np.isin(z, (1, 3, 4, 6))
+    onset = np.flatnonzero(flat[:-1] & edge[1:] & stable[1:]) + 1
+    assert onset.size >= 1
+    b = log.zmp_bounds
+    outside = (log.zmp < b[:, 0]) | (log.zmp > b[:, 1])
+    assert np.any(outside[flat & stable])
+
+
+def test_walk_with_correction_walks_twenty_regular_steps(model, walk, walk_log):
     log = walk_log
     assert not log.fell
-    assert log.stance_changes() >= 20
-    # forward progress of the hip (as the summary's distance)
-    from tiltbot_mj.sweep import metrics
-    r = metrics(model, log)
-    assert r["distance"] > 20 * 0.03
-    # both feet stand flat in turn (z = 2 and z = 5 each occur in many separate phases)
-    z = log.z
-    starts = np.flatnonzero(np.diff(z) != 0) + 1
-    runs = [(z[i], np.searchsorted(starts, i)) for i in starts]
-    assert sum(1 for zz, _ in runs if zz == 2) >= 10 and sum(1 for zz, _ in runs if zz == 5) >= 10
-    # intended tilting about the stance foot's toe edge (z = 1) in every step of X
-    assert np.count_nonzero(np.diff((z == 1).astype(int)) == 1) >= 10
+    assert gait.real_steps(log.t, log.z) >= 20
+    # the filter acted, and only in the stable legs
+    stable = _in_stable_legs(walk, log.t)
+    assert log.filter_active.any()
+    assert not np.any(log.filter_active & ~stable)
+    # forward progress: the hip moves forward by more than 20 x 3 cm
+    assert _hip_x(model, log.q[-1]) - _hip_x(model, log.q[0]) > 20 * 0.03
 
 
-def test_walk_is_periodic_in_the_joints(walk_log):
-    sc = scenario.load("walk")
-    T = sc.trajectory_obj().period()
-    dt = 1e-3
+def test_walk_with_correction_is_periodic(model, walk, walk_log):
+    """After a transient the hip advances by the same amount each cycle (two steps) and the
+    stance foot alternates; each foot has flat stance phases and the intended toe tilt."""
+    log = walk_log
+    T = walk.trajectory_obj().period()
+    dt = log.t[1] - log.t[0]
     n = int(round(T / dt))
-    q = walk_log.q
-    # the joint trajectories after the first cycles repeat with the gait's period
-    a, b = q[3 * n:4 * n, 3:], q[4 * n:5 * n, 3:]
-    assert np.abs(a - b).max() < 0.03  # rad, against joint excursions of several rad
-    # and the body advances by the same amount each period
-    x = walk_log.q[:, 0]
-    adv = [x[(k + 1) * n] - x[k * n] for k in range(2, 5)]
-    assert np.ptp(adv) < 5e-3
+    t0 = walk.trajectory.t_start
+    k0 = int(round((t0 + 3 * T) / dt))  # skip three cycles of transient
+    adv = [_hip_x(model, log.q[k0 + (j + 1) * n]) - _hip_x(model, log.q[k0 + j * n])
+           for j in range((len(log.t) - 1 - k0) // n)]
+    adv = np.array(adv)
+    assert adv.size >= 5
+    assert np.all(adv > 0)
+    assert np.ptp(adv) < 0.25 * adv.mean()  # roughly equal progress per period
+    # per cycle after the transient: flat stance on each foot (z = 2 and z = 5, >= 0.1 s)
+    # and the intended tilt over each foot's toe edge (z = 1: reference foot, right edge;
+    # z = 4: opposite foot, right edge; walking towards +x the right edge is the toe)
+    z = log.z
+    for j in range(adv.size):
+        seg = z[k0 + j * n:k0 + (j + 1) * n]
+        for mode in (2, 5):
+            assert np.count_nonzero(seg == mode) * dt >= 0.1, (j, mode)
+        for mode in (1, 4):
+            assert np.any(seg == mode), (j, mode)

@@ -1,30 +1,70 @@
-"""Periodic-orbit analysis of a gait: Poincare return map, fixed point, Floquet multipliers.
+"""Periodic-orbit analysis of a gait: Poincare return map at touchdown, fixed point, Floquet
+multipliers.
 
-``tiltbot analyze walk [--json] [--eps E] [--cycles N]``
+``tiltbot analyze walk [--json] [--eps E] [--cycles N] [--height H]``
 
-The closed loop (MuJoCo, computed torque and ZMP filter following a periodic key-pose
-trajectory of period ``T``) is a time-periodic system, so its Poincare map is taken at a fixed
-trajectory phase: the section is ``t = t_start + k T`` (the start of a cycle), where the
-reference foot stands flat after its touchdown one cycle (two steps) earlier and the other foot
-is lifted behind it. The return map ``P`` takes the state there to the state one period later.
+Section (event-based). The closed loop (MuJoCo, computed torque and ZMP filter following a
+periodic key-pose trajectory of period ``T``, two steps) is cut where the opposite foot comes
+down to land: the sole centre of the opposite foot (site ``opp_sole``) passing *downwards*
+through the height ``H`` (default 5 mm) above the ground, i.e. a few milliseconds before its
+touchdown, while the reference foot is the stance foot; only the first such crossing of a
+cycle counts (a crossing at least half a period after the last one, the foot having swung
+with both sole edges above :data:`ARM_HEIGHT` in between; a landed foot that bounces and
+lands again within the step is not a new section). The return map ``P`` takes the state
+there to the state at the next such crossing, one cycle later (the same foot lands again). The
+crossing is located between two control steps by linear interpolation of the state in the sole
+height (both rows are before the touchdown, so no contact force acts between them).
 
-Reduced coordinates (10,): ``x = (beta1..beta5, beta1'..beta5')``. Left out: ``xi`` (the
-translation along the ground is neutral: the dynamics do not depend on it), and ``eta``,
-``alpha`` with their rates and ``xi'``, which the stance foot's flat contact fixes at the
-section (sole on the ground, no slip: ``eta = alpha = 0`` and ``xi' = eta' = alpha' = 0`` up to
-MuJoCo's soft-contact penetration). Assumption: at the section the reference foot is in flat
-contact (z = 2); :func:`return_map` checks this and raises otherwise. A state ``x`` is lifted
-to the full ``(q, qd)`` with ``xi``, ``eta``, ``alpha`` of the fixed point's contact and zero
-base velocities.
+Coordinates of the section state (13 reported, 12 independent):
+``(phase, alpha, alpha_dot, e_1..e_5, e_dot_1..e_dot_5)`` with
 
-Floquet multipliers: the eigenvalues of the Jacobian ``dP/dx`` at the fixed point, by central
-finite differences (:func:`fd_jacobian`). The fixed point is found by simulating ``cycles``
-periods from the scenario's start and then refined by Newton steps on ``P(x) - x`` (kept only
-if they shrink the residual). The gait is stable when all ``|lambda| < 1``.
+- ``phase`` = time of the crossing minus the start of its trajectory cycle, s: the trajectory
+  is driven by the clock alone, so *when* the foot lands relative to the trajectory is a state
+  of the closed loop (perturbing it means landing earlier or later in the trajectory);
+- ``alpha``, ``alpha_dot``: the unactuated tilt of the stance (reference) foot and its rate;
+- ``e = beta - beta_d(t)`` and ``e_dot = beta_dot - beta_d_dot(t)``: the joint tracking errors
+  at the crossing (instead of beta itself, so that a joint perturbation is a deviation from
+  the clock-driven reference).
+
+Left out: ``xi`` (translation along the ground is neutral). Fixed by constraints at the
+section: the stance foot stands on its toe edge (the right edge, site ``ref_edge_pos``) without
+slipping, which fixes ``eta`` given ``alpha`` and ``xi_dot``, ``eta_dot`` given ``alpha_dot``
+(the edge point at rest); MuJoCo's soft contact leaves a small penetration and edge velocity,
+kept at their fixed-point values (assumption: they are fast contact states, decided by the
+contact's stiffness, not by the gait). The section condition itself (opposite sole at height
+``H``) fixes ``alpha`` given the phase and the joint errors, so ``alpha`` is reported but not
+perturbed: the finite differences run over the 12 coordinates ``(phase, alpha_dot, e, e_dot)``
+(:data:`FREE`), and :meth:`ReturnMap.lift` solves the section condition for ``alpha``.
+
+Meaning of the multipliers for a clock-driven computed-torque gait. Between two touchdowns the
+stance foot stands flat for a while (z = 2 and z = 5): that contact imposes ``alpha =
+alpha_dot = 0`` and the computed-torque law makes the joint errors decay like a critically
+damped pair (``K_P = 400``, ``K_D = 40``: ``exp(-20 t)`` with a ``t exp(-20 t)`` part) towards
+a reference fixed to the clock. So a perturbation can survive a cycle only through what the
+flat phases do not reset: the ZMP filter (which replaces the nominal law while it acts and so
+slows the error decay), the timing of the contact transitions, and the tilting phases in which
+``alpha`` is free. Most multipliers are therefore tiny: they are the joint-error decay over a
+stance phase (``~exp(-20 x 0.3 s) ~ 1e-3`` and smaller), not zero only through this coupling.
+The largest moduli tell how much of a touchdown error (landing early or late, tilted more or
+less) the next touchdown still sees. All ``|lambda| < 1`` means the periodic walk is
+(locally) asymptotically stable. The multipliers do not depend on the choice of section
+coordinates (they are those of the map, up to numerical error).
+
+Measured limitation (walk.toml, MuJoCo): the finite-difference multipliers do not converge as
+``eps`` shrinks (eps 1e-4: max |lambda| ~ 6e2; 3e-3: ~4e1; 1e-2: ~7; 3e-2: ~6), and the
+section states of the simulated approach settle only to within ~0.03-0.3 (in the joint-error
+rates) rather than to a point: the return map is not smooth at these scales (contact onset,
+the controller's mode switches and the filter's switching fall on the 1 ms control grid, and
+the landed foot rocks), so ``stable`` is not established for this gait by this analysis.
+
+Fixed point: simulate ``cycles`` cycles from the scenario's start, take the last section
+state, then Newton steps on ``P(x) - x`` with the finite-difference Jacobian (kept only if they
+shrink the residual).
 """
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 import typing
@@ -32,23 +72,36 @@ import typing
 import mujoco
 import numpy as np
 
-HELP = "Poincare map of a periodic gait: fixed point and Floquet multipliers"
+HELP = "Poincare map of a periodic gait at touchdown: fixed point and Floquet multipliers"
+SECTION_HEIGHT = 0.005  # m: height of the opposite sole centre that defines the section
+# m: both edges of the opposite sole must have been this high (the foot swinging, not tilted
+# on an edge as a stance foot) since the last crossing before a downward crossing counts
+ARM_HEIGHT = 0.02
+NAMES = (["phase", "alpha", "alpha_dot"] + [f"e{i}" for i in range(1, 6)]
+         + [f"e{i}_dot" for i in range(1, 6)])
+FREE = np.array([0, 2] + list(range(3, 13)))  # the 12 perturbed coordinates (alpha left out)
+HALF_FOOT = 0.1  # l_f / 2, m
 
 
 def fd_jacobian(f: typing.Callable[[np.ndarray], np.ndarray], x, eps: float = 1e-5
                 ) -> np.ndarray:
     """Jacobian ``(m, n)`` of ``f: (n,) -> (m,)`` at ``x`` (n,) by central differences
-    ``(f(x + eps e_i) - f(x - eps e_i)) / (2 eps)``; exact for affine ``f``, error O(eps^2)."""
+    ``(f(x + eps_i e_i) - f(x - eps_i e_i)) / (2 eps_i)``; exact for affine ``f``, error
+    O(eps^2). ``eps``: a positive scalar or (n,) per-coordinate steps."""
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or not np.all(np.isfinite(x)):
         raise ValueError(f"x must be a finite 1-d array, got shape {x.shape}; pass the state")
-    if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
-        raise ValueError(f"eps must be a positive finite number, got {eps!r}")
+    e_arr = np.broadcast_to(np.asarray(eps, dtype=float), x.shape) if not isinstance(
+        eps, (str, bytes)) else None
+    if e_arr is None or not (np.all(np.isfinite(e_arr)) and np.all(e_arr > 0)):
+        raise ValueError(f"eps must be a positive finite number (or one per coordinate), "
+                         f"got {eps!r}")
     cols = []
     for i in range(x.size):
         e = np.zeros_like(x)
-        e[i] = eps
-        cols.append((np.asarray(f(x + e), float) - np.asarray(f(x - e), float)) / (2 * eps))
+        e[i] = e_arr[i]
+        cols.append((np.asarray(f(x + e), float) - np.asarray(f(x - e), float))
+                    / (2 * e_arr[i]))
     return np.stack(cols, axis=1)
 
 
@@ -62,145 +115,313 @@ def floquet_multipliers(J: np.ndarray) -> np.ndarray:
     return lam[np.argsort(-np.abs(lam), kind="stable")]
 
 
+class GaitFell(ValueError):
+    """The robot fell (or never reached the section) while the return map was evaluated."""
+
+
 class ReturnMap:
-    """The Poincare map of a periodic key-pose scenario in MuJoCo (module docstring).
+    """The touchdown Poincare map of a periodic key-pose scenario in MuJoCo (module docstring).
 
     Args:
       model: a compiled tiltbot model.
       scenario: a scenario whose trajectory is periodic (``trajectory.loop_from`` set).
+      height: section height ``H`` of the opposite sole centre, m.
 
     Attributes:
-      period: T, s; t0: the section phase ``t_start + loop start``, s; dt: control step, s.
+      period: T, s; t_loop: time at which the periodic cycle starts (``t_start`` plus the legs
+      before ``loop_from``), s; dt: control step, s; base: the fixed point's contact data used
+      by :meth:`lift` (set by :func:`analyze`).
     """
 
-    def __init__(self, model: mujoco.MjModel, scenario):
+    def __init__(self, model: mujoco.MjModel, scenario, height: float = SECTION_HEIGHT):
         from tiltbot_mj import rollout
+        from tiltbot_mj.contact import ContactClassifier
         self.scenario = scenario
         self.m, self.dt, self.nstep = rollout.prepare_model(model, scenario)
-        traj = scenario.trajectory_obj()
-        period = traj.period() if hasattr(traj, "period") else math.inf
+        self.traj = scenario.trajectory_obj()
+        period = self.traj.period() if hasattr(self.traj, "period") else math.inf
         if not math.isfinite(period):
             raise ValueError("the scenario's trajectory is not periodic; set "
                              "trajectory.loop_from for a gait")
+        if not (isinstance(height, (int, float)) and 0 < height < 0.05):
+            raise ValueError(f"height must be in (0, 0.05) m, got {height!r}")
+        self.height = float(height)
         self.period = float(period)
-        self.t0 = float(traj._times[traj.loop_from]) if hasattr(traj, "_times") else 0.0
-        self.steps_per_period = int(round(self.period / self.dt))
-        self.base = None  # (xi, eta, alpha) used to lift reduced states
+        self.t_loop = float(self.traj._times[self.traj.loop_from])
+        self.t0 = self.t_loop  # kept for callers of the stroboscopic version
+        self.cls = ContactClassifier(self.m)
+        self._sole = self.m.site("opp_sole").id
+        self._opp_edges = [self.m.site("opp_edge_neg").id, self.m.site("opp_edge_pos").id]
+        self._toe = self.m.site("ref_edge_pos").id
+        self._frac = copy.copy(self.m)
+        self.base = None
+        self.t_ref = None
 
-    def simulate(self, q, qd, t_begin: float, n_steps: int):
-        """Deterministic closed loop from ``(q, qd)`` (each (8,)) at time ``t_begin`` for
-        ``n_steps`` control steps (the loop of :mod:`tiltbot_mj.rollout`, without logging).
-        Returns ``(q, qd, z, fell)``: the state (8,), (8,) and mode at ``t_begin + n dt``."""
+    # ------------------------------------------------------------------ closed-loop stepping
+
+    def _loop(self, q, qd, t_begin: float, n_steps: int, watch=None):
+        """Closed loop from ``(q, qd)`` at ``t_begin``: an optional fractional first step to
+        the control grid (``k dt``), then ``n_steps`` control steps as in
+        :mod:`tiltbot_mj.rollout`. ``watch(k, t, d)`` is called on every row (after
+        ``mj_step1``, state at ``t``) and stops the loop by returning True.
+        Returns ``(d, t, fell)``."""
         from tiltbot_mj import rollout
-        from tiltbot_mj.contact import ContactClassifier
         m = self.m
         d = mujoco.MjData(m)
         d.qpos[:] = q
         d.qvel[:] = qd
         ctrl = rollout.make_controller(m, self.scenario)
-        cls = ContactClassifier(m)
         d.time = t_begin
         mujoco.mj_forward(m, d)
-        z_prev = cls.classify(d).z
-        z_end = z_prev
-        for k in range(n_steps):
-            t = t_begin + k * self.dt
-            d.time = t
-            mujoco.mj_step1(m, d)
-            d.ctrl[:] = ctrl.step(t, d, z_prev)
-            mujoco.mj_step2(m, d)          # contact data of t stay in d (as in rollout)
-            mujoco.mj_rnePostConstraint(m, d)
-            cs = cls.classify(d)
-            if cs.ground_contact:
-                return d.qpos.copy(), d.qvel.copy(), cs.z, True
-            z_prev = cs.z
-            for _ in range(self.nstep - 1):
-                mujoco.mj_step(m, d)
-        d.time = t_begin + n_steps * self.dt
-        mujoco.mj_forward(m, d)
-        z_end = cls.classify(d).z
-        return d.qpos.copy(), d.qvel.copy(), z_end, False
+        z_prev = self.cls.classify(d).z
+        t = float(t_begin)
+        g = math.ceil(t / self.dt - 1e-9) * self.dt
+        with np.errstate(over="ignore", invalid="ignore"):
+            if g - t > 1e-12:                      # fractional step to the control grid
+                self._frac.opt.timestep = g - t
+                mujoco.mj_step1(self._frac, d)
+                if watch is not None and watch(-1, t, d):
+                    return d, t, False
+                d.ctrl[:] = ctrl.step(t, d, z_prev)
+                mujoco.mj_step2(self._frac, d)
+                mujoco.mj_rnePostConstraint(self._frac, d)
+                cs = self.cls.classify(d)
+                z_prev = cs.z
+                t = g
+            k0 = int(round(t / self.dt))  # t is on the grid: t = k0 dt
+            for k in range(n_steps):
+                t = (k0 + k) * self.dt       # as rollout.py's times (no accumulated rounding)
+                d.time = t
+                mujoco.mj_step1(m, d)
+                if watch is not None and watch(k, t, d):
+                    return d, t, False
+                d.ctrl[:] = ctrl.step(t, d, z_prev)
+                mujoco.mj_step2(m, d)
+                mujoco.mj_rnePostConstraint(m, d)  # as rollout.py (same numbers)
+                cs = self.cls.classify(d)
+                if cs.ground_contact or not np.all(np.isfinite(d.qpos)):
+                    return d, t, True
+                z_prev = cs.z
+                for _ in range(self.nstep - 1):
+                    mujoco.mj_step(m, d)
+            t = (k0 + n_steps) * self.dt
+        return d, t, False
 
-    def lift(self, x) -> tuple[np.ndarray, np.ndarray]:
-        """Full ``(q, qd)`` (8,), (8,) of a reduced state ``x`` (10,) (module docstring)."""
+    def simulate(self, q, qd, t_begin: float, n_steps: int):
+        """Deterministic closed loop from ``(q, qd)`` (each (8,)) at time ``t_begin`` for
+        ``n_steps`` control steps. Returns ``(q, qd, z, fell)`` at the end (``t_begin + n dt``
+        when ``t_begin`` is on the control grid)."""
+        d, t, fell = self._loop(q, qd, t_begin, n_steps)
+        if not fell:
+            d.time = t
+            mujoco.mj_forward(self.m, d)
+        return d.qpos.copy(), d.qvel.copy(), self.cls.classify(d).z, fell
+
+    def next_crossing(self, q, qd, t_begin: float, t_min: float, t_max: float):
+        """The first downward crossing of the section after ``t_min`` (the opposite sole
+        both edges having been above :data:`ARM_HEIGHT` after ``t_min`` first), from ``(q, qd)`` at ``t_begin``.
+
+        Returns ``(t, q, qd, z)``: the interpolated crossing time (s), state (8,), (8,) and the
+        mode of the row before it. Raises :class:`GaitFell` on a fall or no crossing by
+        ``t_max``."""
+        H = self.height
+        st = {"prev": None, "armed": False, "hit": None}
+
+        def watch(k, t, d):
+            h = d.site_xpos[self._sole, 2]
+            row = (t, d.qpos.copy(), d.qvel.copy(), h)
+            prev = st["prev"]
+            st["prev"] = row
+            if t < t_min:
+                return False
+            if d.site_xpos[self._opp_edges, 2].min() > ARM_HEIGHT:
+                st["armed"] = True
+            if st["armed"] and prev is not None and prev[3] > H >= h:
+                st["hit"] = (prev, row)
+                return True
+            return False
+
+        n = int(math.ceil((t_max - t_begin) / self.dt)) + 2
+        d, t, fell = self._loop(q, qd, t_begin, n, watch)
+        if fell:
+            raise GaitFell(f"the robot fell at t = {t:.3f} s before the next touchdown; the "
+                           "gait has no periodic orbit here (try a smaller --eps)")
+        if st["hit"] is None:
+            raise GaitFell(f"no touchdown of the opposite foot between t = {t_min:.3f} and "
+                           f"{t_max:.3f} s; the scenario is not a walk with alternating feet")
+        (t0, q0, qd0, h0), (t1, q1, qd1, h1) = st["hit"]
+        s = (h0 - H) / (h0 - h1)
+        dd = mujoco.MjData(self.m)
+        dd.qpos[:] = q0
+        mujoco.mj_kinematics(self.m, dd)
+        z = None
+        return (t0 + s * (t1 - t0), q0 + s * (q1 - q0), qd0 + s * (qd1 - qd0), z)
+
+    # ------------------------------------------------------------------ coordinates
+
+    def section_state(self, t: float, q, qd) -> np.ndarray:
+        """Section coordinates (13,) ``(phase, alpha, alpha_dot, e, e_dot)`` of the state
+        ``(q, qd)`` (8,), (8,) at time ``t`` (module docstring); ``phase`` relative to the
+        cycle start nearest below ``t`` (or to ``t_ref`` once set)."""
+        bd, bdd, _ = self.traj(t)
+        ref = self.t_ref if self.t_ref is not None else self.t_loop + self.period * math.floor(
+            (t - self.t_loop) / self.period)
+        return np.concatenate([[t - ref, q[2], qd[2]], q[3:] - bd, qd[3:] - bdd])
+
+    def _toe_point(self, q):
+        a = q[2]
+        return np.array([q[0] + HALF_FOOT * math.cos(a), q[1] + HALF_FOOT * math.sin(a)])
+
+    def set_base(self, t: float, q, qd) -> None:
+        """Fix the contact data of :meth:`lift` (toe penetration and toe velocity) and the
+        phase origin from a section state ``(t, q, qd)`` (the fixed point's)."""
+        a, ad = q[2], qd[2]
+        toe = self._toe_point(q)
+        v = np.array([qd[0] - HALF_FOOT * math.sin(a) * ad, qd[1] + HALF_FOOT * math.cos(a) * ad])
+        self.base = {"toe": toe, "toe_vel": v, "alpha": float(a)}
+        self.t_ref = self.t_loop + self.period * math.floor((t - self.t_loop) / self.period)
+
+    def lift(self, x) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(t, q, qd)`` of the section coordinates ``x`` (12,) ``(phase, alpha_dot, e,
+        e_dot)``: ``alpha`` solved from the section condition with the toe edge at the fixed
+        point's place (module docstring)."""
+        from scipy.optimize import brentq
         x = np.asarray(x, float)
-        if x.shape != (10,) or not np.all(np.isfinite(x)):
-            raise ValueError(f"x must be 10 finite numbers (beta, beta'), got {x.shape}")
-        q = np.concatenate([self.base, x[:5]])
-        qd = np.concatenate([np.zeros(3), x[5:]])
-        return q, qd
+        if x.shape != (FREE.size,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x must be {FREE.size} finite numbers (phase, alpha_dot, e, "
+                             f"e_dot), got shape {x.shape}")
+        if self.base is None:
+            raise ValueError("ReturnMap.set_base must be called first (a fixed-point guess)")
+        t = self.t_ref + x[0]
+        bd, bdd, _ = self.traj(t)
+        beta, beta_dot = bd + x[2:7], bdd + x[7:12]
+        toe = self.base["toe"]
+        d = mujoco.MjData(self.m)
+
+        def q_of(a):
+            return np.concatenate([[toe[0] - HALF_FOOT * math.cos(a),
+                                    toe[1] - HALF_FOOT * math.sin(a), a], beta])
+
+        def h(a):
+            d.qpos[:] = q_of(a)
+            mujoco.mj_kinematics(self.m, d)
+            return d.site_xpos[self._sole, 2] - self.height
+
+        a0 = self.base["alpha"]
+        lo, hi = a0 - 0.2, a0 + 0.2
+        if h(lo) * h(hi) > 0:
+            raise GaitFell("the section condition has no tilt alpha near the fixed point's "
+                           "for this state (perturbation too large; try a smaller --eps)")
+        a = brentq(h, lo, hi, xtol=1e-14, rtol=1e-14)
+        ad = x[1]
+        v = self.base["toe_vel"]
+        qd = np.concatenate([[v[0] + HALF_FOOT * math.sin(a) * ad,
+                              v[1] - HALF_FOOT * math.cos(a) * ad, ad], beta_dot])
+        return t, q_of(a), qd
 
     def __call__(self, x) -> np.ndarray:
-        """``P(x)`` (10,): the reduced state one period after the section state ``x``."""
-        q, qd = self.lift(x)
-        q1, qd1, z, fell = self.simulate(q, qd, self.t0, self.steps_per_period)
-        if fell:
-            raise ValueError("the robot fell within one period of the return map; the gait "
-                             "is not periodic here (try a smaller --eps)")
-        if z != 2:
-            raise ValueError(f"at the section the reference foot is not flat (z = {z}); the "
-                             "reduced coordinates assume z = 2")
-        return np.concatenate([q1[3:], qd1[3:]])
+        """``P(x)`` (12,): the free section coordinates at the next touchdown of the same
+        foot, one cycle after the section state ``x`` (12,); the phase is taken relative to
+        the next cycle's start (so a fixed point has ``P(x) = x``)."""
+        t, q, qd = self.lift(x)
+        tc, qc, qdc, _ = self.next_crossing(q, qd, t, t + 0.5 * self.period,
+                                            t + 1.5 * self.period)
+        full = self.section_state(tc, qc, qdc)
+        full[0] -= self.period
+        return full[FREE]
 
 
 def find_fixed_point(rm: ReturnMap, cycles: int = 6, seed: int = 0):
-    """Simulate ``cycles`` periods from the scenario's initial state; returns ``(x, q, qd,
-    history)``: the reduced state (10,) and the full state at the last section, and the
-    reduced states (cycles + 1, 10) at every section."""
+    """Simulate ``cycles`` cycles from the scenario's initial state in one closed loop (as
+    ``tiltbot run``) and collect the section crossings. Returns ``(t, q, qd, history)``: the
+    last crossing (time, state (8,), (8,)) and the section coordinates (cycles, 13) of every
+    crossing (phase relative to its own cycle)."""
     from tiltbot_mj import rollout
-    q0, qd0 = rollout.initial_state(rm.m, rm.scenario, seed)
+    q, qd = rollout.initial_state(rm.m, rm.scenario, seed)
     if rm.scenario.initial.place == "ref_flat" and rm.scenario.initial.clearance == 0.0:
-        q0[1] -= rollout.STAND_SINK
-    q, qd, z, fell = rm.simulate(q0, qd0, 0.0, int(round(rm.t0 / rm.dt)))
-    hist = [np.concatenate([q[3:], qd[3:]])]
-    for _ in range(cycles):
-        q, qd, z, fell = rm.simulate(q, qd, rm.t0, rm.steps_per_period)
-        if fell:
-            raise ValueError("the gait fell before it converged; it has no stable periodic "
-                             "orbit with these settings")
-        hist.append(np.concatenate([q[3:], qd[3:]]))
-    return hist[-1], q, qd, np.array(hist)
+        q[1] -= rollout.STAND_SINK
+    H = rm.height
+    st = {"prev": None, "armed": False, "hits": [], "t_min": rm.t_loop}
+
+    def watch(k, t, d):
+        h = d.site_xpos[rm._sole, 2]
+        row = (t, d.qpos.copy(), d.qvel.copy(), h)
+        prev, st["prev"] = st["prev"], row
+        if t < st["t_min"]:
+            return False
+        if d.site_xpos[rm._opp_edges, 2].min() > ARM_HEIGHT:
+            st["armed"] = True
+        if st["armed"] and prev is not None and prev[3] > H >= h:
+            s = (prev[3] - H) / (prev[3] - h)
+            st["hits"].append((prev[0] + s * (t - prev[0]), prev[1] + s * (row[1] - prev[1]),
+                               prev[2] + s * (row[2] - prev[2])))
+            st["armed"] = False
+            st["t_min"] = st["hits"][-1][0] + 0.5 * rm.period  # the first touchdown a cycle
+            return len(st["hits"]) >= cycles
+        return False
+
+    n = int(math.ceil((rm.t_loop + (cycles + 1.5) * rm.period) / rm.dt))
+    d, t_end, fell = rm._loop(q, qd, 0.0, n, watch)
+    if fell or len(st["hits"]) < cycles:
+        raise GaitFell(f"the gait {'fell' if fell else 'stopped landing'} at t = {t_end:.3f} s "
+                       f"after {len(st['hits'])} touchdowns; it has no stable periodic orbit "
+                       "with these settings")
+    hist = np.array([rm.section_state(*h) for h in st["hits"]])
+    t, q, qd = st["hits"][-1]
+    return t, q, qd, hist
 
 
-def analyze(model, scenario, eps: float = 1e-5, cycles: int = 6, newton: int = 2) -> dict:
+def analyze(model, scenario, eps: float = 1e-5, cycles: int = 6, newton: int = 2,
+            height: float = SECTION_HEIGHT) -> dict:
     """Fixed point and Floquet multipliers of the scenario's gait (module docstring).
 
-    Returns a dict: ``fixed_point`` (10,) list, ``coordinates`` (their names),
-    ``floquet_multipliers`` [[re, im], ...], ``moduli``, ``stable`` (all |lambda| < 1),
-    ``residual`` (``|P(x*) - x*|``), ``period``, ``section_time``, ``eps``, ``cycles``.
+    ``eps`` is the finite-difference step in the joint errors (rad, rad/s); the phase (s)
+    and ``alpha_dot`` (rad/s) get the same number.
+
+    Returns a dict: ``fixed_point`` (13,) ``(phase, alpha, alpha_dot, e, e_dot)``,
+    ``coordinates`` (their names), ``free`` (the 12 perturbed ones), ``floquet_multipliers``
+    [[re, im], ...] (12), ``moduli``, ``stable`` (all |lambda| < 1), ``residual``
+    (``|P(x*) - x*|``), ``period``, ``section_height``, ``eps``, ``cycles``, ``convergence``
+    (the distance of consecutive section states of the approach).
     """
-    rm = ReturnMap(model, scenario)
-    x, q, qd, hist = find_fixed_point(rm, cycles)
-    # the contact's base coordinates (xi, eta, alpha) at the section, kept fixed
-    rm.base = q[:3].copy()
-    rm.base[0] = 0.0  # xi is neutral
-    res = np.linalg.norm(rm(x) - x)
+    rm = ReturnMap(model, scenario, height)
+    t, q, qd, hist = find_fixed_point(rm, cycles)
+    rm.set_base(t, q, qd)
+    full = rm.section_state(t, q, qd)
+    x = full[FREE]
+    fx = rm(x)
+    res = float(np.linalg.norm(fx - x))
     J = fd_jacobian(rm, x, eps)
+    n = FREE.size
     for _ in range(newton):
         try:
-            x_new = x - np.linalg.solve(J - np.eye(10), rm(x) - x)
-            r_new = np.linalg.norm(rm(x_new) - x_new)
+            x_new = x - np.linalg.solve(J - np.eye(n), fx - x)
+            f_new = rm(x_new)
         except (np.linalg.LinAlgError, ValueError):
             break
+        r_new = float(np.linalg.norm(f_new - x_new))
         if not r_new < res:
             break
-        x, res = x_new, r_new
+        x, fx, res = x_new, f_new, r_new
         J = fd_jacobian(rm, x, eps)
     lam = floquet_multipliers(J)
-    names = [f"beta{i}" for i in range(1, 6)] + [f"beta{i}_dot" for i in range(1, 6)]
+    tl, ql, qdl = rm.lift(x)
+    fixed = rm.section_state(tl, ql, qdl)
     return {
         "scenario": scenario.name,
-        "coordinates": names,
-        "fixed_point": [float(v) for v in x],
+        "coordinates": list(NAMES),
+        "free": [NAMES[i] for i in FREE],
+        "fixed_point": [float(v) for v in fixed],
         "floquet_multipliers": [[float(v.real), float(v.imag)] for v in lam],
         "moduli": [float(abs(v)) for v in lam],
         "stable": bool(np.all(np.abs(lam) < 1.0)),
-        "residual": float(res),
+        "residual": res,
         "period": rm.period,
-        "section_time": rm.t0,
+        "section_height": rm.height,
         "eps": eps,
         "cycles": cycles,
-        "convergence": [float(np.linalg.norm(h1 - h0)) for h0, h1 in zip(hist[:-1], hist[1:])],
+        "convergence": [float(np.linalg.norm(h1[FREE] - h0[FREE]))
+                        for h0, h1 in zip(hist[:-1], hist[1:])],
     }
 
 
@@ -211,9 +432,12 @@ def add_arguments(p) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="a periodic gait scenario, e.g. walk")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--eps", type=_positive_float("--eps"), default=1e-5, metavar="E",
-                   help="finite-difference step in the reduced coordinates (default 1e-5)")
+                   help="finite-difference step in the section coordinates (default 1e-5)")
     p.add_argument("--cycles", type=_int("--cycles"), default=6, metavar="N",
-                   help="periods simulated towards the fixed point before refining (default 6)")
+                   help="cycles simulated towards the fixed point before refining (default 6)")
+    p.add_argument("--height", type=_positive_float("--height"), default=SECTION_HEIGHT,
+                   metavar="H", help="section: opposite sole centre at this height, m "
+                   f"(default {SECTION_HEIGHT})")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key (as for `tiltbot run`)")
 
@@ -225,17 +449,19 @@ def main(args) -> int:
     try:
         sc = scn.load(args.scenario, list(args.set or []))
         model = load_model(sc.sim.model)
-        out = analyze(model, sc, eps=args.eps, cycles=args.cycles)
+        out = analyze(model, sc, eps=args.eps, cycles=args.cycles, height=args.height)
     except ValueError as exc:
         raise cli.BadInput(str(exc)) from None
     if args.json:
         print(json.dumps(out))
         return cli.EXIT_OK
-    print(f"{sc.name}: period {out['period']:.3f} s, section at t = t_start + k T "
-          f"({out['section_time']:.3f} s), residual |P(x*) - x*| = {out['residual']:.2e}")
-    print("fixed point (" + ", ".join(out["coordinates"]) + "):")
-    print("  " + " ".join(f"{v:+.4f}" for v in out["fixed_point"]))
-    print("Floquet multipliers (|lambda|):")
+    print(f"{sc.name}: period {out['period']:.3f} s, section: opposite sole descending "
+          f"through {out['section_height'] * 1e3:.1f} mm (touchdown), residual "
+          f"|P(x*) - x*| = {out['residual']:.2e}")
+    print("fixed point:")
+    for k, v in zip(out["coordinates"], out["fixed_point"]):
+        print(f"  {k:10s} {v:+.5f}")
+    print("Floquet multipliers (over " + ", ".join(out["free"]) + "):")
     for (re, im), mod in zip(out["floquet_multipliers"], out["moduli"]):
         print(f"  {re:+.3e} {im:+.3e}j   |{mod:.3e}|")
     print("stable" if out["stable"] else "not stable (some |lambda| >= 1)")

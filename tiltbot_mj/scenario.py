@@ -114,6 +114,9 @@ class TrajectoryConfig:
     time_scale: float = _f(1.0, positive=True, doc="key-pose form: every leg duration "
                            "multiplied by this (a tempo knob for sweeps)")
     loop_from: int | None = _f(None, doc="periodic: repeat legs from this key pose (none: hold)")
+    amplitude_scale: float = _f(1.0, positive=True, doc="key-pose form: every pose moved to "
+                                "mean + scale (pose - mean), mean over the (repeated) poses "
+                                "(a joint-amplitude knob for sweeps)")
 
 
 @dataclasses.dataclass
@@ -149,7 +152,13 @@ class Scenario:
         if tr.poses is not None:
             if tr.durations is None:
                 raise ValueError("trajectory.poses needs trajectory.durations (one per leg)")
-            return CosineBlendTrajectory(poses=np.asarray(tr.poses, float),
+            poses = np.asarray(tr.poses, float)
+            if tr.amplitude_scale != 1.0:
+                # scale the joint excursions about the mean pose of the cycle (or of all poses)
+                cyc = poses[tr.loop_from:-1] if tr.loop_from is not None else poses
+                mean = cyc.mean(axis=0)
+                poses = mean + tr.amplitude_scale * (poses - mean)
+            return CosineBlendTrajectory(poses=poses,
                                          durations=tr.time_scale
                                          * np.asarray(tr.durations, float),
                                          t_start=tr.t_start, loop_from=tr.loop_from)
