@@ -7,6 +7,9 @@ ZMP. Run: ``python scripts/agreement_table.py [--case NAME ...]`` (all cases of
 motions: a few minutes; the motions take most of it).
 
 A solref time constant below two timesteps is not stable in MuJoCo; such pairs are skipped.
+Cases with a comparison window (``validate.CASE_DURATIONS``: tilt_push, stepover) are compared
+over it; ``--whole`` compares the whole scenario instead (for the stepover the engines part
+after the window for the reasons given there; ``scripts/stepover_divergence.py``).
 """
 
 import argparse
@@ -34,6 +37,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", action="append", choices=validate.ALL_CASES,
                     help="only this case (repeatable)")
+    ap.add_argument("--whole", action="store_true",
+                    help="compare whole scenarios, not the comparison windows")
     args = ap.parse_args(argv)
     names = args.case or list(validate.ALL_CASES)
     model = tiltbot_mj.load_model()
@@ -45,10 +50,15 @@ def main(argv=None):
             if tc < 2 * ts - 1e-12:
                 continue
             res = validate.validate(model, names, timestep=ts, timeconst=tc, am=am,
-                                    control_dt=max(ts, 0.001))
+                                    control_dt=max(ts, 0.001),
+                                    durations=({n: None for n in names} if args.whole
+                                               else None))
             for r in res["scenarios"]:
                 rows.append((r["name"], ts, tc, r))
-    print(f"Hybrid ({dyn} dynamics) vs MuJoCo; control step 1 ms (2 ms for timestep 2 ms).\n")
+    windows = "whole scenarios" if args.whole else "comparison windows " + ", ".join(
+        f"{k} {v:g} s" for k, v in validate.CASE_DURATIONS.items() if k in names)
+    print(f"Hybrid ({dyn} dynamics) vs MuJoCo; control step 1 ms (2 ms for timestep 2 ms); "
+          f"{windows}.\n")
     print("| case | timestep ms | timeconst ms | modes agree | max gap ms | alpha RMS rad "
           "| q RMS | ZMP RMS mm | E final MuJoCo / hybrid J |")
     print("|---|---|---|---|---|---|---|---|---|")

@@ -91,6 +91,40 @@ def test_motion_cases_run_in_both_engines():
         assert r["rows_compared"] > 1000 and math.isfinite(r["alpha_rms"])
 
 
+def _is_subsequence(short, long):
+    it = iter(long)
+    return all(any(x == y for y in it) for x in short)
+
+
+def test_stepover_agrees_over_its_comparison_window():
+    # The stepover up to the unloading of the stance foot (validate.CASE_DURATIONS: from there
+    # MuJoCo disagrees with itself across timestep, solref and friction by more than the
+    # tolerance; scripts/stepover_divergence.py). The window holds the dynamic part of the
+    # motion: the tilt about the left edge, the flight, the landing on the new foot's edge and
+    # the stance going back to the old foot.
+    model = tiltbot_mj.load_model()
+    am, _ = validate.dynamics_model(model)
+    window = validate.CASE_DURATIONS["stepover"]
+    assert 2.8 < window < 2.846  # before the hybrid's friction-cone exit at the unloading
+    # The stiffest stable MuJoCo contact at 1 ms (time constant 2 timesteps) is the nearest
+    # to rigid: there the sequences are identical.
+    stiff = validate.validate(model, ["stepover"], timeconst=0.002, am=am)["scenarios"][0]
+    assert stiff["rows_compared"] == int(round(window / 0.001)) + 1
+    assert stiff["hybrid_error"] == ""
+    assert stiff["modes_hybrid"][:5] == [2, 3, 0, 6, 2]
+    assert stiff["modes_mujoco"] == stiff["modes_hybrid"], (stiff["transitions_mujoco"],
+                                                            stiff["transitions_hybrid"])
+    assert stiff["max_transition_gap_s"] <= 0.005
+    assert stiff["alpha_rms"] <= 0.01
+    # With the model's softer default contact (4 ms) alpha agrees as well; MuJoCo only adds
+    # modes of its own (a grazing touch held by the 0.3 mm penetration, a flat landing held
+    # while the landed edge's penetration relaxes), the hybrid's sequence is inside its own.
+    soft = validate.validate(model, ["stepover"], am=am)["scenarios"][0]
+    assert soft["alpha_rms"] <= 0.01
+    assert _is_subsequence(soft["modes_hybrid"], soft["modes_mujoco"])
+    assert not soft["fell_mujoco"] and not soft["fell_hybrid"]
+
+
 def _cli(*args):
     import subprocess
     import sys

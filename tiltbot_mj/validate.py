@@ -28,6 +28,8 @@ Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`
 the contact-transition cases with agreement tests) and the motions ``stepover`` and ``walk``
 (``MOTION_CASES``; run on whatever the scenario files contain) with their
 ``control.Controller`` (one instance per engine; the controller reads only the state and z).
+Some cases are compared over a window shorter than the scenario (``CASE_DURATIONS``, with the
+reason next to it); ``durations={name: scenario_seconds}`` compares the whole run.
 
 Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``
 (registered with :mod:`tiltbot_mj.cli`; also ``python -m tiltbot_mj.validate``). Bad input (an
@@ -67,7 +69,18 @@ ALL_CASES = CASE_NAMES + MOTION_CASES
 # soft contact (alpha rate about -3.0 against -2.2 rad/s), so alpha differs by 0.05 rad within
 # 70 ms although the mode sequence and the transition times still agree. Up to 0.69 s the case
 # tests what it is for: the onset of tilting when the ZMP leaves the sole, and the tilted phase.
-CASE_DURATIONS = {"tilt_push": 0.69}
+#
+# In stepover the engines agree (alpha RMS ~3e-4 rad, transitions within ~1 ms) up to the
+# unloading of the stance foot after the flight landing: from ~2.846 s its normal force falls
+# towards zero, the sticking friction force the hybrid needs leaves the cone (|f_x| > mu f_z,
+# flagged ``friction_cone_exit``), the foot tilts at 2.857 s and the feet exchange at 2.865 s.
+# From there on MuJoCo disagrees with itself by more than the tolerance (alpha > 0.01 rad
+# within ~10-30 ms) when its timestep (0.1-1 ms), solref time constant (1-4 ms) or friction
+# (mu 1 or 10) changes, so no rigid-contact engine can be held to 0.01 rad there; at 3.18 s
+# MuJoCo's foot slides (mu = 1), tilts and flies while the hybrid's sticking foot stays flat
+# (MuJoCo with mu = 10, restarted from its own state at 3.12 s, stays flat too). Evidence:
+# ``python scripts/stepover_divergence.py``. The compared window ends before the unloading.
+CASE_DURATIONS = {"tilt_push": 0.69, "stepover": 2.845}
 
 
 @dataclasses.dataclass
