@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from tiltbot_mj.log import RolloutLog
+from tiltbot_mj.log import RolloutLog, stance_runs
 
 
 def _log(z, dt=1e-3):
@@ -23,12 +23,18 @@ def test_modes_list_each_change_with_its_start_time():
 def test_stance_changes_ignore_flight_and_double_support_between_stances():
     # ref flat 0.2 s, double support, opp tilted then flat 0.2 s, flight, ref 0.2 s
     z = [2] * 200 + [-1] * 30 + [6] * 10 + [5] * 190 + [0] * 40 + [3] * 200
-    assert _log(z).stance_changes() == 2
+    log = _log(z)
+    assert log.stance_changes() == 2
+    starts, feet = stance_runs(log.t, log.z)
+    np.testing.assert_array_equal(feet, [0, 1, 0])
+    np.testing.assert_allclose(starts, log.t[[0, 230, 470]])
+    # a short flight inside one stance does not split it
+    assert _log([2] * 200 + [0] * 20 + [2] * 200).stance_changes() == 0
 
 
 def test_brief_rocks_onto_the_other_foot_are_not_steps():
-    # a 10 ms rock onto the opposite foot inside a reference-foot stance is flicker
-    z = [2] * 200 + [5] * 10 + [2] * 200 + [5] * 300
+    # a 0.1 s rock onto the opposite foot inside a reference-foot stance is not a step
+    z = [2] * 200 + [5] * 100 + [2] * 200 + [5] * 300
     log = _log(z)
     assert log.stance_changes() == 1
     assert log.stance_changes(min_stance=0.0) == 3

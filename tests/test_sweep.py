@@ -101,16 +101,16 @@ def test_metrics_of_a_synthetic_log(model):
     n = 5
     zmp = np.array([0.0, 0.05, np.nan, -0.07, 0.01])
     bounds = np.array([[-0.08, 0.08]] * 2 + [[np.nan, np.nan]] + [[-0.08, 0.08]] * 2)
-    # rows 0.05 s apart: each stance lasts 0.1 s, long enough to count as a step
-    log = RolloutLog(t=np.arange(n) * 0.05, q=np.array([q0, q0, q0, q0, q1]), qd=np.zeros((n, 8)),
+    # rows 0.1 s apart: each stance lasts 0.2 s, long enough to count as a step
+    log = RolloutLog(t=np.arange(n) * 0.1, q=np.array([q0, q0, q0, q0, q1]), qd=np.zeros((n, 8)),
                      tau=np.zeros((n, 5)), z=np.array([2, 2, 0, 5, 5]), zmp=zmp,
                      filter_active=np.array([1, 0, 0, 1, 1], bool), zmp_bounds=bounds,
-                     fell=True, fall_time=0.2)
+                     fell=True, fall_time=0.4)
     m = sweep.metrics(model, log)
     assert m["distance"] == pytest.approx(_hip_x(q1) - _hip_x(q0), abs=1e-12)
     assert m["zmp_margin"] == pytest.approx(0.01)  # row 3: -0.07 is 0.01 inside b_lower
     assert m["filter_active_fraction"] == pytest.approx(0.6)
-    assert m["stance_changes"] == 1 and m["fell"] and m["fall_time"] == 0.2
+    assert m["stance_changes"] == 1 and m["fell"] and m["fall_time"] == 0.4
 
 
 # ------------------------------------------------------------------ runs
