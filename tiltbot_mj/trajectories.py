@@ -45,6 +45,16 @@ def _time(name: str, value) -> float:
         raise TypeError(f"{name} must be a real number (s), got {value!r}") from None
 
 
+def _check_time(t) -> None:
+    """Raise a one-line TypeError/ValueError unless ``t`` is a finite real number."""
+    try:
+        finite = math.isfinite(t)
+    except TypeError:
+        raise TypeError(f"t must be a real number (s), got {type(t).__name__}") from None
+    if not finite:
+        raise ValueError(f"t must be finite, got {t}; pass the time in s")
+
+
 def _as_matrix(name: str, value, k: int | None = None) -> np.ndarray:
     a = _floats(name, value)
     if a.ndim == 0:
@@ -105,12 +115,7 @@ class CosineTrajectory:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
-        try:
-            finite = math.isfinite(t)
-        except TypeError:
-            raise TypeError(f"t must be a real number (s), got {type(t).__name__}") from None
-        if not finite:
-            raise ValueError(f"t must be finite, got {t}; pass the time in s")
+        _check_time(t)
         moving = self.t_start <= t <= self.t_end
         tau = min(max(t, self.t_start), self.t_end) - self.t_start
         amp, w, phase = self._flat
@@ -225,12 +230,7 @@ class CosineBlendTrajectory:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
-        try:
-            finite = math.isfinite(t)
-        except TypeError:
-            raise TypeError(f"t must be a real number (s), got {type(t).__name__}") from None
-        if not finite:
-            raise ValueError(f"t must be finite, got {t}; pass the time in s")
+        _check_time(t)
         k, s = self.leg_at(t)
         if k < 0:
             return self.poses[0].copy(), np.zeros(NJ), np.zeros(NJ)

@@ -203,7 +203,13 @@ def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
     change = np.flatnonzero(np.diff(z) != 0) + 1
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [len(z)]])
-    runs = [[float(t[s]), int(z[s]), float((e - s) * dt)] for s, e in zip(starts, ends)]
+    runs = [(float(t[s]), int(z[s]), float((e - s) * dt)) for s, e in zip(starts, ends)]
+    return _filter_runs(runs, flicker, double_support)
+
+
+def _filter_runs(runs, flicker, double_support):
+    """``[(t_start, z), ...]`` from runs ``(t_start, z, duration)``: runs shorter than
+    ``flicker`` (double support: ``double_support``) merge into the mode that follows."""
     out = []
     pending = None
     for i, (ts, zz, dur) in enumerate(runs):
@@ -229,19 +235,7 @@ def hybrid_segments(traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S)
     end = float(traj.t[-1]) if len(traj.t) else 0.0
     runs = [(ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
             for i, (ts, zz) in enumerate(seq)]
-    out, pending = [], None
-    for i, (ts, zz, dur) in enumerate(runs):
-        short = dur < (double_support if zz == DOUBLE_SUPPORT else flicker)
-        if short and i < len(runs) - 1:
-            if pending is None:
-                pending = ts
-            continue
-        start = ts if pending is None else pending
-        pending = None
-        if out and out[-1][1] == zz:
-            continue
-        out.append((start, zz))
-    return out
+    return _filter_runs(runs, flicker, double_support)
 
 
 def _rms(a):
