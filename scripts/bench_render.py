@@ -62,8 +62,12 @@ def main():
                                width=a.width, height=a.height)
             return time.perf_counter() - t0
 
-    tb = min(bare() for _ in range(a.repeat))
-    tf = min(full() for _ in range(a.repeat))
+    # alternate the two so that a change of load on the machine hits both alike
+    tb, tf = [], []
+    for _ in range(a.repeat):
+        tb.append(bare())
+        tf.append(full())
+    tb, tf = min(tb), min(tf)
     print(f"bare Renderer.render: {tb:.3f} s ({1e3 * tb / len(rows):.2f} ms/frame)")
     print(f"write_video:          {tf:.3f} s ({1e3 * tf / len(rows):.2f} ms/frame)")
     print(f"ratio full/bare: {tf / tb:.3f} (goal <= 1.25)")
