@@ -1,5 +1,6 @@
-"""Return-map analysis: finite-difference Jacobian on maps with known Jacobians, the CLI's JSON
-keys, and the walk's Floquet multipliers inside the unit circle."""
+"""Return-map analysis: finite-difference Jacobians on maps with known Jacobians (smooth and
+piecewise smooth), the hybrid stroboscopic map against the hybrid rollout, and the walk's
+Floquet multipliers converging between two finite-difference steps (CLI JSON)."""
 
 import json
 import math
@@ -90,21 +91,98 @@ def test_lift_puts_the_state_on_the_section():
     np.testing.assert_allclose(v[3:][[0, 2]], rm.base["toe_vel"], atol=1e-9)
 
 
-def test_analyze_walk_json(capsys):
-    status = cli.main(["analyze", "walk", "--json", "--cycles", "6", "--eps", "1e-4"])
-    assert status == 0
-    out = json.loads(capsys.readouterr().out)
-    for key in ("fixed_point", "floquet_multipliers", "stable"):
-        assert key in out
-    assert len(out["fixed_point"]) == 13
-    assert out["coordinates"][:3] == ["phase", "alpha", "alpha_dot"]
-    lam = np.array(out["floquet_multipliers"])
-    assert lam.shape == (12, 2)
-    mod = np.hypot(lam[:, 0], lam[:, 1])
-    np.testing.assert_allclose(mod, out["moduli"], rtol=1e-12)
-    assert out["stable"] == bool(np.all(mod < 1.0))
-    # Not asserted: all |lambda| < 1. The MuJoCo return map of this walk is not smooth at
-    # the finite-difference scale (contact and mode switches on the 1 ms grid), see the
-    # module docstring of tiltbot_mj.analyze.
-    # the section is a touchdown with the stance foot tilted on its toe (alpha < 0)
-    assert out["fixed_point"][1] < 0
+def test_structured_jacobian_steps_around_a_jump():
+    # f = A x + jump where x0 > c: a piecewise affine map whose pieces have Jacobian A. The
+    # structure is the side of c; x0 sits just below c, closer than eps, so the central
+    # difference of coordinate 0 would measure the jump. The structured difference takes the
+    # backward side there and is exact (affine pieces).
+    rng = np.random.default_rng(5)
+    A = rng.standard_normal((3, 3))
+    c = 0.3
+    jump = np.array([1.0, -2.0, 0.5])
+
+    def evaluate(x):
+        side = bool(x[0] > c)
+        return A @ x + jump * side, side
+    x0 = np.array([c - 2e-4, 0.1, -0.2])
+    J_plain = analyze.fd_jacobian(lambda x: evaluate(x)[0], x0, 1e-3)
+    assert np.abs(J_plain - A).max() > 100  # the jump / (2 eps)
+    J, kinds = analyze.structured_jacobian(evaluate, x0, 1e-3, False, workers=1)
+    np.testing.assert_allclose(J, A, atol=1e-10)
+    assert kinds == ["backward", "central", "central"]
+
+
+def test_structured_jacobian_converges_on_a_smooth_map():
+    # smooth map with a known Jacobian: the error falls like eps^2 and the moduli agree
+    f = lambda x: np.array([math.sin(x[0]) * x[1], x[0] ** 3 + x[1]])  # noqa: E731
+    x0 = np.array([0.4, -1.3])
+    exact = np.array([[math.cos(0.4) * -1.3, math.sin(0.4)], [3 * 0.4 ** 2, 1.0]])
+    ev = lambda x: (f(x), 0)  # noqa: E731
+    e1 = np.abs(analyze.structured_jacobian(ev, x0, 1e-2, 0)[0] - exact).max()
+    J4 = analyze.structured_jacobian(ev, x0, 2.5e-3, 0)[0]
+    e4 = np.abs(J4 - exact).max()
+    assert e4 < e1 / 10  # a quarter of eps cuts the error by about 16
+    assert analyze._moduli_agree(np.linalg.eigvals(exact), np.linalg.eigvals(J4))
+    assert not analyze._moduli_agree([2.0, 0.0], [2.5, 0.0])
+
+
+def test_stroboscopic_map_reproduces_the_hybrid_rollout():
+    # restarting the hybrid engine at the section (z = 2, clock shifted) gives the rollout's
+    # state one period later: the section state (beta, beta_dot) is the whole state there
+    from tiltbot_mj import rollout
+    m = load_model()
+    sc = scenario.load("walk")
+    sm = analyze.StroboscopicMap(m, sc, cycle=0)
+    log = rollout.run(m, analyze._with_duration(sc, sm.t_s + sm.period), engine="hybrid")
+    k = int(round(sm.t_s / sm.dt))
+    assert log.z[k] == 2 and log.z[-1] == 2
+    np.testing.assert_allclose(log.q[k, 1:3], 0, atol=1e-12)    # eta, alpha of a flat foot
+    np.testing.assert_allclose(log.qd[k, :3], 0, atol=1e-12)    # the foot at rest
+    x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
+    y, _ = sm.evaluate(x)
+    np.testing.assert_allclose(y, np.concatenate([log.q[-1, 3:], log.qd[-1, 3:]]), atol=1e-9)
+
+
+def test_walk_multipliers_converge_between_two_eps():
+    # Hybrid engine, stroboscopic section of the first cycle: the Jacobian by structure-keeping
+    # central differences at eps = 1e-6, checked at eps / 4 by directional differences (a full
+    # second Jacobian would double the test's time): along the dominant eigenvector (its
+    # multiplier) and along a random direction (the whole Jacobian's action) the two agree.
+    # Not asserted: stability (this walk has a multiplier outside the unit circle, README).
+    from tiltbot_mj import rollout
+    m = load_model()
+    sc = scenario.load("walk")
+    sm = analyze.StroboscopicMap(m, sc, cycle=0)
+    log = rollout.run(m, analyze._with_duration(sc, sm.t_s + 0.01), engine="hybrid")
+    k = int(round(sm.t_s / sm.dt))
+    x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
+    fx, s0 = sm.evaluate(x)
+    eps = 1e-6
+    J, kinds = analyze.structured_jacobian(sm.evaluate, x, eps, s0, workers=2, f0=fx)
+    assert np.all(np.isfinite(J))
+    lam, vecs = np.linalg.eig(J)
+    i = int(np.argmax(np.abs(lam)))
+    v = np.real_if_close(vecs[:, i])
+    assert np.isrealobj(v)
+    v = v / np.linalg.norm(v)
+    r = np.random.default_rng(0).standard_normal(10)
+    r /= np.linalg.norm(r)
+    h = eps / 4
+    pts = [x + h * v, x - h * v, x + h * r, x - h * r]
+    out = analyze._map(sm.evaluate, pts, 2)
+    assert all(o[1] == s0 for o in out)  # same event structure: the smooth piece of x
+    Jv = (out[0][0] - out[1][0]) / (2 * h)
+    Jr = (out[2][0] - out[3][0]) / (2 * h)
+    lam4 = float(v @ Jv)
+    tol = analyze.CONVERGENCE_ATOL * max(1.0, abs(lam[i]))
+    assert abs(lam4 - lam[i].real) <= tol + analyze.CONVERGENCE_RTOL * abs(lam[i])
+    np.testing.assert_allclose(Jv, lam4 * v, atol=tol)  # v is an eigenvector at eps / 4 too
+    np.testing.assert_allclose(Jr, J @ r, atol=tol + analyze.CONVERGENCE_RTOL
+                               * np.abs(J @ r).max())
+    # the other multipliers are ~0: the joints contract through the PD gains (docstring)
+    assert np.sort(np.abs(lam))[-2] < tol
+
+
+def test_analyze_bad_engine_is_bad_input(capsys):
+    assert cli.main(["analyze", "walk", "--engine", "bullet"]) == 2
+    assert "--engine" in capsys.readouterr().err

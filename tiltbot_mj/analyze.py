@@ -1,65 +1,86 @@
-"""Periodic-orbit analysis of a gait: Poincare return map at touchdown, fixed point, Floquet
-multipliers.
+"""Periodic-orbit analysis of a gait: Poincare return map, fixed point, Floquet multipliers.
 
-``tiltbot analyze walk [--json] [--eps E] [--cycles N] [--height H]``
+``tiltbot analyze walk [--engine hybrid|mujoco] [--json] [--eps E] [--cycles N] [--phase S]``
 
-Section (event-based). The closed loop (MuJoCo, computed torque and ZMP filter following a
-periodic key-pose trajectory of period ``T``, two steps) is cut where the opposite foot comes
-down to land: the sole centre of the opposite foot (site ``opp_sole``) passing *downwards*
-through the height ``H`` (default 5 mm) above the ground, i.e. a few milliseconds before its
-touchdown, while the reference foot is the stance foot; only the first such crossing of a
-cycle counts (a crossing at least half a period after the last one, the foot having swung
-with both sole edges above :data:`ARM_HEIGHT` in between; a landed foot that bounces and
-lands again within the step is not a new section). The return map ``P`` takes the state
-there to the state at the next such crossing, one cycle later (the same foot lands again). The
-crossing is located between two control steps by linear interpolation of the state in the sole
-height (both rows are before the touchdown, so no contact force acts between them).
+Default: the hybrid engine (:mod:`tiltbot_mj.hybrid`) with a stroboscopic section. The MuJoCo
+engine with the touchdown section (below) is kept for comparison; its finite differences do
+not converge (measured), so it is not the default.
 
-Coordinates of the section state (13 reported, 12 independent):
-``(phase, alpha, alpha_dot, e_1..e_5, e_dot_1..e_dot_5)`` with
+Stroboscopic section (``engine="hybrid"``). The closed loop (computed torque and ZMP filter,
+:class:`tiltbot_mj.control.Controller`, following a periodic key-pose trajectory of period
+``T``) is cut once per period at the fixed clock times ``t_k = t_loop + phase + k T`` (``phase``
+default :data:`PHASE`, a whole number of control steps, inside the swing with the reference foot
+standing flat, z = 2). The return map ``P`` takes the state at ``t_k`` to the state at
+``t_(k+1)``.
 
-- ``phase`` = time of the crossing minus the start of its trajectory cycle, s: the trajectory
-  is driven by the clock alone, so *when* the foot lands relative to the trajectory is a state
-  of the closed loop (perturbing it means landing earlier or later in the trajectory);
-- ``alpha``, ``alpha_dot``: the unactuated tilt of the stance (reference) foot and its rate;
-- ``e = beta - beta_d(t)`` and ``e_dot = beta_dot - beta_d_dot(t)``: the joint tracking errors
-  at the crossing (instead of beta itself, so that a joint perturbation is a deviation from
-  the clock-driven reference).
+Why this section and not the touchdown the issue names. The controller is driven by the
+clock (the reference ``beta_d(t)``, the filter's legs ``trajectory.leg_at(t)``) and samples the
+state every ``control_dt`` (zero-order hold). Cutting at a fixed clock time on that grid is
+therefore exact (no interpolation, no section condition to solve) and the map is as smooth as
+the flow over one period: smooth as long as the perturbation keeps the same event structure,
+i.e. the same sequence of events and the same mode at every control instant (an event
+crossing a control instant changes the law the controller applies during that step: a jump
+of the map, not a modelling error). A touchdown section would add the touchdown time as a
+state and an interpolation between control steps; it contains the same information (the
+touchdown time of the stroboscopic map's orbit is a smooth function of its state).
 
-Left out: ``xi`` (translation along the ground is neutral). Fixed by constraints at the
-section: the stance foot stands on its toe edge (the right edge, site ``ref_edge_pos``) without
-slipping, which fixes ``eta`` given ``alpha`` and ``xi_dot``, ``eta_dot`` given ``alpha_dot``
-(the edge point at rest); MuJoCo's soft contact leaves a small penetration and edge velocity,
-kept at their fixed-point values (assumption: they are fast contact states, decided by the
-contact's stiffness, not by the gait). The section condition itself (opposite sole at height
-``H``) fixes ``alpha`` given the phase and the joint errors, so ``alpha`` is reported but not
-perturbed: the finite differences run over the 12 coordinates ``(phase, alpha_dot, e, e_dot)``
-(:data:`FREE`), and :meth:`ReturnMap.lift` solves the section condition for ``alpha``.
+Reduced state at the section: the reference foot stands flat (z = 2, checked), so its three
+constraints fix ``eta = alpha = 0`` and ``xi_dot = eta_dot = alpha_dot = 0``; ``xi`` is left out
+(translation along the flat ground is neutral: the dynamics, the controller and the ZMP bounds
+are invariant under it). Every state near the orbit at ``t_k`` is in z = 2 as well (the stance
+is an open condition: its normal forces are positive), so ``x = (beta_1..5, beta_dot_1..5)``
+(10,) is a full set of coordinates of the section, nothing is fixed by assumption.
 
-Meaning of the multipliers for a clock-driven computed-torque gait. Between two touchdowns the
-stance foot stands flat for a while (z = 2 and z = 5): that contact imposes ``alpha =
-alpha_dot = 0`` and the computed-torque law makes the joint errors decay like a critically
-damped pair (``K_P = 400``, ``K_D = 40``: ``exp(-20 t)`` with a ``t exp(-20 t)`` part) towards
-a reference fixed to the clock. So a perturbation can survive a cycle only through what the
-flat phases do not reset: the ZMP filter (which replaces the nominal law while it acts and so
-slows the error decay), the timing of the contact transitions, and the tilting phases in which
-``alpha`` is free. Most multipliers are therefore tiny: they are the joint-error decay over a
-stance phase (``~exp(-20 x 0.3 s) ~ 1e-3`` and smaller), not zero only through this coupling.
-The largest moduli tell how much of a touchdown error (landing early or late, tilted more or
-less) the next touchdown still sees. All ``|lambda| < 1`` means the periodic walk is
-(locally) asymptotically stable. The multipliers do not depend on the choice of section
-coordinates (they are those of the map, up to numerical error).
+Meaning of the multipliers for this clock-driven computed-torque gait. While a foot stands
+flat and the filter is off, the computed-torque law makes every joint error ``e = beta -
+beta_d(t)`` decay like a critically damped pair (``K_P = 400``, ``K_D = 40``: ``(1 + 20 t)
+exp(-20 t)``) towards a reference fixed to the clock, whatever the state was. So most
+multipliers are ~0 (the actuated coordinates contract through the PD gains over the flat
+phases; numerically they come out at 1e-6 and below, at the level of the finite-difference
+noise). A perturbation survives a period only through what the flat phases do not reset: the
+unactuated tilt ``alpha`` in the tilting phases (a free rotation about a sole edge, whose
+duration and end depend on the state), the timing of the contact transitions (touchdown,
+tilt onset, lift-off), and the ZMP filter (while it holds the ZMP at a bound, one direction
+of the joint accelerations follows the ZMP condition instead of the PD law). The non-zero
+multipliers belong to these; their eigenvectors (in ``(beta, beta_dot)``) say which. All
+``|lambda| < 1`` means the periodic walk is (locally) asymptotically stable; the multipliers
+do not depend on the section's phase or coordinates (up to numerical error).
 
-Measured limitation (walk.toml, MuJoCo): the finite-difference multipliers do not converge as
-``eps`` shrinks (eps 1e-4: max |lambda| ~ 6e2; 3e-3: ~4e1; 1e-2: ~7; 3e-2: ~6), and the
-section states of the simulated approach settle only to within ~0.03-0.3 (in the joint-error
-rates) rather than to a point: the return map is not smooth at these scales (contact onset,
-the controller's mode switches and the filter's switching fall on the 1 ms control grid, and
-the landed foot rocks), so ``stable`` is not established for this gait by this analysis.
+Finite differences and their convergence. The Jacobian is computed by central differences
+with step ``eps`` (rad and rad/s); a column whose two perturbed runs do not both keep the base
+run's event structure (the mode at every control instant and the sequence of events with
+their kinds) uses the one-sided difference of the side that keeps it, and a column with
+neither side keeping it is retried with ``eps / 4`` (up to :data:`MAX_HALVINGS` times) - a
+difference across a jump measures the jump, not the derivative. ``converged``: the moduli of the
+multipliers at ``eps`` and at ``eps / 4`` agree to ``CONVERGENCE_RTOL`` (relative) or
+``CONVERGENCE_ATOL`` times the largest modulus (at least 1; absolute, for the ~0 ones, whose
+finite-difference noise scales with the size of the Jacobian).
 
-Fixed point: simulate ``cycles`` cycles from the scenario's start, take the last section
-state, then Newton steps on ``P(x) - x`` with the finite-difference Jacobian (kept only if they
-shrink the residual).
+Touchdown section (``engine="mujoco"``, :class:`ReturnMap`). The MuJoCo closed loop is cut
+where the opposite foot comes down to land: the sole centre of the opposite foot (site
+``opp_sole``) passing *downwards* through the height ``H`` (default 5 mm), only the first such
+crossing of a cycle (a crossing at least half a period after the last one, the foot having
+swung with both sole edges above :data:`ARM_HEIGHT` in between). The crossing is located
+between two control steps by linear interpolation of the state in the sole height (both rows
+are before the touchdown, so no contact force acts between them). Section coordinates (13
+reported, 12 independent): ``(phase, alpha, alpha_dot, e_1..e_5, e_dot_1..e_dot_5)`` with
+``phase`` the crossing time minus the start of its cycle, ``alpha``, ``alpha_dot`` the
+stance foot's tilt and rate, ``e``, ``e_dot`` the joint tracking errors. Left out: ``xi``.
+Fixed by constraints: the stance foot stands on its toe edge without slipping (fixes ``eta``,
+``xi_dot``, ``eta_dot``); MuJoCo's soft contact leaves a small penetration and edge velocity,
+kept at their fixed-point values (assumption: fast contact states). The section condition
+fixes ``alpha`` given the other coordinates, so the differences run over the 12 coordinates
+:data:`FREE` and :meth:`ReturnMap.lift` solves the section condition for ``alpha``.
+Measured (walk.toml): the multipliers do not converge as ``eps`` shrinks (max ``|lambda|``
+~6e2 at eps 1e-4, ~4e1 at 3e-3, ~7 at 1e-2, ~6 at 3e-2): MuJoCo's return map is not smooth at
+these scales (contact onset, the controller's mode switches and the filter's switching fall
+on the 1 ms grid, and the soft contact bounces), so it establishes nothing about stability;
+``converged`` reports that.
+
+Fixed point: simulate ``cycles`` periods from the scenario's start (as ``tiltbot run``), take
+the section state there, then Newton steps on ``P(x) - x`` with the finite-difference Jacobian
+(kept only if they shrink the residual); the multipliers are those of the Jacobian at the last
+point, whose residual ``|P(x) - x|`` is reported.
 """
 
 from __future__ import annotations
@@ -67,12 +88,14 @@ from __future__ import annotations
 import copy
 import json
 import math
+import multiprocessing
+import os
 import typing
 
 import mujoco
 import numpy as np
 
-HELP = "Poincare map of a periodic gait at touchdown: fixed point and Floquet multipliers"
+HELP = "Poincare map of a periodic gait: fixed point and Floquet multipliers"
 SECTION_HEIGHT = 0.005  # m: height of the opposite sole centre that defines the section
 # m: both edges of the opposite sole must have been this high (the foot swinging, not tilted
 # on an edge as a stance foot) since the last crossing before a downward crossing counts
@@ -81,6 +104,16 @@ NAMES = (["phase", "alpha", "alpha_dot"] + [f"e{i}" for i in range(1, 6)]
          + [f"e{i}_dot" for i in range(1, 6)])
 FREE = np.array([0, 2] + list(range(3, 13)))  # the 12 perturbed coordinates (alpha left out)
 HALF_FOOT = 0.1  # l_f / 2, m
+ENGINES = ("hybrid", "mujoco")
+# s after the start of the cycle: the stroboscopic section, in the swing with the reference foot
+# flat (walk.toml in the hybrid engine: z = 2 from ~0.08 s to ~0.18 s of the cycle)
+PHASE = 0.13
+STROBE_NAMES = [f"beta{i}" for i in range(1, 6)] + [f"beta{i}_dot" for i in range(1, 6)]
+DEFAULT_EPS = {"hybrid": 1e-6, "mujoco": 1e-2}
+MAX_HALVINGS = 3
+CONVERGENCE_RTOL = 0.05
+CONVERGENCE_ATOL = 1e-3
+NEWTON_FRACTIONS = (1.0, 0.5, 0.25, 0.125, 0.0625)
 
 
 def fd_jacobian(f: typing.Callable[[np.ndarray], np.ndarray], x, eps: float = 1e-5
@@ -371,14 +404,17 @@ def find_fixed_point(rm: ReturnMap, cycles: int = 6, seed: int = 0):
     return t, q, qd, hist
 
 
-def analyze(model, scenario, eps: float = 1e-5, cycles: int = 6, newton: int = 2,
-            height: float = SECTION_HEIGHT) -> dict:
-    """Fixed point and Floquet multipliers of the scenario's gait (module docstring).
+def analyze_mujoco(model, scenario, eps: float = DEFAULT_EPS["mujoco"], cycles: int = 6,
+                   newton: int = 2, height: float = SECTION_HEIGHT) -> dict:
+    """Fixed point and Floquet multipliers of the touchdown map in MuJoCo (module docstring).
 
     ``eps`` is the finite-difference step in the joint errors (rad, rad/s); the phase (s)
     and ``alpha_dot`` (rad/s) get the same number.
 
-    Returns a dict: ``fixed_point`` (13,) ``(phase, alpha, alpha_dot, e, e_dot)``,
+    ``converged``: the moduli at ``eps`` and ``eps / 4`` agree (as for the hybrid engine);
+    ``stable`` needs it.
+
+    Returns a dict: ``engine``, ``section``, ``fixed_point`` (13,) ``(phase, alpha, alpha_dot, e, e_dot)``,
     ``coordinates`` (their names), ``free`` (the 12 perturbed ones), ``floquet_multipliers``
     [[re, im], ...] (12), ``moduli``, ``stable`` (all |lambda| < 1), ``residual``
     (``|P(x*) - x*|``), ``period``, ``section_height``, ``eps``, ``cycles``, ``convergence``
@@ -405,16 +441,25 @@ def analyze(model, scenario, eps: float = 1e-5, cycles: int = 6, newton: int = 2
         x, fx, res = x_new, f_new, r_new
         J = fd_jacobian(rm, x, eps)
     lam = floquet_multipliers(J)
+    try:
+        lam4 = floquet_multipliers(fd_jacobian(rm, x, eps / 4))
+    except GaitFell:
+        lam4 = np.full(lam.size, np.nan)
+    converged = _moduli_agree(lam, lam4)
     tl, ql, qdl = rm.lift(x)
     fixed = rm.section_state(tl, ql, qdl)
     return {
         "scenario": scenario.name,
+        "engine": "mujoco",
+        "section": f"touchdown: opposite sole centre descending through {rm.height * 1e3:.1f} mm",
         "coordinates": list(NAMES),
         "free": [NAMES[i] for i in FREE],
         "fixed_point": [float(v) for v in fixed],
         "floquet_multipliers": [[float(v.real), float(v.imag)] for v in lam],
         "moduli": [float(abs(v)) for v in lam],
-        "stable": bool(np.all(np.abs(lam) < 1.0)),
+        "moduli_eps4": [float(abs(v)) for v in lam4],
+        "converged": converged,
+        "stable": bool(converged and np.all(np.abs(lam) < 1.0)),
         "residual": res,
         "period": rm.period,
         "section_height": rm.height,
@@ -425,19 +470,389 @@ def analyze(model, scenario, eps: float = 1e-5, cycles: int = 6, newton: int = 2
     }
 
 
+# ----------------------------------------------------------------------------- hybrid engine
+
+class _ShiftedClock:
+    """``torque(t, q, qd, z)`` of a controller whose clock starts at ``t0`` (the hybrid
+    simulator starts every run at t = 0); ``last`` passed through for the log."""
+
+    def __init__(self, ctrl, t0: float):
+        self.ctrl, self.t0 = ctrl, float(t0)
+
+    def __call__(self, t, q, qd, z):
+        return self.ctrl(t + self.t0, q, qd, z)
+
+    @property
+    def last(self):
+        return self.ctrl.last
+
+
+def _structure(tr) -> tuple:
+    """Event structure of a hybrid run: the mode at every control instant and the sequence of
+    events (kind, z_from, z_to). Two runs with equal structure apply the same control law at
+    every control step and pass the same transitions, so the state at the end is a smooth
+    function of the start between them (module docstring)."""
+    return (tr.z.tobytes(), tuple((e["kind"], e["z_from"], e["z_to"]) for e in tr.events))
+
+
+class StroboscopicMap:
+    """The stroboscopic return map of a periodic key-pose scenario in the hybrid engine.
+
+    Args:
+      model: a compiled tiltbot model (the analytic model is built from it).
+      scenario: a scenario whose trajectory is periodic (``trajectory.loop_from`` set).
+      phase: section time after the start of a cycle, s (rounded to the control grid); the
+        reference foot must stand flat (z = 2) there.
+      cycle: which cycle's section ``t_s = t_loop + phase + cycle T`` the map starts from (the
+        map is the same for every cycle; the index only fixes the clock).
+
+    ``P(x)`` (10,) -> (10,) with ``x = (beta, beta_dot)`` at ``t_s`` and the result at
+    ``t_s + T`` (module docstring). :meth:`run` gives the whole run (a
+    :class:`tiltbot_mj.hybrid.HybridTrajectory`, clock shifted by ``t_s``).
+    """
+
+    def __init__(self, model: mujoco.MjModel, scenario, phase: float = PHASE, cycle: int = 0):
+        from tiltbot_mj import hybrid, rollout
+        self.scenario = scenario
+        self.model = model
+        self.m, self.dt, _ = rollout.prepare_model(model, scenario)
+        self.traj = scenario.trajectory_obj()
+        period = self.traj.period() if hasattr(self.traj, "period") else math.inf
+        if not math.isfinite(period):
+            raise ValueError("the scenario's trajectory is not periodic; set "
+                             "trajectory.loop_from for a gait")
+        if not (isinstance(phase, (int, float)) and 0 <= phase < period):
+            raise ValueError(f"phase must be in [0, {period:g}) s (the period), got {phase!r}")
+        self.period = float(period)
+        n_per = self.period / self.dt
+        if abs(n_per - round(n_per)) > 1e-6:
+            raise ValueError(f"the period {self.period} s is not a whole number of control "
+                             f"steps ({self.dt} s); the stroboscopic map needs one")
+        self.n_period = int(round(n_per))
+        self.t_loop = float(self.traj._times[self.traj.loop_from])
+        k0 = round((self.t_loop + phase) / self.dt)
+        self.phase = k0 * self.dt - self.t_loop
+        self.cycle = int(cycle)
+        self.t_s = (k0 + self.cycle * self.n_period) * self.dt
+        self.sim = hybrid.HybridSimulator(hybrid.analytic_model(self.m),
+                                          mu=hybrid.friction_of(self.m))
+        self.base_structure = None
+
+    @staticmethod
+    def state(x) -> tuple[np.ndarray, np.ndarray]:
+        """``(q, qd)`` (8,), (8,) of the section coordinates ``x`` (10,): the reference foot flat
+        at the origin (``xi = eta = alpha = 0``, at rest), ``beta, beta_dot = x``."""
+        x = np.asarray(x, float)
+        if x.shape != (10,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x must be 10 finite numbers (beta, beta_dot), got shape {x.shape}")
+        z3 = np.zeros(3)
+        return np.concatenate([z3, x[:5]]), np.concatenate([z3, x[5:]])
+
+    def run(self, x, periods: int = 1):
+        """The hybrid run from ``x`` at ``t_s`` over ``periods`` periods (z0 = 2)."""
+        from tiltbot_mj import rollout
+        q, qd = self.state(x)
+        ctrl = rollout.make_controller(self.m, self.scenario)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return self.sim.simulate(q, qd, periods * self.period, _ShiftedClock(ctrl, self.t_s),
+                                     self.dt, 2)
+
+    def evaluate(self, x) -> tuple[np.ndarray, tuple]:
+        """``(P(x), structure)``; raises :class:`GaitFell` if the run fails, falls or does not
+        end in z = 2."""
+        tr = self.run(x)
+        if tr.error:
+            raise GaitFell(f"hybrid simulation failed: {tr.error}")
+        if tr.fell or len(tr.t) != self.n_period + 1:
+            raise GaitFell(f"the robot fell at t = {self.t_s + tr.fall_time:.3f} s within one "
+                           "period of the section; no periodic orbit here (try a smaller --eps)")
+        if tr.z[-1] != 2:
+            raise GaitFell(f"the reference foot is in mode z = {int(tr.z[-1])} at the next "
+                           "section, not standing flat (z = 2); choose another --phase")
+        return np.concatenate([tr.q[-1, 3:], tr.qd[-1, 3:]]), _structure(tr)
+
+    def __call__(self, x) -> np.ndarray:
+        return self.evaluate(x)[0]
+
+
+_POOL_FN = None  # the function evaluated by forked workers (set before the fork)
+
+
+def _pool_call(x):
+    try:
+        return _POOL_FN(x)
+    except GaitFell as exc:
+        return exc
+
+
+def _worker_signals() -> None:
+    """Workers take the default signal handling (the parent handles Ctrl-C and SIGTERM)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _map(fn, xs, workers: int):
+    """``[fn(x) for x in xs]`` (GaitFell results returned, not raised), in ``workers`` forked
+    processes when ``workers > 1`` (each run is independent and deterministic)."""
+    global _POOL_FN
+    _POOL_FN = fn
+    try:
+        if workers > 1 and len(xs) > 1 and "fork" in multiprocessing.get_all_start_methods():
+            pool = multiprocessing.get_context("fork").Pool(min(workers, len(xs)),
+                                                            initializer=_worker_signals)
+            try:
+                return pool.map(_pool_call, list(xs))
+            finally:
+                pool.close()
+                pool.join()
+        return [_pool_call(x) for x in xs]
+    finally:
+        _POOL_FN = None
+
+
+def structured_jacobian(evaluate, x, eps: float, base_structure, workers: int = 1, f0=None
+                        ) -> tuple[np.ndarray, list[str]]:
+    """Jacobian ``(m, n)`` of a piecewise smooth map at ``x`` (n,) by differences that stay in
+    the base point's smooth piece (module docstring).
+
+    ``evaluate(x) -> (f(x) (m,), structure)``; ``base_structure``: the structure at ``x``.
+    Per column: central difference if both ``x +- eps e_i`` keep the structure, else the
+    one-sided difference of the side that keeps it (needs ``f(x)``: ``f0`` if given, else
+    ``evaluate(x)`` when first needed), else retried with ``eps / 4`` (up to :data:`MAX_HALVINGS` times), else
+    NaN. Returns ``(J, kinds)`` with ``kinds[i]`` in ``"central"``, ``"forward"``,
+    ``"backward"``, ``"none"`` (with ``"/4"``, ``"/16"``, ... when the step was reduced)."""
+    x = np.asarray(x, float)
+    if not (isinstance(eps, (int, float)) and math.isfinite(eps) and eps > 0):
+        raise ValueError(f"eps must be a positive finite number, got {eps!r}")
+    n = x.size
+    f0 = None if f0 is None else np.asarray(f0, float)
+    J = [None] * n
+    kinds = ["none"] * n
+    todo = list(range(n))
+    h = float(eps)
+    for level in range(MAX_HALVINGS + 1):
+        pts = []
+        for i in todo:
+            e = np.zeros(n)
+            e[i] = h
+            pts += [x + e, x - e]
+        out = _map(evaluate, pts, workers)
+        left = []
+        for j, i in enumerate(todo):
+            p, m_ = out[2 * j], out[2 * j + 1]
+            ok_p = not isinstance(p, Exception) and p[1] == base_structure
+            ok_m = not isinstance(m_, Exception) and m_[1] == base_structure
+            suffix = "" if level == 0 else "/" + str(4 ** level)
+            if ok_p and ok_m:
+                J[i], kinds[i] = (p[0] - m_[0]) / (2 * h), "central" + suffix
+            elif ok_p or ok_m:
+                if f0 is None:
+                    f0 = np.asarray(evaluate(x)[0], float)
+                if ok_p:
+                    J[i], kinds[i] = (p[0] - f0) / h, "forward" + suffix
+                else:
+                    J[i], kinds[i] = (f0 - m_[0]) / h, "backward" + suffix
+            else:
+                left.append(i)
+        todo = left
+        if not todo:
+            break
+        h /= 4
+    size = next((c.size for c in J if c is not None), None)
+    if size is None:
+        size = np.asarray(evaluate(x)[0]).size
+    for i in todo:
+        J[i] = np.full(size, np.nan)
+    return np.stack(J, axis=1), kinds
+
+
+def _moduli_agree(a, b) -> bool:
+    """The moduli of two sets of multipliers agree: sorted, each pair within
+    ``CONVERGENCE_RTOL`` relative or ``CONVERGENCE_ATOL * max(1, largest modulus)`` absolute (the
+    finite-difference noise of a Jacobian scales with its size)."""
+    a, b = np.sort(np.abs(a))[::-1], np.sort(np.abs(b))[::-1]
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return False
+    atol = CONVERGENCE_ATOL * max(1.0, float(a[0]), float(b[0]))
+    return bool(np.all(np.abs(a - b) <= atol + CONVERGENCE_RTOL * np.maximum(a, b)))
+
+
+def _workers(workers):
+    if workers is None:
+        return max(1, min(2, os.cpu_count() or 1))
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    return workers
+
+
+def _modes(vecs, lam) -> list[dict]:
+    """Eigenvectors (n, k) in a readable form: for each multiplier its vector's largest
+    components (normalised to unit norm, phase of the largest entry removed)."""
+    out = []
+    for j in range(vecs.shape[1]):
+        v = vecs[:, j]
+        v = v / v[np.argmax(np.abs(v))]
+        v = v / np.linalg.norm(v)
+        out.append([[float(c.real), float(c.imag)] for c in v])
+    return out
+
+
+def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"], cycles: int = 4,
+                   newton: int = 2, phase: float = PHASE, workers=None) -> dict:
+    """Fixed point and Floquet multipliers of the stroboscopic map in the hybrid engine.
+
+    ``cycles``: periods simulated from the scenario's start (``tiltbot run --engine hybrid``)
+    before the section state is taken; ``newton``: Newton steps on ``P(x) - x``; ``eps``:
+    finite-difference step (rad, rad/s); the convergence check repeats the Jacobian at
+    ``eps / 4``. ``workers``: processes for the perturbed runs (default: up to 2).
+
+    Returns a dict: ``engine``, ``section``, ``coordinates``, ``fixed_point`` (10,)
+    ``(beta, beta_dot)`` at the section, ``floquet_multipliers`` [[re, im], ...] (10, by
+    decreasing modulus), ``moduli``, ``moduli_eps4`` (at ``eps / 4``), ``converged``,
+    ``stable`` (all |lambda| < 1 and converged), ``eigenvectors`` (per multiplier, (10,)
+    [[re, im], ...] over ``coordinates``), ``differences`` (per column: central / one-sided /
+    reduced step), ``residual`` ``|P(x) - x|``, ``newton`` ([step fraction, residual] per
+    accepted Newton step), ``approach`` (``|P(x) - x|`` of the simulated
+    approach's last periods), ``period``, ``phase``, ``eps``, ``cycles``.
+    """
+    from tiltbot_mj import rollout
+    workers = _workers(workers)
+    if not (isinstance(cycles, int) and cycles >= 0):
+        raise ValueError(f"cycles must be a non-negative integer, got {cycles!r}")
+    sm = StroboscopicMap(model, scenario, phase, cycle=cycles)
+    # the approach: the scenario's own hybrid rollout up to the section of cycle `cycles`
+    # (and one period beyond, for the approach residual)
+    sc = _with_duration(scenario, sm.t_s + sm.period)
+    log = rollout.run(model, sc, engine="hybrid")
+    if log.fell:
+        raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
+                       "the section; it has no periodic orbit with these settings")
+    ks = [int(round((sm.t_s - c * sm.period) / sm.dt)) for c in range(min(cycles, 3), -2, -1)]
+    ks = [k for k in ks if 0 <= k < len(log.t)]
+    if log.z[ks[-2]] != 2:
+        raise ValueError(f"the reference foot is in mode z = {int(log.z[ks[-2]])} at the "
+                         f"section (phase {sm.phase:.3f} s), not flat (z = 2); choose --phase "
+                         "in a flat stance of the reference foot")
+    X = np.hstack([log.q[ks, 3:], log.qd[ks, 3:]])
+    approach = [float(np.linalg.norm(b - a)) for a, b in zip(X[:-1], X[1:])]
+    x = X[-2]
+    fx, sm.base_structure = sm.evaluate(x)
+    res = float(np.linalg.norm(fx - x))
+
+    base = {"x": x, "f": fx, "s": sm.base_structure}
+
+    def jac(x0, h):
+        if not np.array_equal(x0, base["x"]):
+            f, s0 = sm.evaluate(x0)
+            base.update(x=x0, f=f, s=s0)
+        return structured_jacobian(sm.evaluate, x0, h, base["s"], workers, f0=base["f"])
+
+    J, kinds = jac(x, eps)
+    n = x.size
+    newton_log = []
+    for _ in range(newton):
+        if not np.all(np.isfinite(J)):
+            break
+        try:
+            dx = -np.linalg.solve(J - np.eye(n), fx - x)
+        except np.linalg.LinAlgError:
+            break
+        # damped: the map jumps where an event crosses a control instant, so a full step
+        # may land where the linearisation does not hold; halve it until the residual shrinks
+        for frac in NEWTON_FRACTIONS:
+            try:
+                x_new = x + frac * dx
+                f_new, _ = sm.evaluate(x_new)
+            except ValueError:
+                continue
+            r_new = float(np.linalg.norm(f_new - x_new))
+            if r_new < res:
+                break
+        else:
+            break
+        newton_log.append([frac, r_new])
+        x, fx, res = x_new, f_new, r_new
+        J, kinds = jac(x, eps)
+    J4, kinds4 = jac(x, eps / 4)
+    if not np.all(np.isfinite(J)):
+        raise GaitFell("no column of the Jacobian kept the event structure even at eps / "
+                       f"{4 ** MAX_HALVINGS}; try a smaller --eps")
+    lam, vecs = np.linalg.eig(J)
+    order = np.argsort(-np.abs(lam), kind="stable")
+    lam, vecs = lam[order], vecs[:, order]
+    lam4 = floquet_multipliers(J4) if np.all(np.isfinite(J4)) else np.full(n, np.nan)
+    converged = _moduli_agree(lam, lam4)
+    return {
+        "scenario": scenario.name,
+        "engine": "hybrid",
+        "section": f"stroboscopic: t = t_loop + {sm.phase:.3f} s + k T (reference foot flat, "
+                   "z = 2)",
+        "coordinates": list(STROBE_NAMES),
+        "fixed_point": [float(v) for v in x],
+        "floquet_multipliers": [[float(v.real), float(v.imag)] for v in lam],
+        "moduli": [float(abs(v)) for v in lam],
+        "moduli_eps4": [float(abs(v)) for v in lam4],
+        "converged": converged,
+        "stable": bool(converged and np.all(np.abs(lam) < 1.0)),
+        "eigenvectors": _modes(vecs, lam),
+        "differences": kinds,
+        "differences_eps4": kinds4,
+        "residual": res,
+        "approach": approach,
+        "newton": newton_log,
+        "period": sm.period,
+        "phase": sm.phase,
+        "eps": eps,
+        "cycles": cycles,
+    }
+
+
+def _with_duration(scenario, duration):
+    import dataclasses
+    return dataclasses.replace(scenario, sim=dataclasses.replace(scenario.sim,
+                                                                 duration=float(duration)))
+
+
+def analyze(model, scenario, engine: str = "hybrid", eps: float | None = None,
+            cycles: int | None = None, **options) -> dict:
+    """Fixed point and Floquet multipliers of the scenario's gait (module docstring):
+    :func:`analyze_hybrid` (default; stroboscopic section) or :func:`analyze_mujoco`
+    (touchdown section). ``eps`` and ``cycles`` default per engine (:data:`DEFAULT_EPS`;
+    4 and 6 cycles)."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    if eps is None:
+        eps = DEFAULT_EPS[engine]
+    if engine == "hybrid":
+        return analyze_hybrid(model, scenario, eps=eps, cycles=4 if cycles is None else cycles,
+                              **options)
+    return analyze_mujoco(model, scenario, eps=eps, cycles=6 if cycles is None else cycles,
+                          **options)
+
+
 # ----------------------------------------------------------------------------- command line
 
 def add_arguments(p) -> None:
     from tiltbot_mj.cli import _int, _positive_float
     p.add_argument("scenario", metavar="SCENARIO", help="a periodic gait scenario, e.g. walk")
+    p.add_argument("--engine", choices=ENGINES, default="hybrid",
+                   help="hybrid (default: stroboscopic section, converging differences) or "
+                   "mujoco (touchdown section; its differences do not converge)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--eps", type=_positive_float("--eps"), default=1e-5, metavar="E",
-                   help="finite-difference step in the section coordinates (default 1e-5)")
-    p.add_argument("--cycles", type=_int("--cycles"), default=6, metavar="N",
-                   help="cycles simulated towards the fixed point before refining (default 6)")
+    p.add_argument("--eps", type=_positive_float("--eps"), default=None, metavar="E",
+                   help="finite-difference step in the section coordinates (default "
+                   + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPS.items()) + ")")
+    p.add_argument("--cycles", type=_int("--cycles", positive=False), default=None, metavar="N",
+                   help="cycles simulated towards the fixed point before refining (default "
+                   "hybrid 4, mujoco 6)")
+    p.add_argument("--newton", type=_int("--newton", positive=False), default=2, metavar="N",
+                   help="Newton steps on P(x) - x (default 2)")
+    p.add_argument("--phase", type=_positive_float("--phase"), default=PHASE, metavar="S",
+                   help=f"hybrid: section time after the cycle start, s (default {PHASE})")
     p.add_argument("--height", type=_positive_float("--height"), default=SECTION_HEIGHT,
-                   metavar="H", help="section: opposite sole centre at this height, m "
-                   f"(default {SECTION_HEIGHT})")
+                   metavar="H", help="mujoco: section at the opposite sole centre at this "
+                   f"height, m (default {SECTION_HEIGHT})")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key (as for `tiltbot run`)")
 
@@ -449,22 +864,29 @@ def main(args) -> int:
     try:
         sc = scn.load(args.scenario, list(args.set or []))
         model = load_model(sc.sim.model)
-        out = analyze(model, sc, eps=args.eps, cycles=args.cycles, height=args.height)
+        opts = dict(newton=args.newton)
+        if args.engine == "hybrid":
+            opts["phase"] = args.phase
+        else:
+            opts["height"] = args.height
+        out = analyze(model, sc, engine=args.engine, eps=args.eps, cycles=args.cycles, **opts)
     except ValueError as exc:
         raise cli.BadInput(str(exc)) from None
     if args.json:
         print(json.dumps(out))
         return cli.EXIT_OK
-    print(f"{sc.name}: period {out['period']:.3f} s, section: opposite sole descending "
-          f"through {out['section_height'] * 1e3:.1f} mm (touchdown), residual "
-          f"|P(x*) - x*| = {out['residual']:.2e}")
+    print(f"{sc.name} ({out['engine']}): period {out['period']:.3f} s, section: "
+          f"{out['section']}, residual |P(x*) - x*| = {out['residual']:.2e}")
     print("fixed point:")
     for k, v in zip(out["coordinates"], out["fixed_point"]):
         print(f"  {k:10s} {v:+.5f}")
-    print("Floquet multipliers (over " + ", ".join(out["free"]) + "):")
-    for (re, im), mod in zip(out["floquet_multipliers"], out["moduli"]):
-        print(f"  {re:+.3e} {im:+.3e}j   |{mod:.3e}|")
-    print("stable" if out["stable"] else "not stable (some |lambda| >= 1)")
+    print(f"Floquet multipliers (eps {out['eps']:g}; |lambda| at eps/4 beside):")
+    for (re, im), mod, m4 in zip(out["floquet_multipliers"], out["moduli"],
+                                 out["moduli_eps4"]):
+        print(f"  {re:+.3e} {im:+.3e}j   |{mod:.3e}|   |{m4:.3e}|")
+    print("converged (eps and eps/4 agree)" if out["converged"] else
+          "NOT converged: the multipliers at eps and eps/4 differ; stability not shown")
+    print("stable" if out["stable"] else "not stable (some |lambda| >= 1, or not converged)")
     return cli.EXIT_OK
 
 
