@@ -56,6 +56,20 @@ multipliers at ``eps`` and at ``eps / 4`` agree to ``CONVERGENCE_RTOL`` (relativ
 ``CONVERGENCE_ATOL`` times the largest modulus (at least 1; absolute, for the ~0 ones, whose
 finite-difference noise scales with the size of the Jacobian).
 
+Measured (walk.toml, hybrid engine, ``scripts/analyze_convergence.py``): the multipliers
+converge (at the section after 4 periods the largest modulus is 9.420 +- 0.003 for every eps
+from 1e-7 to 1e-4, the Jacobian changing by 1e-6 to 5e-4 relative between neighbouring eps;
+all others below 1e-4, i.e. ~0), but the walk is not a stable period-1 orbit: one multiplier
+lies far outside the unit circle (9.42 after 4 periods, -327 after 1, -1.42 in the first
+cycle: the Jacobian changes along the approach), the section states do not settle (successive
+distances 0.28, 0.75, 0.033, 0.046) and damped Newton steps do not lower the residual 0.046
+(the map jumps wherever an event crosses a control instant, densely at that scale). Its
+eigenvector is mostly the ankle rate beta1_dot (with the filter holding the ZMP at the bound
+at the section); followed through the period, the perturbation grows in the tilt ``alpha``
+during the heel tilts of the stance foot (z = 3, z = 6) in the swing legs and is carried
+from step to step by them: the mode of the unplanned tilting that the filter, acting only in
+flat stance, does not prevent once the foot has tilted.
+
 Touchdown section (``engine="mujoco"``, :class:`ReturnMap`). The MuJoCo closed loop is cut
 where the opposite foot comes down to land: the sole centre of the opposite foot (site
 ``opp_sole``) passing *downwards* through the height ``H`` (default 5 mm), only the first such
