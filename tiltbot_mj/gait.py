@@ -37,11 +37,10 @@ import math
 
 import numpy as np
 
+from tiltbot_mj.log import MIN_STANCE, stance_runs
 from tiltbot_mj.motions import H_FOOT, L_FOOT, pose, swap, to_toml
 
 LEGS_PER_STEP = 6
-# s: a single-foot stance shorter than this is a rock onto the foot, not a step (real_steps)
-MIN_STANCE = 0.15
 # Leg indices (within one step) in which the ZMP filter may act: the swing with X flat (legs
 # 0, 1: start -> pass -> mid) and the lift of X with Y standing (leg 5: shift -> end). Off in
 # leg 2 (mid -> reach: the COM goes beyond X's toe on purpose), leg 3 (the held tilt) and leg
@@ -241,35 +240,15 @@ def real_steps(t, z, min_stance: float = MIN_STANCE) -> int:
     """Steps in a mode sequence: changes of the stance foot between single-foot stances that
     last at least ``min_stance`` s (a touchdown of the swing foot followed by a stance on it;
     brief rocks onto the other foot during a weight shift are not steps). ``t``, ``z``: (N,),
-    evenly spaced rows of a rollout log (z 1..3: reference foot, 4..6: opposite foot)."""
-    t = np.asarray(t, float)
-    z = np.asarray(z)
-    if t.shape != z.shape or t.ndim != 1:
-        raise ValueError(f"t and z must be 1-d arrays of one length, got {t.shape}, {z.shape}")
-    if t.size < 2:
-        return 0
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    foot = np.where((z >= 1) & (z <= 3), 0, np.where(z >= 4, 1, -1))
-    start = np.flatnonzero(np.concatenate([[True], np.diff(foot) != 0]))
-    end = np.concatenate([start[1:], [foot.size]])
-    keep = (foot[start] >= 0) & ((end - start) * dt >= min_stance)
-    runs = foot[start][keep]
-    return int(np.count_nonzero(np.diff(runs) != 0)) if runs.size else 0
+    evenly spaced rows of a rollout log (z 1..3: reference foot, 4..6: opposite foot).
+    The count of :meth:`tiltbot_mj.log.RolloutLog.stance_changes`."""
+    return max(len(stance_runs(t, z, min_stance)[0]) - 1, 0)
 
 
 def touchdown_times(t, z, min_stance: float = MIN_STANCE) -> np.ndarray:
     """Start times (s) of the stance runs counted by :func:`real_steps` (each a new stance
     foot): (n,) ."""
-    t = np.asarray(t, float)
-    z = np.asarray(z)
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    foot = np.where((z >= 1) & (z <= 3), 0, np.where(z >= 4, 1, -1))
-    start = np.flatnonzero(np.concatenate([[True], np.diff(foot) != 0]))
-    end = np.concatenate([start[1:], [foot.size]])
-    keep = (foot[start] >= 0) & ((end - start) * dt >= min_stance)
-    idx, runs = start[keep], foot[start][keep]
-    new = np.concatenate([[True], np.diff(runs) != 0]) if runs.size else np.zeros(0, bool)
-    return t[idx[new]]
+    return stance_runs(t, z, min_stance)[0]
 
 
 def scenario_dict(p: WalkParams, steps: int = 22, t_start: float = 0.2, correction=True,
