@@ -1298,7 +1298,8 @@ class _Run:
         self.steps += nsteps
         if status == -1:
             raise _Stop(f"integration failed at t = {t:.6f} s in mode z = {mode.z} "
-                        f"({message}); tighten or loosen rtol/atol, or check the torque")
+                        f"({message}): the simulation diverged; lower the control gains or check the "
+                        "scenario's torques (or pass other rtol/atol to simulate)")
         for ev, te, ye in zip(events, t_events, y_events):
             if ev.kind == "cone":
                 for tt, yy in zip(te, ye):
@@ -1410,7 +1411,8 @@ class _Run:
             error = str(exc)
         except np.linalg.LinAlgError as exc:
             error = (f"singular KKT matrix near t = {float(T[max(rows_done - 1, 0)]):.6f} s in "
-                     f"mode z = {mode.z} ({exc}); the configuration is singular")
+                     f"mode z = {mode.z} ({exc}): the simulation diverged or reached a singular "
+                     "configuration; lower the control gains or check the scenario")
         m = rows_done
         return HybridTrajectory(t=T[:m], events=self.events, warnings=self.warnings, fell=fell,
                                 fall_time=fall_time, error=error, steps=self.steps,
