@@ -15,10 +15,14 @@ from tiltbot_mj import gait, paths
 
 WALK = dict(time_scale=1.4)
 STEPS = 22
-# ZMP filter: 5 cm security margin; never switched off by the control error (the tilting
+# ZMP filter: 2 cm security margin; never switched off by the control error (the tilting
 # legs are excluded by control.correction_legs instead, and the landing's error spikes would
-# otherwise switch it off exactly when the stance foot starts to tilt unintentionally)
-MARGIN = 0.05
+# otherwise switch it off exactly when the stance foot starts to tilt unintentionally).
+# The margin decides the walk's periodic orbit: with 2 cm the corrected walk settles onto a
+# period-1 orbit in both engines (hybrid stroboscopic map: all Floquet multipliers ~0, fixed-
+# point residual ~1e-8); with 5 cm it never settles (one multiplier 9.4, the stance ankle
+# rate, growing through unplanned heel tilts) although it still walks 22 steps in MuJoCo.
+MARGIN = 0.02
 ERROR_THRESHOLD = 1e6
 
 

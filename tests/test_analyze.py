@@ -143,44 +143,37 @@ def test_stroboscopic_map_reproduces_the_hybrid_rollout():
     np.testing.assert_allclose(y, np.concatenate([log.q[-1, 3:], log.qd[-1, 3:]]), atol=1e-9)
 
 
-def test_walk_multipliers_converge_between_two_eps():
-    # Hybrid engine, stroboscopic section of the first cycle: the Jacobian by structure-keeping
-    # central differences at eps = 1e-6, checked at eps / 4 by directional differences (a full
-    # second Jacobian would double the test's time): along the dominant eigenvector (its
-    # multiplier) and along a random direction (the whole Jacobian's action) the two agree.
-    # Not asserted: stability (this walk has a multiplier outside the unit circle, README).
+def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_two_eps():
+    # Hybrid engine, stroboscopic section of the second cycle (the first is the approach from
+    # the standing start): the section state is a fixed point of the return map (P(x) = x),
+    # and the Jacobian by structure-keeping central differences at eps = 1e-6 agrees with
+    # central differences at eps / 4 along a random direction (the whole Jacobian's action;
+    # a full second Jacobian would double the test's time). The shipped walk is stable:
+    # every multiplier inside the unit circle.
     from tiltbot_mj import rollout
     m = load_model()
     sc = scenario.load("walk")
-    sm = analyze.StroboscopicMap(m, sc, cycle=0)
+    sm = analyze.StroboscopicMap(m, sc, cycle=1)
     log = rollout.run(m, analyze._with_duration(sc, sm.t_s + 0.01), engine="hybrid")
     k = int(round(sm.t_s / sm.dt))
     x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
-    fx, s0 = sm.evaluate(x)
     eps = 1e-6
-    J, kinds = analyze.structured_jacobian(sm.evaluate, x, eps, s0, workers=2, f0=fx)
-    assert np.all(np.isfinite(J))
-    lam, vecs = np.linalg.eig(J)
-    i = int(np.argmax(np.abs(lam)))
-    v = np.real_if_close(vecs[:, i])
-    assert np.isrealobj(v)
-    v = v / np.linalg.norm(v)
+    h = eps / 4
     r = np.random.default_rng(0).standard_normal(10)
     r /= np.linalg.norm(r)
-    h = eps / 4
-    pts = [x + h * v, x - h * v, x + h * r, x - h * r]
-    out = analyze._map(sm.evaluate, pts, 2)
-    assert all(o[1] == s0 for o in out)  # same event structure: the smooth piece of x
-    Jv = (out[0][0] - out[1][0]) / (2 * h)
-    Jr = (out[2][0] - out[3][0]) / (2 * h)
-    lam4 = float(v @ Jv)
-    tol = analyze.CONVERGENCE_ATOL * max(1.0, abs(lam[i]))
-    assert abs(lam4 - lam[i].real) <= tol + analyze.CONVERGENCE_RTOL * abs(lam[i])
-    np.testing.assert_allclose(Jv, lam4 * v, atol=tol)  # v is an eigenvector at eps / 4 too
+    (fx, s0), (fp, sp), (fm, sm_) = analyze._map(sm.evaluate, [x, x + h * r, x - h * r], 2)
+    assert np.linalg.norm(fx - x) < 1e-6  # a period-1 orbit
+    assert sp == s0 and sm_ == s0  # same event structure: the smooth piece of x
+    J, kinds = analyze.structured_jacobian(sm.evaluate, x, eps, s0, workers=2, f0=fx)
+    assert np.all(np.isfinite(J))
+    lam = np.linalg.eigvals(J)
+    tol = analyze.CONVERGENCE_ATOL * max(1.0, np.abs(lam).max())
+    Jr = (fp - fm) / (2 * h)
     np.testing.assert_allclose(Jr, J @ r, atol=tol + analyze.CONVERGENCE_RTOL
                                * np.abs(J @ r).max())
-    # the other multipliers are ~0: the joints contract through the PD gains (docstring)
-    assert np.sort(np.abs(lam))[-2] < tol
+    # stable: all multipliers inside the unit circle (the joints contract through the PD
+    # gains, and the flat stance at the section leaves no free tilt; README)
+    assert np.abs(lam).max() < 1.0
 
 
 def test_analyze_bad_engine_is_bad_input(capsys):
