@@ -738,7 +738,11 @@ def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"], cycles: 
     # the approach: the scenario's own hybrid rollout up to the section of cycle `cycles`
     # (and one period beyond, for the approach residual)
     sc = _with_duration(scenario, sm.t_s + sm.period)
-    log = rollout.run(model, sc, engine="hybrid")
+    try:
+        log = rollout.run(model, sc, engine="hybrid")
+    except rollout.SimulationDiverged as exc:
+        raise GaitFell(f"the hybrid approach run stopped before the section ({exc}); choose "
+                       "fewer --cycles") from None
     if log.fell:
         raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
                        "the section; it has no periodic orbit with these settings")
