@@ -56,19 +56,17 @@ multipliers at ``eps`` and at ``eps / 4`` agree to ``CONVERGENCE_RTOL`` (relativ
 ``CONVERGENCE_ATOL`` times the largest modulus (at least 1; absolute, for the ~0 ones, whose
 finite-difference noise scales with the size of the Jacobian).
 
-Measured (walk.toml, hybrid engine, ``scripts/analyze_convergence.py``): the multipliers
-converge (at the section after 4 periods the largest modulus is 9.420 +- 0.003 for every eps
-from 1e-7 to 1e-4, the Jacobian changing by 1e-6 to 5e-4 relative between neighbouring eps;
-all others below 1e-4, i.e. ~0), but the walk is not a stable period-1 orbit: one multiplier
-lies far outside the unit circle (9.42 after 4 periods, -327 after 1, -1.42 in the first
-cycle: the Jacobian changes along the approach), the section states do not settle (successive
-distances 0.28, 0.75, 0.033, 0.046) and damped Newton steps do not lower the residual 0.046
-(the map jumps wherever an event crosses a control instant, densely at that scale). Its
-eigenvector is mostly the ankle rate beta1_dot (with the filter holding the ZMP at the bound
-at the section); followed through the period, the perturbation grows in the tilt ``alpha``
-during the heel tilts of the stance foot (z = 3, z = 6) in the swing legs and is carried
-from step to step by them: the mode of the unplanned tilting that the filter, acting only in
-flat stance, does not prevent once the foot has tilted.
+Measured (walk.toml, hybrid engine, ``tiltbot analyze walk --json``): with the filter's 2 cm
+security margin the corrected walk settles onto a period-1 orbit; at the section of the second
+cycle the residual ``|P(x*) - x*|`` is 1.7e-8 and all ten multipliers are below 1.1e-7 in
+modulus (the same at ``eps / 4``): stable. They are ~0 because the orbit resets fully each
+period: the joints contract through the PD gains and the flat stance at the section leaves no
+free tilt. With a 5 cm margin (the earlier gait) the filter held the ZMP at the heel bound
+through the swing, the swing foot touched the ground, the filter switched off and the stance
+foot rolled onto its heel; that orbit had one converged multiplier of 9.42 (mostly the ankle
+rate beta1_dot, carried from step to step by the heel tilts) and never settled. Later cycles
+of the walk run into the hybrid engine's event limit (contact chatter at the touchdowns), so
+the default section is the second cycle (``cycles = 1``).
 
 Touchdown section (``engine="mujoco"``, :class:`ReturnMap`). The MuJoCo closed loop is cut
 where the opposite foot comes down to land: the sole centre of the opposite foot (site
@@ -712,7 +710,7 @@ def _modes(vecs, lam) -> list[dict]:
     return out
 
 
-def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"], cycles: int = 4,
+def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"], cycles: int = 1,
                    newton: int = 2, phase: float = PHASE, workers=None) -> dict:
     """Fixed point and Floquet multipliers of the stroboscopic map in the hybrid engine.
 
@@ -843,7 +841,7 @@ def analyze(model, scenario, engine: str = "hybrid", eps: float | None = None,
     if eps is None:
         eps = DEFAULT_EPS[engine]
     if engine == "hybrid":
-        return analyze_hybrid(model, scenario, eps=eps, cycles=4 if cycles is None else cycles,
+        return analyze_hybrid(model, scenario, eps=eps, cycles=1 if cycles is None else cycles,
                               **options)
     return analyze_mujoco(model, scenario, eps=eps, cycles=6 if cycles is None else cycles,
                           **options)
@@ -863,9 +861,10 @@ def add_arguments(p) -> None:
                    + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPS.items()) + ")")
     p.add_argument("--cycles", type=_int("--cycles", positive=False), default=None, metavar="N",
                    help="cycles simulated towards the fixed point before refining (default "
-                   "hybrid 4, mujoco 6)")
-    p.add_argument("--newton", type=_int("--newton", positive=False), default=2, metavar="N",
-                   help="Newton steps on P(x) - x (default 2)")
+                   "hybrid 1, mujoco 6)")
+    p.add_argument("--newton", type=_int("--newton", positive=False), default=0, metavar="N",
+                   help="Newton steps on P(x) - x, each kept only if it lowers the residual "
+                   "(default 0: the shipped walk settles to 1e-8 by itself)")
     p.add_argument("--phase", type=_positive_float("--phase"), default=PHASE, metavar="S",
                    help=f"hybrid: section time after the cycle start, s (default {PHASE})")
     p.add_argument("--height", type=_positive_float("--height"), default=SECTION_HEIGHT,
