@@ -34,6 +34,8 @@ import dataclasses
 import mujoco
 import numpy as np
 
+from tiltbot_mj import _kernels
+
 from tiltbot_mj.model import LINK_NAMES, check_model
 
 FOOT_STATES = ("none", "flat", "left", "right")
@@ -117,6 +119,13 @@ class ContactClassifier:
             (r, o, g): ContactState(z=_Z_TABLE.get((r, o)), ref=r, opp=o, ground_contact=g)
             for r in FOOT_STATES for o in FOOT_STATES for g in (False, True)
         }
+        # the same states by the kernel's code (state_ref * 4 + state_opp) * 2 + ground
+        self._by_code = tuple(self._states[(r, o, g)] for r in FOOT_STATES for o in FOOT_STATES
+                              for g in (False, True))
+        self._cls = np.concatenate((
+            [self.floor, *self.foot_bodies, *self.edge_sites[0], *self.edge_sites[1]],
+            self._geom_kind)).astype(np.int64)
+        self._views = None
 
     def normal_forces(self, data: mujoco.MjData) -> np.ndarray:
         """Normal force (N) of each of the ``data.ncon`` contacts, shape ``(ncon,)``."""
@@ -137,6 +146,37 @@ class ContactClassifier:
 
     def classify(self, data: mujoco.MjData) -> ContactState:
         """The contact state of ``data`` (after ``mj_forward`` or ``mj_step``).
+
+        With an elliptic cone (the model's) the decisions of :meth:`classify_reference` are
+        taken by the compiled :func:`tiltbot_mj._kernels.classify_code`; otherwise this is
+        :meth:`classify_reference`.
+        """
+        n = data.ncon
+        if n == 0:
+            return self._states[("none", "none", False)]
+        if not self._elliptic:
+            return self.classify_reference(data)
+        views = self._views
+        if views is None or views[0] is not data:
+            views = self._bind(data)
+        con = data.contact
+        args = (con.geom, con.efc_address, data.efc_force, con.pos, views[1], views[2],
+                views[3], self._cls, self.force_threshold, self.sole_tolerance)
+        try:
+            code = _kernels.classify_code(*args)
+        except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
+            _kernels.disable_cache()
+            code = _kernels.classify_code(*args)
+        return self._by_code[code]
+
+    def _bind(self, data):
+        if not isinstance(data, mujoco.MjData):
+            raise TypeError(f"data must be a mujoco.MjData, got {type(data).__name__}")
+        self._views = (data, data.xpos, data.xmat, data.site_xpos)
+        return self._views
+
+    def classify_reference(self, data: mujoco.MjData) -> ContactState:
+        """:meth:`classify` as plain Python (any cone); the readable form of the rules.
 
         A plain loop over the few contacts (at most a handful): on such short arrays it is
         several times cheaper than vectorised numpy, and this runs at every control step.

@@ -79,6 +79,11 @@ has a ballistic phase). The filter therefore passes the nominal accelerations un
 a correction would itself unload the foot, or when the free joints cannot move the ZMP
 (``A`` restricted to them is zero).
 
+Implementation. :meth:`Controller.step` (the per-step path of a MuJoCo loop) runs all of the
+above in one compiled kernel (``tiltbot_mj._kernels.controller_step``); the functions of this
+module and :meth:`Controller.step_reference` are the readable reference it is tested against
+(tests/test_kernels.py: equal up to rounding in every mode).
+
 Ground, frames: the ground is z = 0; all points are world (x, z); angles and moments are CCW in
 the x-z plane (about world -y, the axis of every hinge).
 """
@@ -92,8 +97,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from tiltbot_mj import _kernels
 from tiltbot_mj.contact import ContactClassifier
 from tiltbot_mj.model import check_model
+from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory, _check_time
 
 NQ = 8
 NU = 5
@@ -705,6 +712,12 @@ _NAN2.flags.writeable = False
 _NO_ROWS = np.zeros((0, NQ))
 _NO_JD = np.zeros(0)
 _LABELS = ("ref_", "opp_")
+# z -> (foot, kernel kind, stable, label) of Controller.step
+_STEP_MODES = {0: (0, _kernels.FLIGHT, 0, "flight")}
+for _z, (_foot, _kind) in _MODE_CONSTRAINTS.items():
+    _STEP_MODES[_z] = (_foot, {"flat": _kernels.FLAT, "edge_left": _kernels.EDGE_LEFT,
+                               "edge_right": _kernels.EDGE_RIGHT}[_kind],
+                       int(_z in STABLE_MODES), _LABELS[_foot] + _kind)
 
 
 class Controller:
@@ -791,8 +804,32 @@ class Controller:
         self._M = np.zeros((NQ, NQ))
         self._scratch = mujoco.MjData(model)
         self._held_foot = 0  # foot held in double support: the last single-support stance foot
+        self._views = None  # (data, its arrays) of the last MjData stepped
+        self._tbuf = np.zeros(16)
+        self._packed_for = None  # the trajectory (and settings) packed for the kernel
         self.saturation_count = 0
         self.last: ControlStep | None = None
+
+    # Settings the kernel reads from its packed constants: setting one repacks them.
+    def _setting(name):  # noqa: N805 (a helper of the class body)
+        attr = "_" + name
+
+        def get(self):
+            return getattr(self, attr)
+
+        def set_(self, value):
+            setattr(self, attr, value)
+            self._packed_for = None
+
+        return property(get, set_)
+
+    kp = _setting("kp")
+    kd = _setting("kd")
+    torque_limit = _setting("torque_limit")
+    correction = _setting("correction")
+    correction_legs = _setting("correction_legs")
+    error_threshold = _setting("error_threshold")
+    del _setting
 
     @staticmethod
     def _gain(name, value) -> np.ndarray | float:
@@ -819,7 +856,66 @@ class Controller:
         return self.step(t, d, z)
 
     def step(self, t: float, data: mujoco.MjData, z) -> np.ndarray:
-        """Torques (5,) N m from ``data`` after ``mj_step1`` (or ``mj_forward``) in mode ``z``."""
+        """Torques (5,) N m from ``data`` after ``mj_step1`` (or ``mj_forward``) in mode ``z``.
+
+        Computed by the compiled kernel :func:`tiltbot_mj._kernels.controller_step`, which
+        evaluates the same formulas as :meth:`step_reference` (the readable numpy path; the
+        tests compare the two) without per-step temporaries.
+        """
+        if z is None or z == -1:
+            # "com": the kernel picks the foot nearer to the COM (foot -1), see step_reference
+            foot = -1 if self.double_support == "com" else self._held_foot
+            kind, stable, label = _kernels.FLAT, 0, None
+        else:
+            try:
+                foot, kind, stable, label = _STEP_MODES[z]
+            except (KeyError, TypeError):
+                raise ValueError(f"z must be a mode 0..6, or None / -1 for double support, "
+                                 f"got {z!r}") from None
+            if kind != _kernels.FLIGHT:
+                self._held_foot = foot
+        views = self._views
+        if views is None or views[0] is not data:
+            views = self._bind(data)
+        traj = self.trajectory
+        if traj is not self._packed_for:
+            self._pack_trajectory(traj)
+        try:
+            finite = math.isfinite(t)
+        except TypeError:
+            finite = False
+        if not finite:
+            _check_time(t)  # raises the trajectory's one-line TypeError / ValueError
+        tf = float(t)
+        if self._traj[0] == 0.0:  # a trajectory the kernel does not know: evaluate it here
+            tb = self._tbuf
+            tb[0:5], tb[5:10], tb[10:15] = traj(t)
+            tb[15] = 1.0 if (self.correction_legs is None
+                             or traj.leg_at(t)[0] in self.correction_legs) else 0.0
+        M = self._M
+        mujoco.mj_fullM(self.model, data, M)
+        out = np.empty(_kernels.OUT_SIZE)
+        args = (tf, kind, foot, stable, M, views[1], views[2], views[3], views[4], views[5],
+                views[6], self._cfg, self._traj, self._tbuf, out)
+        try:
+            foot = _kernels.controller_step(*args)
+        except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
+            _kernels.disable_cache()
+            foot = _kernels.controller_step(*args)
+        if label is None:  # double support: the held foot's flat rows
+            self._held_foot = foot
+            label = _LABELS[foot] + "flat"
+        tau = out[0:5]
+        saturated = float(out[16]) != 0.0
+        if saturated:
+            self.saturation_count += 1
+        self.last = ControlStep(t, tau, out[5:10], out[10:15], float(out[15]) != 0.0,
+                                saturated, float(out[17]), out[18:20], float(out[20]), label)
+        return tau
+
+    def step_reference(self, t: float, data: mujoco.MjData, z) -> np.ndarray:
+        """:meth:`step` written with the numpy reference functions of this module (same
+        arguments, same result up to rounding, same ``last``); the readable form of the law."""
         if z is None or z == -1:
             if self.double_support == "com":
                 sole = self.kin.sole_sites
@@ -893,6 +989,52 @@ class Controller:
         self.last = ControlStep(t, tau, v, v_n, active, saturated, zmp_pred, bounds,
                                 error_norm, label)
         return tau
+
+    def _bind(self, data):
+        """Cache the views of ``data``'s arrays the kernel reads (MjData buffers are fixed)."""
+        if not isinstance(data, mujoco.MjData):
+            raise TypeError(f"data must be a mujoco.MjData, got {type(data).__name__}")
+        self._views = (data, data.qfrc_bias, data.qpos, data.qvel, data.xanchor,
+                       data.site_xpos, data.subtree_com)
+        return self._views
+
+    def _pack_trajectory(self, traj) -> None:
+        """Constants of a known trajectory type for the kernel (code 0: evaluated in Python)."""
+        if type(traj) is CosineBlendTrajectory:
+            packed = _kernels.pack_blend(traj._times, traj.durations, traj.poses, traj._half,
+                                         traj.loop_from)
+            n_legs = len(traj.durations)
+        elif type(traj) is CosineTrajectory:
+            packed = _kernels.pack_cosine(traj.offset, traj.amplitude,
+                                          2.0 * np.pi * traj.frequency, traj.phase,
+                                          traj.t_start, traj.t_end)
+            n_legs = None
+        else:
+            packed = np.zeros(1)
+            n_legs = None
+        cfg = np.zeros(_kernels.MASK)
+        cfg[_kernels.KP:_kernels.KP + NU] = self.kp
+        cfg[_kernels.KD:_kernels.KD + NU] = self.kd
+        cfg[_kernels.MARGIN] = self.filter.margin
+        cfg[_kernels.THRESH] = self.error_threshold
+        cfg[_kernels.CORR] = float(self.correction)
+        free = self.filter._free
+        cfg[_kernels.FREE] = -1.0 if free[0] is None else 1.0  # all / the stance ankle
+        cfg[_kernels.HAS_LIM] = float(self.torque_limit is not None)
+        if self.torque_limit is not None:
+            cfg[_kernels.LIM:_kernels.LIM + NU] = self.torque_limit
+        kin = self.kin
+        cfg[_kernels.SITES:_kernels.SITES + 6] = (*kin.sole_sites, *kin.edge_sites[0],
+                                                  *kin.edge_sites[1])
+        cfg[_kernels.ROOT] = self._root
+        mask = np.zeros(0)
+        if self.correction_legs is not None and n_legs is not None:
+            cfg[_kernels.USE_LEGS] = 1.0
+            mask = np.array([float(k in self.correction_legs) for k in range(-1, n_legs + 1)])
+        cfg[_kernels.N_MASK] = len(mask)
+        self._cfg = np.concatenate((cfg, mask))
+        self._traj = packed
+        self._packed_for = traj
 
 
 __all__ = [

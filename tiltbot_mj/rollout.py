@@ -28,13 +28,13 @@ from __future__ import annotations
 import contextlib
 import copy
 import dataclasses
-import math
 import time
 import typing
 
 import mujoco
 import numpy as np
 
+from tiltbot_mj import _kernels
 from tiltbot_mj.contact import ContactClassifier
 from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
 from tiltbot_mj.model import EDGE_SITES, check_model
@@ -233,11 +233,14 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
     classify = classifier.classify
     warn = [d.warning[w] for w in _WARNINGS]
     isfinite = np.isfinite
-    isfinite_scalar = math.isfinite
-    dot = np.dot
+    state_ok = _kernels.state_ok  # |qd|^2 < max_speed2 and q, tau finite
     max_speed2 = MAX_SPEED**2
     ctrl_step = ctrl.step
     qpos, qvel, dctrl = d.qpos, d.qvel, d.ctrl
+    try:
+        state_ok(qpos, qvel, np.zeros(5), max_speed2)  # compiled (or loaded) before the loop
+    except _kernels.CACHE_ERRORS:
+        _kernels.disable_cache()
     every = max(1, n_rows // 100)
     fell, fall_time, error = False, float("nan"), ""
     rows = n_rows
@@ -250,6 +253,8 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
         q[k] = qpos
         qd[k] = qvel
         u = ctrl_step(tk, d, z_prev)
+        if type(u) is not np.ndarray:  # a controller may return any (5,) sequence
+            u = np.asarray(u, dtype=float)
         tau[k] = u
         dctrl[:] = u
         last = k == n_rows - 1
@@ -275,8 +280,7 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
                 bad = _WARNING_TEXT[_WARNINGS[wi]]
                 break
         # One cheap test per step (NaN fails every comparison); the reason only on failure.
-        if not bad and not (dot(qvel, qvel) < max_speed2 and
-                            isfinite_scalar(dot(u, u) + qpos.sum())):
+        if not bad and not state_ok(qpos, qvel, u, max_speed2):
             if not (isfinite(u).all() and isfinite(qpos).all() and isfinite(qvel).all()):
                 bad = "non-finite state or torque"
             else:

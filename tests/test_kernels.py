@@ -1,0 +1,257 @@
+"""The compiled per-step kernels (tiltbot_mj._kernels) against the readable numpy / Python
+references they replace: Controller.step vs Controller.step_reference, ContactClassifier.classify
+vs classify_reference, the trajectories' packed evaluation vs their __call__, the rollout's
+divergence test vs its numpy expression."""
+
+import math
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from tiltbot_mj import _kernels, rollout, scenario
+from tiltbot_mj import control as C
+from tiltbot_mj.contact import ContactClassifier
+from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory
+
+RTOL = 1e-9
+MODES = (0, 1, 2, 3, 4, 5, 6, None)
+BETA_A = np.array([-0.58, -0.8, 0.1, 0.26, -0.5])
+
+
+class TableTrajectory:
+    """A trajectory the kernel does not know (evaluated in Python): values set per time, with
+    leg_at for correction_legs."""
+
+    def __init__(self):
+        self.values = {}
+        self.legs = {}
+
+    def set(self, t, data, rng):
+        """Desired values near the state of ``data`` (the control error mostly below the
+        filter's threshold, sometimes above), accelerations from small to large enough to
+        unload the foot."""
+        spread = rng.choice([0.01, 0.03, 0.2])
+        self.values[float(t)] = (data.qpos[3:] + spread * rng.standard_normal(5),
+                                 data.qvel[3:] + 10 * spread * rng.standard_normal(5),
+                                 rng.choice([3.0, 30.0, 300.0]) * rng.standard_normal(5))
+        self.legs[float(t)] = int(rng.integers(0, 3))
+
+    def __call__(self, t):
+        return tuple(a.copy() for a in self.values[float(t)])
+
+    def leg_at(self, t):
+        return self.legs[float(t)], 0.0
+
+
+def random_state(model, data, rng):
+    data.qpos[:3] = (0.3 * rng.standard_normal(), 0.05 * rng.standard_normal(),
+                     0.3 * rng.standard_normal())
+    data.qpos[3:] = BETA_A + 0.4 * rng.standard_normal(5)
+    data.qvel[:] = 2.0 * rng.standard_normal(8)
+    mujoco.mj_fwdPosition(model, data)
+    mujoco.mj_fwdVelocity(model, data)
+
+
+def assert_same_step(a, b):
+    """Two ControlSteps agree: flags and labels exactly, numbers to RTOL."""
+    assert (a.filter_active, a.saturated, a.constraints) == (b.filter_active, b.saturated,
+                                                              b.constraints)
+    for name in ("tau", "beta_dd", "beta_dd_nominal", "bounds"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), name
+        np.testing.assert_allclose(x, y, rtol=RTOL, atol=RTOL * (1.0 + np.max(np.abs(np.nan_to_num(y)))),
+                                   err_msg=name)
+    for name in ("zmp_predicted", "error_norm"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert math.isnan(x) == math.isnan(y), name
+        if not math.isnan(y):
+            assert abs(x - y) <= RTOL * (1.0 + abs(y)), name
+
+
+def make_pair(model, trajectory, **kw):
+    return C.Controller(model, trajectory, **kw), C.Controller(model, trajectory, **kw)
+
+
+CONFIGS = [
+    dict(variant="all"),
+    dict(variant="ankle"),
+    dict(variant="all", correction=False),
+    dict(variant="all", torque_limit=[2.0, 1.5, 1.0, 1.5, 2.0]),
+    dict(variant="ankle", margin=0.06, kp=[300.0, 400, 500, 400, 300], kd=35.0),
+    dict(variant="all", correction_legs=[1], double_support="com"),
+    dict(variant="all", error_threshold=30.0, double_support="com"),
+]
+
+
+@pytest.mark.parametrize("kw", CONFIGS, ids=[str(i) for i in range(len(CONFIGS))])
+def test_step_matches_reference_in_every_mode(model, kw):
+    rng = np.random.default_rng(7)
+    times = np.round(rng.uniform(0.0, 3.0, 80), 4)
+    traj = TableTrajectory()
+    fast, ref = make_pair(model, traj, **kw)
+    d = mujoco.MjData(model)
+    seen = set()
+    for t in times:
+        random_state(model, d, rng)
+        traj.set(t, d, rng)
+        for z in MODES:
+            tau = fast.step(t, d, z)
+            tau_ref = ref.step_reference(t, d, z)
+            assert tau is fast.last.tau
+            assert_same_step(fast.last, ref.last)
+            np.testing.assert_allclose(tau, tau_ref, rtol=RTOL, atol=RTOL)
+            if z in (2, 5):
+                seen.add(("active" if ref.last.filter_active else
+                          "unloaded" if math.isnan(ref.last.zmp_predicted) else "passed"))
+    assert fast.saturation_count == ref.saturation_count
+    # every branch of the filter was compared
+    expected = {"active", "unloaded", "passed"} if kw.get("correction", True) else \
+        {"unloaded", "passed"}
+    assert seen == expected, seen
+    if "torque_limit" in kw:
+        assert ref.saturation_count > 0
+
+
+@pytest.mark.parametrize("kind", ["blend", "blend_loop", "cosine1", "cosine3"])
+def test_known_trajectories_in_the_kernel_match_their_call(model, kind):
+    rng = np.random.default_rng(3)
+    if kind.startswith("blend"):
+        poses = BETA_A + 0.2 * rng.standard_normal((4, 5))
+        if kind == "blend_loop":
+            poses[3] = poses[1]
+        traj = CosineBlendTrajectory(poses, rng.uniform(0.2, 0.6, 3), t_start=0.3,
+                                     loop_from=1 if kind == "blend_loop" else None)
+        legs = dict(correction_legs=[0, 2])
+    else:
+        k = 1 if kind == "cosine1" else 3
+        traj = CosineTrajectory(BETA_A, 0.1 * rng.standard_normal((5, k)),
+                                rng.uniform(0.2, 2.0, (5, k)), rng.uniform(0, 6, (5, k)),
+                                t_start=0.4, t_end=2.2)
+        legs = {}
+    fast, ref = make_pair(model, traj, margin=0.05, **legs)
+    d = mujoco.MjData(model)
+    # before the start, inside, at the key poses, after the end / many cycles
+    times = np.concatenate((rng.uniform(-1.0, 4.0, 150), traj.t_start + np.array([0.0, 1e-12]),
+                            [5.0, 17.3]))
+    if kind.startswith("blend"):
+        times = np.concatenate((times, traj._times))
+    active = 0
+    for t in times:
+        random_state(model, d, rng)  # then near the trajectory: the filter may act
+        b, bd, _ = traj(float(t))
+        d.qpos[3:] = b + 0.01 * rng.standard_normal(5)
+        d.qvel[3:] = bd + 0.1 * rng.standard_normal(5)
+        mujoco.mj_fwdPosition(model, d)
+        mujoco.mj_fwdVelocity(model, d)
+        for z in (2, 5, 3):
+            fast.step(float(t), d, z)
+            ref.step_reference(float(t), d, z)
+            assert_same_step(fast.last, ref.last)
+            active += ref.last.filter_active
+    assert fast._traj[0] != 0.0  # evaluated by the kernel, not by Python
+    assert active > 0
+
+
+def test_settings_changed_after_construction_are_used(model, data):
+    rng = np.random.default_rng(11)
+    traj = CosineTrajectory(BETA_A, 0.1, 0.5, 0.0)
+    fast, ref = make_pair(model, traj)
+    random_state(model, data, rng)
+    for name, value in (("kp", 123.0), ("kd", np.full(5, 7.0)), ("correction", False),
+                        ("torque_limit", np.full(5, 0.5)), ("error_threshold", 1e-3)):
+        setattr(fast, name, value)
+        setattr(ref, name, value)
+        for z in (2, 5, 1):
+            fast.step(0.7, data, z)
+            ref.step_reference(0.7, data, z)
+            assert_same_step(fast.last, ref.last)
+    other = CosineTrajectory(BETA_A + 0.1, 0.2, 0.3, 1.0)
+    fast.trajectory = ref.trajectory = other
+    fast.step(0.9, data, 2)
+    ref.step_reference(0.9, data, 2)
+    assert_same_step(fast.last, ref.last)
+
+
+def test_step_rejects_bad_mode_and_time(model, data):
+    ctrl = C.Controller(model, CosineTrajectory(BETA_A, 0.1, 0.5, 0.0))
+    mujoco.mj_forward(model, data)
+    with pytest.raises(ValueError, match="z must be a mode"):
+        ctrl.step(0.0, data, 7)
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.step(math.nan, data, 2)
+    with pytest.raises(TypeError, match="real number"):
+        ctrl.step("0", data, 2)
+
+
+def test_classifier_matches_reference_along_rollouts(model):
+    d = mujoco.MjData(model)
+    seen = set()
+    for name, corr in (("stepover", True), ("stepover", False), ("walk", False)):
+        sc = scenario.load(name, [] if corr else ["control.correction=false"])
+        log = rollout.run(model, sc)
+        cl = ContactClassifier(model)
+        for k in [*range(0, len(log.t), 3), len(log.t) - 1]:
+            d.qpos[:] = log.q[k]
+            d.qvel[:] = log.qd[k]
+            d.ctrl[:] = log.tau[k]
+            mujoco.mj_forward(model, d)
+            s = cl.classify(d)
+            assert s is cl.classify_reference(d)
+            seen.add((s.z, s.ground_contact))
+    # flat, both edges of a foot, flight, double support and a fall were all compared
+    zs = {z for z, _ in seen}
+    assert {0, 2, 5, None} <= zs and len(zs & {1, 3, 4, 6}) >= 2, seen
+    assert any(g for _, g in seen), seen
+
+
+def test_state_ok_is_the_numpy_test():
+    rng = np.random.default_rng(5)
+    q, qd, u = rng.standard_normal(8), rng.standard_normal(8), rng.standard_normal(5)
+    for case in range(6):
+        q2, qd2, u2 = q.copy(), qd.copy(), u.copy()
+        if case == 1:
+            q2[3] = math.nan
+        elif case == 2:
+            u2[1] = math.inf
+        elif case == 3:
+            qd2[2] = 2e3
+        elif case == 4:
+            qd2[0] = math.nan
+        expected = (np.dot(qd2, qd2) < 1e6 and math.isfinite(np.dot(u2, u2) + q2.sum()))
+        assert _kernels.state_ok(q2, qd2, u2, 1e6) == expected
+        assert expected == (case in (0, 5))
+
+
+def test_cache_failure_falls_back_to_compiling_in_memory(tmp_path):
+    # A cache that fails on load and save (as an unreadable or full disk would) must not stop
+    # classification: the kernels are compiled in memory instead.
+    code = """
+import numba.core.caching as caching
+def fail(*args, **kwargs):
+    raise OSError("cache unavailable")
+caching.Cache.load_overload = fail
+caching.Cache.save_overload = fail
+import tiltbot_mj, mujoco
+from tiltbot_mj.contact import ContactClassifier
+m = tiltbot_mj.load_model()
+d = mujoco.MjData(m)
+d.qpos[1] = -1e-4
+mujoco.mj_forward(m, d)
+cl = ContactClassifier(m)
+assert cl.classify(d) is cl.classify_reference(d)
+print("ok", cl.classify(d).z)
+"""
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=300, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split()[0] == "ok"
+
+
+def test_jit_without_a_cache_location_compiles_in_memory():
+    ns = {}
+    exec("def f(x):\n    return 2.0 * x + 1.0\n", ns)  # no source file: numba cannot cache it
+    f = _kernels._jit(ns["f"])
+    assert f(3.0) == 7.0
