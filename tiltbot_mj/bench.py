@@ -25,7 +25,7 @@ Sections (keys of the JSON object):
     Milliseconds per frame of :class:`tiltbot_mj.render.FrameRenderer` (markers and text)
     beside a bare ``mujoco.Renderer`` (``update_scene`` + ``render``) on the same poses.
 ``sweep``
-    ``elapsed_s`` of the same sweep of short walks on 1 and on 2 worker processes;
+    ``elapsed_s`` of the same sweep of 16 walks of 10 s on 1 and on 2 worker processes;
     ``speedup`` = elapsed(1) / elapsed(2) (goal >= 1.8 for 16 walks).
 
 Every time is the best of several repeats (the least disturbed one). Other load on the machine
@@ -230,11 +230,13 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
 
 
 def bench_sweep(quick: bool = False) -> dict:
-    """The same sweep of short walks on 1 and 2 workers: elapsed_s of the jobs phase."""
+    """The same sweep of 16 walks of 10 s on 1 and 2 workers: elapsed_s of the jobs phase."""
     from tiltbot_mj import sweep
     n = 4 if quick else 16
     params = [sweep.parse_param(f"control.kp=300:600:{n}")]
-    overrides = ["sim.duration=0.3"] if quick else ["sim.duration=1.0"]
+    # long enough (about 0.2 s of wall time per job) that the jobs, not the process pool's
+    # messages, are what is measured
+    overrides = ["sim.duration=0.3"] if quick else ["sim.duration=10.0"]
     repeats = 1 if quick else 3
     out = {"elapsed_s_1": float("inf"), "elapsed_s_2": float("inf"), "all_elapsed_s_1": [],
            "all_elapsed_s_2": []}

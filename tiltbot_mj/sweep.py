@@ -272,9 +272,10 @@ def _model(path: str | None):
 
 
 def _init_worker() -> None:
-    """Import the simulation stack and compile the default model once per worker process."""
-    from tiltbot_mj import control, rollout, scenario  # noqa: F401
-    _model(None)
+    """Import the simulation stack, compile the default model and load the compiled control
+    kernels once per worker process (a two-step rollout), so that no job pays for it."""
+    from tiltbot_mj import rollout, scenario
+    rollout.run(_model(None), scenario.load("stand", ["sim.duration=0.002"]))
 
 
 def _ping(_: int) -> int:
