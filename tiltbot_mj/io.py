@@ -54,22 +54,22 @@ def write_bytes(path, data: bytes) -> None:
             os.fsync(fh.fileno())
 
 
-def _json_safe(v):
+def json_safe(v):
     """NaN -> null, +-inf -> "inf"/"-inf" (JSON has neither)."""
     if isinstance(v, float) and not math.isfinite(v):
         return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
     if isinstance(v, dict):
-        return {k: _json_safe(x) for k, x in v.items()}
+        return {k: json_safe(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_json_safe(x) for x in v]
+        return [json_safe(x) for x in v]
     if isinstance(v, np.generic):
-        return _json_safe(v.item())
+        return json_safe(v.item())
     return v
 
 
 def write_json(path, obj) -> None:
     """Write ``obj`` as indented JSON atomically (NaN as ``null``, inf as ``"inf"``)."""
-    text = json.dumps(_json_safe(obj), indent=2, allow_nan=False) + "\n"
+    text = json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n"
     write_bytes(path, text.encode())
 
 

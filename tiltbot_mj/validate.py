@@ -52,6 +52,7 @@ import numpy as np
 
 from tiltbot_mj import hybrid
 from tiltbot_mj.contact import ContactClassifier
+from tiltbot_mj.io import json_safe
 from tiltbot_mj.log import DOUBLE_SUPPORT
 
 FLICKER_S = 0.003         # MuJoCo modes shorter than this are contact flicker
@@ -322,18 +323,6 @@ def validate(model=None, names=None, *, timestep=None, timeconst=None, control_d
     return {"scenarios": out}
 
 
-def _clean(v):
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if isinstance(v, np.generic):
-        return _clean(v.item())
-    return v
-
-
 def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None:
     """Raise ValueError (one line naming the problem and the fix) for an unknown case name or a
     timestep, time constant or control step that is not a positive finite number of seconds."""
@@ -373,7 +362,7 @@ def run(args) -> int:
     check_inputs(names, args.timestep, args.timeconst)
     res = validate(names=names, timestep=args.timestep, timeconst=args.timeconst)
     if args.json:
-        print(json.dumps(_clean(res), indent=1))
+        print(json.dumps(json_safe(res), indent=1))
         return 0
     for r in res["scenarios"]:
         ok = "same modes" if r["same_modes"] else "MODES DIFFER"
