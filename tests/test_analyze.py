@@ -162,7 +162,9 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     r = np.random.default_rng(0).standard_normal(10)
     r /= np.linalg.norm(r)
     (fx, s0), (fp, sp), (fm, sm_) = analyze._map(sm.evaluate, [x, x + h * r, x - h * r], 2)
-    assert np.linalg.norm(fx - x) < 1e-6  # a period-1 orbit
+    # a period-1 orbit: the second cycle's section state returns to itself (2e-6 with sliding
+    # friction, whose stick/slip switches are located to the integrator's tolerance)
+    assert np.linalg.norm(fx - x) < 1e-5
     assert sp == s0 and sm_ == s0  # same event structure: the smooth piece of x
     J, kinds = analyze.structured_jacobian(sm.evaluate, x, eps, s0, workers=2, f0=fx)
     assert np.all(np.isfinite(J))

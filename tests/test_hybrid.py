@@ -360,8 +360,10 @@ def test_swing_foot_landing_on_loaded_stance_ends_in_double_support():
     tr = hybrid.simulate(AM, q0, np.zeros(8), law, 0.5, mu=1.0)
     assert tr.error == "" and not tr.fell
     assert tr.z[0] == 2 and tr.z[-1] == -1
-    assert 1 <= len(tr.events) <= 8, [(e["t"], e["z_from"], e["z_to"], e["kind"])
-                                      for e in tr.events]
+    contact = [e for e in tr.events if e["kind"] not in ("slip", "stick")]  # no friction
+    assert 1 <= len(contact) <= 8, [(e["t"], e["z_from"], e["z_to"], e["kind"])
+                                    for e in tr.events]
+    assert len(tr.events) - len(contact) <= 8  # a few stick/slip switches while it settles
     td = [e for e in tr.events if e["kind"] in ("touchdown", "zeno_settle")]
     assert all(e["energy_lost"] >= -1e-12 for e in td)
     assert td[0]["z_from"] == 2 and td[0]["z_to"] == -1 and td[0]["consistent"]
@@ -400,3 +402,41 @@ def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
     assert len(log.events) < 300
     impacts = [e for e in log.events if "energy_lost" in e]
     assert impacts and all(e["energy_lost"] >= -1e-12 for e in impacts)
+
+
+@pytest.mark.parametrize("v0", [0.1, -0.1])
+def test_sliding_sole_obeys_coulomb_and_sticks_at_rest(v0):
+    # The robot stands flat on the reference foot (the other 2 cm up), its joints held by the
+    # computed-torque law, and starts with the whole body moving sideways at v0 on a floor of
+    # low friction: the sole slides, decelerates, and sticks once at rest.
+    mu = 0.05
+    q0 = lifted(STEP_POSE, 0.02)
+    qd0 = np.zeros(8)
+    qd0[0] = v0
+    tr = hybrid.simulate(AM, q0, qd0, ref_flat_law(q0), 0.4, mu=mu)
+    assert tr.error == "" and not tr.fell and np.all(tr.z == 2)
+    assert [(e["kind"], e["foot"]) for e in tr.events] == [("stick", 0)]
+    t_stick = tr.events[0]["t"]
+    f = tr.lam.sum(axis=1)  # (N, 2): total ground force on the robot, world (f_x, f_z)
+    slide = np.flatnonzero(tr.t < t_stick - 1e-3)
+    # Coulomb while sliding: on the cone, against the motion
+    np.testing.assert_allclose(f[slide, 0], -np.sign(v0) * mu * f[slide, 1], rtol=1e-12)
+    # Momentum balance from the motion alone: m (v_com(t) - v_com(0)) = integral of f_x
+    m = AM.params.total_mass
+    vc = np.array([AM.com_jacobian(q)[0] @ qd for q, qd in zip(tr.q, tr.qd)])
+    k = slide[-1]
+    impulse = np.sum(0.5 * (f[1:k + 1, 0] + f[:k, 0]) * np.diff(tr.t[:k + 1]))  # trapezoid
+    assert m * (vc[k] - vc[0]) == pytest.approx(impulse, rel=1e-3)
+    # Stopping time near |v0| / (mu g) (the held joints sway a little, so not exactly)
+    assert t_stick == pytest.approx(abs(v0) / (mu * AM.params.gravity), rel=0.1)
+    # At rest afterwards: the sole does not move and the force is inside the cone
+    after = tr.t > t_stick + 1e-3
+    x = np.array([AM.edge_positions(q)[0, 0] for q in tr.q[after]])
+    assert np.ptp(x) < 1e-9
+    assert np.all(np.abs(f[after, 0]) <= mu * f[after, 1] + 1e-9)
+    # The paper's sticking friction (slip=False): the sole never moves; the start is a
+    # plastic impact that removes the sole's sideways velocity
+    st = hybrid.simulate(AM, q0, qd0, ref_flat_law(q0), 0.1, mu=mu, slip=False)
+    assert [e["kind"] for e in st.events] == ["initial_impact"]
+    xs = np.array([AM.edge_positions(q)[0, 0] for q in st.q])
+    assert np.ptp(xs) < 1e-9

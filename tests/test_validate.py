@@ -97,21 +97,21 @@ def _is_subsequence(short, long):
 
 
 def test_stepover_agrees_over_its_comparison_window():
-    # The stepover up to the unloading of the stance foot (validate.CASE_DURATIONS: from there
-    # MuJoCo disagrees with itself across timestep, solref and friction by more than the
-    # tolerance; scripts/stepover_divergence.py). The window holds the dynamic part of the
-    # motion: the tilt about the left edge, the flight, the landing on the new foot's edge and
-    # the stance going back to the old foot.
+    # The stepover up to its second touchdown (validate.CASE_DURATIONS: from there the closed
+    # chain of both feet has no unique Coulomb solution and MuJoCo disagrees with itself across
+    # timestep, solref and friction by more than the tolerance; scripts/stepover_divergence.py).
+    # The window holds the dynamic part of the motion: the tilt about the left edge, the flight
+    # and the landing on the new foot's edge.
     model = tiltbot_mj.load_model()
     am, _ = validate.dynamics_model(model)
     window = validate.CASE_DURATIONS["stepover"]
-    assert 2.8 < window < 2.846  # before the hybrid's friction-cone exit at the unloading
+    assert 2.795 < window < 2.806  # after the edge landing, before the second touchdown
     # The stiffest stable MuJoCo contact at 1 ms (time constant 2 timesteps) is the nearest
     # to rigid: there the sequences are identical.
     stiff = validate.validate(model, ["stepover"], timeconst=0.002, am=am)["scenarios"][0]
     assert stiff["rows_compared"] == int(round(window / 0.001)) + 1
     assert stiff["hybrid_error"] == ""
-    assert stiff["modes_hybrid"][:5] == [2, 3, 0, 6, 2]
+    assert stiff["modes_hybrid"] == [2, 3, 0, 6]
     assert stiff["modes_mujoco"] == stiff["modes_hybrid"], (stiff["transitions_mujoco"],
                                                             stiff["transitions_hybrid"])
     assert stiff["max_transition_gap_s"] <= 0.005

@@ -12,8 +12,21 @@ solved together as one KKT system for ``qdd`` and ``lam``. The constraints of a 
 "this point does not move": a tilted foot constrains its tilting edge (2 rows, ``lam`` = the
 edge force (f_x, f_z)); a flat foot constrains its neg edge (2 rows) and its angle (1 row,
 ``lam[2]`` = a couple on the foot, CCW positive); flight has none.
-Assumption (paper): friction always holds, so a contact point never slides; states where the
-force leaves the friction cone |f_x| <= mu f_z are reported in ``traj.warnings``.
+Friction (Coulomb, coefficient ``mu``; option ``slip``, default on when ``mu`` is given): a
+contact sticks while its force is inside the cone |f_x| <= mu f_z; when the sticking force
+reaches the cone the contact slides (its tangential row is dropped and f_x = -s mu f_z acts
+against the slip direction s = +-1, so the KKT matrix is no longer symmetric), and it sticks
+again when its slip velocity returns to 0 with a sticking force inside the cone (events
+``slip`` / ``stick``, located like the others: mu f_z - |f_x| and s v_x as event functions;
+the mode number z does not change). The paper assumes friction always holds; that is
+``slip=False`` (or ``mu=None``), with exits of the cone only reported in ``traj.warnings``.
+Why sliding is the default: every lift-off with a tangential force leaves the cone just
+before its normal force reaches 0 (f_z -> 0 while f_x does not), and with both feet down the
+sticking closed chain can need a pulling normal force where no sticking solution exists (the
+friction paradox); MuJoCo's feet slide there, and a sticking model chattered without end.
+When the simple active-set step below would release an edge that then accelerates into the
+ground, the contact state is chosen by enumeration instead (``_Run._lcp``: the contact LCP
+with Coulomb friction: kept edges first, then fewest sliding contacts).
 
 Double support (an extension outside the paper's seven modes, which have at most one foot in
 contact): both feet in contact, each flat (3 rows) or on one edge (2 rows), their constraints
@@ -65,7 +78,10 @@ Impact map (Grizzle et al. 2001): plastic impact onto the new mode's constraints
     [J    0 ] [Lam] = [  0  ],
 with the new stance foot alone in contact first (a swing foot landing releases the old stance
 foot, as in the paper). Choice of the new mode, first consistent candidate wins (consistent: no
-normal impulse pulls on the ground, i.e. every normal impulse >= 0):
+normal impulse pulls on the ground, i.e. every normal impulse >= 0; with sliding friction also
+every impulse inside the friction cone; each candidate is tried sticking first, then with its
+contacts sliding, Lam_x = -s mu Lam_z, consistent if each slides the way it moves after the
+impact and no kinetic energy is gained):
 - a tilted foot whose free edge lands: flat on that foot; else (the old edge's impulse would
   pull) tilted about the landing edge (the foot rocks over);
 - another foot (or any foot in flight) lands with both edges: flat; else tilted about the edge
@@ -108,6 +124,7 @@ computed at the start of each control interval and held over it (zero-order hold
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 import time
 import typing
@@ -141,7 +158,11 @@ DEFAULT_OPTIONS = dict(
     settle_force=None,    # N: tilt threshold of a settled flat foot (None: 1e-3 of the weight)
     max_events=5000,
     fall_height=0.0,      # m: a knee, the hip or a foot's top corner at or below this is a fall
-    mu=None,              # friction coefficient for the cone report (None: no report)
+    mu=None,              # Coulomb friction coefficient (None: infinite, contacts never slide)
+    slip=True,            # contacts slide when their sticking force reaches the cone
+                          # (False: friction always holds, as in the paper; exits of the cone
+                          # are then only reported in traj.warnings)
+    stick_vtol=1e-7,      # m/s: a sliding contact this slow is tested for sticking
 )
 
 
@@ -161,8 +182,11 @@ class Mode:
       z: the paper's mode number 0..6; -1 (``DOUBLE_SUPPORT``) in double support.
       settled: entered by the Zeno rule (force thresholds ``settle_force``, see the module).
       parts: in double support the two single-foot modes (reference foot first), each
-        ``"tilted"`` or ``"flat"``; their constraints are stacked in this order (5 or 6
+        ``"tilted"`` or ``"flat"``; their constraints are stacked in this order (4 to 6
         rows); empty otherwise.
+      slip: friction state of a single-foot contact: 0 sticking (the contact point is held:
+        x and z rows), +1 / -1 sliding towards world +x / -x (only the z row; the tangential
+        force is ``-slip * mu * f_z``, Coulomb). The mode number z does not depend on it.
     """
 
     kind: str
@@ -173,6 +197,14 @@ class Mode:
     z: int = 0
     settled: bool = False
     parts: tuple = ()
+    slip: int = 0
+
+    @property
+    def sliding(self) -> bool:
+        """Some contact of this mode slides (``slip`` != 0 here or in a part)."""
+        if self.kind == DOUBLE:
+            return any(p.slip for p in self.parts)
+        return self.slip != 0
 
     @property
     def edges(self) -> tuple[int, ...]:
@@ -187,8 +219,17 @@ class Mode:
 
     @property
     def ncon(self) -> int:
+        """Number of constraint rows (a sliding contact has no tangential row)."""
         if self.kind == DOUBLE:
             return self.parts[0].ncon + self.parts[1].ncon
+        return _NCON[self.kind] - (self.slip != 0)
+
+    @property
+    def nforce(self) -> int:
+        """Length of the force vector ``lam`` in the full layout (tilted (f_x, f_z), flat
+        (f_x, f_z, couple), stacked in double support), sliding or not."""
+        if self.kind == DOUBLE:
+            return _NCON[self.parts[0].kind] + _NCON[self.parts[1].kind]
         return _NCON[self.kind]
 
     def part(self, foot: int):
@@ -201,6 +242,41 @@ class Mode:
 
 
 FLIGHT_MODE = Mode(FLIGHT)
+
+
+def _parts(mode: Mode) -> tuple:
+    """The single-foot modes of ``mode``: () in flight, (mode,) for one foot, its parts in
+    double support."""
+    if mode.kind == DOUBLE:
+        return mode.parts
+    if mode.kind == FLIGHT:
+        return ()
+    return (mode,)
+
+
+def _with_part(mode: Mode, part: Mode) -> Mode:
+    """``mode`` with its single-foot mode of ``part.foot`` replaced by ``part``."""
+    if mode.kind != DOUBLE:
+        return part
+    a, b = mode.parts
+    parts = (part, b) if part.foot == a.foot else (a, part)
+    return dataclasses.replace(mode, parts=parts)
+
+
+def _stick(part: Mode, edge_xz) -> Mode:
+    """A sticking copy of the single-foot mode ``part``, held where its edge is now."""
+    if part.slip == 0:
+        return part
+    return dataclasses.replace(part, slip=0, anchor=(float(edge_xz[part.point][0]), 0.0))
+
+
+def _stick_all(mode: Mode, edge_xz) -> Mode:
+    """``mode`` with every contact sticking (re-anchored where sliding ones are now)."""
+    if not mode.sliding:
+        return mode
+    if mode.kind == DOUBLE:
+        return dataclasses.replace(mode, parts=tuple(_stick(p, edge_xz) for p in mode.parts))
+    return _stick(mode, edge_xz)
 _NCON = {FLIGHT: 0, TILTED: 2, FLAT: 3}
 
 
@@ -266,7 +342,8 @@ class HybridTrajectory:
       saturated: (N,) bool from ``torque.last`` (False otherwise).
       events: mode transitions at their exact times: dicts with ``t``, ``z_from``, ``z_to``,
         ``kind`` (``tilt``, ``lift_off``, ``touchdown``, ``zeno_settle``, ``initial_impact``,
-        ``fall``) and for impacts ``impulse`` (Lam), ``energy_lost`` (J, >= 0), ``consistent``.
+        ``fall``; ``slip`` and ``stick`` for friction switches, z unchanged, with ``foot``) and
+        for impacts ``impulse`` (Lam), ``energy_lost`` (J, >= 0), ``consistent``.
       warnings: dicts (``t``, ``kind``, ``detail``): friction-cone exits, inconsistent impacts.
       fell, fall_time: the run ended in a fall at ``fall_time`` (NaN otherwise).
       error: non-empty if the run stopped early on a numerical failure.
@@ -582,6 +659,10 @@ class HybridSimulator:
         if qd is not None:
             eb = self._fn["eb"](ql, np.asarray(qd, float).tolist())
             b = np.array([eb[2 * p], eb[2 * p + 1]])
+        if mode.slip:  # sliding: only the normal row
+            J = J[1:]
+            if b is not None:
+                b = b[1:]
         if mode.kind == FLAT:
             J = np.vstack([J, self._ja[mode.foot]])
             if b is not None:
@@ -597,7 +678,8 @@ class HybridSimulator:
         ql = np.asarray(q, float).tolist()
         e = self._fn["ep"](ql)
         p = mode.point
-        c = [e[2 * p] - mode.anchor[0], e[2 * p + 1] - mode.anchor[1]]
+        c = [e[2 * p + 1] - mode.anchor[1]] if mode.slip else [e[2 * p] - mode.anchor[0],
+                                                                  e[2 * p + 1] - mode.anchor[1]]
         if mode.kind == FLAT:
             c.append(self._fn["fa"](ql)[mode.foot] - mode.angle)
         return np.array(c)
@@ -623,9 +705,17 @@ class HybridSimulator:
         M.shape = (NQ, NQ)
         return M
 
-    def _kkt_matrix(self, mode: Mode, ql, M):
-        """[[M, -J^T], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array)."""
-        if mode.kind != DOUBLE:  # single foot (the hot path): as few numpy calls as possible
+    def _kkt_matrix(self, mode: Mode, ql, M, friction=True):
+        """[[M, -W], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array).
+
+        J (k, 8) are the constraint rows; W (8, k) maps the multipliers to generalized forces:
+        W = J^T for sticking contacts, and for a sliding one (slip s) its normal column is
+        ``(J_z - s mu J_x)^T`` (Coulomb: f_x = -s mu f_z), so the matrix is not symmetric.
+        ``friction=False``: W = J^T throughout (the frictionless M-orthogonal projection used
+        against drift).
+        """
+        if mode.kind != DOUBLE and not mode.slip:
+            # one sticking foot (the hot path): as few numpy calls as possible
             k = _NCON[mode.kind]
             K = np.zeros((NQ + k, NQ + k))
             K[:NQ, :NQ] = M
@@ -643,14 +733,20 @@ class HybridSimulator:
         K = np.zeros((NQ + k, NQ + k))
         K[:NQ, :NQ] = M
         ej = _fromiter(self._fn["ej"](ql), _F64, 64)
+        mu = self._mu()
         r = NQ
-        for part in mode.parts:
+        for part in _parts(mode):
             p = part.point
             J = ej[16 * p:16 * p + 16]
             J.shape = (2, NQ)
-            K[r:r + 2, :NQ] = J
-            K[:NQ, r:r + 2] = -J.T
-            r += 2
+            if part.slip:
+                K[r, :NQ] = J[1]
+                K[:NQ, r] = -(J[1] - part.slip * mu * J[0]) if friction else -J[1]
+                r += 1
+            else:
+                K[r:r + 2, :NQ] = J
+                K[:NQ, r:r + 2] = -J.T
+                r += 2
             if part.kind == FLAT:
                 ja = self._ja[part.foot]
                 K[r, :NQ] = ja
@@ -658,9 +754,34 @@ class HybridSimulator:
                 r += 1
         return K
 
+    def _mu(self) -> float:
+        mu = self.opt["mu"]
+        return math.inf if mu is None else float(mu)
+
+    def _expand(self, mode: Mode, x, mu=None) -> np.ndarray:
+        """Multipliers ``x`` (k,) of ``mode``'s rows in the full force layout (``nforce``,):
+        a sliding contact's tangential force ``-slip * mu * f_z`` inserted before its f_z
+        (``mu`` default: the simulator's)."""
+        if not mode.sliding:
+            return x
+        mu = self._mu() if mu is None else mu
+        out, r = [], 0
+        for part in _parts(mode):
+            if part.slip:
+                out += [-part.slip * mu * x[r], x[r]]
+                r += 1
+            else:
+                out += [x[r], x[r + 1]]
+                r += 2
+            if part.kind == FLAT:
+                out.append(x[r])
+                r += 1
+        return np.array(out)
+
     def _kkt(self, mode: Mode, ql, qdl, tau_full):
         """KKT solve of eq. (4) on plain lists ``ql``, ``qdl`` (8 floats each) with the
-        generalized torque ``tau_full`` = S tau (8,): ``(qdd (8,), lam (k,))``.
+        generalized torque ``tau_full`` = S tau (8,): ``(qdd (8,), lam (nforce,))``, ``lam``
+        in the full layout (see ``Mode.nforce``; a sliding contact's f_x = -slip mu f_z).
 
         Flight: Cholesky solve of M qdd = S tau - bias. Contact: one LU solve of the
         (8 + k)-square KKT system (LAPACK gesv, the routine behind numpy.linalg.solve).
@@ -678,16 +799,18 @@ class HybridSimulator:
             return x, _EMPTY
         K = self._kkt_matrix(mode, ql, M)
         eb = fn["eb"](ql, qdl)
-        rhs = np.empty(NQ + (_NCON[kind] if kind != DOUBLE else mode.ncon))
+        rhs = np.empty(NQ + mode.ncon)
         rhs[:NQ] = tau_full
         rhs[:NQ] -= _fromiter(fn["bias"](ql, qdl), _F64, NQ)
-        if kind == DOUBLE:
+        if kind == DOUBLE or mode.slip:
             r = NQ
-            for part in mode.parts:
+            for part in _parts(mode):
                 p2 = 2 * part.point
-                rhs[r] = -eb[p2]
-                rhs[r + 1] = -eb[p2 + 1]
-                r += 2
+                if not part.slip:
+                    rhs[r] = -eb[p2]
+                    r += 1
+                rhs[r] = -eb[p2 + 1]
+                r += 1
                 if part.kind == FLAT:
                     rhs[r] = 0.0  # the foot angle is linear in q: its Jdot qd is 0
                     r += 1
@@ -700,7 +823,7 @@ class HybridSimulator:
         _, _, x, info = _dgesv(K, rhs)
         if info:
             raise np.linalg.LinAlgError("singular KKT matrix")
-        return x[:NQ], x[NQ:]
+        return x[:NQ], self._expand(mode, x[NQ:])
 
     def accelerations(self, mode: Mode, q, qd, tau):
         """KKT solve of eq. (4) with ``J qdd + Jdot qd = 0``: returns ``(qdd (8,), lam (k,))``."""
@@ -730,7 +853,7 @@ class HybridSimulator:
             f[j] = (lam[0] * (1 - share), n_pos)
         elif mode.kind == DOUBLE:
             a, b = mode.parts
-            k = a.ncon
+            k = _NCON[a.kind]
             HybridSimulator._edge_forces(a, e, lam[:k], f)
             HybridSimulator._edge_forces(b, e, lam[k:], f)
         return f
@@ -813,19 +936,25 @@ class HybridSimulator:
                 parts.append(_make_tilted(i if on[i] else j, e))
         return _combine(parts)
 
-    def _impact(self, mode: Mode, q, qd_minus):
-        """(qd_plus, Lam) of the plastic impact onto ``mode``."""
+    def _impact(self, mode: Mode, q, qd_minus, friction=False):
+        """(qd_plus, Lam) of the plastic impact onto ``mode`` (Lam in the full layout).
+
+        Sticking contacts lose their whole velocity (the paper's plastic impact). A sliding
+        contact loses its normal velocity only; with ``friction`` its tangential impulse is
+        ``-slip * mu * Lam_z`` (Coulomb, used by the touchdown search when no sticking impact
+        is consistent), else none (the frictionless M-orthogonal projection that
+        :meth:`project` uses against drift)."""
         if mode.kind == FLIGHT:
             return qd_minus.copy(), np.zeros(0)
         ql = np.asarray(q, float).tolist()
         M = self._mass(ql)
-        K = self._kkt_matrix(mode, ql, M)
+        K = self._kkt_matrix(mode, ql, M, friction=friction)
         rhs = np.zeros(NQ + mode.ncon)
         rhs[:NQ] = M @ qd_minus
         _, _, sol, info = _dgesv(K, rhs)
         if info:
             raise np.linalg.LinAlgError("singular impact matrix")
-        return sol[:NQ], sol[NQ:]
+        return sol[:NQ], self._expand(mode, sol[NQ:], mu=None if friction else 0.0)
 
     def _normal_values(self, mode: Mode, q, lam) -> np.ndarray:
         """Normal components of a force or impulse ``lam`` at the mode's contact edges."""
@@ -923,6 +1052,8 @@ class _Run:
         self.last_impact = {0: -math.inf, 1: -math.inf}
         self.steps = 0
         self.outside_cone = False
+        self.slip_on = bool(self.opt["slip"]) and self.opt["mu"] is not None
+        self.mu = sim._mu()
         self._cache_key = None
         self._cache_val = None
 
@@ -964,10 +1095,12 @@ class _Run:
         return self._cache_val
 
     def _consistent(self, t, mode, q, qd, tau):
-        """Re-pick smoothly while the mode's normal forces are negative: release the edge with
-        the most negative normal force and solve again (<= 4 times: an active-set step per
-        edge; a flat foot tilts about its other edge, a tilted foot lifts off)."""
-        for _ in range(4):
+        """Re-pick smoothly while the mode's forces are inconsistent: release the edge with
+        the most negative normal force and solve again (an active-set step per edge; a flat
+        foot tilts about its other edge, a tilted foot lifts off); with sliding friction, a
+        sticking contact outside the cone starts to slide and a sliding contact at rest
+        sticks again if it can (:meth:`_friction`). At most 8 steps."""
+        for _ in range(8):
             if mode.kind == FLIGHT:
                 return mode
             _, lam, f = self._forces(mode, q, qd, tau)
@@ -983,12 +1116,185 @@ class _Run:
                 if f[k, 1] <= f[worst, 1]:
                     worst = k
             if f[worst, 1] >= thr:
-                return mode
+                new = self._friction(t, mode, q, qd, tau)
+                if new is mode:
+                    return mode
+                mode = new
+                continue
+            if self.slip_on:
+                new = self._lcp(mode, q, qd, tau, thr)
+                if new is not None:
+                    lost = [k for k in mode.edges if k not in new.edges]
+                    kind = (("lift_off" if any(new.part(fo) is None for fo in (0, 1)
+                                               if mode.part(fo) is not None) else "tilt")
+                            if lost else "slip")
+                    self._event(t, mode.z, new.z, kind, zmp=self.sim.zmp(mode, q, lam),
+                                edges=[EDGE_NAMES[k] for k in lost],
+                                slip=[p.slip for p in _parts(new)])
+                    return new
             new, kind = self._release(mode, (worst,), q)
             self._event(t, mode.z, new.z, kind, zmp=self.sim.zmp(mode, q, lam),
                         edges=[EDGE_NAMES[worst]])
             mode = new
         return mode
+
+    def _lcp(self, mode, q, qd, tau, thr):
+        """The first force-consistent contact state reachable from ``mode`` at ``(q, qd)``,
+        or None (the contact LCP with Coulomb friction, solved by enumeration).
+
+        Candidates: the mode's contact edges kept, or released (a flat foot tilting about
+        either edge, a foot lifting off), fewest released edges first; for each, the friction
+        states of its contacts (a contact moving tangentially slides the way it moves; one at
+        rest sticks or slides either way), fewest sliding contacts first. Consistent: normal
+        forces >= ``thr``, sticking forces inside the cone, a sliding contact at rest
+        accelerating the way it slides, and every released edge accelerating off the ground.
+        Used when the simple active-set step (release the most negative normal force) would
+        release an edge that then moves into the ground (with sticking friction such states
+        need not have a solution: the friction paradox of the closed chain)."""
+        sim, opt = self.sim, self.opt
+        e = self.am.edge_positions(q)
+        ql, qdl = q.tolist(), qd.tolist()
+        ej = _fromiter(sim._fn["ej"](ql), _F64, 64).reshape(4, 2, NQ)
+        eb = np.asarray(sim._fn["eb"](ql, qdl), float).reshape(4, 2)
+        vtol = opt["stick_vtol"]
+        tau_full = np.zeros(NQ)
+        tau_full[3:] = tau
+        options = []
+        for part in _parts(mode):
+            opts = [part]
+            if part.kind == FLAT:
+                i, j = 2 * part.foot, 2 * part.foot + 1
+                opts += [dataclasses.replace(_make_tilted(k, e), slip=part.slip)
+                         for k in (i, j)]
+            opts.append(None)
+            options.append(opts)
+        combos = sorted(itertools.product(*options),
+                        key=lambda c: sum(len(p.edges) for p in c if p is not None),
+                        reverse=True)
+        for combo in combos:
+            kept = [p for p in combo if p is not None]
+            if not kept:
+                continue  # flight needs no forces; the event loop finds it by itself
+            released = [k for k in mode.edges
+                        if not any(k in p.edges for p in kept)]
+            frics = []
+            for p in kept:
+                v = float(ej[p.point, 0] @ qd)
+                frics.append([int(np.sign(v))] if abs(v) > vtol else [0, -1, 1])
+            for slips in sorted(itertools.product(*frics),
+                                key=lambda c: sum(1 for s in c if s)):
+                parts = [dataclasses.replace(_stick(p, e) if s == 0 else p, slip=s)
+                         for p, s in zip(kept, slips)]
+                cand = _combine(parts, settled=mode.settled and mode.kind == DOUBLE
+                                and len(parts) == 2)
+                if cand.kind == DOUBLE and sim.constraint_rank(cand, q)[0] < cand.ncon:
+                    continue
+                try:
+                    qdd, lam = sim._kkt(cand, ql, qdl, tau_full)
+                except np.linalg.LinAlgError:
+                    continue
+                f = sim._edge_forces(cand, sim._fn["ep"](ql), lam)
+                if any(f[k, 1] < thr for k in cand.edges):
+                    continue
+                ok = True
+                for p in _parts(cand):
+                    fx, fz = self._part_force(f, p)
+                    if p.slip == 0:
+                        ok = self.mu * fz - abs(fx) >= -opt["force_slack"]
+                    elif abs(float(ej[p.point, 0] @ qd)) <= vtol:
+                        ok = p.slip * (ej[p.point, 0] @ qdd + eb[p.point, 0]) >= 0
+                    if not ok:
+                        break
+                if ok and released:
+                    ok = min(ej[k, 1] @ qdd + eb[k, 1] for k in released) >= 0
+                if ok:
+                    return cand
+        return None
+
+    def _sliding_start(self, mode, q, qd):
+        """The initial mode with sliding friction on: a contact whose point moves along the
+        ground faster than ``stick_vtol`` in ``qd0`` slides that way (else sticks)."""
+        if not self.slip_on:
+            return mode
+        for part in _parts(mode):
+            v = self._slip_velocity(part, q, qd)
+            if abs(v) > self.opt["stick_vtol"]:
+                mode = _with_part(mode, dataclasses.replace(part, slip=1 if v > 0 else -1))
+        return mode
+
+    def _slip_velocity(self, part, q, qd) -> float:
+        """World x velocity (m/s) of a single-foot mode's contact point (the same for both
+        edges of a flat foot)."""
+        p = part.point
+        ej = _fromiter(self.sim._fn["ej"](q.tolist()), _F64, 64)
+        return float(ej[16 * p:16 * p + 8] @ qd)
+
+    @staticmethod
+    def _part_force(f, part):
+        """(f_x, f_z) of the ground on the single-foot mode ``part`` (its edges summed)."""
+        ks = part.edges
+        return sum(f[k, 0] for k in ks), sum(f[k, 1] for k in ks)
+
+    def _friction(self, t, mode, q, qd, tau, foot=None):
+        """One Coulomb friction step: the new mode, or ``mode`` itself if nothing changes.
+
+        A sticking contact whose force leaves the cone (``mu f_z - |f_x| < -force_slack``)
+        starts to slide against its force (slip = -sign f_x, so f_x is continuous); a sliding
+        contact at rest (slip velocity, signed, <= ``stick_vtol``) sticks if its sticking
+        force is inside the cone, else slides the way that force cannot hold. ``foot``: the
+        foot whose friction event fired; its switch is made without the thresholds (a sliding
+        contact whose velocity reversed and cannot stick slides the other way, friction
+        against the new velocity). Logged as events ``slip`` / ``stick`` (z unchanged).
+        """
+        if not self.slip_on:
+            return mode
+        mu, slack = self.mu, self.opt["force_slack"]
+        _, _, f = self._forces(mode, q, qd, tau)
+        for part in _parts(mode):
+            if part.kind == TILTED and part.settled:
+                continue  # a kept pulling contact (Zeno rule): released by its normal force
+            fx, fz = self._part_force(f, part)
+            forced = part.foot == foot
+            if part.slip == 0:
+                if (forced and fz > 0) or (fz > 0 and mu * fz - abs(fx) < -slack):
+                    s = -1 if fx > 0 else 1
+                    self._event(t, mode.z, mode.z, "slip", foot=part.foot, slip=s,
+                                ratio=float(abs(fx) / fz))
+                    return _with_part(mode, dataclasses.replace(part, slip=s))
+                continue
+            v = self._slip_velocity(part, q, qd)
+            if not forced and part.slip * v > self.opt["stick_vtol"]:
+                continue
+            stuck = _with_part(mode, _stick(part, self.am.edge_positions(q)))
+            _, _, f2 = self._forces(stuck, q, qd, tau)
+            fx2, fz2 = self._part_force(f2, part)
+            if mu * fz2 - abs(fx2) >= -slack:
+                self._event(t, mode.z, mode.z, "stick", foot=part.foot, v=v)
+                return stuck
+            # cannot stick: slide against the force that sticking would need; after a
+            # reversal of the slip velocity (the event fired) against that velocity
+            s = -part.slip if forced else (-1 if fx2 > 0 else 1)
+            if s == part.slip:
+                continue  # still sliding the same way (just after its start)
+            self._event(t, mode.z, mode.z, "slip", foot=part.foot, slip=s,
+                        ratio=float(abs(fx2) / fz2) if fz2 > 0 else math.inf)
+            return _with_part(mode, dataclasses.replace(part, slip=s))
+        return mode
+
+    def _slip_variants(self, mode):
+        """``mode`` sticking, then (sliding friction on) with its contacts sliding: each
+        combination of slip directions, fewer sliding contacts first."""
+        yield mode
+        if not self.slip_on:
+            return
+        ps = _parts(mode)
+        combos = sorted((c for c in itertools.product((0, -1, 1), repeat=len(ps)) if any(c)),
+                        key=lambda c: sum(1 for s in c if s))
+        for combo in combos:
+            m = mode
+            for part, s in zip(ps, combo):
+                m = _with_part(m, dataclasses.replace(part, slip=s))
+            yield m
 
     def _release(self, mode, ks, q):
         """``(new mode, kind)`` after the contact edges ``ks`` leave the ground (smoothly).
@@ -1007,8 +1313,8 @@ class _Run:
             keep = [k for k in p.edges if k not in ks]
             if len(keep) == len(p.edges):
                 parts.append(p)
-            elif keep:
-                parts.append(_make_tilted(keep[0], e))
+            elif keep:  # a sliding flat foot tilts about its other edge, still sliding
+                parts.append(dataclasses.replace(_make_tilted(keep[0], e), slip=p.slip))
             else:
                 lost = True
         new = _combine(parts, settled=mode.settled and mode.kind == DOUBLE)
@@ -1047,6 +1353,10 @@ class _Run:
                    for k in (2 * foot, 2 * foot + 1))
         ang = float(self.am.foot_angles(q)[foot])
         own, held = mode.part(foot), mode.part(other)
+        if held is not None:
+            # the impact is plastic and sticking at every contact (the paper's map); a sliding
+            # contact of the other foot is held where it is, and may slide again after
+            held = _stick(held, e)
         if own is not None and own.kind == TILTED:
             new_edge = own.point ^ 1
             cands = [_make_flat(foot, e, ang), _make_tilted(new_edge, e)]
@@ -1078,6 +1388,19 @@ class _Run:
             of ``c`` below -force_slack, no released edge at rest accelerating down."""
             if np.any(sim._normal_values(c, q, Lam) < 0):
                 return False
+            if self.slip_on:
+                # Coulomb at the impulse level: sticking impulses inside the cone, sliding
+                # contacts moving the way they slide, no kinetic energy gained
+                F = sim._edge_forces(c, sim._fn["ep"](q.tolist()), Lam)
+                for part in _parts(c):
+                    lx, lz = self._part_force(F, part)
+                    if part.slip == 0:
+                        if abs(lx) > self.mu * lz + 1e-12 * (1.0 + abs(lz)):
+                            return False
+                    elif part.slip * self._slip_velocity(part, q, qd_plus) < -vtol:
+                        return False
+                if c.sliding and self.am.kinetic_energy(q, qd_plus) > T_minus * (1 + 1e-12):
+                    return False
             released = [k for k in held_edges if k not in c.edges]
             v = np.einsum("kj,j->k", J4[released, 1, :], qd_plus) if released else _EMPTY
             if np.any(v < -vtol):
@@ -1086,6 +1409,19 @@ class _Run:
                 ql, qdl = q.tolist(), qd_plus.tolist()
                 qdd, lam = sim._kkt(c, ql, qdl, tau_full)
                 f = sim._edge_forces(c, sim._fn["ep"](ql), lam)
+                for _ in range(2 if self.slip_on else 0):
+                    # sticking contacts outside the cone slide (force level, Coulomb)
+                    slid = c
+                    for part in _parts(c):
+                        fx, fz = self._part_force(f, part)
+                        if fz > 0 and self.mu * fz - abs(fx) < -self.opt["force_slack"]:
+                            slid = _with_part(slid, dataclasses.replace(
+                                part, slip=-1 if fx > 0 else 1))
+                    if slid is c:
+                        break
+                    c = slid
+                    qdd, lam = sim._kkt(c, ql, qdl, tau_full)
+                    f = sim._edge_forces(c, sim._fn["ep"](ql), lam)
                 if np.any(f[list(c.edges), 1] < -self.opt["force_slack"]):
                     return False
                 rest = [k for k, vk in zip(released, v) if vk <= vtol]
@@ -1118,12 +1454,18 @@ class _Run:
             # candidate consistent at the impulse level.
             passes = (True, False) if held is not None else (False,)
             for forces in passes:
-                for c in cands:
-                    if c.kind == DOUBLE and sim.constraint_rank(c, q)[0] < c.ncon:
+                for c0 in cands:
+                    if c0.kind == DOUBLE and sim.constraint_rank(c0, q)[0] < c0.ncon:
                         continue  # a singular closed chain: not a usable contact set
-                    qd_plus, Lam = sim._impact(c, q, qd)
-                    if consistent_with(c, qd_plus, Lam, forces):
-                        chosen, consistent = c, True
+                    for c in self._slip_variants(c0):
+                        try:
+                            qd_plus, Lam = sim._impact(c, q, qd, friction=True)
+                        except np.linalg.LinAlgError:
+                            continue
+                        if consistent_with(c, qd_plus, Lam, forces):
+                            chosen, consistent = c, True
+                            break
+                    if chosen is not None:
                         break
                 if chosen is not None:
                     break
@@ -1221,11 +1563,31 @@ class _Run:
             if fh0[k] - fh_min > 0:
                 falls.append(k)
                 events.append(_Event(None, "fall", k))
-        cone_on = opt["mu"] is not None and mode.kind != FLIGHT
+        # Coulomb friction events (sliding on): a sticking contact reaching the cone
+        # (mu f_z - |f_x| = 0) and a sliding one coming to rest (slip * v_x = 0), each
+        # offset like the force events when it starts at 0.
+        fric = []  # (part, offset)
+        if self.slip_on and mode.kind != FLIGHT:
+            _, _, f0 = self._forces(mode, q, qd, tau)
+            for part in _parts(mode):
+                if part.kind == TILTED and part.settled:
+                    continue
+                if part.slip:
+                    g0 = part.slip * self._slip_velocity(part, q, qd)
+                    slack = opt["stick_vtol"] * 1e-2
+                else:
+                    fx, fz = self._part_force(f0, part)
+                    g0 = self.mu * fz - abs(fx)
+                    slack = opt["force_slack"]
+                fric.append((part, (slack - min(g0, 0.0)) if g0 < slack else 0.0))
+                events.append(_Event(None, "friction", part.foot))
+        cone_on = opt["mu"] is not None and mode.kind != FLIGHT and not self.slip_on
         mu = float(opt["mu"]) if cone_on else 0.0
         if cone_on:
             events.append(_Event(None, "cone", -1, terminal=False, direction=0.0))
-        need_forces = bool(force) or cone_on
+        need_forces = bool(force) or cone_on or bool(fric)
+        need_vel = any(part.slip for part, _ in fric)
+        mu_f = self.mu
         double = mode.kind == DOUBLE
         gcache = [None, None]
 
@@ -1246,6 +1608,19 @@ class _Run:
             if falls:
                 fh = fall(ql, e)
                 g += [fh[k] - fh_min for k in falls]
+            if fric:
+                if need_vel:
+                    ej = _fromiter(fn["ej"](ql), _F64, 64)
+                    qdv = y[NQ:]
+                for part, d in fric:
+                    if part.slip:
+                        p16 = 16 * part.point
+                        g.append(part.slip * float(ej[p16:p16 + 8] @ qdv) + d)
+                    else:
+                        ks = part.edges
+                        fx = sum(f[k, 0] for k in ks)
+                        fz = sum(f[k, 1] for k in ks)
+                        g.append(mu_f * fz - abs(fx) + d)
             if cone_on:
                 if double:  # each foot's force in its own cone
                     g.append(min(mu * (f[0, 1] + f[1, 1]) - abs(f[0, 0] + f[1, 0]),
@@ -1333,7 +1708,7 @@ class _Run:
         fell, fall_time, error = False, math.nan, ""
         q, qd = q0.copy(), qd0.copy()
         if z0 is None:
-            mode = sim.infer_mode(q, qd)
+            mode = self._sliding_start(sim.infer_mode(q, qd), q, qd)
             # Contact edges that move into the ground: project (an impact at t = 0).
             J, _ = sim._jac(mode, q)
             q, _ = sim.project(mode, q, qd)
@@ -1345,7 +1720,7 @@ class _Run:
                             consistent=True)
             q, qd = sim.project(mode, q, qd)
         else:
-            mode = sim.mode_of_z(q, z0)
+            mode = self._sliding_start(sim.mode_of_z(q, z0), q, qd)
             q, qd = sim.project(mode, q, qd)
         if np.min(sim.fall_heights(q)) <= self.opt["fall_height"]:
             fell, fall_time = True, 0.0
@@ -1396,13 +1771,17 @@ class _Run:
                                     and h[kk] <= self.opt["touch_tol"] + self.opt["touch_slack"]):
                                 touching.append(kk)
                         mode, q, qd = self._touchdown(t, mode, q, qd, touching, tau)
-                    else:  # a normal force reached zero: smooth switch
+                    elif "force" in kinds:  # a normal force reached zero: smooth switch
                         _, lam, f = self._forces(mode, q, qd, tau)
-                        ks = [ev.index for ev in fired]
+                        ks = [ev.index for ev in fired if ev.kind == "force"]
                         new, kind = self._release(mode, ks, q)
                         self._event(t, mode.z, new.z, kind, zmp=sim.zmp(mode, q, lam),
                                     edges=[EDGE_NAMES[k] for k in ks])
                         mode = new
+                        q, qd = sim.project(mode, q, qd)
+                    else:  # friction: stick -> slip at the cone, slip -> stick at rest
+                        for ev in fired:
+                            mode = self._friction(t, mode, q, qd, tau, foot=ev.index)
                         q, qd = sim.project(mode, q, qd)
                 if fell:
                     # The row grid ends at the last control step before the fall.

@@ -71,17 +71,19 @@ ALL_CASES = CASE_NAMES + MOTION_CASES
 # 70 ms although the mode sequence and the transition times still agree. Up to 0.69 s the case
 # tests what it is for: the onset of tilting when the ZMP leaves the sole, and the tilted phase.
 #
-# In stepover the engines agree (alpha RMS ~3e-4 rad, transitions within ~1 ms) up to the
-# unloading of the stance foot after the flight landing: from ~2.846 s its normal force falls
-# towards zero, the sticking friction force the hybrid needs leaves the cone (|f_x| > mu f_z,
-# flagged ``friction_cone_exit``), the foot tilts at 2.857 s and the feet exchange at 2.865 s.
-# From there on MuJoCo disagrees with itself by more than the tolerance (alpha > 0.01 rad
-# within ~10-30 ms) when its timestep (0.1-1 ms), solref time constant (1-4 ms) or friction
-# (mu 1 or 10) changes, so no rigid-contact engine can be held to 0.01 rad there; at 3.18 s
-# MuJoCo's foot slides (mu = 1), tilts and flies while the hybrid's sticking foot stays flat
-# (MuJoCo with mu = 10, restarted from its own state at 3.12 s, stays flat too). Evidence:
-# ``python scripts/stepover_divergence.py``. The compared window ends before the unloading.
-CASE_DURATIONS = {"tilt_push": 0.69, "stepover": 2.845}
+# In stepover the engines agree (alpha RMS ~4e-4 rad, transitions within ~1 ms) through the
+# tilt about the left edge, the flight and the landing on the new foot's edge (2.79 s), up to
+# the second touchdown at ~2.805 s, when the new foot comes down flat while the old one is
+# still loaded. There the two feet form a closed chain whose contact forces are not unique
+# under Coulomb friction: MuJoCo's soft contact lifts the new foot's heel by 0.5 mm and
+# stands on the old foot (z = 2) for 35 ms, the rigid model keeps both feet down (z = -1,
+# the new foot sliding) and exchanges the stance directly. MuJoCo disagrees with itself from
+# there by more than the tolerance (alpha > 0.01 rad within ~10-30 ms) when its timestep
+# (0.1-1 ms), solref time constant (1-4 ms) or friction (mu 1 or 10) changes
+# (``python scripts/stepover_divergence.py``), so no rigid-contact engine can be held to
+# 0.01 rad there. Both engines end standing flat on the new foot (z = 5) with alpha within
+# 1e-3 rad from 3.75 s on. The compared window ends before the second touchdown.
+CASE_DURATIONS = {"tilt_push": 0.69, "stepover": 2.80}
 
 
 @dataclasses.dataclass
