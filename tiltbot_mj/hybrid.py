@@ -139,6 +139,7 @@ from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
 
 NQ = 8
 NU = 5
+MAX_SEGMENTS = 2000  # event segments in one control interval before the run is stopped
 EDGE_NAMES = ("ref_edge_neg", "ref_edge_pos", "opp_edge_neg", "opp_edge_pos")
 FLIGHT, TILTED, FLAT, DOUBLE = "flight", "tilted", "flat", "double"
 
@@ -1053,6 +1054,7 @@ class _Run:
         self.steps = 0
         self.outside_cone = False
         self.slip_on = bool(self.opt["slip"]) and self.opt["mu"] is not None
+        self._fric_mute: set = set()  # feet whose friction event fired without a switch
         self.mu = sim._mu()
         self._cache_key = None
         self._cache_val = None
@@ -1570,7 +1572,7 @@ class _Run:
         if self.slip_on and mode.kind != FLIGHT:
             _, _, f0 = self._forces(mode, q, qd, tau)
             for part in _parts(mode):
-                if part.kind == TILTED and part.settled:
+                if (part.kind == TILTED and part.settled) or part.foot in self._fric_mute:
                     continue
                 if part.slip:
                     g0 = part.slip * self._slip_velocity(part, q, qd)
@@ -1749,7 +1751,14 @@ class _Run:
                 if fell or k == n - 1:
                     break
                 t, t1 = tk, float(T[k + 1])
+                self._fric_mute = set()
+                segments = 0
                 while t1 - t > 1e-12:
+                    segments += 1
+                    if segments > MAX_SEGMENTS:
+                        raise _Stop(f"no progress at t = {t:.6f} s in mode z = {mode.z}: more "
+                                    f"than {MAX_SEGMENTS} event segments in one control "
+                                    "interval; the contact state cannot be resolved there")
                     mode = self._consistent(t, mode, q, qd, tau)
                     t, q, qd, fired = self._segment(t, t1, mode, q, qd, tau)
                     if not fired:
@@ -1781,7 +1790,12 @@ class _Run:
                         q, qd = sim.project(mode, q, qd)
                     else:  # friction: stick -> slip at the cone, slip -> stick at rest
                         for ev in fired:
-                            mode = self._friction(t, mode, q, qd, tau, foot=ev.index)
+                            new = self._friction(t, mode, q, qd, tau, foot=ev.index)
+                            if new is mode:
+                                # nothing to switch (e.g. the normal force is gone too): no
+                                # friction event of this foot for the rest of the interval
+                                self._fric_mute.add(ev.index)
+                            mode = new
                         q, qd = sim.project(mode, q, qd)
                 if fell:
                     # The row grid ends at the last control step before the fall.
