@@ -153,3 +153,20 @@ def test_stepover_without_correction_rocks_and_falls(model):
     assert motions.tilt_alternations(log.z[after]) >= 2   # tilted right <-> left on the new foot
     assert log.fell and log.fall_time > t_land
     assert not log.filter_active.any()
+
+
+def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(model):
+    # The hybrid engine (rigid contact, Coulomb friction) runs the same scenario and controller:
+    # it lands on the other side and ends flat on the new foot as MuJoCo does, and the two
+    # agree on the motion once the landing has settled. (Through the landing itself the two
+    # contact models part: tiltbot_mj.validate.CASE_DURATIONS.)
+    sc = S.load("stepover")
+    mj = run(model, sc)
+    hy = run(model, sc, engine="hybrid")
+    assert not hy.incomplete and not hy.fell and not mj.fell
+    assert hy.z[-1] == mj.z[-1] == 5
+    assert math.isfinite(motions.landing_time(hy.t, hy.z))
+    last = hy.t > hy.t[-1] - 1.0  # the last second: both standing on the new foot
+    assert (hy.z[last] == 5).all()
+    da = hy.q[last, 2] - mj.q[last, 2]  # the swinging old foot's angle
+    assert np.sqrt(np.mean(da * da)) < 0.01

@@ -144,3 +144,17 @@ def test_walk_with_correction_is_periodic(model, walk, walk_log):
             assert np.count_nonzero(seg == mode) * dt >= 0.1, (j, mode)
         for mode in (1, 4):
             assert np.any(seg == mode), (j, mode)
+
+
+def test_walk_with_correction_walks_in_the_hybrid_engine_too(model, walk, walk_log):
+    # The same scenario and controller on the rigid-contact hybrid model (Coulomb friction):
+    # the first seven steps walk there as well, without a fall or an error, and the stance
+    # foot changes as often as in MuJoCo over the same time.
+    T = walk.trajectory.t_start + 7 * walk.trajectory_obj().period() / 2
+    sc = scenario.load("walk", [f"sim.duration={T:.3f}"])
+    hy = rollout.run(model, sc, engine="hybrid")
+    assert not hy.incomplete and not hy.fell
+    n_mj = gait.real_steps(walk_log.t[walk_log.t <= T], walk_log.z[walk_log.t <= T])
+    n_hy = gait.real_steps(hy.t, hy.z)
+    assert n_hy >= 5 and abs(n_hy - n_mj) <= 1
+    assert _hip_x(model, hy.q[-1]) - _hip_x(model, hy.q[0]) > 5 * 0.03
