@@ -10,9 +10,9 @@ Prints three tables (about a minute):
 2. Restarts: the hybrid started from MuJoCo's state (q, qd, mode) at several times with the
    same controller (time shifted), against MuJoCo's continuation: local agreement, free of the
    sensitivity to earlier differences.
-3. The decisive restart at 3.12 s in MuJoCo itself with mu = 1 (the model), mu = 10 (friction
-   holding, the hybrid's assumption) and other contact parameters, and the hybrid's friction
-   cone reports of the whole run.
+3. The restart at 3.12 s in MuJoCo itself with mu = 1 (the model), mu = 10 (friction
+   holding, the paper's assumption) and other contact parameters, and the hybrid's stick/slip
+   switches of the whole run (its contacts slide by Coulomb's law with the model's mu).
 
 Run: ``python scripts/stepover_divergence.py``.
 """
@@ -106,10 +106,10 @@ def main():
         k, c = restarted(case, base, 3.12, 0.2)
         r = validate.run_mujoco(m, c)
         print(f"| {label} | {seq(validate.segments(r['t'], r['z']), 3.12)} |")
-    print("\nHybrid friction-cone reports (sticking assumed; mu = model's):")
-    for w in traj.warnings:
-        if w["kind"].startswith("friction_cone"):
-            print(f"  {w['t']:.4f} {w['kind']} ({w['detail']})")
+    print("\nHybrid stick/slip switches of the whole run (Coulomb, mu = model's):")
+    for e in traj.events:
+        if e["kind"] in ("slip", "stick"):
+            print(f"  {e['t']:.4f} {e['kind']} foot {e.get('foot')} (z = {e['z_to']})")
 
 
 if __name__ == "__main__":
