@@ -309,3 +309,21 @@ def test_progress_bar_only_on_a_terminal(tmp_path):
     assert rc == 0 and "step" in text and "%|" in text
     rc, text = on_tty(["--quiet"], tmp_path / "c")
     assert rc == 0 and text.strip() == ""
+
+
+def test_ref_flat_placement_never_starts_a_foot_below_the_ground():
+    # Noise on beta can put the other foot below the ground when the reference foot is placed
+    # flat; the placement then raises the whole robot so that its lowest edge is on the ground,
+    # and both engines start from it (the hybrid engine refuses a penetrating start).
+    from tiltbot_mj import hybrid, load_model, rollout, scenario
+    model = load_model()
+    am = hybrid.analytic_model(model)
+    raised = 0
+    for seed in range(40):
+        sc = scenario.load("stepover", ["initial.noise=0.04"])
+        q0, _ = rollout.initial_state(model, sc, seed)
+        e = am.edge_positions(q0)
+        assert e[:, 1].min() >= -1e-12
+        assert e[0, 1] == pytest.approx(e[1, 1], abs=1e-12)  # the reference foot is flat
+        raised += e[0, 1] > 1e-9
+    assert raised > 0  # some seeds would have started the other foot in the ground

@@ -440,3 +440,17 @@ def test_sliding_sole_obeys_coulomb_and_sticks_at_rest(v0):
     assert [e["kind"] for e in st.events] == ["initial_impact"]
     xs = np.array([AM.edge_positions(q)[0, 0] for q in st.q])
     assert np.ptp(xs) < 1e-9
+
+
+def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
+    # sim.friction = "coulomb" (default): the stepover's landing has stick/slip switches;
+    # "stick" (the paper's assumption): none, the cone exits are only reported.
+    from tiltbot_mj import rollout, scenario
+    model = tiltbot_mj.load_model()
+    logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=2.7",
+                                                              f'sim.friction="{f}"']),
+                           engine="hybrid") for f in ("coulomb", "stick")}
+    kinds = {f: {e["kind"] for e in log.events} for f, log in logs.items()}
+    assert {"slip", "stick"} <= kinds["coulomb"]
+    assert not {"slip", "stick"} & kinds["stick"]
+    assert kinds["stick"] >= {"touchdown"}

@@ -1846,13 +1846,15 @@ def rollout(model, scenario, controller, **options) -> RolloutLog:
 
     Uses ``scenario.initial.q0/qd0`` as given (the rollout module resolves placement and
     noise), ``scenario.sim.duration`` and the control period of
-    :func:`tiltbot_mj.scenario.resolve_timing`; friction from the model. Returns the shared
+    :func:`tiltbot_mj.scenario.resolve_timing`; the friction coefficient from the model, and
+    ``scenario.sim.friction`` (``"coulomb"``: sliding contacts, ``"stick"``: ``slip=False``). Returns the shared
     :class:`~tiltbot_mj.log.RolloutLog` (``events`` filled, ``incomplete`` on an error).
     """
     from tiltbot_mj.scenario import resolve_timing
     _, cdt, _ = resolve_timing(scenario, model.opt.timestep)
     am = analytic_model(model)
     options.setdefault("mu", friction_of(model))
+    options.setdefault("slip", getattr(scenario.sim, "friction", "coulomb") == "coulomb")
     traj = simulate(am, scenario.initial.q0, scenario.initial.qd0, controller,
                     scenario.sim.duration, control_dt=cdt, **options)
     return traj.to_log()

@@ -79,7 +79,9 @@ def initial_state(model: mujoco.MjModel, scenario: Scenario, seed: int = 0
 
     Noise: ``beta += noise * N(0, 1)`` and ``beta_dot += noise_qd * N(0, 1)`` (five draws each,
     always drawn so the stream does not depend on the settings) from
-    ``numpy.random.default_rng(seed)``; then the placement (module ``scenario``) is applied.
+    ``numpy.random.default_rng(seed)``; then the placement (module ``scenario``) is applied
+    (``ref_flat``: the reference foot flat at height ``clearance``, raised further if the other
+    foot would start below the ground).
     ``lowest_edge`` uses the four sole edge sites only (assumption: the feet are the lowest
     points of the robot, true unless a link hangs below a foot).
     """
@@ -93,13 +95,22 @@ def initial_state(model: mujoco.MjModel, scenario: Scenario, seed: int = 0
     if ini.place == "ref_flat":
         q[2] = 0.0
         q[1] = ini.clearance
+        # The other foot must not start below the ground (noise on beta can put it there):
+        # if it would, the whole robot is raised until its lowest edge is on the ground.
+        low = _lowest_edge(model, q)
+        if low < 0.0:
+            q[1] -= low
     elif ini.place == "lowest_edge":
-        d = mujoco.MjData(model)
-        d.qpos[:] = q
-        mujoco.mj_kinematics(model, d)
-        low = min(d.site(n).xpos[2] for n in EDGE_SITES)
-        q[1] += ini.clearance - low
+        q[1] += ini.clearance - _lowest_edge(model, q)
     return q, qd
+
+
+def _lowest_edge(model: mujoco.MjModel, q) -> float:
+    """World z (m) of the lowest of the four sole edge sites at ``q`` (8,)."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(model, d)
+    return float(min(d.site(n).xpos[2] for n in EDGE_SITES))
 
 
 def make_controller(model: mujoco.MjModel, scenario: Scenario):

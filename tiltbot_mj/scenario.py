@@ -69,6 +69,9 @@ class SimConfig:
     control_dt: float | None = _f(None, positive=True,
                                   doc="control period, s: a multiple of timestep, <= 1 ms")
     model: str | None = _f(None, doc="MJCF path (default: the packaged tiltbot.xml)")
+    friction: str = _f("coulomb", choices=("coulomb", "stick"),
+                       doc="hybrid engine: contacts slide by Coulomb's law with the model's mu, "
+                           "or always stick (the paper's assumption)")
 
 
 @dataclasses.dataclass
