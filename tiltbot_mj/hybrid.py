@@ -271,13 +271,6 @@ def _stick(part: Mode, edge_xz) -> Mode:
     return dataclasses.replace(part, slip=0, anchor=(float(edge_xz[part.point][0]), 0.0))
 
 
-def _stick_all(mode: Mode, edge_xz) -> Mode:
-    """``mode`` with every contact sticking (re-anchored where sliding ones are now)."""
-    if not mode.sliding:
-        return mode
-    if mode.kind == DOUBLE:
-        return dataclasses.replace(mode, parts=tuple(_stick(p, edge_xz) for p in mode.parts))
-    return _stick(mode, edge_xz)
 _NCON = {FLIGHT: 0, TILTED: 2, FLAT: 3}
 
 
@@ -854,7 +847,7 @@ class HybridSimulator:
             f[j] = (lam[0] * (1 - share), n_pos)
         elif mode.kind == DOUBLE:
             a, b = mode.parts
-            k = _NCON[a.kind]
+            k = a.nforce
             HybridSimulator._edge_forces(a, e, lam[:k], f)
             HybridSimulator._edge_forces(b, e, lam[k:], f)
         return f
