@@ -158,3 +158,42 @@ def test_walk_with_correction_walks_in_the_hybrid_engine_too(model, walk, walk_l
     n_hy = gait.real_steps(hy.t, hy.z)
     assert n_hy >= 5 and abs(n_hy - n_mj) <= 1
     assert _hip_x(model, hy.q[-1]) - _hip_x(model, hy.q[0]) > 5 * 0.03
+
+
+def test_knee_forward_branch_keeps_the_swing_foot_above_the_ground():
+    # The shipped design's swing knee passes through the stretched leg in the leg mid -> reach
+    # (its heel dips below the ground with the stance foot flat); started on the other branch
+    # (gait.KNEE_FORWARD) the swing knee keeps its sign and the foot stays above the ground.
+    def lowest(p):
+        sc = scenario.from_dict(gait.scenario_dict(p, steps=1))
+        traj = sc.trajectory_obj()
+        t0 = sc.trajectory.t_start
+        ts = np.arange(t0, t0 + sum(sc.trajectory.durations[:3]), 0.005)
+        beta = np.array([traj(t)[0] for t in ts])
+        low = min(motions.pose(np.r_[0.0, 0.0, 0.0, b]).opp_edges[:, 1].min() for b in beta)
+        return low, beta[:, 3]
+    low, knee = lowest(gait.WalkParams(time_scale=1.4))
+    assert low < -0.01 and knee.min() < 0 < knee.max()
+    low, knee = lowest(gait.WalkParams(time_scale=1.4, start_guess=gait.KNEE_FORWARD))
+    assert low > 0 and knee.max() < 0
+
+
+def test_walk_search_designs_have_whole_millisecond_legs_and_judge_both_engines():
+    import importlib.util
+    import pathlib
+    path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "search_walk.py"
+    spec = importlib.util.spec_from_file_location("search_walk", path)
+    sw = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(sw)
+    params = {k: (lo + hi) / 2 for k, (lo, hi) in sw.BOX.items()}
+    d = sw.design(params, gait.KNEE_FORWARD)
+    legs = np.array(d["trajectory"]["durations"])
+    np.testing.assert_allclose(legs * 1000, np.round(legs * 1000), atol=1e-9)
+    T = scenario.from_dict(d).trajectory_obj().period()
+    assert abs(T * 1000 - round(T * 1000)) < 1e-6  # whole control steps per period
+    ok = {("mujoco", True): (False, None, 8, 1.0), ("hybrid", True): (False, None, 8, 1.0),
+          ("mujoco", False): (True, 3.0, 2, 0.3), ("hybrid", False): (True, 4.0, 2, 0.3)}
+    assert sw.paper_result(ok)
+    assert not sw.paper_result({**ok, ("hybrid", False): (False, None, 8, 1.0)})
+    assert not sw.paper_result({**ok, ("mujoco", True): (True, 5.0, 3, 0.5)})
+    assert not sw.paper_result({**ok, ("mujoco", False): (True, 9.0, 6, 0.9)})  # too late

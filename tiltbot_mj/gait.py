@@ -50,6 +50,8 @@ STABLE_LEGS = (0, 1, 2, 4, 5)
 # Start guess of the key-pose solver: a zig-zag with the knees and the hip up, swing foot
 # behind (a standing pose of tiltbot_mj.motions).
 _GUESS = np.array([-1.157, 1.4348, 2.0912, -0.1907, 0.9589])
+# Start guess of the other branch: both knees bent forward, the swing knee clearly so.
+KNEE_FORWARD = (-1.104, 1.458, 2.267, -0.667, 1.188)
 
 
 def _check_finite(name, *values):
@@ -127,6 +129,11 @@ class WalkParams:
       swing_time, reach_time, tilt_time, shift_time, lift_time: leg durations, s (the swing
         from ``start`` over ``pass`` to ``mid`` takes two legs of ``swing_time / 2``).
       time_scale: all durations multiplied by this (the sweep's step-duration knob).
+      start_guess: (5,) start of the solver for the ``start`` pose, or None (``_GUESS``). It
+        picks the branch of the inverse kinematics that every other pose continues on:
+        ``KNEE_FORWARD`` keeps the swing knee bent forward through the swing (with the
+        default the swing knee passes through the stretched leg in the leg mid -> reach,
+        and the swing heel dips 20 mm below the ground; README, "Both engines").
     """
 
     step: float = 0.22
@@ -144,6 +151,7 @@ class WalkParams:
     shift_time: float = 0.15
     lift_time: float = 0.15
     time_scale: float = 1.0
+    start_guess: tuple | None = None
 
     def durations(self) -> list[float]:
         """The LEGS_PER_STEP leg durations of one step, s."""
@@ -175,7 +183,7 @@ def step_poses(p: WalkParams) -> dict[str, np.ndarray]:
     neighbouring poses lie on one branch of the inverse kinematics."""
     flat = np.zeros(3)
     s_start = (flat, [-p.back, p.lift], 0.0, p.com_start)
-    start = solve_pose(*s_start)
+    start = solve_pose(*s_start, guess=p.start_guess)
     s_pass = (flat, [-p.back / 2, p.lift_pass], 0.0, p.com_start / 2)
     pas = _continued(s_start, s_pass, start)
     s_mid = (flat, [0.0, p.lift_mid], 0.0, 0.0)

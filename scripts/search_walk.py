@@ -1,0 +1,144 @@
+"""Seeded random search over the walk design with both engines in the loop.
+
+    python scripts/search_walk.py [--n 60] [--seed 0] [--workers 2] [--duration 12]
+                                  [--branch knee-forward|default] [--perturb 4]
+
+For each design (six ``tiltbot_mj.gait.WalkParams`` drawn uniformly from the box ``BOX``), it
+runs the walk in MuJoCo and in the hybrid engine, with and without correction, for
+``--duration`` s. The paper's result is kept when:
+
+- the corrected walk does not fall in either engine, and
+- the uncorrected one falls in both within 8 s.
+
+A kept design is then checked in two ways:
+
+- ``--perturb`` designs with every parameter moved by 2 % (seeded): how many keep the same
+  behaviour;
+- the residual ``|P(x) - x|`` of the hybrid engine's stroboscopic map, in the second cycle at
+  the middle of the longest flat stance of the reference foot (the Floquet test of
+  ``tiltbot analyze walk`` needs it near 0).
+
+Each kept design is printed as one JSON line: the parameters, the four outcomes (fell,
+fall time, steps, distance), the count of perturbations that behaved the same, the section
+phase and the residual. Leg durations are rounded to whole milliseconds, so that the period
+is a whole number of control steps.
+"""
+
+import argparse
+import json
+import math
+import multiprocessing
+import sys
+
+import numpy as np
+
+from tiltbot_mj import analyze, gait, load_model, rollout, scenario
+
+BOX = {"time_scale": (1.3, 1.7), "swing_time": (0.17, 0.26), "com_start": (-0.072, -0.05),
+       "back": (0.16, 0.22), "lift": (0.02, 0.04), "tilt_time": (0.05, 0.25)}
+BRANCHES = {"knee-forward": gait.KNEE_FORWARD, "default": None}
+MAX_FALL_S = 8.0  # s: the uncorrected walk must fall by then
+
+
+def design(params: dict, branch, duration=None) -> dict:
+    """The walk scenario (a dict) of ``params`` on ``branch``, legs in whole milliseconds."""
+    p = gait.WalkParams(**params, start_guess=branch)
+    d = gait.scenario_dict(p, steps=22, margin=0.02, error_threshold=1e6)
+    legs = [round(x, 3) for x in d["trajectory"]["durations"]]
+    d["trajectory"]["durations"] = legs
+    d["sim"]["duration"] = (float(duration) if duration is not None else
+                            round(d["trajectory"]["t_start"] + 11 * sum(legs), 3))
+    return d
+
+
+def outcomes(d: dict) -> dict:
+    """``{(engine, correction): (fell, fall_time, steps, distance)}`` of the four runs."""
+    m = load_model()
+    out = {}
+    for engine in ("mujoco", "hybrid"):
+        for corr in (True, False):
+            d["control"]["correction"] = corr
+            log = rollout.run(m, scenario.from_dict(d), engine=engine)
+            out[(engine, corr)] = (bool(log.fell), float(log.fall_time) if log.fell else None,
+                                   gait.real_steps(log.t, log.z),
+                                   round(float(log.q[-1, 0] - log.q[0, 0]), 3))
+    d["control"]["correction"] = True
+    return out
+
+
+def paper_result(out: dict) -> bool:
+    """Walks with correction and falls without it (within MAX_FALL_S), in both engines."""
+    return all(not out[(e, True)][0] and out[(e, False)][0] and out[(e, False)][1] < MAX_FALL_S
+               for e in ("mujoco", "hybrid"))
+
+
+def residual(params: dict, branch) -> tuple:
+    """``(phase, |P(x) - x|)`` of the hybrid stroboscopic map in the second cycle."""
+    d = design(params, branch)
+    sc = scenario.from_dict(d)
+    m = load_model()
+    traj = sc.trajectory_obj()
+    T, t0 = traj.period(), float(sc.trajectory.t_start)
+    d["sim"]["duration"] = round(t0 + 2 * T + 0.01, 3)
+    log = rollout.run(m, scenario.from_dict(d), engine="hybrid")
+    idx = np.flatnonzero((log.t >= t0 + T) & (log.t < t0 + 2 * T) & (log.z == 2))
+    if idx.size < 20:
+        return None, math.inf
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    best = max(runs, key=len)
+    phase = round(float(log.t[best[len(best) // 2]] - (t0 + T)), 3)
+    sm = analyze.StroboscopicMap(m, sc, phase=phase, cycle=1)
+    k = int(round(sm.t_s / sm.dt))
+    x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
+    y, _ = sm.evaluate(x)
+    return phase, float(np.linalg.norm(y - x))
+
+
+def _candidate(job):
+    params, branch, duration, n_perturb = job
+    try:
+        out = outcomes(design(params, branch, duration))
+    except ValueError:  # a key pose out of reach
+        return None
+    if not paper_result(out):
+        return None
+    same = 0
+    for j in range(n_perturb):
+        r = np.random.default_rng(j)
+        moved = {k: v * (1 + 0.02 * r.standard_normal()) for k, v in params.items()}
+        try:
+            same += paper_result(outcomes(design(moved, branch, duration)))
+        except ValueError:
+            pass
+    phase, res = residual(params, branch)
+    return {"params": params, "outcomes": {f"{e}/{'corr' if c else 'no-corr'}": v
+                                           for (e, c), v in out.items()},
+            "perturbations_same": f"{same}/{n_perturb}", "phase": phase, "residual": res}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=60, help="designs drawn")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--duration", type=float, default=12.0, help="s per run")
+    ap.add_argument("--branch", choices=sorted(BRANCHES), default="knee-forward")
+    ap.add_argument("--perturb", type=int, default=4, help="perturbed designs per kept one")
+    a = ap.parse_args(argv)
+    if a.n < 1 or a.workers < 1 or not a.duration > 0 or a.perturb < 0:
+        ap.error("--n, --workers must be >= 1, --duration > 0 and --perturb >= 0")
+    rng = np.random.default_rng(a.seed)
+    jobs = [({k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in BOX.items()},
+             BRANCHES[a.branch], a.duration, a.perturb) for _ in range(a.n)]
+    kept = 0
+    with multiprocessing.Pool(a.workers) as pool:
+        for row in pool.imap(_candidate, jobs):
+            if row is not None:
+                kept += 1
+                print(json.dumps(row), flush=True)
+    print(f"{kept} of {a.n} designs walk with correction and fall without it in both engines",
+          file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
