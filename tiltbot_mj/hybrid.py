@@ -1230,6 +1230,14 @@ class _Run:
         ks = part.edges
         return sum(f[k, 0] for k in ks), sum(f[k, 1] for k in ks)
 
+    def _cone_slip(self, fx, fz, forced=False) -> int:
+        """Slip direction (+-1) a sticking contact with force (f_x, f_z) takes: against its
+        force if that leaves the cone (``mu f_z - |f_x| < -force_slack``, or at once when
+        ``forced``) while it is loaded; 0 if it keeps sticking."""
+        if fz > 0 and (forced or self.mu * fz - abs(fx) < -self.opt["force_slack"]):
+            return -1 if fx > 0 else 1
+        return 0
+
     def _friction(self, t, mode, q, qd, tau, foot=None):
         """One Coulomb friction step: the new mode, or ``mode`` itself if nothing changes.
 
@@ -1251,8 +1259,8 @@ class _Run:
             fx, fz = self._part_force(f, part)
             forced = part.foot == foot
             if part.slip == 0:
-                if (forced and fz > 0) or (fz > 0 and mu * fz - abs(fx) < -slack):
-                    s = -1 if fx > 0 else 1
+                s = self._cone_slip(fx, fz, forced)
+                if s:
                     self._event(t, mode.z, mode.z, "slip", foot=part.foot, slip=s,
                                 ratio=float(abs(fx) / fz))
                     return _with_part(mode, dataclasses.replace(part, slip=s))
@@ -1408,10 +1416,9 @@ class _Run:
                     # sticking contacts outside the cone slide (force level, Coulomb)
                     slid = c
                     for part in _parts(c):
-                        fx, fz = self._part_force(f, part)
-                        if fz > 0 and self.mu * fz - abs(fx) < -self.opt["force_slack"]:
-                            slid = _with_part(slid, dataclasses.replace(
-                                part, slip=-1 if fx > 0 else 1))
+                        s = self._cone_slip(*self._part_force(f, part))
+                        if s:
+                            slid = _with_part(slid, dataclasses.replace(part, slip=s))
                     if slid is c:
                         break
                     c = slid
