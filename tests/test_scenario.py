@@ -44,6 +44,17 @@ def test_overrides_are_typed():
     assert beta[0] == pytest.approx(0.15)
 
 
+def test_indexed_overrides_replace_one_element():
+    base = scenario.load("stepover")
+    sc = scenario.load("stepover", ["trajectory.durations[7]=0.08",
+                                    "trajectory.poses[2][0]=0.1"])
+    want = list(base.trajectory.durations)
+    want[7] = 0.08
+    assert sc.trajectory.durations == want
+    assert sc.trajectory.poses[2] == [0.1, *base.trajectory.poses[2][1:]]
+    assert sc.trajectory.poses[3] == base.trajectory.poses[3]
+
+
 BAD = [
     ("nosuch=1", "unknown --set key"),
     ("control.nosuch=1", "unknown --set key"),
@@ -66,6 +77,8 @@ BAD = [
     ("initial.noise=-0.1", "initial.noise must not be negative"),
     ("initial.place=floating", "initial.place must be one of"),
     ("control.kp", "is not KEY=VALUE"),
+    ("control.kp[1]=3", "holds no list of that depth"),
+    ("trajectory.amplitude[9]=0.1", "index 9 is out of range"),
 ]
 
 

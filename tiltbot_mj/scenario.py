@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
+import re
 import tomllib
 import typing
 
@@ -360,12 +361,16 @@ def parse_value(text: str):
 def apply_override(data: dict, assignment: str) -> None:
     """Apply ``KEY=VALUE`` (dotted key) to the nested dict ``data`` in place.
 
-    The key must exist in the schema; the value is checked when the scenario is built.
+    The key must exist in the schema; the value is checked when the scenario is built. A key
+    may end in indices, ``trajectory.durations[7]=0.08`` or ``trajectory.poses[2][0]=0.1``:
+    that element of the list the scenario already holds is replaced.
     """
     if "=" not in assignment:
         raise ValueError(f"--set {assignment!r} is not KEY=VALUE; write e.g. --set control.kp=400")
     key, text = assignment.split("=", 1)
     key = key.strip()
+    m = re.fullmatch(r"(.*?)((?:\[\d+\])*)", key)
+    key, index = m.group(1), [int(i) for i in re.findall(r"\d+", m.group(2))]
     parts = key.split(".")
     cls = Scenario
     node = data
@@ -389,7 +394,23 @@ def apply_override(data: dict, assignment: str) -> None:
             if not last:
                 raise ValueError(f"unknown --set key {key!r}: {'.'.join(parts[:i + 1])} is "
                                  "not a section")
-            node[p] = parse_value(text.strip())
+            value = parse_value(text.strip())
+            if not index:
+                node[p] = value
+                continue
+            full = f"{key}{''.join(f'[{j}]' for j in index)}"
+            target = node.get(p)
+            for depth, j in enumerate(index):
+                if not isinstance(target, list):
+                    raise ValueError(f"--set {full}: {key} holds no list of that depth in this "
+                                     f"scenario; set the whole value, --set {key}=VALUE")
+                if j >= len(target):
+                    raise ValueError(f"--set {full}: index {j} is out of range (the list has "
+                                     f"{len(target)} items)")
+                if depth == len(index) - 1:
+                    target[j] = value
+                else:
+                    target = target[j]
 
 
 # ----------------------------------------------------------------------------- files
