@@ -2,11 +2,12 @@
 
     python scripts/make_motions.py [--check]
 
-The parameters below were found by seeded random searches over them (each candidate one
-rollout with and one without correction, tiltbot_mj.rollout.run), scored by the behaviour
+The parameters below were found by seeded random searches over them, scored by the behaviour
 the paper reports (Figs. 3-4): without the ZMP filter the robot lands, rocks between tilted
-right and tilted left and falls; with it the new stance foot stays flat. --check prints the
-mode summary of both runs.
+right and tilted left and falls; with it the new stance foot stays flat. The last search,
+``python scripts/search_stepover.py --n 400 --seed 3 --scale 0.06 --all``, ran every
+candidate in MuJoCo and in the hybrid engine and kept those with that behaviour in both
+(README, "Both engines"). --check prints the mode summary of both MuJoCo runs.
 """
 
 import argparse
@@ -15,10 +16,10 @@ import pathlib
 
 from tiltbot_mj import motions, paths
 
-POSES = dict(step=0.12, lift=0.013, press=0.002, swing_lam=0.7, n_shift=2, lam_tall=0.76,
-             a_hip=0.09, a_knee=-0.29)
-TIMES = dict(swing_time=2.39, shift_time=0.31, lift_time=0.14, rise_time=0.2, osc_time=0.71,
-             t_start=0.2)
+POSES = dict(step=0.1148, lift=0.0132, press=0.0021, swing_lam=0.7298, n_shift=2,
+             lam_tall=0.7793, a_hip=0.0848, a_knee=-0.2748)
+TIMES = dict(swing_time=2.4742, shift_time=0.3209, lift_time=0.1481, rise_time=0.1966,
+             osc_time=0.7144, t_start=0.2)
 HOLD_AFTER = 2.4       # s simulated after the swing ends (the landing is just before it)
 ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
 

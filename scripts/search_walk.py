@@ -1,9 +1,11 @@
 """Seeded random search over the walk design with both engines in the loop.
 
     python scripts/search_walk.py [--n 60] [--seed 0] [--workers 2] [--duration 12]
-                                  [--branch knee-forward|default] [--perturb 4]
+                                  [--branch knee-forward|default] [--perturb 4] [--scale S]
 
-For each design (six ``tiltbot_mj.gait.WalkParams`` drawn uniformly from the box ``BOX``), it
+For each design (six ``tiltbot_mj.gait.WalkParams`` drawn uniformly from the box ``BOX``; with
+``--scale S`` instead every numeric parameter of the shipped design, ``scripts/make_walk.py``,
+moved by a uniform factor in ``1 +- S``), it
 runs the walk in MuJoCo and in the hybrid engine, with and without correction, for
 ``--duration`` s. The paper's result is kept when:
 
@@ -25,14 +27,19 @@ is a whole number of control steps.
 """
 
 import argparse
+import dataclasses
 import json
 import math
 import multiprocessing
+import pathlib
 import sys
 
 import numpy as np
 
 from tiltbot_mj import analyze, gait, load_model, rollout, scenario
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import make_walk  # noqa: E402
 
 BOX = {"time_scale": (1.3, 1.7), "swing_time": (0.17, 0.26), "com_start": (-0.072, -0.05),
        "back": (0.16, 0.22), "lift": (0.02, 0.04), "tilt_time": (0.05, 0.25)}
@@ -124,12 +131,23 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=12.0, help="s per run")
     ap.add_argument("--branch", choices=sorted(BRANCHES), default="knee-forward")
     ap.add_argument("--perturb", type=int, default=4, help="perturbed designs per kept one")
+    ap.add_argument("--scale", type=float, default=None,
+                    help="draw around the shipped design (relative half-width) instead of BOX")
     a = ap.parse_args(argv)
-    if a.n < 1 or a.workers < 1 or not a.duration > 0 or a.perturb < 0:
-        ap.error("--n, --workers must be >= 1, --duration > 0 and --perturb >= 0")
+    if a.n < 1 or a.workers < 1 or not a.duration > 0 or a.perturb < 0 or not (
+            a.scale is None or 0 < a.scale < 1):
+        ap.error("--n, --workers must be >= 1, --duration > 0, --perturb >= 0 and --scale in "
+                 "(0, 1)")
     rng = np.random.default_rng(a.seed)
-    jobs = [({k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in BOX.items()},
-             BRANCHES[a.branch], a.duration, a.perturb) for _ in range(a.n)]
+    if a.scale is None:
+        draws = [{k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in BOX.items()}
+                 for _ in range(a.n)]
+    else:
+        base = {f.name: getattr(gait.WalkParams(**make_walk.WALK), f.name)
+                for f in dataclasses.fields(gait.WalkParams) if f.name != "start_guess"}
+        draws = [{k: round(float(v * rng.uniform(1 - a.scale, 1 + a.scale)), 4)
+                  for k, v in base.items()} for _ in range(a.n)]
+    jobs = [(p, BRANCHES[a.branch], a.duration, a.perturb) for p in draws]
     kept = 0
     with multiprocessing.Pool(a.workers) as pool:
         for row in pool.imap(_candidate, jobs):

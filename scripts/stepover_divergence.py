@@ -71,7 +71,8 @@ def main():
         n = min(len(r["t"]), len(base["t"]))
         da = r["q"][:n, 2] - base["q"][:n, 2]
         i = np.flatnonzero(np.abs(da) > TOL)
-        print(f"| {label} | {r['t'][i[0]]:.3f} | {np.sqrt(np.mean(da[:nw] ** 2)):.1e} | "
+        first = f"{r['t'][i[0]]:.3f}" if i.size else "never"
+        print(f"| {label} | {first} | {np.sqrt(np.mean(da[:nw] ** 2)):.1e} | "
               f"{np.sqrt(np.mean(da ** 2)):.2f} | {seq(validate.segments(r['t'], r['z']))} |")
     print(f"| defaults | - | - | - | {seq(validate.segments(base['t'], base['z']))} |")
 
@@ -79,7 +80,8 @@ def main():
     n = min(len(traj.t), len(base["t"]))
     da = traj.q[:n, 2] - base["q"][:n, 2]
     i = np.flatnonzero(np.abs(da) > TOL)
-    print(f"| hybrid (whole run) | {traj.t[i[0]]:.3f} | {np.sqrt(np.mean(da[:nw] ** 2)):.1e} | "
+    first = f"{traj.t[i[0]]:.3f}" if i.size else "never"
+    print(f"| hybrid (whole run) | {first} | {np.sqrt(np.mean(da[:nw] ** 2)):.1e} | "
           f"{np.sqrt(np.mean(da ** 2)):.2f} | {seq(validate.hybrid_segments(traj))} "
           f"(fell {traj.fell} at {traj.fall_time:.3f}) |")
 

@@ -447,7 +447,7 @@ def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
     # "stick" (the paper's assumption): none, the cone exits are only reported.
     from tiltbot_mj import rollout, scenario
     model = tiltbot_mj.load_model()
-    logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=2.7",
+    logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=3.0",
                                                               f'sim.friction="{f}"']),
                            engine="hybrid") for f in ("coulomb", "stick")}
     kinds = {f: {e["kind"] for e in log.events} for f, log in logs.items()}

@@ -87,9 +87,9 @@ def test_tilt_alternations_counts_side_changes():
     assert motions.landing_time(np.arange(z.size) * 0.1, z) == pytest.approx(0.1)
 
 
-def _stepover(model, correction: bool):
+def _stepover(model, correction: bool, engine: str = "mujoco"):
     sc = S.load("stepover", [f"control.correction={'true' if correction else 'false'}"])
-    return sc, run(model, sc)
+    return sc, run(model, sc, engine=engine)
 
 
 def test_dynamic_stepover_poses_meet_their_constraints():
@@ -144,8 +144,10 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     assert np.mean(np.abs(over) < ZMP_SOFT_TOL) > 0.5
 
 
-def test_stepover_without_correction_rocks_and_falls(model):
-    sc, log = _stepover(model, False)
+@pytest.mark.parametrize("engine", ["mujoco", "hybrid"])
+def test_stepover_without_correction_rocks_and_falls(model, engine):
+    # the paper's result in both engines (README, "Both engines")
+    sc, log = _stepover(model, False, engine)
     t_land = motions.landing_time(log.t, log.z)
     assert math.isfinite(t_land)
     assert not np.isin(log.z[log.t < t_land], (0, 1, 3)).any()   # the swing itself is clean
@@ -170,3 +172,42 @@ def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(
     assert (hy.z[last] == 5).all()
     da = hy.q[last, 2] - mj.q[last, 2]  # the swinging old foot's angle
     assert np.sqrt(np.mean(da * da)) < 0.01
+
+
+def _search_stepover():
+    import importlib.util
+    import pathlib
+    path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "search_stepover.py"
+    spec = importlib.util.spec_from_file_location("search_stepover", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_stepover_search_helpers():
+    ss = _search_stepover()
+    mm = ss.make_motions
+    before = dict(mm.POSES), dict(mm.TIMES)
+    # the unmoved design is the shipped scenario; a moved one differs and leaves the
+    # generator's parameters as they were
+    assert ss.design(dict(mm.POSES), dict(mm.TIMES))["trajectory"] == \
+        mm.stepover_dict()["trajectory"]
+    moved = ss._perturbed(mm.POSES, mm.TIMES, 0)
+    assert moved[0]["n_shift"] == mm.POSES["n_shift"] and moved[1]["t_start"] == 0.2
+    assert moved != (mm.POSES, mm.TIMES) and moved == ss._perturbed(mm.POSES, mm.TIMES, 0)
+    d = ss.design(*moved)
+    assert d["trajectory"]["durations"] != mm.stepover_dict()["trajectory"]["durations"]
+    assert (dict(mm.POSES), dict(mm.TIMES)) == before
+    ok = {"fell": False, "stands": True, "alternations": 2}
+    fall = {"fell": True, "stands": False, "alternations": 3}
+    out = {("mujoco", True): ok, ("hybrid", True): ok,
+           ("mujoco", False): fall, ("hybrid", False): fall}
+    assert ss.paper_result(out)
+    assert not ss.paper_result({**out, ("hybrid", False): {**fall, "fell": False}})
+    assert not ss.paper_result({**out, ("mujoco", False): {**fall, "alternations": 1}})
+    assert not ss.paper_result({**out, ("hybrid", True): {**ok, "stands": False}})
+    a = {"segments": [(0.0, 2), (1.0, 3), (1.5, 0)], "alpha": np.zeros(4)}
+    b = {"segments": [(0.0, 2), (1.002, 3), (1.6, 5)], "alpha": np.full(4, 0.1)}
+    g = ss.agreement({("mujoco", True): a, ("hybrid", True): b})
+    assert g["common_prefix"] == 2 and not g["same_modes"]
+    assert g["prefix_gap_s"] == pytest.approx(0.002) and g["alpha_rms"] == pytest.approx(0.1)

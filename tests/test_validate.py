@@ -9,6 +9,7 @@ and MuJoCo's first-order integrator another ~1e-3 rad over a flight).
 
 import math
 
+import numpy as np
 import pytest
 
 import tiltbot_mj
@@ -91,38 +92,31 @@ def test_motion_cases_run_in_both_engines():
         assert r["rows_compared"] > 1000 and math.isfinite(r["alpha_rms"])
 
 
-def _is_subsequence(short, long):
-    it = iter(long)
-    return all(any(x == y for y in it) for x in short)
-
-
 def test_stepover_agrees_over_its_comparison_window():
-    # The stepover up to its second touchdown (validate.CASE_DURATIONS: from there the closed
-    # chain of both feet has no unique Coulomb solution and MuJoCo disagrees with itself across
-    # timestep, solref and friction by more than the tolerance; scripts/stepover_divergence.py).
-    # The window holds the dynamic part of the motion: the tilt about the left edge, the flight
-    # and the landing on the new foot's edge.
+    # The stepover up to its landing on the new foot (validate.CASE_DURATIONS): the swing
+    # foot's grazing touch, the tilt about the reference foot's left edge and the flight. At
+    # the landing MuJoCo's sole first touches flat for a few ms (its penetration relaxing)
+    # where the rigid model lands on the left edge directly, and from there the engines part
+    # (validate.py; scripts/stepover_divergence.py).
     model = tiltbot_mj.load_model()
     am, _ = validate.dynamics_model(model)
     window = validate.CASE_DURATIONS["stepover"]
-    assert 2.795 < window < 2.806  # after the edge landing, before the second touchdown
-    # The stiffest stable MuJoCo contact at 1 ms (time constant 2 timesteps) is the nearest
-    # to rigid: there the sequences are identical.
-    stiff = validate.validate(model, ["stepover"], timeconst=0.002, am=am)["scenarios"][0]
-    assert stiff["rows_compared"] == int(round(window / 0.001)) + 1
-    assert stiff["hybrid_error"] == ""
-    assert stiff["modes_hybrid"] == [2, 3, 0, 6]
-    assert stiff["modes_mujoco"] == stiff["modes_hybrid"], (stiff["transitions_mujoco"],
-                                                            stiff["transitions_hybrid"])
-    assert stiff["max_transition_gap_s"] <= 0.005
-    assert stiff["alpha_rms"] <= 0.01
-    # With the model's softer default contact (4 ms) alpha agrees as well; MuJoCo only adds
-    # modes of its own (a grazing touch held by the 0.3 mm penetration, a flat landing held
-    # while the landed edge's penetration relaxes), the hybrid's sequence is inside its own.
-    soft = validate.validate(model, ["stepover"], am=am)["scenarios"][0]
-    assert soft["alpha_rms"] <= 0.01
-    assert _is_subsequence(soft["modes_hybrid"], soft["modes_mujoco"])
-    assert not soft["fell_mujoco"] and not soft["fell_hybrid"]
+    res = validate.validate(model, ["stepover"], am=am)["scenarios"][0]
+    assert res["rows_compared"] == int(round(window / 0.001)) + 1
+    assert res["hybrid_error"] == ""
+    assert res["modes_hybrid"][-2:] == [3, 0]  # the window holds the tilt and the flight
+    assert res["modes_mujoco"] == res["modes_hybrid"], (res["transitions_mujoco"],
+                                                        res["transitions_hybrid"])
+    gaps = np.abs(np.subtract(res["transitions_mujoco"], res["transitions_hybrid"]))
+    # the tilt onset and the lift-off within the 5 ms; the grazing touch (its start
+    # and end) within 15 ms: MuJoCo's heel touches within 3 ms of the rigid model's but
+    # bounces 0.3 mm off its soft contact and comes down with both edges ~12 ms later
+    assert np.all(gaps[:2] <= 0.015) and np.all(gaps[2:] <= 0.005), gaps
+    assert res["alpha_rms"] <= 0.01
+    assert not res["fell_mujoco"] and not res["fell_hybrid"]
+    # the window ends in the flight, before the landing on the new foot
+    tr = res["transitions_hybrid"]
+    assert tr[-1] < window and res["modes_hybrid"][-1] == 0
 
 
 def _cli(*args):

@@ -71,19 +71,19 @@ ALL_CASES = CASE_NAMES + MOTION_CASES
 # 70 ms although the mode sequence and the transition times still agree. Up to 0.69 s the case
 # tests what it is for: the onset of tilting when the ZMP leaves the sole, and the tilted phase.
 #
-# In stepover the engines agree (alpha RMS ~4e-4 rad, transitions within ~1 ms) through the
-# tilt about the left edge, the flight and the landing on the new foot's edge (2.79 s), up to
-# the second touchdown at ~2.805 s, when the new foot comes down flat while the old one is
-# still loaded. There the two feet form a closed chain whose contact forces are not unique
-# under Coulomb friction: MuJoCo's soft contact lifts the new foot's heel by 0.5 mm and
-# stands on the old foot (z = 2) for 35 ms, the rigid model keeps both feet down (z = -1,
-# the new foot sliding) and exchanges the stance directly. MuJoCo disagrees with itself from
-# there by more than the tolerance (alpha > 0.01 rad within ~10-30 ms) when its timestep
-# (0.1-1 ms), solref time constant (1-4 ms) or friction (mu 1 or 10) changes
+# In stepover the engines agree (alpha RMS ~1e-4 rad, the same modes) through the swing
+# foot's grazing touch (~2.63 s), the tilt about the reference foot's left edge (2.73 s) and
+# the flight (2.77 s), up to the landing on the new foot at 2.86 s. The grazing touch starts
+# and ends 10-12 ms apart: MuJoCo's heel touches within 3 ms of the rigid model's, bounces
+# 0.3 mm off its soft contact and comes down with both edges later; the tilt onset and the
+# lift-off agree within 2 ms. At the landing MuJoCo's sole lands flat for 4 ms (above the
+# flicker filter) before tilting onto its left edge, where the rigid model lands on the edge
+# directly; after it MuJoCo disagrees with itself by more than the tolerance (alpha > 0.01
+# rad) when its solref time constant (1-2 ms: from 2.98-3.01 s), friction (mu 10: 2.98 s) or
+# timestep (0.2 ms: 3.22 s; at 0.5 ms it stays within) changes
 # (``python scripts/stepover_divergence.py``), so no rigid-contact engine can be held to
-# 0.01 rad there. Both engines end standing flat on the new foot (z = 5) with alpha within
-# 1e-3 rad from 3.75 s on. The compared window ends before the second touchdown.
-CASE_DURATIONS = {"tilt_push": 0.69, "stepover": 2.80}
+# 0.01 rad there. The compared window ends in the flight.
+CASE_DURATIONS = {"tilt_push": 0.69, "stepover": 2.85}
 
 
 @dataclasses.dataclass
