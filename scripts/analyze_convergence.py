@@ -21,7 +21,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("scenario", nargs="?", default="walk")
     p.add_argument("--eps", default="1e-3,2.5e-4,1e-4,2.5e-5,1e-5,2.5e-6,1e-6,2.5e-7,1e-7")
-    p.add_argument("--cycles", type=int, default=4)
+    p.add_argument("--cycles", type=int, default=analyze.HYBRID_CYCLES)
     p.add_argument("--phase", type=float, default=analyze.PHASE)
     p.add_argument("--set", action="append", default=[])
     p.add_argument("--x", help="start from this .npy section state instead of the rollout")

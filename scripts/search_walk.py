@@ -49,12 +49,9 @@ MAX_FALL_S = 8.0  # s: the uncorrected walk must fall by then
 
 def design(params: dict, branch, duration=None) -> dict:
     """The walk scenario (a dict) of ``params`` on ``branch``, legs in whole milliseconds."""
-    p = gait.WalkParams(**params, start_guess=branch)
-    d = gait.scenario_dict(p, steps=22, margin=0.02, error_threshold=1e6)
-    legs = [round(x, 3) for x in d["trajectory"]["durations"]]
-    d["trajectory"]["durations"] = legs
-    d["sim"]["duration"] = (float(duration) if duration is not None else
-                            round(d["trajectory"]["t_start"] + 11 * sum(legs), 3))
+    d = make_walk.walk_dict(dict(params, start_guess=branch))
+    if duration is not None:
+        d["sim"]["duration"] = float(duration)
     return d
 
 

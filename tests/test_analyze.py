@@ -129,10 +129,12 @@ def test_structured_jacobian_converges_on_a_smooth_map():
 def test_stroboscopic_map_reproduces_the_hybrid_rollout():
     # restarting the hybrid engine at the section (z = 2, clock shifted) gives the rollout's
     # state one period later: the section state (beta, beta_dot) is the whole state there
+    # (a cycle after the approach from the standing start, so that the next section is flat too)
     from tiltbot_mj import rollout
     m = load_model()
     sc = scenario.load("walk")
-    sm = analyze.StroboscopicMap(m, sc, cycle=0)
+    sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES - 1)
+    assert sm.approach.z[int(round(sm.t_s / sm.dt))] == 2  # the automatic phase: a flat stance
     log = rollout.run(m, analyze._with_duration(sc, sm.t_s + sm.period), engine="hybrid")
     k = int(round(sm.t_s / sm.dt))
     assert log.z[k] == 2 and log.z[-1] == 2
@@ -144,8 +146,8 @@ def test_stroboscopic_map_reproduces_the_hybrid_rollout():
 
 
 def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_two_eps():
-    # Hybrid engine, stroboscopic section of the second cycle (the first is the approach from
-    # the standing start): the section state is a fixed point of the return map (P(x) = x),
+    # Hybrid engine, stroboscopic section after the approach from the standing start
+    # (analyze.HYBRID_CYCLES cycles): the section state is a fixed point of the return map,
     # and the Jacobian by structure-keeping central differences at eps = 1e-6 agrees with
     # central differences at eps / 4 along a random direction (the whole Jacobian's action;
     # a full second Jacobian would double the test's time). The shipped walk is stable:
@@ -153,8 +155,8 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     from tiltbot_mj import rollout
     m = load_model()
     sc = scenario.load("walk")
-    sm = analyze.StroboscopicMap(m, sc, cycle=1)
-    log = rollout.run(m, analyze._with_duration(sc, sm.t_s + 0.01), engine="hybrid")
+    sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES)
+    log = sm.approach
     k = int(round(sm.t_s / sm.dt))
     x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
     eps = 1e-6
@@ -162,8 +164,8 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     r = np.random.default_rng(0).standard_normal(10)
     r /= np.linalg.norm(r)
     (fx, s0), (fp, sp), (fm, sm_) = analyze._map(sm.evaluate, [x, x + h * r, x - h * r], 2)
-    # a period-1 orbit: the second cycle's section state returns to itself (2e-6 with sliding
-    # friction, whose stick/slip switches are located to the integrator's tolerance)
+    # a period-1 orbit: the section state returns to itself (the approach has settled; stick/
+    # slip switches are located to the integrator's tolerance)
     assert np.linalg.norm(fx - x) < 1e-5
     assert sp == s0 and sm_ == s0  # same event structure: the smooth piece of x
     J, kinds = analyze.structured_jacobian(sm.evaluate, x, eps, s0, workers=2, f0=fx)

@@ -25,9 +25,11 @@ def walk_log(model, walk):
     return rollout.run(model, walk)
 
 
-@pytest.fixture(scope="module")
-def open_loop_log(model):
-    return rollout.run(model, scenario.load("walk", ["control.correction=false"]))
+@pytest.fixture(scope="module", params=["mujoco", "hybrid"])
+def open_loop_log(model, request):
+    # the paper's result in both engines (README, "Both engines")
+    return rollout.run(model, scenario.load("walk", ["control.correction=false"]),
+                       engine=request.param)
 
 
 def _hip_x(model, q):
@@ -191,6 +193,8 @@ def test_walk_search_designs_have_whole_millisecond_legs_and_judge_both_engines(
     np.testing.assert_allclose(legs * 1000, np.round(legs * 1000), atol=1e-9)
     T = scenario.from_dict(d).trajectory_obj().period()
     assert abs(T * 1000 - round(T * 1000)) < 1e-6  # whole control steps per period
+    with pytest.raises(ValueError, match="leg_resolution must be a positive"):
+        gait.scenario_dict(gait.WalkParams(time_scale=1.4), leg_resolution=0.0)
     ok = {("mujoco", True): (False, None, 8, 1.0), ("hybrid", True): (False, None, 8, 1.0),
           ("mujoco", False): (True, 3.0, 2, 0.3), ("hybrid", False): (True, 4.0, 2, 0.3)}
     assert sw.paper_result(ok)

@@ -9,9 +9,9 @@ not converge (measured), so it is not the default.
 Stroboscopic section (``engine="hybrid"``). The closed loop (computed torque and ZMP filter,
 :class:`tiltbot_mj.control.Controller`, following a periodic key-pose trajectory of period
 ``T``) is cut once per period at the fixed clock times ``t_k = t_loop + phase + k T`` (``phase``
-default :data:`PHASE`, a whole number of control steps, inside the swing with the reference foot
-standing flat, z = 2). The return map ``P`` takes the state at ``t_k`` to the state at
-``t_(k+1)``.
+default :data:`PHASE`: the middle of the longest flat stance of the reference foot, z = 2, in
+that cycle, :func:`flat_stance_phase`; a whole number of control steps). The return map ``P``
+takes the state at ``t_k`` to the state at ``t_(k+1)``.
 
 Why this section and not the touchdown the issue names. The controller is driven by the
 clock (the reference ``beta_d(t)``, the filter's legs ``trajectory.leg_at(t)``) and samples the
@@ -56,17 +56,17 @@ multipliers at ``eps`` and at ``eps / 4`` agree to ``CONVERGENCE_RTOL`` (relativ
 ``CONVERGENCE_ATOL`` times the largest modulus (at least 1; absolute, for the ~0 ones, whose
 finite-difference noise scales with the size of the Jacobian).
 
-Measured (walk.toml, hybrid engine, ``tiltbot analyze walk --json``): with the filter's 2 cm
-security margin the corrected walk settles onto a period-1 orbit; at the section of the second
-cycle the residual ``|P(x*) - x*|`` is 1.7e-8 and all ten multipliers are below 1.1e-7 in
-modulus (the same at ``eps / 4``): stable. They are ~0 because the orbit resets fully each
-period: the joints contract through the PD gains and the flat stance at the section leaves no
-free tilt. With a 5 cm margin (the earlier gait) the filter held the ZMP at the heel bound
-through the swing, the swing foot touched the ground, the filter switched off and the stance
-foot rolled onto its heel; that orbit had one converged multiplier of 9.42 (mostly the ankle
-rate beta1_dot, carried from step to step by the heel tilts) and never settled. Later cycles
-of the walk run into the hybrid engine's event limit (contact chatter at the touchdowns), so
-the default section is the second cycle (``cycles = 1``).
+Measured (walk.toml, hybrid engine, ``tiltbot analyze walk --json``): the corrected walk
+settles onto a period-1 orbit about five cycles after the standing start (section residuals
+0.53, 0.013, 0.022, 0.021, 0.0068, 4e-5, 2.5e-7), so the default section is that of the
+seventh cycle (``cycles = HYBRID_CYCLES = 6``), its phase the middle of the longest flat
+stance of the reference foot (0.485 s). There the residual is 2.5e-7 before and 1.4e-14 after
+two Newton steps; one multiplier is 6.0e-3 (mostly the stance ankle rate beta1_dot), the other
+nine are below 1.1e-8 (below 3.2e-8 at ``eps / 4``): stable. They are ~0 because the orbit
+resets each period: the joints contract through the PD gains and the flat stance at the
+section leaves no free tilt. (An earlier gait, with a 5 cm margin, had one converged
+multiplier of 9.42, the ankle rate carried from step to step by unplanned heel tilts, and
+never settled.)
 
 Touchdown section (``engine="mujoco"``, :class:`ReturnMap`). The MuJoCo closed loop is cut
 where the opposite foot comes down to land: the sole centre of the opposite foot (site
@@ -117,9 +117,13 @@ NAMES = (["phase", "alpha", "alpha_dot"] + [f"e{i}" for i in range(1, 6)]
 FREE = np.array([0, 2] + list(range(3, 13)))  # the 12 perturbed coordinates (alpha left out)
 HALF_FOOT = 0.1  # l_f / 2, m
 ENGINES = ("hybrid", "mujoco")
-# s after the start of the cycle: the stroboscopic section, in the swing with the reference foot
-# flat (walk.toml in the hybrid engine: z = 2 from ~0.08 s to ~0.18 s of the cycle)
-PHASE = 0.13
+# s after the start of the cycle: the stroboscopic section. None: the middle of the longest flat
+# stance (z = 2) of the reference foot in the section's cycle of the scenario's hybrid rollout
+# (:func:`flat_stance_phase`).
+PHASE = None
+# cycles simulated from the standing start before the hybrid section (walk.toml: the section
+# state settles to ~1e-6 by the fifth cycle, measured; README)
+HYBRID_CYCLES = 6
 STROBE_NAMES = [f"beta{i}" for i in range(1, 6)] + [f"beta{i}_dot" for i in range(1, 6)]
 DEFAULT_EPS = {"hybrid": 1e-6, "mujoco": 1e-2}
 MAX_HALVINGS = 3
@@ -514,7 +518,9 @@ class StroboscopicMap:
       model: a compiled tiltbot model (the analytic model is built from it).
       scenario: a scenario whose trajectory is periodic (``trajectory.loop_from`` set).
       phase: section time after the start of a cycle, s (rounded to the control grid); the
-        reference foot must stand flat (z = 2) there.
+        reference foot must stand flat (z = 2) there. None: :func:`flat_stance_phase` (runs
+        the scenario's hybrid rollout up to the end of the section's cycle, kept as
+        ``approach``).
       cycle: which cycle's section ``t_s = t_loop + phase + cycle T`` the map starts from (the
         map is the same for every cycle; the index only fixes the clock).
 
@@ -533,15 +539,18 @@ class StroboscopicMap:
         if not math.isfinite(period):
             raise ValueError("the scenario's trajectory is not periodic; set "
                              "trajectory.loop_from for a gait")
+        self.period = float(period)
+        self.t_loop = float(self.traj._times[self.traj.loop_from])
+        self.approach = None
+        if phase is None:
+            phase, self.approach = flat_stance_phase(model, scenario, int(cycle))
         if not (isinstance(phase, (int, float)) and 0 <= phase < period):
             raise ValueError(f"phase must be in [0, {period:g}) s (the period), got {phase!r}")
-        self.period = float(period)
         n_per = self.period / self.dt
         if abs(n_per - round(n_per)) > 1e-6:
             raise ValueError(f"the period {self.period} s is not a whole number of control "
                              f"steps ({self.dt} s); the stroboscopic map needs one")
         self.n_period = int(round(n_per))
-        self.t_loop = float(self.traj._times[self.traj.loop_from])
         k0 = round((self.t_loop + phase) / self.dt)
         self.phase = k0 * self.dt - self.t_loop
         self.cycle = int(cycle)
@@ -585,6 +594,36 @@ class StroboscopicMap:
 
     def __call__(self, x) -> np.ndarray:
         return self.evaluate(x)[0]
+
+
+def flat_stance_phase(model, scenario, cycle: int):
+    """``(phase, log)``: the section phase (s after the cycle's start, on the control grid) in
+    the middle of the longest flat stance (z = 2) of the reference foot in cycle ``cycle`` of
+    the scenario's hybrid rollout, and that rollout (a :class:`tiltbot_mj.log.RolloutLog` up
+    to the end of the cycle after it). Raises :class:`GaitFell` if the rollout falls or stops
+    before, ValueError if the reference foot never stands flat in that cycle."""
+    from tiltbot_mj import rollout
+    traj = scenario.trajectory_obj()
+    period = float(traj.period())
+    t_loop = float(traj._times[traj.loop_from])
+    t0 = t_loop + cycle * period
+    try:
+        log = rollout.run(model, _with_duration(scenario, t0 + 2 * period), engine="hybrid")
+    except rollout.SimulationDiverged as exc:
+        raise GaitFell(f"the hybrid run stopped before the section ({exc}); choose fewer "
+                       "--cycles") from None
+    if log.fell:
+        raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
+                       "the section; it has no periodic orbit with these settings")
+    idx = np.flatnonzero((log.t >= t0 - 1e-9) & (log.t < t0 + period - 1e-9) & (log.z == 2))
+    if idx.size == 0:
+        raise ValueError(f"the reference foot never stands flat (z = 2) in cycle {cycle}; the "
+                         "stroboscopic section needs it (pass --phase only where it does)")
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    best = max(runs, key=len)
+    dt = float(log.t[1] - log.t[0])
+    k = best[len(best) // 2]
+    return round(round((float(log.t[k]) - t0) / dt) * dt, 9), log
 
 
 _POOL_FN = None  # the function evaluated by forked workers (set before the fork)
@@ -710,12 +749,14 @@ def _modes(vecs, lam) -> list[dict]:
     return out
 
 
-def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"], cycles: int = 1,
-                   newton: int = 2, phase: float = PHASE, workers=None) -> dict:
+def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"],
+                   cycles: int = HYBRID_CYCLES, newton: int = 2, phase: float | None = PHASE,
+                   workers=None) -> dict:
     """Fixed point and Floquet multipliers of the stroboscopic map in the hybrid engine.
 
     ``cycles``: periods simulated from the scenario's start (``tiltbot run --engine hybrid``)
-    before the section state is taken; ``newton``: Newton steps on ``P(x) - x``; ``eps``:
+    before the section state is taken; ``phase``: the section's time in the cycle, s (None:
+    :func:`flat_stance_phase`); ``newton``: Newton steps on ``P(x) - x``; ``eps``:
     finite-difference step (rad, rad/s); the convergence check repeats the Jacobian at
     ``eps / 4``. ``workers``: processes for the perturbed runs (default: up to 2).
 
@@ -734,13 +775,15 @@ def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"], cycles: 
         raise ValueError(f"cycles must be a non-negative integer, got {cycles!r}")
     sm = StroboscopicMap(model, scenario, phase, cycle=cycles)
     # the approach: the scenario's own hybrid rollout up to the section of cycle `cycles`
-    # (and one period beyond, for the approach residual)
-    sc = _with_duration(scenario, sm.t_s + sm.period)
-    try:
-        log = rollout.run(model, sc, engine="hybrid")
-    except rollout.SimulationDiverged as exc:
-        raise GaitFell(f"the hybrid approach run stopped before the section ({exc}); choose "
-                       "fewer --cycles") from None
+    # (and one period beyond, for the approach residual); the phase search ran it already
+    log = sm.approach
+    if log is None or log.t[-1] < sm.t_s + sm.period - 1e-9:
+        sc = _with_duration(scenario, sm.t_s + sm.period)
+        try:
+            log = rollout.run(model, sc, engine="hybrid")
+        except rollout.SimulationDiverged as exc:
+            raise GaitFell(f"the hybrid approach run stopped before the section ({exc}); "
+                           "choose fewer --cycles") from None
     if log.fell:
         raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
                        "the section; it has no periodic orbit with these settings")
@@ -835,13 +878,14 @@ def analyze(model, scenario, engine: str = "hybrid", eps: float | None = None,
     """Fixed point and Floquet multipliers of the scenario's gait (module docstring):
     :func:`analyze_hybrid` (default; stroboscopic section) or :func:`analyze_mujoco`
     (touchdown section). ``eps`` and ``cycles`` default per engine (:data:`DEFAULT_EPS`;
-    4 and 6 cycles)."""
+    :data:`HYBRID_CYCLES` and 6 cycles)."""
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
     if eps is None:
         eps = DEFAULT_EPS[engine]
     if engine == "hybrid":
-        return analyze_hybrid(model, scenario, eps=eps, cycles=1 if cycles is None else cycles,
+        return analyze_hybrid(model, scenario, eps=eps,
+                              cycles=HYBRID_CYCLES if cycles is None else cycles,
                               **options)
     return analyze_mujoco(model, scenario, eps=eps, cycles=6 if cycles is None else cycles,
                           **options)
@@ -861,12 +905,13 @@ def add_arguments(p) -> None:
                    + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPS.items()) + ")")
     p.add_argument("--cycles", type=_int("--cycles", positive=False), default=None, metavar="N",
                    help="cycles simulated towards the fixed point before refining (default "
-                   "hybrid 1, mujoco 6)")
-    p.add_argument("--newton", type=_int("--newton", positive=False), default=0, metavar="N",
+                   f"hybrid {HYBRID_CYCLES}, mujoco 6)")
+    p.add_argument("--newton", type=_int("--newton", positive=False), default=2, metavar="N",
                    help="Newton steps on P(x) - x, each kept only if it lowers the residual "
-                   "(default 0: the shipped walk settles to 1e-8 by itself)")
+                   "(default 2)")
     p.add_argument("--phase", type=_positive_float("--phase"), default=PHASE, metavar="S",
-                   help=f"hybrid: section time after the cycle start, s (default {PHASE})")
+                   help="hybrid: section time after the cycle start, s (default: the middle "
+                   "of the longest flat stance of the reference foot in that cycle)")
     p.add_argument("--height", type=_positive_float("--height"), default=SECTION_HEIGHT,
                    metavar="H", help="mujoco: section at the opposite sole centre at this "
                    f"height, m (default {SECTION_HEIGHT})")

@@ -260,18 +260,27 @@ def touchdown_times(t, z, min_stance: float = MIN_STANCE) -> np.ndarray:
 
 
 def scenario_dict(p: WalkParams, steps: int = 22, t_start: float = 0.2, correction=True,
-                  margin: float = 0.02, error_threshold: float | None = None) -> dict:
+                  margin: float = 0.02, error_threshold: float | None = None,
+                  leg_resolution: float | None = None) -> dict:
     """The walk scenario (a dict for :func:`tiltbot_mj.scenario.from_dict`);
-    ``error_threshold`` None: the controller's default."""
+    ``error_threshold`` None: the controller's default. ``leg_resolution`` (s): each leg
+    duration rounded to a multiple of it (0.001: whole 1 ms control steps, so that the period
+    is a whole number of them, as the stroboscopic map of :mod:`tiltbot_mj.analyze` needs);
+    None: the durations as designed."""
     poses = cycle_poses(p)
     dur = p.durations() * 2
+    if leg_resolution is not None:
+        if not (isinstance(leg_resolution, (int, float)) and leg_resolution > 0):
+            raise ValueError(f"leg_resolution must be a positive number of seconds, got "
+                             f"{leg_resolution!r}")
+        dur = [round(round(x / leg_resolution) * leg_resolution, 9) for x in dur]
     legs = [k for k in STABLE_LEGS] + [k + LEGS_PER_STEP for k in STABLE_LEGS]
     return {
         "name": "walk",
         "description": ("Tilting walk: the swing foot is carried forward, the robot rolls over "
                         "the stance foot's toe edge, lands flat, shifts its weight; the stance "
                         "foot alternates every step"),
-        "sim": {"duration": round(t_start + steps * p.step_time(), 3)},
+        "sim": {"duration": round(t_start + steps * sum(dur[:LEGS_PER_STEP]), 3)},
         "initial": {"q0": [0.0, 0.0, 0.0, *map(float, poses[0])], "place": "ref_flat"},
         "control": {"correction": correction, "margin": margin, "double_support": "com",
                     "correction_legs": sorted(legs), "error_threshold": error_threshold},
