@@ -55,6 +55,14 @@ def test_indexed_overrides_replace_one_element():
     assert sc.trajectory.poses[3] == base.trajectory.poses[3]
 
 
+def test_keys_of_the_other_trajectory_form_are_refused_not_ignored():
+    # the walk is a key-pose trajectory: a cosine key would change nothing
+    for key in ("trajectory.frequency=0.4", "trajectory.amplitude=[0.1, 0, 0, 0, 0]"):
+        with pytest.raises(ValueError, match="has no effect on a key-pose trajectory"):
+            scenario.load("walk", [key])
+    assert scenario.load("walk", ["trajectory.time_scale=1.1"]).trajectory.time_scale == 1.1
+
+
 BAD = [
     ("nosuch=1", "unknown --set key"),
     ("control.nosuch=1", "unknown --set key"),
@@ -79,6 +87,7 @@ BAD = [
     ("control.kp", "is not KEY=VALUE"),
     ("control.kp[1]=3", "holds no list of that depth"),
     ("trajectory.amplitude[9]=0.1", "index 9 is out of range"),
+    ("trajectory.time_scale=2", "applies only to a key-pose trajectory"),
 ]
 
 

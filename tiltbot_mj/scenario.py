@@ -300,9 +300,46 @@ def _build(cls, data: dict, prefix: str = ""):
     return cls(**kwargs)
 
 
+_COSINE_KEYS = ("offset", "amplitude", "frequency", "phase", "t_end")
+_POSE_KEYS = ("durations", "time_scale", "loop_from", "amplitude_scale")
+
+
+def _is_default(name: str, value) -> bool:
+    """Whether ``value`` equals the schema default of ``trajectory.<name>`` (a value of the
+    wrong type is not judged here: the field's own check reports it)."""
+    f = {g.name: g for g in dataclasses.fields(TrajectoryConfig)}[name]
+    default = f.default_factory() if f.default is dataclasses.MISSING else f.default
+    if value is None or default is None:
+        return value is default
+    try:
+        return bool(np.array_equal(np.asarray(value, float), np.asarray(default, float)))
+    except (TypeError, ValueError):
+        return True
+
+
+def _check_trajectory_form(tr: dict) -> None:
+    """A key of the other trajectory form would be silently ignored: refuse it (a default
+    value, as :meth:`Scenario.to_dict` writes, is not a change)."""
+    if not isinstance(tr, dict):
+        return
+    if tr.get("poses") is not None:
+        bad = [k for k in _COSINE_KEYS if k in tr and not _is_default(k, tr[k])]
+        if bad:
+            raise ValueError(f"trajectory.{bad[0]} has no effect on a key-pose trajectory "
+                             "(trajectory.poses is set); change trajectory.time_scale, "
+                             "amplitude_scale, durations[i] or poses[i][j] instead")
+    else:
+        bad = [k for k in _POSE_KEYS if k in tr and not _is_default(k, tr[k])]
+        if bad:
+            raise ValueError(f"trajectory.{bad[0]} applies only to a key-pose trajectory, and "
+                             "trajectory.poses is not set; change trajectory.offset, "
+                             "amplitude, frequency or phase instead")
+
+
 def from_dict(data: dict, source: str | None = None) -> Scenario:
     """Build and check a :class:`Scenario` from a nested dict (as read from TOML)."""
     sc = _build(Scenario, data)
+    _check_trajectory_form(dataclasses.asdict(sc.trajectory))
     sc.source = source
     check(sc)
     return sc

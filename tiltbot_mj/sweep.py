@@ -2,8 +2,8 @@
 
 Command line::
 
-    tiltbot sweep walk --param trajectory.frequency=0.3:0.5:5 \\
-                       --param "trajectory.amplitude[0]=-1.3:-1.0:4" --workers 4 --out runs/sw
+    tiltbot sweep walk --param trajectory.time_scale=0.9:1.1:5 \\
+                       --param "trajectory.durations[2]=0.3:0.45:4" --workers 4 --out runs/sw
     tiltbot sweep walk --param control.kp=200:800 --random 32 --seed 1
     tiltbot sweep walk --param control.margin=0:0.04:5 --dask-scheduler tcp://10.0.0.5:8786
 
@@ -110,7 +110,7 @@ def parse_param(text: str) -> Param:
     m = _PARAM_RE.match(text.strip())
     if not m:
         raise ValueError(f"--param {text!r} is not KEY=LO:HI:N; write e.g. "
-                         "--param trajectory.frequency=0.3:0.5:5")
+                         "--param trajectory.time_scale=0.9:1.1:5")
     try:
         lo, hi = float(m["lo"]), float(m["hi"])
     except ValueError:
