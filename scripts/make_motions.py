@@ -24,10 +24,13 @@ HOLD_AFTER = 2.4       # s simulated after the swing ends (the landing is just b
 ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
 
 
-def stepover_dict() -> dict:
-    poses = motions.dynamic_stepover_poses(**POSES)
-    tr = motions.dynamic_stepover_table(poses, **TIMES)
-    t_swing_end = TIMES["t_start"] + TIMES["swing_time"]
+def stepover_dict(pose_params: dict | None = None, time_params: dict | None = None) -> dict:
+    """The stepover scenario dict of the design ``POSES``, ``TIMES`` updated by the given
+    parameters."""
+    pp, tp = {**POSES, **(pose_params or {})}, {**TIMES, **(time_params or {})}
+    poses = motions.dynamic_stepover_poses(**pp)
+    tr = motions.dynamic_stepover_table(poses, **tp)
+    t_swing_end = tp["t_start"] + tp["swing_time"]
     return {
         "name": "stepover",
         "description": ("Stepover: the swing foot passes over the stance foot through the "

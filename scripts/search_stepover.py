@@ -41,16 +41,8 @@ STAND_S = 1.0  # s: the corrected run ends standing on the new foot (z = 5, cont
 
 
 def design(poses: dict, times: dict) -> dict:
-    """The stepover scenario dict of the design (``make_motions.stepover_dict`` with these
-    parameters)."""
-    old = dict(make_motions.POSES), dict(make_motions.TIMES)
-    make_motions.POSES.update(poses)
-    make_motions.TIMES.update(times)
-    try:
-        return make_motions.stepover_dict()
-    finally:
-        make_motions.POSES.clear(), make_motions.POSES.update(old[0])
-        make_motions.TIMES.clear(), make_motions.TIMES.update(old[1])
+    """The stepover scenario dict of the design (``make_motions.stepover_dict``)."""
+    return make_motions.stepover_dict(poses, times)
 
 
 def outcomes(d: dict) -> dict:

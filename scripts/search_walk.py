@@ -77,24 +77,21 @@ def paper_result(out: dict) -> bool:
 
 
 def residual(params: dict, branch) -> tuple:
-    """``(phase, |P(x) - x|)`` of the hybrid stroboscopic map in the second cycle."""
-    d = design(params, branch)
-    sc = scenario.from_dict(d)
+    """``(phase, |P(x) - x|)`` of the hybrid stroboscopic map in the second cycle, at the
+    middle of its longest flat stance of the reference foot (``analyze.flat_stance_phase``)."""
+    sc = scenario.from_dict(design(params, branch))
     m = load_model()
-    traj = sc.trajectory_obj()
-    T, t0 = traj.period(), float(sc.trajectory.t_start)
-    d["sim"]["duration"] = round(t0 + 2 * T + 0.01, 3)
-    log = rollout.run(m, scenario.from_dict(d), engine="hybrid")
-    idx = np.flatnonzero((log.t >= t0 + T) & (log.t < t0 + 2 * T) & (log.z == 2))
-    if idx.size < 20:
+    try:
+        phase, log = analyze.flat_stance_phase(m, sc, 1)
+    except (ValueError, analyze.GaitFell):
         return None, math.inf
-    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
-    best = max(runs, key=len)
-    phase = round(float(log.t[best[len(best) // 2]] - (t0 + T)), 3)
     sm = analyze.StroboscopicMap(m, sc, phase=phase, cycle=1)
     k = int(round(sm.t_s / sm.dt))
     x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
-    y, _ = sm.evaluate(x)
+    try:
+        y, _ = sm.evaluate(x)
+    except analyze.GaitFell:
+        return phase, math.inf
     return phase, float(np.linalg.norm(y - x))
 
 

@@ -190,8 +190,9 @@ def test_stepover_search_helpers():
     before = dict(mm.POSES), dict(mm.TIMES)
     # the unmoved design is the shipped scenario; a moved one differs and leaves the
     # generator's parameters as they were
-    assert ss.design(dict(mm.POSES), dict(mm.TIMES))["trajectory"] == \
-        mm.stepover_dict()["trajectory"]
+    shipped = S.load("stepover")
+    assert ss.design(dict(mm.POSES), dict(mm.TIMES))["trajectory"]["durations"] == \
+        pytest.approx(shipped.trajectory.durations, abs=1e-6)
     moved = ss._perturbed(mm.POSES, mm.TIMES, 0)
     assert moved[0]["n_shift"] == mm.POSES["n_shift"] and moved[1]["t_start"] == 0.2
     assert moved != (mm.POSES, mm.TIMES) and moved == ss._perturbed(mm.POSES, mm.TIMES, 0)
