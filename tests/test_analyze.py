@@ -183,3 +183,18 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
 def test_analyze_bad_engine_is_bad_input(capsys):
     assert cli.main(["analyze", "walk", "--engine", "bullet"]) == 2
     assert "--engine" in capsys.readouterr().err
+
+
+def test_a_periodic_cosine_scenario_has_a_section_too():
+    # stand.toml is a cosine trajectory (period 1 / frequency): its loop starts at t_start;
+    # the automatic phase is found in a flat stance of the reference foot
+    m = load_model()
+    sc = scenario.load("stand", ["sim.duration=1"])
+    assert analyze._loop_start(sc.trajectory_obj()) == sc.trajectory.t_start
+    assert analyze._loop_start(scenario.load("walk").trajectory_obj()) == \
+        scenario.load("walk").trajectory.t_start  # loop_from = 0
+    sm = analyze.StroboscopicMap(m, sc, phase=None, cycle=0)
+    assert sm.period == pytest.approx(sc.trajectory_obj().period()) and math.isfinite(sm.period)
+    assert sm.approach.z[int(round(sm.t_s / sm.dt))] == 2
+    rm = analyze.ReturnMap(m, sc)
+    assert rm.t_loop == sc.trajectory.t_start

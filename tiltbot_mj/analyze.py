@@ -196,7 +196,7 @@ class ReturnMap:
             raise ValueError(f"height must be in (0, 0.05) m, got {height!r}")
         self.height = float(height)
         self.period = float(period)
-        self.t_loop = float(self.traj._times[self.traj.loop_from])
+        self.t_loop = _loop_start(self.traj)
         self.t0 = self.t_loop  # kept for callers of the stroboscopic version
         self.cls = ContactClassifier(self.m)
         self._sole = self.m.site("opp_sole").id
@@ -540,7 +540,7 @@ class StroboscopicMap:
             raise ValueError("the scenario's trajectory is not periodic; set "
                              "trajectory.loop_from for a gait")
         self.period = float(period)
-        self.t_loop = float(self.traj._times[self.traj.loop_from])
+        self.t_loop = _loop_start(self.traj)
         self.approach = None
         if phase is None:
             phase, self.approach = flat_stance_phase(model, scenario, int(cycle))
@@ -596,29 +596,44 @@ class StroboscopicMap:
         return self.evaluate(x)[0]
 
 
+def _loop_start(traj) -> float:
+    """Start (s) of the repeated part of a periodic trajectory: the ``loop_from`` key pose of
+    a key-pose trajectory, ``t_start`` of a cosine one."""
+    times = getattr(traj, "_times", None)
+    if times is not None and getattr(traj, "loop_from", None) is not None:
+        return float(times[traj.loop_from])
+    return float(traj.t_start)
+
+
+def _approach_run(model, scenario, duration: float):
+    """The scenario's hybrid rollout over ``duration`` s; :class:`GaitFell` if it stops or
+    falls (no periodic orbit to cut then)."""
+    from tiltbot_mj import rollout
+    try:
+        log = rollout.run(model, _with_duration(scenario, duration), engine="hybrid")
+    except rollout.SimulationDiverged as exc:
+        raise GaitFell(f"the hybrid approach run stopped before the section ({exc}); choose "
+                       "fewer --cycles") from None
+    if log.fell:
+        raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
+                       "the section; it has no periodic orbit with these settings")
+    return log
+
+
 def flat_stance_phase(model, scenario, cycle: int):
     """``(phase, log)``: the section phase (s after the cycle's start, on the control grid) in
     the middle of the longest flat stance (z = 2) of the reference foot in cycle ``cycle`` of
     the scenario's hybrid rollout, and that rollout (a :class:`tiltbot_mj.log.RolloutLog` up
     to the end of the cycle after it). Raises :class:`GaitFell` if the rollout falls or stops
     before, ValueError if the reference foot never stands flat in that cycle."""
-    from tiltbot_mj import rollout
     traj = scenario.trajectory_obj()
     period = float(traj.period())
-    t_loop = float(traj._times[traj.loop_from])
-    t0 = t_loop + cycle * period
-    try:
-        log = rollout.run(model, _with_duration(scenario, t0 + 2 * period), engine="hybrid")
-    except rollout.SimulationDiverged as exc:
-        raise GaitFell(f"the hybrid run stopped before the section ({exc}); choose fewer "
-                       "--cycles") from None
-    if log.fell:
-        raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
-                       "the section; it has no periodic orbit with these settings")
+    t0 = _loop_start(traj) + cycle * period
+    log = _approach_run(model, scenario, t0 + 2 * period)
     idx = np.flatnonzero((log.t >= t0 - 1e-9) & (log.t < t0 + period - 1e-9) & (log.z == 2))
     if idx.size == 0:
         raise ValueError(f"the reference foot never stands flat (z = 2) in cycle {cycle}; the "
-                         "stroboscopic section needs it (pass --phase only where it does)")
+                         "stroboscopic section is cut in a flat stance, so this gait has none")
     runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
     best = max(runs, key=len)
     dt = float(log.t[1] - log.t[0])
@@ -769,7 +784,6 @@ def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"],
     accepted Newton step), ``approach`` (``|P(x) - x|`` of the simulated
     approach's last periods), ``period``, ``phase``, ``eps``, ``cycles``.
     """
-    from tiltbot_mj import rollout
     workers = _workers(workers)
     if not (isinstance(cycles, int) and cycles >= 0):
         raise ValueError(f"cycles must be a non-negative integer, got {cycles!r}")
@@ -778,15 +792,7 @@ def analyze_hybrid(model, scenario, eps: float = DEFAULT_EPS["hybrid"],
     # (and one period beyond, for the approach residual); the phase search ran it already
     log = sm.approach
     if log is None or log.t[-1] < sm.t_s + sm.period - 1e-9:
-        sc = _with_duration(scenario, sm.t_s + sm.period)
-        try:
-            log = rollout.run(model, sc, engine="hybrid")
-        except rollout.SimulationDiverged as exc:
-            raise GaitFell(f"the hybrid approach run stopped before the section ({exc}); "
-                           "choose fewer --cycles") from None
-    if log.fell:
-        raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
-                       "the section; it has no periodic orbit with these settings")
+        log = _approach_run(model, scenario, sm.t_s + sm.period)
     ks = [int(round((sm.t_s - c * sm.period) / sm.dt)) for c in range(min(cycles, 3), -2, -1)]
     ks = [k for k in ks if 0 <= k < len(log.t)]
     if log.z[ks[-2]] != 2:
