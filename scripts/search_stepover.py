@@ -32,8 +32,9 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import make_motions  # noqa: E402
+import search_walk  # noqa: E402
 
-from tiltbot_mj import load_model, motions, rollout, scenario, validate  # noqa: E402
+from tiltbot_mj import motions, rollout, validate  # noqa: E402
 
 FIXED = {"n_shift", "t_start"}
 STAND_S = 1.0  # s: the corrected run ends standing on the new foot (z = 5, contact flicker
@@ -48,21 +49,15 @@ def design(poses: dict, times: dict) -> dict:
 def outcomes(d: dict) -> dict:
     """Per ``(engine, correction)``: the log's fell, fall time, alternations after the landing,
     final-second mode, and the filtered mode sequence."""
-    m = load_model()
     out = {}
-    for engine in ("mujoco", "hybrid"):
-        for corr in (True, False):
-            d["control"]["correction"] = corr
-            log = rollout.run(m, scenario.from_dict(d), engine=engine)
-            tl = motions.landing_time(log.t, log.z)
-            alt = motions.tilt_alternations(log.z[log.t > tl]) if math.isfinite(tl) else 0
-            seg = validate.segments(log.t, log.z)
-            out[(engine, corr)] = dict(
-                fell=bool(log.fell), fall_time=float(log.fall_time) if log.fell else None,
-                alternations=alt,
-                stands=bool(seg[-1][1] == 5 and seg[-1][0] <= log.t[-1] - STAND_S),
-                segments=seg, alpha=log.q[:, 2].copy())
-    d["control"]["correction"] = True
+    for key, log in search_walk.four_runs(d):
+        tl = motions.landing_time(log.t, log.z)
+        alt = motions.tilt_alternations(log.z[log.t > tl]) if math.isfinite(tl) else 0
+        seg = validate.segments(log.t, log.z)
+        out[key] = dict(
+            fell=bool(log.fell), fall_time=float(log.fall_time) if log.fell else None,
+            alternations=alt, stands=bool(seg[-1][1] == 5 and seg[-1][0] <= log.t[-1] - STAND_S),
+            segments=seg, alpha=log.q[:, 2].copy())
     return out
 
 

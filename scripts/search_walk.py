@@ -55,19 +55,24 @@ def design(params: dict, branch, duration=None) -> dict:
     return d
 
 
+def four_runs(d: dict):
+    """``((engine, correction), log)`` of the scenario dict ``d`` in MuJoCo and in the hybrid
+    engine, each with and without correction (``d`` is left with correction on)."""
+    m = load_model()
+    try:
+        for engine in ("mujoco", "hybrid"):
+            for corr in (True, False):
+                d["control"]["correction"] = corr
+                yield (engine, corr), rollout.run(m, scenario.from_dict(d), engine=engine)
+    finally:
+        d["control"]["correction"] = True
+
+
 def outcomes(d: dict) -> dict:
     """``{(engine, correction): (fell, fall_time, steps, distance)}`` of the four runs."""
-    m = load_model()
-    out = {}
-    for engine in ("mujoco", "hybrid"):
-        for corr in (True, False):
-            d["control"]["correction"] = corr
-            log = rollout.run(m, scenario.from_dict(d), engine=engine)
-            out[(engine, corr)] = (bool(log.fell), float(log.fall_time) if log.fell else None,
-                                   gait.real_steps(log.t, log.z),
-                                   round(float(log.q[-1, 0] - log.q[0, 0]), 3))
-    d["control"]["correction"] = True
-    return out
+    return {key: (bool(log.fell), float(log.fall_time) if log.fell else None,
+                  gait.real_steps(log.t, log.z), round(float(log.q[-1, 0] - log.q[0, 0]), 3))
+            for key, log in four_runs(d)}
 
 
 def paper_result(out: dict) -> bool:
