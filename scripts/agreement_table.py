@@ -7,9 +7,9 @@ ZMP. Run: ``python scripts/agreement_table.py [--case NAME ...]`` (all cases of
 motions: a few minutes; the motions take most of it).
 
 A solref time constant below two timesteps is not stable in MuJoCo; such pairs are skipped.
-Cases with a comparison window (``validate.CASE_DURATIONS``: tilt_push, stepover) are compared
-over it; ``--whole`` compares the whole scenario instead (for the stepover the engines part
-after the window for the reasons given there; ``scripts/stepover_divergence.py``).
+Each case is compared up to MuJoCo's reproducibility horizon at that setting
+(``validate.horizon``: the motions part there); ``--whole`` compares the whole scenarios
+instead (``scripts/stepover_divergence.py`` shows why the stepover's engines part).
 """
 
 import argparse
@@ -38,7 +38,7 @@ def main(argv=None):
     ap.add_argument("--case", action="append", choices=validate.ALL_CASES,
                     help="only this case (repeatable)")
     ap.add_argument("--whole", action="store_true",
-                    help="compare whole scenarios, not the comparison windows")
+                    help="compare whole scenarios, also past MuJoCo's reproducibility horizon")
     args = ap.parse_args(argv)
     names = args.case or list(validate.ALL_CASES)
     model = tiltbot_mj.load_model()
@@ -50,22 +50,20 @@ def main(argv=None):
             if tc < 2 * ts - 1e-12:
                 continue
             res = validate.validate(model, names, timestep=ts, timeconst=tc, am=am,
-                                    control_dt=max(ts, 0.001),
-                                    durations=({n: None for n in names} if args.whole
-                                               else None))
+                                    control_dt=max(ts, 0.001), use_horizon=not args.whole)
             for r in res["scenarios"]:
                 rows.append((r["name"], ts, tc, r))
-    windows = "whole scenarios" if args.whole else "comparison windows " + ", ".join(
-        f"{k} {v:g} s" for k, v in validate.CASE_DURATIONS.items() if k in names)
+    windows = ("whole runs" if args.whole else
+               "each compared up to MuJoCo's reproducibility horizon at that setting")
     print(f"Hybrid ({dyn} dynamics) vs MuJoCo; control step 1 ms (2 ms for timestep 2 ms); "
           f"{windows}.\n")
-    print("| case | timestep ms | timeconst ms | modes agree | max gap ms | alpha RMS rad "
-          "| q RMS | ZMP RMS mm | E final MuJoCo / hybrid J |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| case | timestep ms | timeconst ms | compared s | modes agree | max gap ms "
+          "| alpha RMS rad | q RMS | ZMP RMS mm | E final MuJoCo / hybrid J |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, ts, tc, r in sorted(rows, key=lambda x: (validate.ALL_CASES.index(x[0]), x[1], x[2])):
         gap = r["max_transition_gap_s"]
         zr = r["zmp_rms"]
-        print(f"| {name} | {ts * 1e3:g} | {tc * 1e3:g} | "
+        print(f"| {name} | {ts * 1e3:g} | {tc * 1e3:g} | {r['window_s']:.3f} | "
               f"{'yes' if r['same_modes'] else _differ(r)} | "
               f"{'-' if not np.isfinite(gap) else f'{gap * 1e3:.1f}'} | {r['alpha_rms']:.1e} | "
               f"{r['q_rms']:.1e} | {'-' if not np.isfinite(zr) else f'{zr * 1e3:.2f}'} | "

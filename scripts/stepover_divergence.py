@@ -1,5 +1,5 @@
-"""Where and why MuJoCo and the hybrid simulator part on the stepover (evidence for the
-comparison window ``validate.CASE_DURATIONS["stepover"]``).
+"""Where and why MuJoCo and the hybrid simulator part on the stepover (the evidence behind its
+comparison window, MuJoCo's reproducibility horizon ``validate.horizon``).
 
 Prints three tables (about a minute):
 
@@ -54,8 +54,9 @@ def main():
     am = hybrid.analytic_model(model)
     mu = hybrid.friction_of(model)
     case = validate.load_case(model, "stepover")
-    window = validate.CASE_DURATIONS["stepover"]
     base = validate.run_mujoco(model, case)
+    window, variant = validate.horizon(model, case, base)
+    print(f"Reproducibility horizon: {window:.3f} s (MuJoCo with its {variant} differs)\n")
     nw = int(round(window / 0.001)) + 1
 
     print(f"1. MuJoCo variants vs MuJoCo defaults (window {window} s)\n")

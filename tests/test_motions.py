@@ -161,7 +161,7 @@ def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(
     # The hybrid engine (rigid contact, Coulomb friction) runs the same scenario and controller:
     # it lands on the other side and ends flat on the new foot as MuJoCo does, and the two
     # agree on the motion once the landing has settled. (Through the landing itself the two
-    # contact models part: tiltbot_mj.validate.CASE_DURATIONS.)
+    # contact models part: tiltbot_mj.validate.horizon.)
     sc = S.load("stepover")
     mj = run(model, sc)
     hy = run(model, sc, engine="hybrid")

@@ -25,15 +25,23 @@ extension of the seven modes), so the same two rules are applied to its exact mo
 both engines are compared after the same filter.
 
 Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` (``CASE_NAMES``,
-the contact-transition cases with agreement tests) and the motions ``stepover`` and ``walk``
-(``MOTION_CASES``; run on whatever the scenario files contain) with their
-``control.Controller`` (one instance per engine; the controller reads only the state and z).
-Some cases are compared over a window shorter than the scenario (``CASE_DURATIONS``, with the
-reason next to it); ``durations={name: scenario_seconds}`` compares the whole run.
+the contact-transition cases) and the motions ``stepover`` and ``walk`` (``MOTION_CASES``; run
+on whatever the scenario files contain) with their ``control.Controller`` (one instance per
+engine; the controller reads only the state and z). ``CASE_DURATIONS`` sets the run time of a
+case where it differs from its scenario file (with the reason next to it).
 
-Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``
-(registered with :mod:`tiltbot_mj.cli`; also ``python -m tiltbot_mj.validate``). Bad input (an
-unknown case, a non-positive timestep or time constant) is one line on stderr and exit status 2.
+Compared window: each case is compared up to MuJoCo's *reproducibility horizon*
+(:func:`horizon`): the first time at which MuJoCo rerun with its contact time constant halved
+or doubled, or its timestep halved, disagrees with itself by the agreement tolerances. Past it
+the motion is decided by the soft contact's parameters, not by the rigid-body physics both
+engines share. The basic cases reproduce over their whole run; the motions part early, at a
+grazing touch or a heel rolling down (README, "Agreement with MuJoCo"). ``use_horizon=False``
+(``--whole-run``) compares the whole run.
+
+Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
+[--whole-run]`` (registered with :mod:`tiltbot_mj.cli`; also ``python -m tiltbot_mj.validate``).
+Bad input (an unknown case, a non-positive timestep or time constant) is one line on stderr and
+exit status 2.
 """
 
 from __future__ import annotations
@@ -64,26 +72,29 @@ DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchan
 CASE_NAMES = ("flight", "drop_flat", "drop_edge", "tilt_push")
 MOTION_CASES = ("stepover", "walk")  # the paper's motions (scenario files tuned elsewhere)
 ALL_CASES = CASE_NAMES + MOTION_CASES
-# Compared durations (s), shorter than the scenario where the engines part for a known reason:
-# in tilt_push the foot rolls back onto its sole (~0.69 s with the current controller) and rocks
-# over onto its other edge; the rigid plastic impact there leaves a faster rocking than MuJoCo's
-# soft contact (alpha rate about -3.0 against -2.2 rad/s), so alpha differs by 0.05 rad within
-# 70 ms although the mode sequence and the transition times still agree. Up to 0.69 s the case
-# tests what it is for: the onset of tilting when the ZMP leaves the sole, and the tilted phase.
-#
-# In stepover the engines agree (alpha RMS ~1e-4 rad, the same modes) through the swing
-# foot's grazing touch (~2.63 s), the tilt about the reference foot's left edge (2.73 s) and
-# the flight (2.77 s), up to the landing on the new foot at 2.86 s. The grazing touch starts
-# and ends 10-12 ms apart: MuJoCo's heel touches within 3 ms of the rigid model's, bounces
-# 0.3 mm off its soft contact and comes down with both edges later; the tilt onset and the
-# lift-off agree within 2 ms. At the landing MuJoCo's sole lands flat for 4 ms (above the
-# flicker filter) before tilting onto its left edge, where the rigid model lands on the edge
-# directly; after it MuJoCo disagrees with itself by more than the tolerance (alpha > 0.01
-# rad) when its solref time constant (1-2 ms: from 2.98-3.01 s), friction (mu 10: 2.98 s) or
-# timestep (0.2 ms: 3.22 s; at 0.5 ms it stays within) changes
-# (``python scripts/stepover_divergence.py``), so no rigid-contact engine can be held to
-# 0.01 rad there. The compared window ends in the flight.
-CASE_DURATIONS = {"tilt_push": 0.69, "stepover": 2.85}
+# Compared durations (s) of cases run longer or shorter than their scenario file, with the
+# reason: in tilt_push the foot rolls back onto its sole (~0.69 s with the current controller)
+# and rocks over onto its other edge; the rigid plastic impact there leaves a faster rocking
+# than MuJoCo's soft contact (alpha rate about -3.0 against -2.2 rad/s), so alpha differs by
+# 0.05 rad within 70 ms although the mode sequence and the transition times still agree. Up to
+# 0.69 s the case tests what it is for: the onset of tilting when the ZMP leaves the sole, and
+# the tilted phase.
+CASE_DURATIONS = {"tilt_push": 0.69}
+
+# Tolerances of the agreement (issue 5), also used for MuJoCo against itself.
+ALPHA_TOL = 0.01          # rad, |alpha_mujoco - alpha_other|
+TRANSITION_TOL_S = 0.005  # s, matched transition times
+
+# MuJoCo's own reproducibility. A case is compared up to its *horizon*: the first time at
+# which MuJoCo, run again with its contact time constant halved or doubled or its timestep
+# halved, disagrees with itself by the same tolerances (alpha by more than ALPHA_TOL, or a
+# filtered mode or a transition time by more than TRANSITION_TOL_S). Beyond it the motion
+# depends on the contact model's parameters (grazing touches, a ZMP lingering on an edge,
+# landings with both feet near the ground), so no rigid-contact engine can be held to MuJoCo
+# there. The basic cases reproduce over their whole duration; the motions part at their
+# first contact event that the soft contact's parameters decide
+# (``python scripts/stepover_divergence.py`` shows it for the stepover).
+HORIZON_VARIANTS = (("timeconst", 0.5), ("timeconst", 2.0), ("timestep", 0.5))
 
 
 @dataclasses.dataclass
@@ -98,17 +109,17 @@ class Case:
     make_torque: typing.Callable[[], typing.Callable]
 
 
-def load_case(model: mujoco.MjModel, name: str, duration: float | None = None) -> Case:
-    """The case of scenario ``name`` (``scenarios/NAME.toml``): its resolved initial state
-    (placement applied, seed 0) and a fresh ``control.Controller`` per call of
-    ``make_torque`` (the same law drives both engines)."""
+def load_case(model: mujoco.MjModel, name, duration: float | None = None) -> Case:
+    """The case of scenario ``name`` (``scenarios/NAME.toml``, or a ``scenario.Scenario``):
+    its resolved initial state (placement applied, seed 0) and a fresh ``control.Controller``
+    per call of ``make_torque`` (the same law drives both engines)."""
     from tiltbot_mj import rollout, scenario
     from tiltbot_mj.control import Controller
-    sc = scenario.load(name)
+    sc = scenario.load(name) if isinstance(name, str) else name
     q0, qd0 = rollout.initial_state(model, sc, seed=0)
     traj = sc.trajectory_obj()
     kw = sc.controller_kwargs()
-    return Case(name, sc.description, q0, qd0,
+    return Case(name if isinstance(name, str) else sc.name, sc.description, q0, qd0,
                 float(sc.sim.duration if duration is None else duration),
                 lambda: Controller(model, traj, **kw))
 
@@ -246,18 +257,89 @@ def _rms(a):
     return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
 
 
-def compare(mj: dict, traj) -> dict:
-    """Agreement metrics of a MuJoCo run (``run_mujoco``) and a hybrid trajectory."""
-    s_mj = segments(mj["t"], mj["z"])
-    s_hy = hybrid_segments(traj)
+def _matched(s_a, s_b, window):
+    """The leading segments of two filtered mode sequences that must match: every segment
+    that starts before ``window`` s in either (``None``: all), the same count from both."""
+    if window is None:
+        return s_a, s_b
+    n = max(sum(1 for t, _ in s_a if t < window), sum(1 for t, _ in s_b if t < window))
+    return s_a[:n], s_b[:n]
+
+
+def divergence_time(a: dict, b: dict, *, alpha_tol=ALPHA_TOL,
+                    transition_tol=TRANSITION_TOL_S) -> float:
+    """First time (s) at which two sampled runs on the same grid disagree, ``inf`` if never.
+
+    ``a``, ``b``: dicts with ``t`` (N,), ``q`` (N, 8), ``z`` (N,) (as from :func:`run_mujoco`).
+    They disagree at the first sample where |alpha_a - alpha_b| > ``alpha_tol`` (rad), or at
+    the first transition of their filtered mode sequences (:func:`segments`) that differs in
+    its mode or by more than ``transition_tol`` s in its time (the earlier of the two times);
+    when one run stops earlier (a fall) the comparison ends with it.
+    """
+    n = min(len(a["t"]), len(b["t"]))
+    t = np.asarray(a["t"][:n], float)
+    bad = np.flatnonzero(np.abs(np.asarray(a["q"][:n, 2]) - np.asarray(b["q"][:n, 2]))
+                         > alpha_tol)
+    t_alpha = float(t[bad[0]]) if bad.size else math.inf
+    s_a, s_b = segments(t, a["z"][:n]), segments(t, b["z"][:n])
+    t_mode = math.inf
+    for k in range(1, max(len(s_a), len(s_b))):
+        if k >= len(s_a) or k >= len(s_b):
+            t_mode = (s_b if k >= len(s_a) else s_a)[k][0]
+            break
+        (ta, za), (tb, zb) = s_a[k], s_b[k]
+        if za != zb or abs(ta - tb) > transition_tol:
+            t_mode = min(ta, tb)
+            break
+    return min(t_alpha, t_mode)
+
+
+def horizon(model: mujoco.MjModel, case: Case, base: dict, control_dt: float = 0.001,
+            variants=HORIZON_VARIANTS) -> tuple:
+    """``(t, variant)``: MuJoCo's reproducibility horizon of ``case`` (``HORIZON_VARIANTS``).
+
+    ``base`` is the run of ``case`` in ``model`` (:func:`run_mujoco`); each variant reruns it
+    with the model's solref time constant or timestep multiplied by a factor, and the horizon
+    is the earliest :func:`divergence_time` against ``base`` (``inf`` and ``None`` when every
+    variant agrees over the whole run). ``variant`` names it, e.g. ``"timeconst x0.5"``.
+    """
+    best, label = math.inf, None
+    for what, factor in variants:
+        if what == "timeconst":
+            m = set_contact(model, timeconst=float(model.geom_solref[0, 0]) * factor)
+        else:
+            ts = float(model.opt.timestep) * factor
+            m = set_contact(model, timestep=ts)
+            if abs(control_dt / ts - round(control_dt / ts)) > 1e-9:
+                continue
+        t = divergence_time(base, run_mujoco(m, case, control_dt))
+        if t < best:
+            best, label = t, f"{what} x{factor:g}"
+    return best, label
+
+
+def compare(mj: dict, traj, window: float | None = None) -> dict:
+    """Agreement metrics of a MuJoCo run (``run_mujoco``) and a hybrid trajectory.
+
+    ``window`` (s, optional): compare only up to this time. The transitions that must match
+    are those starting before it in either engine (so a transition just before the window's
+    end in one engine is matched with the other's just after it: both runs should extend
+    ``TRANSITION_TOL_S`` or more past the window); q, alpha and the ZMP are compared on the
+    rows with t <= window, and ``fell`` means a fall within the window. ``agrees``: the
+    same modes, transitions within ``TRANSITION_TOL_S`` and alpha within ``ALPHA_TOL`` RMS.
+    """
+    s_mj, s_hy = _matched(segments(mj["t"], mj["z"]), hybrid_segments(traj), window)
     modes_mj = [z for _, z in s_mj]
     modes_hy = [z for _, z in s_hy]
     same = modes_mj == modes_hy
     gap = max((abs(a[0] - b[0]) for a, b in zip(s_mj[1:], s_hy[1:])), default=0.0) \
         if same else math.nan
     n = min(len(mj["t"]), len(traj.t))
+    if window is not None:
+        n = min(n, int(np.searchsorted(np.asarray(mj["t"]), window + 1e-9)))
     dq = mj["q"][:n] - traj.q[:n]
     both = np.isfinite(mj["zmp"][:n]) & np.isfinite(traj.zmp[:n])
+    t_w = math.inf if window is None else window + 1e-9
     return dict(
         modes_mujoco=modes_mj, modes_hybrid=modes_hy, same_modes=same,
         transitions_mujoco=[round(t, 6) for t, _ in s_mj[1:]],
@@ -267,8 +349,10 @@ def compare(mj: dict, traj) -> dict:
         zmp_rms=_rms(mj["zmp"][:n][both] - traj.zmp[:n][both]),
         energy_mujoco_final=float(mj["energy"][n - 1]),
         energy_hybrid_final=float(traj.energy[n - 1]),
-        fell_mujoco=bool(mj["fell"]), fell_hybrid=bool(traj.fell),
+        fell_mujoco=bool(mj["fell"]) and float(mj["t"][-1]) <= t_w,
+        fell_hybrid=bool(traj.fell) and float(traj.fall_time) <= t_w,
         rows_compared=int(n),
+        agrees=bool(same and gap <= TRANSITION_TOL_S and _rms(dq[:, 2]) <= ALPHA_TOL),
     )
 
 
@@ -282,23 +366,29 @@ def dynamics_model(model):
 
 
 def validate(model=None, names=None, *, timestep=None, timeconst=None, control_dt=0.001,
-             am=None, hybrid_options=None, durations=None) -> dict:
+             am=None, hybrid_options=None, durations=None, use_horizon=True) -> dict:
     """Run the cases ``names`` (default: ``ALL_CASES``) in both engines and compare them.
 
     Args:
       model: compiled tiltbot model (default: the packaged one).
+      names: case names (``ALL_CASES``) or ``scenario.Scenario`` objects.
       timestep, timeconst: MuJoCo timestep and contact solref time constant (default: model's).
       am: rigid-body model for the hybrid engine (default: :func:`dynamics_model`).
       durations: optional ``{name: seconds}`` overriding the scenarios' durations.
+      use_horizon: compare each case up to MuJoCo's reproducibility horizon (:func:`horizon`)
+        when it ends before the case; ``False`` compares the whole run.
     Raises:
       ValueError: an unknown case name, a non-positive or non-finite timestep, time constant
         or control step.
     Returns:
       ``{"scenarios": [{"name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s",
-      "alpha_rms", "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final", ...}]}``
+      "alpha_rms", "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final",
+      "duration_s", "window_s", "horizon_s", "horizon_variant", ...}]}``; ``window_s`` is the
+      compared time (the duration, or the horizon when it is shorter), ``horizon_s`` is
+      ``inf`` when MuJoCo reproduces the whole run; ``agrees`` as in :func:`compare`.
     """
     names = list(ALL_CASES) if names is None else list(names)
-    check_inputs(names, timestep, timeconst, control_dt)
+    check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, control_dt)
     from tiltbot_mj.model import load_model
     model = load_model() if model is None else model
     dyn = "given"
@@ -308,18 +398,26 @@ def validate(model=None, names=None, *, timestep=None, timeconst=None, control_d
     opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
     out = []
     for name in names:
-        c = load_case(model, name, {**CASE_DURATIONS, **(durations or {})}.get(name))
+        key = name if isinstance(name, str) else name.name
+        c = load_case(model, name, {**CASE_DURATIONS, **(durations or {})}.get(key))
         w0 = time.perf_counter()
         mj = run_mujoco(m, c, control_dt)
         w1 = time.perf_counter()
-        traj = hybrid.simulate(am, c.q0, c.qd0, c.make_torque(), c.duration,
-                               control_dt=control_dt, **opts)
+        t_h, variant = horizon(m, c, mj, control_dt) if use_horizon else (math.inf, None)
+        window = t_h if t_h < c.duration else None
+        t_run = c.duration if window is None else min(
+            c.duration, window + 2 * TRANSITION_TOL_S + control_dt)
         w2 = time.perf_counter()
-        row = dict(name=name, description=c.description, **compare(mj, traj))
-        row.update(hybrid_error=traj.error, hybrid_events=len(traj.events),
+        traj = hybrid.simulate(am, c.q0, c.qd0, c.make_torque(), t_run,
+                               control_dt=control_dt, **opts)
+        w3 = time.perf_counter()
+        row = dict(name=c.name, description=c.description, **compare(mj, traj, window))
+        row.update(duration_s=c.duration, window_s=c.duration if window is None else window,
+                   horizon_s=t_h, horizon_variant=variant,
+                   hybrid_error=traj.error, hybrid_events=len(traj.events),
                    hybrid_warnings=[w["kind"] for w in traj.warnings],
-                   wall_mujoco_s=w1 - w0, wall_hybrid_s=w2 - w1, dynamics=dyn,
-                   mujoco_timestep=float(m.opt.timestep),
+                   wall_mujoco_s=w1 - w0, wall_horizon_s=w2 - w1, wall_hybrid_s=w3 - w2,
+                   dynamics=dyn, mujoco_timestep=float(m.opt.timestep),
                    mujoco_timeconst=float(m.geom_solref[0, 0]))
         out.append(row)
     return {"scenarios": out}
@@ -348,6 +446,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timestep", type=float, help="MuJoCo timestep, s (> 0)")
     p.add_argument("--timeconst", type=float,
                    help="MuJoCo contact solref time constant, s (> 0)")
+    p.add_argument("--whole-run", action="store_true",
+                   help="compare each case over its whole duration, also past MuJoCo's "
+                   "reproducibility horizon")
 
 
 def _fmt(v, scale=1.0, spec=".2e", unit=""):
@@ -362,18 +463,23 @@ def run(args) -> int:
     """
     names = list(ALL_CASES) if args.case is None else list(args.case)
     check_inputs(names, args.timestep, args.timeconst)
-    res = validate(names=names, timestep=args.timestep, timeconst=args.timeconst)
+    res = validate(names=names, timestep=args.timestep, timeconst=args.timeconst,
+                   use_horizon=not args.whole_run)
     if args.json:
         print(json.dumps(json_safe(res), indent=1))
         return 0
     for r in res["scenarios"]:
-        ok = "same modes" if r["same_modes"] else "MODES DIFFER"
+        ok = ("agrees" if r["agrees"] and not r["hybrid_error"] else
+              "DIFFERS" if r["same_modes"] else "MODES DIFFER")
         print(f"{r['name']:10s} {ok:12s} mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']} "
               f"gap {_fmt(r['max_transition_gap_s'], 1e3, '.1f', ' ms')}  alpha rms "
               f"{_fmt(r['alpha_rms'])} rad  q rms {_fmt(r['q_rms'])}  zmp rms "
               f"{_fmt(r['zmp_rms'], 1e3, '.2f', ' mm')}  E {r['energy_mujoco_final']:.4f} / "
               f"{r['energy_hybrid_final']:.4f} J" +
               (f"  hybrid stopped: {r['hybrid_error']}" if r["hybrid_error"] else ""))
+        if r["window_s"] < r["duration_s"]:
+            print(f"{'':10s} compared over {r['window_s']:.3f} s of {r['duration_s']:.3f} s: "
+                  f"from there MuJoCo with its {r['horizon_variant']} disagrees with itself")
     return 0
 
 
@@ -387,7 +493,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def main(argv=None) -> int:
-    """``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]``."""
+    """``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
+    [--whole-run]``."""
     p = _Parser(prog="tiltbot validate", description=HELP)
     add_arguments(p)
     try:
