@@ -472,7 +472,7 @@ def run(args) -> int:
         ok = ("agrees" if r["agrees"] and not r["hybrid_error"] else
               "DIFFERS" if r["same_modes"] else "MODES DIFFER")
         print(f"{r['name']:10s} {ok:12s} mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']} "
-              f"gap {_fmt(r['max_transition_gap_s'], 1e3, '.1f', ' ms')}  alpha rms "
+              f"gap {_fmt(r['max_transition_gap_s'], 1e3, '.2f', ' ms')}  alpha rms "
               f"{_fmt(r['alpha_rms'])} rad  q rms {_fmt(r['q_rms'])}  zmp rms "
               f"{_fmt(r['zmp_rms'], 1e3, '.2f', ' mm')}  E {r['energy_mujoco_final']:.4f} / "
               f"{r['energy_hybrid_final']:.4f} J" +
