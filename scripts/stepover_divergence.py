@@ -7,10 +7,10 @@ Prints three tables (about a minute):
    friction coefficients, each compared with MuJoCo at the model's defaults: the first time
    alpha differs by more than 0.01 rad (the agreement tolerance) and the alpha RMS up to the
    window end and over the whole run.
-2. Restarts: the hybrid started from MuJoCo's state (q, qd, mode) at several times with the
-   same controller (time shifted), against MuJoCo's continuation: local agreement, free of the
-   sensitivity to earlier differences.
-3. The restart at 3.12 s in MuJoCo itself with mu = 1 (the model), mu = 10 (friction
+2. Restarts: the hybrid started from MuJoCo's state (q, qd, mode) 10 ms before each of
+   MuJoCo's transitions with the same controller (time shifted), against MuJoCo's
+   continuation: local agreement, free of the sensitivity to earlier differences.
+3. A restart at the horizon in MuJoCo itself with mu = 1 (the model), mu = 10 (friction
    holding, the paper's assumption) and other contact parameters, and the hybrid's stick/slip
    switches of the whole run (its contacts slide by Coulomb's law with the model's mu).
 
@@ -89,9 +89,12 @@ def main():
     print("\n2. Hybrid restarted from MuJoCo's state\n")
     print("| t0 s | z0 | duration s | alpha RMS | MuJoCo modes | hybrid modes |")
     print("|---|---|---|---|---|---|")
-    for t0, dur in [(1.0, 0.5), (2.6, 0.1), (2.7, 0.1), (2.76, 0.08), (2.84, 0.03),
-                    (2.862, 0.03), (2.88, 0.17), (3.1, 0.06), (3.12, 0.2), (3.3, 0.15),
-                    (3.6, 0.5)]:
+    # a restart 10 ms before each of MuJoCo's (filtered) transitions, run past the next one
+    tr_mj = [t for t, _ in validate.segments(base["t"], base["z"], edge_z=base["edge_z"])[1:]]
+    restarts = [(1.0, 0.5)] + [
+        (round(t - 0.01, 3), round(min((nxt - t) + 0.03, 0.3), 3))
+        for t, nxt in zip(tr_mj, tr_mj[1:] + [case.duration])][:12]
+    for t0, dur in restarts:
         k, c = restarted(case, base, t0, dur)
         tr = hybrid.simulate(am, c.q0, c.qd0, c.make_torque(), dur, z0=int(base["z"][k]), mu=mu)
         m_ = len(tr.t)
@@ -100,15 +103,16 @@ def main():
               f"{seq(validate.segments(base['t'][k:k + m_], base['z'][k:k + m_]))} | "
               f"{seq(validate.hybrid_segments(tr), t0)} |")
 
-    print("\n3. MuJoCo restarted at 3.12 s (flat on the new foot, filter active)\n")
+    t3 = round(window, 3)
+    print(f"\n3. MuJoCo restarted at the horizon, {t3} s\n")
     print("| variant | modes |")
     print("|---|---|")
     for label, m in [("defaults (mu 1)", model), ("mu 10", with_friction(model, 10.0)),
                      ("timestep 0.5 ms", validate.set_contact(model, 0.0005)),
                      ("timeconst 2 ms", validate.set_contact(model, None, 0.002))]:
-        k, c = restarted(case, base, 3.12, 0.2)
+        k, c = restarted(case, base, t3, 0.2)
         r = validate.run_mujoco(m, c)
-        print(f"| {label} | {seq(validate.segments(r['t'], r['z']), 3.12)} |")
+        print(f"| {label} | {seq(validate.segments(r['t'], r['z']), t3)} |")
     print("\nHybrid stick/slip switches of the whole run (Coulomb, mu = model's):")
     for e in traj.events:
         if e["kind"] in ("slip", "stick"):

@@ -443,11 +443,12 @@ def test_sliding_sole_obeys_coulomb_and_sticks_at_rest(v0):
 
 
 def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
-    # sim.friction = "coulomb" (default): the stepover's landing has stick/slip switches;
-    # "stick" (the paper's assumption): none, the cone exits are only reported.
+    # sim.friction = "coulomb" (default): the stepover's landing on the new foot after its
+    # hop (3.06 s) has stick/slip switches; "stick" (the paper's assumption): none, the cone
+    # exits are only reported.
     from tiltbot_mj import rollout, scenario
     model = tiltbot_mj.load_model()
-    logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=3.0",
+    logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=3.5",
                                                               f'sim.friction="{f}"']),
                            engine="hybrid") for f in ("coulomb", "stick")}
     kinds = {f: {e["kind"] for e in log.events} for f, log in logs.items()}

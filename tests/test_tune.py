@@ -16,7 +16,10 @@ from tiltbot_mj import scenario as S
 from tiltbot_mj.log import RolloutLog
 from tiltbot_mj.rollout import run
 
-RISE = "trajectory.durations[7]"   # the rise onto the taller pose after the lift (make_motions)
+# the rise onto the taller pose after the lift (make_motions): the leg from poses[loop_from - 2]
+# (the old foot lifted) to poses[loop_from - 1] (the taller pose)
+RISE_INDEX = S.read_toml(S.find("stepover"))["trajectory"]["loop_from"] - 2
+RISE = f"trajectory.durations[{RISE_INDEX}]"
 RECOVERY_BUDGET = 10               # rollouts
 
 
@@ -61,7 +64,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
 def perturbed(tmp_path_factory):
     """The stepover with the rise after the lift made 5x faster (0.08 s)."""
     d = S.read_toml(S.find("stepover"))
-    d["trajectory"]["durations"][7] = 0.08
+    d["trajectory"]["durations"][RISE_INDEX] = 0.08
     p = tmp_path_factory.mktemp("tune") / "stepover_fast_rise.toml"
     p.write_text(motions.to_toml(d))
     return p

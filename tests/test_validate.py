@@ -2,7 +2,8 @@
 
 Tolerances: the mode sequences must be identical after removing MuJoCo's contact flicker
 (< 3 ms) and short double support (< 20 ms); transitions within 5 ms (MuJoCo's soft contact,
-time constant 4 ms, and its 1 ms sampling shift a touchdown by a few ms); alpha within
+time constant 4 ms, shifts a transition by a few ms; its touchdowns are located between the
+1 ms rows by the edge heights); alpha within
 0.01 rad RMS (the soft contact's sub-millimetre penetration over a 0.2 m foot gives ~1e-3 rad,
 and MuJoCo's first-order integrator another ~1e-3 rad over a flight).
 """
@@ -51,6 +52,26 @@ def test_segments_filters_flicker_and_short_double_support():
     assert [zz for _, zz in seg] == [0, 5] and seg[1][0] == pytest.approx(0.015)
     assert [zz for _, zz in validate.segments(t, z, flicker=0, double_support=0)] == \
         [0, 3, 0, -1, 5]
+
+
+def test_segments_locate_a_touchdown_between_rows():
+    # An edge coming down at 0.6 m/s reaches the ground at t_c = 12.4 ms, between rows 12 and
+    # 13: the mode starting at row 13 (the touchdown) starts at t_c, from the edge heights
+    # alone (linear, so exact here); a mode change without an edge crossing (the lift-off at
+    # row 36, after 23 ms of double support, the edge rising again) keeps its row time.
+    t = np.arange(40) * 0.001
+    t_c = 0.0124
+    h = np.where(t < 0.036, 0.6 * (t_c - t), 0.001)
+    edge_z = np.column_stack([np.full(40, -1e-4), np.full(40, 0.05), h, np.full(40, 0.05)])
+    z = np.where(h <= 0, -1, 2)
+    z[36:] = 2
+    seg = validate.segments(t, z, edge_z=edge_z)
+    assert [zz for _, zz in seg] == [2, -1, 2]
+    assert seg[1][0] == pytest.approx(t_c, abs=1e-12) and seg[2][0] == t[36]
+    # without the heights the touchdown is known to the row only: t[13], 0.6 ms late
+    assert validate.segments(t, z)[1][0] == t[13]
+    # an edge that is already down (the stance foot's, -0.1 mm) never counts as landing
+    assert validate.segments(t, np.full(40, 2), edge_z=edge_z) == [(0.0, 2)]
 
 
 def test_main_json(capsys):
@@ -161,8 +182,8 @@ def test_motion_windows_end_where_mujoco_disagrees_with_itself(motions):
         other = validate.run_mujoco(validate.set_contact(model, **ref), case)
         k = int(round(w / 0.001))
         assert np.max(np.abs(base["q"][:k, 2] - other["q"][:k, 2])) <= 0.01
-        sa = validate.segments(base["t"], base["z"])
-        sb = validate.segments(other["t"], other["z"])
+        sa = validate.segments(base["t"], base["z"], edge_z=base["edge_z"])
+        sb = validate.segments(other["t"], other["z"], edge_z=other["edge_z"])
         before = [[s for s in seq if s[0] < w - 0.005] for seq in (sa, sb)]
         assert [z for _, z in before[0]] == [z for _, z in before[1]]
         assert all(abs(x[0] - y[0]) <= 0.005 for x, y in zip(*before))
@@ -173,20 +194,24 @@ def test_motion_windows_end_where_mujoco_disagrees_with_itself(motions):
 
 
 def test_motions_in_both_engines_over_their_windows(motions):
-    # Both engines run the stepover and the walk; within the windows they have the same
-    # filtered modes and alpha agrees. (Still open: a transition gap above 5 ms in each, the
-    # stepover's grazing heel touch (about 10 ms: MuJoCo's heel bounces off its soft contact)
-    # and the walk's heel roll-down (5.0 ms); README, "Agreement with MuJoCo".)
+    # Both engines run the stepover and the walk; within the windows they agree by the same
+    # criteria as the basic cases: the same filtered modes, transitions within 5 ms, alpha
+    # within 0.01 rad RMS, no fall.
     _, rows = motions
     for name, r in rows.items():
         assert r["hybrid_error"] == "", r["hybrid_error"]
         assert r["modes_mujoco"] == r["modes_hybrid"], (name, r["transitions_mujoco"],
                                                         r["transitions_hybrid"])
+        assert r["max_transition_gap_s"] <= 0.005, (name, r["transitions_mujoco"],
+                                                    r["transitions_hybrid"])
         assert r["alpha_rms"] <= 0.01
         assert not r["fell_mujoco"] and not r["fell_hybrid"]
-    # the stepover's window reaches the swing foot's touch, the walk's the exchange of stance
-    # feet (the swing foot's heel, z = 6), its roll-down (5) and the toe tilt (4)
-    assert rows["stepover"]["modes_hybrid"] == [2, -1]
+        assert r["agrees"]
+    # the stepover's window covers the swing foot's vertical landing (double support, -1),
+    # the swing foot lifting back off (2), the stance foot's tilt (3) and the hop (0); the
+    # walk's the exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5)
+    # and the toe tilt (4)
+    assert rows["stepover"]["modes_hybrid"] == [2, -1, 2, 3, 0]
     assert rows["walk"]["modes_hybrid"] == [2, 6, 5, 4]
 
 

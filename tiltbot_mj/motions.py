@@ -202,12 +202,18 @@ def stepover_trajectory_table(poses: dict, swing_time: float = 1.6, shift_time: 
 
 def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float = 0.002,
                            swing_lam: float = 0.7, n_shift: int = 2, lam_tall: float = 0.76,
-                           a_hip: float = 0.09, a_knee: float = -0.29) -> dict:
+                           a_hip: float = 0.09, a_knee: float = -0.29,
+                           hover: float | None = 0.015) -> dict:
     """Key poses (each (5,), rad) of the dynamic stepover of ``scenarios/stepover.toml``.
 
     The swing of :func:`stepover_poses` (one balanced pose at ``swing_lam`` on either side of
     the stretched pose, the landing ``press`` m below the ground, a weight shift of
-    ``n_shift`` stages in double support), then, on the new stance foot: ``end`` lifts the
+    ``n_shift`` stages in double support). ``hover`` (unless None): the swing foot flat
+    ``hover`` m above its landing spot, the COM over the stance foot, the pose before the
+    landing, so that the swing foot comes down nearly vertically and lands flat (a foot that
+    arrives sliding on one edge makes a grazing touch: the rigid contact holds it, MuJoCo's
+    soft contact sends it back up, README "Agreement with MuJoCo"). Then, on the new stance
+    foot: ``end`` lifts the
     old foot by ``lift`` (COM over the new foot); ``tall`` rises towards the stretched pose
     (:func:`balanced_scaling` of that pose by ``lam_tall``, seen from the new foot: 1 keeps
     it, 0 is stretched); ``osc`` is the pair ``tall +- d`` with ``d = (0, -a_knee, a_hip,
@@ -221,6 +227,8 @@ def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float
     base = standing_pose(-step, lift, com_x=0.0)      # in the new stance foot's frame
     tall = balanced_scaling(base, lam_tall, 0.0)
     d = np.array([0.0, -a_knee, a_hip, a_knee, 0.0])
+    if hover is not None:
+        P["hover"] = standing_pose(step, hover, com_x=0.0, guess=P["land"])
     P["end"] = swap(base)
     P["tall"] = swap(tall)
     P["osc"] = [swap(tall + d), swap(tall - d)]
@@ -229,17 +237,21 @@ def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float
 
 def dynamic_stepover_table(poses: dict, swing_time: float = 2.39, shift_time: float = 0.31,
                            lift_time: float = 0.14, rise_time: float = 0.2,
-                           osc_time: float = 0.71, t_start: float = 0.2) -> dict:
+                           osc_time: float = 0.71, t_start: float = 0.2,
+                           descent_time: float = 0.2) -> dict:
     """The ``[trajectory]`` table of :func:`dynamic_stepover_poses`: swing legs sharing
-    ``swing_time``, shift legs sharing ``shift_time``, the lift, the rise, then the swing
-    ``osc[0] -> osc[1] -> osc[0]`` (``osc_time`` each leg, the first half from ``tall``)
-    repeated for ever (``loop_from``). Times in s."""
-    legs = [poses["start"], *poses["swing"], poses["land"]]
+    ``swing_time`` (ending at ``hover`` when the poses have it, then the descent onto the
+    landing pose in ``descent_time``), shift legs sharing ``shift_time``, the lift, the rise,
+    then the swing ``osc[0] -> osc[1] -> osc[0]`` (``osc_time`` each leg, the first half from
+    ``tall``) repeated for ever (``loop_from``). Times in s."""
+    hover = "hover" in poses
+    legs = [poses["start"], *poses["swing"], poses["hover"] if hover else poses["land"]]
     n_sw = len(legs) - 1
     shift = list(poses["shift"])
-    allp = legs + shift + [poses["end"], poses["tall"], poses["osc"][0], poses["osc"][1],
-                           poses["osc"][0]]
-    dur = ([swing_time / n_sw] * n_sw + [shift_time / len(shift)] * len(shift)
+    allp = legs + ([poses["land"]] if hover else []) + shift + [
+        poses["end"], poses["tall"], poses["osc"][0], poses["osc"][1], poses["osc"][0]]
+    dur = ([swing_time / n_sw] * n_sw + ([descent_time] if hover else [])
+           + [shift_time / len(shift)] * len(shift)
            + [lift_time, rise_time, osc_time / 2, osc_time, osc_time])
     return {"poses": [list(map(float, p)) for p in allp], "durations": [float(x) for x in dur],
             "t_start": float(t_start), "loop_from": len(allp) - 3}

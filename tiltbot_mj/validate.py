@@ -34,9 +34,13 @@ Compared window: each case is compared up to MuJoCo's *reproducibility horizon*
 (:func:`horizon`): the first time at which MuJoCo rerun with its contact time constant halved
 or doubled, or its timestep halved, disagrees with itself by the agreement tolerances. Past it
 the motion is decided by the soft contact's parameters, not by the rigid-body physics both
-engines share. The basic cases reproduce over their whole run; the motions part early, at a
-grazing touch or a heel rolling down (README, "Agreement with MuJoCo"). ``use_horizon=False``
+engines share. The basic cases reproduce over their whole run; MuJoCo's motions stop
+reproducing themselves early, at a foot landing nearly flat after the stepover's hop and after
+the walk's first roll-down (README, "Agreement with MuJoCo"). ``use_horizon=False``
 (``--whole-run``) compares the whole run.
+
+Transition times: the hybrid's are exact event times; MuJoCo's are row times, except that a
+touchdown is located between rows by the landing edge's height (:func:`segments`).
 
 Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
 [--whole-run]`` (registered with :mod:`tiltbot_mj.cli`; also ``python -m tiltbot_mj.validate``).
@@ -140,7 +144,8 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
     """Run ``case`` in MuJoCo; rows every ``control_dt`` (a multiple of the timestep).
 
     Returns dict of arrays: t (N,), q, qd (N, 8), tau (N, 5), z (N,) (-1: double support),
-    zmp (N,) (NaN without foot contact), energy (N,), and ``fell``.
+    zmp (N,) (NaN without foot contact), energy (N,), edge_z (N, 4) (world z of the sole edges
+    ``hybrid.EDGE_NAMES`` at q_k, m: where :func:`segments` locates touchdowns), and ``fell``.
     """
     m = model
     d = mujoco.MjData(m)
@@ -154,7 +159,8 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
     n = int(round(case.duration / control_dt)) + 1
     out = dict(t=np.arange(n) * control_dt, q=np.zeros((n, 8)), qd=np.zeros((n, 8)),
                tau=np.zeros((n, 5)), z=np.zeros(n, int), zmp=np.full(n, np.nan),
-               energy=np.zeros(n))
+               energy=np.zeros(n), edge_z=np.zeros((n, 4)))
+    edge_sites = [m.site(e).id for e in hybrid.EDGE_NAMES]
     mujoco.mj_forward(m, d)
     z_prev = cls.classify(d).z
     M = np.zeros((8, 8))
@@ -169,6 +175,7 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
         d.ctrl[:] = u
         mujoco.mj_fullM(m, d, M)
         out["q"][k], out["qd"][k], out["tau"][k] = q, qd, u
+        out["edge_z"][k] = d.site_xpos[edge_sites, 2]
         out["energy"][k] = 0.5 * qd @ M @ qd + float(
             np.sum(m.body_mass * d.xipos[:, 2]) * -m.opt.gravity[2])
         if k == n - 1:
@@ -203,12 +210,20 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
 
 # ============================================================================ comparison
 
-def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
+def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, edge_z=None):
     """Mode sequence ``[(t_start, z), ...]`` of a sampled run with short runs removed.
 
     A run of one mode shorter than ``flicker`` s, or of double support (z = -1) shorter than
     ``double_support`` s, is merged into the mode that follows it (which thus starts at the
     short run's start: the time the contact situation began to change).
+
+    ``edge_z`` (N, 4), optional: the sole edges' heights on the same rows (``run_mujoco``).
+    A mode that starts at row k is otherwise known only to lie in (t_(k-1), t_k], and ``t_k``
+    is up to one row late; when an edge goes from above the ground at row k-1 to on or below
+    it at row k, the mode change is that edge's touchdown and its start is the time the edge
+    crosses height 0, linear between the two rows (the earliest such edge). Touchdowns are
+    thus located as the hybrid simulator locates them (an edge reaching the ground); other
+    changes (a tilt, a lift-off) keep the row time.
     """
     t, z = np.asarray(t, float), np.asarray(z, int)
     if len(t) == 0:
@@ -217,8 +232,24 @@ def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
     change = np.flatnonzero(np.diff(z) != 0) + 1
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [len(z)]])
-    runs = [(float(t[s]), int(z[s]), float((e - s) * dt)) for s, e in zip(starts, ends)]
+    ez = None if edge_z is None else np.asarray(edge_z, float)
+    runs = [(_touchdown_time(t, ez, s), int(z[s]), float((e - s) * dt))
+            for s, e in zip(starts, ends)]
     return _filter_runs(runs, flicker, double_support)
+
+
+def _touchdown_time(t, edge_z, k) -> float:
+    """Start time of a mode that begins at row ``k``: the earliest crossing of height 0 by an
+    edge that is above the ground at row k-1 and on or below it at row k (``segments``), else
+    ``t[k]``."""
+    if edge_z is None or k == 0:
+        return float(t[k])
+    a, b = edge_z[k - 1], edge_z[k]
+    down = (a > 0.0) & (b <= 0.0)
+    if not down.any():
+        return float(t[k])
+    frac = np.min(a[down] / (a[down] - b[down]))
+    return float(t[k - 1] + frac * (t[k] - t[k - 1]))
 
 
 def _filter_runs(runs, flicker, double_support):
@@ -270,7 +301,9 @@ def divergence_time(a: dict, b: dict, *, alpha_tol=ALPHA_TOL,
                     transition_tol=TRANSITION_TOL_S) -> float:
     """First time (s) at which two sampled runs on the same grid disagree, ``inf`` if never.
 
-    ``a``, ``b``: dicts with ``t`` (N,), ``q`` (N, 8), ``z`` (N,) (as from :func:`run_mujoco`).
+    ``a``, ``b``: dicts with ``t`` (N,), ``q`` (N, 8), ``z`` (N,) and optionally ``edge_z``
+    (N, 4) (as from :func:`run_mujoco`; touchdowns are then located between rows, as in
+    :func:`segments`).
     They disagree at the first sample where |alpha_a - alpha_b| > ``alpha_tol`` (rad), or at
     the first transition of their filtered mode sequences (:func:`segments`) that differs in
     its mode or by more than ``transition_tol`` s in its time (the earlier of the two times);
@@ -281,7 +314,8 @@ def divergence_time(a: dict, b: dict, *, alpha_tol=ALPHA_TOL,
     bad = np.flatnonzero(np.abs(np.asarray(a["q"][:n, 2]) - np.asarray(b["q"][:n, 2]))
                          > alpha_tol)
     t_alpha = float(t[bad[0]]) if bad.size else math.inf
-    s_a, s_b = segments(t, a["z"][:n]), segments(t, b["z"][:n])
+    s_a, s_b = (segments(t, r["z"][:n], edge_z=None if "edge_z" not in r else r["edge_z"][:n])
+                for r in (a, b))
     t_mode = math.inf
     for k in range(1, max(len(s_a), len(s_b))):
         if k >= len(s_a) or k >= len(s_b):
@@ -328,7 +362,8 @@ def compare(mj: dict, traj, window: float | None = None) -> dict:
     rows with t <= window, and ``fell`` means a fall within the window. ``agrees``: the
     same modes, transitions within ``TRANSITION_TOL_S`` and alpha within ``ALPHA_TOL`` RMS.
     """
-    s_mj, s_hy = _matched(segments(mj["t"], mj["z"]), hybrid_segments(traj), window)
+    s_mj, s_hy = _matched(segments(mj["t"], mj["z"], edge_z=mj.get("edge_z")),
+                          hybrid_segments(traj), window)
     modes_mj = [z for _, z in s_mj]
     modes_hy = [z for _, z in s_hy]
     same = modes_mj == modes_hy
