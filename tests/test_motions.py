@@ -101,6 +101,13 @@ def test_dynamic_stepover_poses_meet_their_constraints():
     tall = motions.pose(np.r_[0.0, 0.0, 0.0, motions.swap(P["tall"])])
     assert abs(tall.com[0]) < 1e-9 and tall.com[1] > e.com[1]      # balanced and taller
     np.testing.assert_allclose(P["osc"][0] + P["osc"][1], 2 * P["tall"], atol=1e-12)
+    # before the landing the swing foot hovers flat above its landing spot, the COM over the
+    # stance foot, so the descent onto the landing pose is nearly vertical
+    h = motions.pose(np.r_[0.0, 0.0, 0.0, P["hover"]])
+    land = motions.pose(np.r_[0.0, 0.0, 0.0, P["land"]])
+    assert h.opp_sole == pytest.approx([0.12, 0.015], abs=1e-4) and abs(h.opp_angle) < 1e-3
+    assert abs(h.com[0]) < 1e-4 and land.opp_sole[0] == pytest.approx(0.12, abs=1e-4)
+    assert "hover" not in motions.dynamic_stepover_poses(step=0.12, lift=0.013, hover=None)
 
 
 # Soft contact: the filter holds the *predicted* ZMP on the bound, the measured one (from
