@@ -34,7 +34,7 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
     poses = motions.dynamic_stepover_poses(**pp)
     tr = motions.dynamic_stepover_table(poses, **tp)
     t_swing_end = tp["t_start"] + tp["swing_time"] + (
-        tp["descent_time"] if pp.get("hover") is not None else 0.0)
+        tp["descent_time"] if "hover" in poses else 0.0)   # the table's own rule
     return {
         "name": "stepover",
         "description": ("Stepover: the swing foot passes over the stance foot through the "
