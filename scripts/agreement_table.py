@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 import tiltbot_mj
-from tiltbot_mj import validate
+from tiltbot_mj.studies import validate
 
 TIMESTEPS = (0.0005, 0.001, 0.002)
 TIMECONSTS = (0.002, 0.004, 0.008)

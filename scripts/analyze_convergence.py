@@ -14,7 +14,10 @@ import time
 
 import numpy as np
 
-from tiltbot_mj import analyze, load_model, rollout, scenario
+from tiltbot_mj import load_model
+from tiltbot_mj.studies import analyze
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 
 def main() -> None:

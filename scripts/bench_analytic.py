@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 import tiltbot_mj
-from tiltbot_mj.analytic import AnalyticModel
+from tiltbot_mj.model.analytic import AnalyticModel
 
 
 def best_us(fn, states, repeats):

@@ -18,10 +18,10 @@ import mujoco
 import numpy as np
 
 import tiltbot_mj
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.control import Controller
-from tiltbot_mj.trajectories import CosineTrajectory
-from tiltbot_mj.zmp import ZmpMeter
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.control.controller import Controller
+from tiltbot_mj.control.trajectories import CosineTrajectory
+from tiltbot_mj.contact.zmp import ZmpMeter
 
 OFFSET = np.array([0.0, 0.2, -0.4, 0.2, 0.0])
 AMPLITUDE = np.array([0.0, 0.0, 0.08, 0.0, 0.0])

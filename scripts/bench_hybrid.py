@@ -31,7 +31,8 @@ import time
 import numpy as np
 
 import tiltbot_mj
-from tiltbot_mj import rollout, scenario
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 SCENARIOS = ("drop_edge", "tilt_push", "stand", "stepover", "walk")
 DURATIONS = {"stepover": 5.0}  # issue 5: a 5 s stepover faster than real time
@@ -48,7 +49,7 @@ def run_once(model, sc, engine, options=None):
     t0 = time.perf_counter()
     try:
         if engine == "hybrid" and options:
-            from tiltbot_mj import hybrid
+            from tiltbot_mj.hybrid import simulator as hybrid
             q0, qd0 = rollout.initial_state(model, sc, seed=0)
             m, _, _ = rollout.prepare_model(model, sc)
             ctrl = rollout.make_controller(m, sc)

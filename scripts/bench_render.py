@@ -17,7 +17,9 @@ import tiltbot_mj  # noqa: F401  (selects the EGL backend before mujoco loads)
 import mujoco
 import numpy as np
 
-from tiltbot_mj import render, rollout, scenario
+from tiltbot_mj.sim import render
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 
 def main():

@@ -18,7 +18,8 @@ import tiltbot_mj
 import mujoco
 import numpy as np
 
-from tiltbot_mj import rollout, scenario
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 
 class _Zero:

@@ -1,6 +1,6 @@
 """Derive the analytic flight model of the tilting robot and write it as straight-line code.
 
-    python scripts/derive_analytic.py            # (re)write tiltbot_mj/_generated/analytic_code.py
+    python scripts/derive_analytic.py            # (re)write tiltbot_mj/model/_generated/analytic_code.py
     python scripts/derive_analytic.py --check    # exit 1 if the committed file differs
 
 What is derived (sympy, symbolic in the physical parameters of ``tiltbot_mj.model.Params``):
@@ -55,7 +55,7 @@ from sympy.printing.str import StrPrinter
 from sympy.simplify.fu import TR10i
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-OUTPUT = ROOT / "tiltbot_mj" / "_generated" / "analytic_code.py"
+OUTPUT = ROOT / "tiltbot_mj" / "model" / "_generated" / "analytic_code.py"
 
 # ---------------------------------------------------------------------------------------------
 # Symbols

@@ -17,7 +17,8 @@ import argparse
 import math
 import pathlib
 
-from tiltbot_mj import motions, paths
+from tiltbot_mj.motions import stepover as motions
+from tiltbot_mj.model import paths
 
 POSES = dict(step=0.1148, lift=0.0132, press=0.0021, swing_lam=0.7298, n_shift=2,
              lam_tall=0.7793, a_hip=0.0848, a_knee=-0.2748, hover=0.015)
@@ -65,8 +66,8 @@ def main():
     print("wrote", out)
     if a.check:
         from tiltbot_mj import load_model
-        from tiltbot_mj import scenario as S
-        from tiltbot_mj.rollout import run
+        from tiltbot_mj.sim import scenario as S
+        from tiltbot_mj.sim.rollout import run
         m = load_model()
         for corr in ("true", "false"):
             log = run(m, S.load("stepover", [f"control.correction={corr}"]))

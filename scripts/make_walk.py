@@ -11,7 +11,8 @@ import argparse
 import dataclasses
 import pathlib
 
-from tiltbot_mj import gait, paths
+from tiltbot_mj.motions import gait
+from tiltbot_mj.model import paths
 
 # Found by ``python scripts/search_walk.py`` (knee-forward branch; README, "Both engines"):
 # with correction it walks in MuJoCo and in the hybrid engine, without it it falls in both,
@@ -51,8 +52,10 @@ def main():
     p = gait.WalkParams(**kw)
     d = walk_dict(kw)
     if a.check:
-        from tiltbot_mj import load_model, rollout, scenario
-        from tiltbot_mj.sweep import metrics
+        from tiltbot_mj import load_model
+        from tiltbot_mj.sim import rollout
+        from tiltbot_mj.sim import scenario
+        from tiltbot_mj.studies.sweep import metrics
         m = load_model()
         for corr in (True, False):
             d["control"]["correction"] = corr

@@ -34,7 +34,9 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import make_motions  # noqa: E402
 import search_walk  # noqa: E402
 
-from tiltbot_mj import motions, rollout, validate  # noqa: E402
+from tiltbot_mj.motions import stepover as motions  # noqa: E402
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.studies import validate
 
 FIXED = {"n_shift", "t_start"}
 STAND_S = 1.0  # s: the corrected run ends standing on the new foot (z = 5, contact flicker

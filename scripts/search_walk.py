@@ -36,7 +36,11 @@ import sys
 
 import numpy as np
 
-from tiltbot_mj import analyze, gait, load_model, rollout, scenario
+from tiltbot_mj import load_model
+from tiltbot_mj.studies import analyze
+from tiltbot_mj.motions import gait
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import make_walk  # noqa: E402

@@ -85,8 +85,9 @@ def run_one(job: dict) -> dict:
 
 
 def _run_library(job, res):
-    from tiltbot_mj import rollout, scenario
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.model.mjcf import load_model
     model = _model()
     sc = scenario.load(job["scenario"], job["sets"])
     try:
@@ -110,7 +111,7 @@ def _run_cli(job, res):
     import io as _io
     import pathlib
 
-    from tiltbot_mj import cli
+    from tiltbot_mj.apps import cli
     with tempfile.TemporaryDirectory() as d:
         out = pathlib.Path(d) / "run"
         argv = ["run", job["scenario"], "--engine", job["engine"], "--seed", str(job["seed"]),
@@ -125,7 +126,7 @@ def _run_cli(job, res):
             res["error"] = f"exit status {rc}: {err.getvalue().strip()}"
             return
         summary = json.loads((out / "summary.json").read_text())
-        from tiltbot_mj import io
+        from tiltbot_mj.sim import io
         log = io.log_from_npz(out / "log.npz")
         if not _finite_log(log):
             res["error"] = "log with non-finite numbers written"
@@ -152,7 +153,7 @@ def _model():
 
 def _init_worker():
     global _MODEL
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.model.mjcf import load_model
     _MODEL = load_model()
 
 

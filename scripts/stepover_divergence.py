@@ -22,7 +22,8 @@ import copy
 import numpy as np
 
 import tiltbot_mj
-from tiltbot_mj import hybrid, validate
+from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj.studies import validate
 
 TOL = 0.01  # rad, the alpha agreement tolerance
 

@@ -14,8 +14,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import tiltbot_mj
-from tiltbot_mj.analytic import AnalyticModel
-from tiltbot_mj.model import EDGE_SITES, Params
+from tiltbot_mj.model.analytic import AnalyticModel
+from tiltbot_mj.model.mjcf import EDGE_SITES, Params
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 N_STATES = 1000

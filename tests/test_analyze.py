@@ -8,7 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj import analyze, cli, load_model, scenario
+from tiltbot_mj import load_model
+from tiltbot_mj.studies import analyze
+from tiltbot_mj.apps import cli
+from tiltbot_mj.sim import scenario
 
 
 def test_fd_jacobian_of_a_linear_map_is_exact():
@@ -55,7 +58,7 @@ def test_bad_input_raises():
 
 
 def test_return_map_simulation_reproduces_the_rollout():
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
     m = load_model()
     sc = scenario.load("walk", ["sim.duration=1.5"])
     rm = analyze.ReturnMap(m, sc)
@@ -130,7 +133,7 @@ def test_stroboscopic_map_reproduces_the_hybrid_rollout():
     # restarting the hybrid engine at the section (z = 2, clock shifted) gives the rollout's
     # state one period later: the section state (beta, beta_dot) is the whole state there
     # (a cycle after the approach from the standing start, so that the next section is flat too)
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
     m = load_model()
     sc = scenario.load("walk")
     sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES - 1)
@@ -152,7 +155,7 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     # central differences at eps / 4 along a random direction (the whole Jacobian's action;
     # a full second Jacobian would double the test's time). The shipped walk is stable:
     # every multiplier inside the unit circle.
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
     m = load_model()
     sc = scenario.load("walk")
     sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES)

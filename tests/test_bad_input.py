@@ -19,9 +19,12 @@ import numpy as np
 import pytest
 
 from test_cli import _bad_cases, run_cli, snapshot
-from tiltbot_mj import cli, control, hybrid, paths
-from tiltbot_mj.analytic import AnalyticModel
-from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory
+from tiltbot_mj.apps import cli
+from tiltbot_mj.control import controller as control
+from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj.model import paths
+from tiltbot_mj.model.analytic import AnalyticModel
+from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SWEEP = ["--param", "control.kp=300:400:2", "--workers", "1", "--quiet"]

@@ -13,7 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from tiltbot_mj import cli, io
+from tiltbot_mj.apps import cli
+from tiltbot_mj.sim import io
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SHORT = ["--duration", "0.2", "--quiet"]
@@ -270,15 +271,6 @@ def test_interrupt_inside_a_file_write_leaves_no_partial_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_hybrid_engine(tmp_path, capsys, monkeypatch):
-    from tiltbot_mj import rollout
-    monkeypatch.setattr(rollout, "hybrid_available", lambda: False)
-    rc, _, err = run_cli(["run", "flight", "--engine", "hybrid", "--out", tmp_path / "h",
-                          "--quiet"], capsys)
-    assert rc == 2 and "use --engine mujoco" in err
-    assert not (tmp_path / "h").exists()
-
-
 def test_progress_bar_only_on_a_terminal(tmp_path):
     """Pipes: no bar, no notes (stderr empty). A pseudo-terminal: tqdm's bar; --quiet: none."""
     import pty
@@ -315,7 +307,10 @@ def test_ref_flat_placement_never_starts_a_foot_below_the_ground():
     # Noise on beta can put the other foot below the ground when the reference foot is placed
     # flat; the placement then raises the whole robot so that its lowest edge is on the ground,
     # and both engines start from it (the hybrid engine refuses a penetrating start).
-    from tiltbot_mj import hybrid, load_model, rollout, scenario
+    from tiltbot_mj import load_model
+    from tiltbot_mj.hybrid import simulator as hybrid
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     model = load_model()
     am = hybrid.analytic_model(model)
     raised = 0

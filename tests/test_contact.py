@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from tiltbot_mj.contact import ContactClassifier, Z_FEET, classify, mode_from_feet
+from tiltbot_mj.contact.classifier import ContactClassifier, Z_FEET, classify, mode_from_feet
 
 LF = 0.2
 HF = 0.00706

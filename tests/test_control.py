@@ -10,10 +10,10 @@ import pytest
 import scipy.optimize
 from hypothesis import given, settings
 
-from tiltbot_mj import control as C
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.trajectories import CosineTrajectory
-from tiltbot_mj.zmp import ZmpMeter
+from tiltbot_mj.control import controller as C
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.control.trajectories import CosineTrajectory
+from tiltbot_mj.contact.zmp import ZmpMeter
 
 PENETRATION = 2.5e-4  # m, about the static penetration of a standing foot
 # Poses in which the reference foot can tilt about its left edge (z = 3) and the opposite foot

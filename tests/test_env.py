@@ -9,8 +9,8 @@ from absl.testing import absltest
 from dm_env import test_utils
 
 import tiltbot_mj  # noqa: F401  (selects the EGL backend before dm_control loads mujoco)
-from tiltbot_mj import env
-from tiltbot_mj.contact import classify
+from tiltbot_mj.apps import env
+from tiltbot_mj.contact.classifier import classify
 
 L, LF, HF = 0.205, 0.2, 0.00706
 M_LINK, M_FOOT = 0.107, 0.299

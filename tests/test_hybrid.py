@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import tiltbot_mj
-from tiltbot_mj import hybrid
-from tiltbot_mj.analytic import AnalyticModel
+from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj.model.analytic import AnalyticModel
 
 AM = AnalyticModel()
 P = AM.params
@@ -375,7 +375,7 @@ def test_swing_foot_landing_on_loaded_stance_ends_in_double_support():
     d = mujoco.MjData(model)
     d.qpos[:] = q0
     d.qpos[1] -= 1e-5  # soft contact: sink the stance sole to its static penetration
-    from tiltbot_mj.contact import ContactClassifier
+    from tiltbot_mj.contact.classifier import ContactClassifier
     cls = ContactClassifier(model)
     for _ in range(500):
         d.ctrl[:] = law(d.time, d.qpos.copy(), d.qvel.copy(), None)
@@ -388,7 +388,8 @@ def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
     # double support was modelled the run chattered (thousands of Zeno settlements) into the
     # event limit. Duration: up to half a second after MuJoCo's first double support (found
     # from the scenario as it is, so a re-tuned motion is still covered).
-    from tiltbot_mj import rollout, scenario
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     model = tiltbot_mj.load_model()
     sc = scenario.load("stepover")
     mj = rollout.run(model, sc, engine="mujoco")
@@ -446,7 +447,8 @@ def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
     # sim.friction = "coulomb" (default): the stepover's landing on the new foot after its
     # hop (3.06 s) has stick/slip switches; "stick" (the paper's assumption): none, the cone
     # exits are only reported.
-    from tiltbot_mj import rollout, scenario
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     model = tiltbot_mj.load_model()
     logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=3.5",
                                                               f'sim.friction="{f}"']),

@@ -11,10 +11,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from tiltbot_mj import _kernels, rollout, scenario
-from tiltbot_mj import control as C
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory
+from tiltbot_mj import _compile
+from tiltbot_mj.sim import _kernels as sim_kernels
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
+from tiltbot_mj.control import controller as C
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory
 
 RTOL = 1e-9
 MODES = (0, 1, 2, 3, 4, 5, 6, None)
@@ -221,7 +224,7 @@ def test_state_ok_is_the_numpy_test():
         elif case == 4:
             qd2[0] = math.nan
         expected = (np.dot(qd2, qd2) < 1e6 and math.isfinite(np.dot(u2, u2) + q2.sum()))
-        assert _kernels.state_ok(q2, qd2, u2, 1e6) == expected
+        assert sim_kernels.state_ok(q2, qd2, u2, 1e6) == expected
         assert expected == (case in (0, 5))
 
 
@@ -235,7 +238,7 @@ def fail(*args, **kwargs):
 caching.Cache.load_overload = fail
 caching.Cache.save_overload = fail
 import tiltbot_mj, mujoco
-from tiltbot_mj.contact import ContactClassifier
+from tiltbot_mj.contact.classifier import ContactClassifier
 m = tiltbot_mj.load_model()
 d = mujoco.MjData(m)
 d.qpos[1] = -1e-4
@@ -253,5 +256,5 @@ print("ok", cl.classify(d).z)
 def test_jit_without_a_cache_location_compiles_in_memory():
     ns = {}
     exec("def f(x):\n    return 2.0 * x + 1.0\n", ns)  # no source file: numba cannot cache it
-    f = _kernels._jit(ns["f"])
+    f = _compile.jit(ns["f"])
     assert f(3.0) == 7.0

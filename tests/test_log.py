@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from tiltbot_mj.log import RolloutLog, stance_runs
+from tiltbot_mj.sim.log import RolloutLog, stance_runs
 
 
 def _log(z, dt=1e-3):

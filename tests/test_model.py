@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import tiltbot_mj
-from tiltbot_mj import model as tm
+from tiltbot_mj.model import mjcf as tm
 
 L, LF, HF = 0.205, 0.2, 0.00706
 ML, MF = 0.107, 0.299

@@ -11,10 +11,11 @@ import mujoco
 import numpy as np
 import pytest
 
-from tiltbot_mj import load_model, motions
-from tiltbot_mj import scenario as S
-from tiltbot_mj.rollout import run
-from tiltbot_mj.trajectories import CosineBlendTrajectory
+from tiltbot_mj import load_model
+from tiltbot_mj.motions import stepover as motions
+from tiltbot_mj.sim import scenario as S
+from tiltbot_mj.sim.rollout import run
+from tiltbot_mj.control.trajectories import CosineBlendTrajectory
 
 ZMP_TOL = 1e-3  # m: soft contact lets the measured ZMP sit this far past the bound it is held at
 

@@ -18,7 +18,9 @@ import numpy as np
 import pytest
 
 from test_cli import run_cli
-from tiltbot_mj import hybrid, io, sweep
+from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj.sim import io
+from tiltbot_mj.studies import sweep
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 

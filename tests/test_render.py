@@ -6,7 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj import cli, render, rollout, scenario
+from tiltbot_mj.apps import cli
+from tiltbot_mj.sim import render
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 
 @pytest.fixture(scope="module")

@@ -5,9 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj import plots, rollout, scenario
-from tiltbot_mj.log import ARRAY_FIELDS
-from tiltbot_mj.model import Params
+from tiltbot_mj.sim import plots
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
+from tiltbot_mj.sim.log import ARRAY_FIELDS
+from tiltbot_mj.model.mjcf import Params
 
 G = 9.81
 
@@ -126,10 +128,3 @@ def test_bad_arguments(model):
         rollout.run(model, sc, engine="bullet")
     with pytest.raises(TypeError, match="seed must be an integer"):
         rollout.run(model, sc, seed=1.5)
-
-
-def test_hybrid_missing_is_a_clear_error(model, monkeypatch):
-    monkeypatch.setattr(rollout, "hybrid_available", lambda: False)
-    sc = scenario.load("flight")
-    with pytest.raises(ValueError, match="engine 'hybrid' is not available"):
-        rollout.run(model, sc, engine="hybrid")

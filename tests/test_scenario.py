@@ -8,8 +8,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tiltbot_mj import plots, rollout, scenario
-from tiltbot_mj.model import Params
+from tiltbot_mj.sim import plots
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
+from tiltbot_mj.model.mjcf import Params
 
 SHIPPED = ("stand", "drop_flat", "drop_edge", "flight", "tilt_push", "stepover", "walk")
 

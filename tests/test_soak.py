@@ -39,7 +39,7 @@ def test_tiny_soak_has_no_failure(tmp_path, capsys):
 def test_a_broken_rollout_is_a_failure(monkeypatch):
     """An unexpected exception inside a rollout is reported as a failure, not swallowed."""
     soak = _soak()
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
 
     def boom(*a, **k):
         raise RuntimeError("injected")

@@ -8,8 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj import cli, rollout, scenario, sweep
-from tiltbot_mj.log import RolloutLog
+from tiltbot_mj.apps import cli
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
+from tiltbot_mj.studies import sweep
+from tiltbot_mj.sim.log import RolloutLog
 
 L, HF = 0.205, 0.00706
 

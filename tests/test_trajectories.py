@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tiltbot_mj.trajectories import CosineTrajectory
+from tiltbot_mj.control.trajectories import CosineTrajectory
 
 
 def _random(k, seed=0, **kw):

@@ -11,10 +11,13 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj import cli, load_model, motions, tune
-from tiltbot_mj import scenario as S
-from tiltbot_mj.log import RolloutLog
-from tiltbot_mj.rollout import run
+from tiltbot_mj import load_model
+from tiltbot_mj.apps import cli
+from tiltbot_mj.motions import stepover as motions
+from tiltbot_mj.studies import tune
+from tiltbot_mj.sim import scenario as S
+from tiltbot_mj.sim.log import RolloutLog
+from tiltbot_mj.sim.rollout import run
 
 # the rise onto the taller pose after the lift (make_motions): the leg from poses[loop_from - 2]
 # (the old foot lifted) to poses[loop_from - 1] (the taller pose)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import tiltbot_mj
-from tiltbot_mj import validate
+from tiltbot_mj.studies import validate
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj import gait, load_model, motions, rollout, scenario
+from tiltbot_mj import load_model
+from tiltbot_mj.motions import gait
+from tiltbot_mj.motions import stepover as motions
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.sim import scenario
 
 
 @pytest.fixture(scope="module")

@@ -4,8 +4,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.zmp import ZmpMeter, contact_cop, measured_zmp
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.contact.zmp import ZmpMeter, contact_cop, measured_zmp
 
 PENETRATION = 2e-4  # m, enough for every corner contact of a placed foot to carry load
 

@@ -2,7 +2,7 @@
 
 import sys
 
-from tiltbot_mj.cli import main
+from tiltbot_mj.apps.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

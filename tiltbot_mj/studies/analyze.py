@@ -183,8 +183,8 @@ class ReturnMap:
     """
 
     def __init__(self, model: mujoco.MjModel, scenario, height: float = SECTION_HEIGHT):
-        from tiltbot_mj import rollout
-        from tiltbot_mj.contact import ContactClassifier
+        from tiltbot_mj.sim import rollout
+        from tiltbot_mj.contact.classifier import ContactClassifier
         self.scenario = scenario
         self.m, self.dt, self.nstep = rollout.prepare_model(model, scenario)
         self.traj = scenario.trajectory_obj()
@@ -214,7 +214,7 @@ class ReturnMap:
         :mod:`tiltbot_mj.rollout`. ``watch(k, t, d)`` is called on every row (after
         ``mj_step1``, state at ``t``) and stops the loop by returning True.
         Returns ``(d, t, fell)``."""
-        from tiltbot_mj import rollout
+        from tiltbot_mj.sim import rollout
         m = self.m
         d = mujoco.MjData(m)
         d.qpos[:] = q
@@ -385,7 +385,7 @@ def find_fixed_point(rm: ReturnMap, cycles: int = 6, seed: int = 0):
     ``tiltbot run``) and collect the section crossings. Returns ``(t, q, qd, history)``: the
     last crossing (time, state (8,), (8,)) and the section coordinates (cycles, 13) of every
     crossing (phase relative to its own cycle)."""
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
     q, qd = rollout.initial_state(rm.m, rm.scenario, seed)
     if rm.scenario.initial.place == "ref_flat" and rm.scenario.initial.clearance == 0.0:
         q[1] -= rollout.STAND_SINK
@@ -530,7 +530,8 @@ class StroboscopicMap:
     """
 
     def __init__(self, model: mujoco.MjModel, scenario, phase: float = PHASE, cycle: int = 0):
-        from tiltbot_mj import hybrid, rollout
+        from tiltbot_mj.hybrid import simulator as hybrid
+        from tiltbot_mj.sim import rollout
         self.scenario = scenario
         self.model = model
         self.m, self.dt, _ = rollout.prepare_model(model, scenario)
@@ -571,7 +572,7 @@ class StroboscopicMap:
 
     def run(self, x, periods: int = 1):
         """The hybrid run from ``x`` at ``t_s`` over ``periods`` periods (z0 = 2)."""
-        from tiltbot_mj import rollout
+        from tiltbot_mj.sim import rollout
         q, qd = self.state(x)
         ctrl = rollout.make_controller(self.m, self.scenario)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -608,7 +609,7 @@ def _loop_start(traj) -> float:
 def _approach_run(model, scenario, duration: float):
     """The scenario's hybrid rollout over ``duration`` s; :class:`GaitFell` if it stops or
     falls (no periodic orbit to cut then)."""
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
     try:
         log = rollout.run(model, _with_duration(scenario, duration), engine="hybrid")
     except rollout.SimulationDiverged as exc:
@@ -900,7 +901,7 @@ def analyze(model, scenario, engine: str = "hybrid", eps: float | None = None,
 # ----------------------------------------------------------------------------- command line
 
 def add_arguments(p) -> None:
-    from tiltbot_mj.cli import _int, _positive_float
+    from tiltbot_mj.studies.cmdline import integer as _int, positive_float as _positive_float
     p.add_argument("scenario", metavar="SCENARIO", help="a periodic gait scenario, e.g. walk")
     p.add_argument("--engine", choices=ENGINES, default="hybrid",
                    help="hybrid (default: stroboscopic section, converging differences) or "
@@ -926,9 +927,9 @@ def add_arguments(p) -> None:
 
 
 def main(args) -> int:
-    from tiltbot_mj import cli
-    from tiltbot_mj import scenario as scn
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.studies import cmdline
+    from tiltbot_mj.sim import scenario as scn
+    from tiltbot_mj.model.mjcf import load_model
     try:
         sc = scn.load(args.scenario, list(args.set or []))
         model = load_model(sc.sim.model)
@@ -939,10 +940,10 @@ def main(args) -> int:
             opts["height"] = args.height
         out = analyze(model, sc, engine=args.engine, eps=args.eps, cycles=args.cycles, **opts)
     except ValueError as exc:
-        raise cli.BadInput(str(exc)) from None
+        raise cmdline.BadInput(str(exc)) from None
     if args.json:
         print(json.dumps(out))
-        return cli.EXIT_OK
+        return cmdline.EXIT_OK
     print(f"{sc.name} ({out['engine']}): period {out['period']:.3f} s, section: "
           f"{out['section']}, residual |P(x*) - x*| = {out['residual']:.2e}")
     print("fixed point:")
@@ -955,13 +956,5 @@ def main(args) -> int:
     print("converged (eps and eps/4 agree)" if out["converged"] else
           "NOT converged: the multipliers at eps and eps/4 differ; stability not shown")
     print("stable" if out["stable"] else "not stable (some |lambda| >= 1, or not converged)")
-    return cli.EXIT_OK
+    return cmdline.EXIT_OK
 
-
-def _register() -> None:
-    """Register ``analyze`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
-    from tiltbot_mj import cli
-    cli.command("analyze", help=HELP, arguments=add_arguments)(main)
-
-
-_register()

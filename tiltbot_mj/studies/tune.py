@@ -98,7 +98,7 @@ def _set(data: dict, path: tuple, value: float) -> None:
 
 
 def _check_schema(path: tuple, key: str) -> None:
-    from tiltbot_mj import scenario as scn
+    from tiltbot_mj.sim import scenario as scn
     names = [p for p in path if isinstance(p, str)]
     cls = scn.Scenario
     for i, n in enumerate(names):
@@ -162,7 +162,7 @@ def landed_other_side(log) -> bool:
     """The opposite foot stood (z = 5) with its sole centre on the far side of where the
     reference foot stood at the start: the sign of (x_opp - xi_0) at its first stable row is
     opposite to the sign at t = 0. ``log``: a :class:`~tiltbot_mj.log.RolloutLog`."""
-    from tiltbot_mj.motions import pose
+    from tiltbot_mj.motions.stepover import pose
     z = np.asarray(log.z)
     idx = np.flatnonzero(z == 5)
     if idx.size == 0 or len(z) == 0:
@@ -184,7 +184,7 @@ def objective(log, goal: str = "stepover", half_foot: float = 0.1,
       half_foot: half the foot length, m (normalises the ZMP margin).
       duration: the planned simulated time, s; rows a fall cut off count as off the mode.
     """
-    from tiltbot_mj.motions import landing_time
+    from tiltbot_mj.motions.stepover import landing_time
     if goal not in GOALS:
         raise ValueError(f"goal must be one of {', '.join(GOALS)}, got {goal!r}")
     if log.incomplete or len(log.t) == 0:
@@ -234,8 +234,8 @@ def _evaluate(job) -> float:
     data, values, goal = job
     import copy
 
-    from tiltbot_mj import rollout
-    from tiltbot_mj import scenario as scn
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario as scn
     d = copy.deepcopy(data)
     for path, v in values:
         _set(d, path, v)
@@ -255,7 +255,7 @@ _MODELS: dict = {}
 
 
 def _model_cache(path):
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.model.mjcf import load_model
     if path not in _MODELS:
         _MODELS[path] = load_model(path)
     return _MODELS[path]
@@ -348,7 +348,7 @@ def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``tiltbot tune``."""
-    from tiltbot_mj.cli import _int
+    from tiltbot_mj.studies.cmdline import integer as _int
     p.add_argument("scenario", metavar="SCENARIO",
                    help="scenario name (see `tiltbot scenarios`) or path to a .toml file")
     p.add_argument("--budget", type=int, default=60, metavar="N",
@@ -375,12 +375,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def main(args) -> int:
     """Run ``tiltbot tune``; returns the exit status."""
-    from tiltbot_mj import cli, io, motions
-    from tiltbot_mj import scenario as scn
+    from tiltbot_mj.studies import cmdline
+    from tiltbot_mj.sim import io
+    from tiltbot_mj.motions import stepover as motions
+    from tiltbot_mj.sim import scenario as scn
     if args.budget <= 0:
-        raise cli.BadInput(f"--budget must be a positive number of rollouts, got {args.budget}")
+        raise cmdline.BadInput(f"--budget must be a positive number of rollouts, got {args.budget}")
     if not (math.isfinite(args.sigma) and 0 < args.sigma <= 1):
-        raise cli.BadInput(f"--sigma must be in (0, 1], got {args.sigma}")
+        raise cmdline.BadInput(f"--sigma must be in (0, 1], got {args.sigma}")
     try:
         path = scn.find(args.scenario)
         data = scn.read_toml(path)
@@ -392,18 +394,18 @@ def main(args) -> int:
         keys = args.param or default_params(data)
         params = [parse_param(k, data) for k in keys]
     except ValueError as exc:
-        raise cli.BadInput(str(exc)) from None
+        raise cmdline.BadInput(str(exc)) from None
     if len({p.key for p in params}) != len(params):
-        raise cli.BadInput("--param lists a key twice; give each key once")
+        raise cmdline.BadInput("--param lists a key twice; give each key once")
     goal = args.goal or ("stepover" if sc.name.startswith("stepover") else "stand")
     out = pathlib.Path(args.out) if args.out else pathlib.Path(f"tuned_{sc.name}.toml")
     if out.exists() and not args.force:
-        raise cli.BadInput(f"{out} exists; pass --force to overwrite it or choose another --out")
+        raise cmdline.BadInput(f"{out} exists; pass --force to overwrite it or choose another --out")
     if not out.parent.is_dir():
-        raise cli.BadInput(f"directory {out.parent} does not exist; create it or choose another "
+        raise cmdline.BadInput(f"directory {out.parent} does not exist; create it or choose another "
                            "--out")
 
-    bar = cli._Progress(f"tune {sc.name}", args.quiet, "rollout")
+    bar = cmdline.Progress(f"tune {sc.name}", args.quiet, "rollout")
     try:
         res = tune(data, params, args.budget, seed=args.seed, goal=goal, workers=args.workers,
                    sigma0=args.sigma, progress=bar)
@@ -422,11 +424,3 @@ def main(args) -> int:
     sys.stdout.flush()
     return 0
 
-
-def _register() -> None:
-    """Register ``tune`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
-    from tiltbot_mj import cli
-    cli.command("tune", help=HELP, arguments=add_arguments)(main)
-
-
-_register()

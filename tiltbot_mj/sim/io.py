@@ -18,7 +18,7 @@ import typing
 
 import numpy as np
 
-from tiltbot_mj.log import ARRAY_FIELDS, RolloutLog
+from tiltbot_mj.sim.log import ARRAY_FIELDS, RolloutLog
 
 TMP_PREFIX = ".tmp-"
 
@@ -88,7 +88,7 @@ def write_npz(path, arrays: dict[str, np.ndarray]) -> None:
 
 def log_columns(log: RolloutLog) -> tuple[list[str], np.ndarray]:
     """CSV header and (N, C) table of a log: t, q (by name), qd, tau, z, zmp, filter, bounds."""
-    from tiltbot_mj.model import JOINT_NAMES
+    from tiltbot_mj.model.mjcf import JOINT_NAMES
     names = ["t"] + [f"q_{n}" for n in JOINT_NAMES] + [f"qd_{n}" for n in JOINT_NAMES] \
         + [f"tau_beta{i}" for i in range(1, 6)] + ["z", "zmp", "filter_active", "b_lower",
                                                     "b_upper"]

@@ -34,12 +34,14 @@ import typing
 import mujoco
 import numpy as np
 
-from tiltbot_mj import _kernels
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
-from tiltbot_mj.model import EDGE_SITES, check_model
-from tiltbot_mj.scenario import Scenario, resolve_timing
-from tiltbot_mj.zmp import ZmpMeter
+from tiltbot_mj.sim import _kernels
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj import hybrid
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
+from tiltbot_mj.sim.log import RolloutLog, from_hybrid
+from tiltbot_mj.model.mjcf import EDGE_SITES, check_model
+from tiltbot_mj.sim.scenario import Scenario, resolve_timing
+from tiltbot_mj.contact.zmp import ZmpMeter
 
 ENGINES = ("mujoco", "hybrid")
 MAX_SPEED = 1e3  # |qd| in m/s or rad/s above which the run counts as diverged
@@ -115,7 +117,7 @@ def _lowest_edge(model: mujoco.MjModel, q) -> float:
 
 def make_controller(model: mujoco.MjModel, scenario: Scenario):
     """The scenario's ``tiltbot_mj.control.Controller``."""
-    from tiltbot_mj.control import Controller  # imported late: the module may still be missing
+    from tiltbot_mj.control.controller import Controller  # imported late: the module may still be missing
     return Controller(model, scenario.trajectory_obj(), **scenario.controller_kwargs())
 
 
@@ -127,7 +129,7 @@ def run(model: mujoco.MjModel, scenario: Scenario, engine: str = "mujoco", seed:
     Args:
       model: a compiled tiltbot model (not modified; a copy gets the scenario's timestep).
       scenario: the checked scenario.
-      engine: ``"mujoco"`` or ``"hybrid"`` (``tiltbot_mj.hybrid.rollout``).
+      engine: ``"mujoco"`` or ``"hybrid"`` (:mod:`tiltbot_mj.hybrid`).
       seed: seed of the initial perturbation (``[initial] noise``).
       progress: called as ``progress(rows_done, rows_total)`` about a hundred times.
       controller: a controller with ``step(t, data, z) -> tau (5,)`` and ``last``; default: the
@@ -177,28 +179,19 @@ def _quiet_mujoco_warnings():
         mujoco.set_mju_user_warning(old)
 
 
-def hybrid_available() -> bool:
-    """Whether ``tiltbot_mj.hybrid.rollout`` can be imported."""
-    try:
-        from tiltbot_mj import hybrid
-    except ImportError:
-        return False
-    return hasattr(hybrid, "rollout")
-
-
-def _run_hybrid(m, scenario, seed, controller) -> RolloutLog:
-    if not hybrid_available():
-        raise ValueError("engine 'hybrid' is not available (tiltbot_mj.hybrid.rollout missing); "
-                         "use --engine mujoco")
-    from tiltbot_mj import hybrid
+def _run_hybrid(m, scenario, seed, controller, **options) -> RolloutLog:
+    """The scenario in the hybrid engine: the resolved start (placement and noise applied),
+    ``sim.duration``, the control period of :func:`resolve_timing`, the model's friction
+    coefficient and ``sim.friction`` (``"coulomb"``: sliding contacts, ``"stick"``:
+    ``slip=False``); ``options`` go to :class:`tiltbot_mj.hybrid.HybridSimulator`."""
     q0, qd0 = initial_state(m, scenario, seed)
-    # The hybrid engine gets the resolved start (noise and placement applied) as a plain q0/qd0.
-    resolved = dataclasses.replace(
-        scenario, initial=dataclasses.replace(scenario.initial, q0=q0.tolist(), qd0=qd0.tolist(),
-                                              place="as_given", clearance=0.0, noise=0.0,
-                                              noise_qd=0.0))
+    _, cdt, _ = resolve_timing(scenario, m.opt.timestep)
     ctrl = controller if controller is not None else make_controller(m, scenario)
-    log = hybrid.rollout(m, resolved, ctrl)
+    options.setdefault("mu", hybrid.friction_of(m))
+    options.setdefault("slip", scenario.sim.friction == "coulomb")
+    traj = hybrid.simulate(hybrid.analytic_model(m), q0, qd0, ctrl, scenario.sim.duration,
+                           control_dt=cdt, **options)
+    log = from_hybrid(traj)
     if log.incomplete:
         raise SimulationDiverged(log.error or "hybrid simulation failed", log)
     return log

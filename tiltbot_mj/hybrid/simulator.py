@@ -134,8 +134,8 @@ from scipy.integrate import DOP853, RK23, RK45, solve_ivp
 from scipy.linalg.lapack import dgesv as _dgesv, dposv as _dposv
 from scipy.optimize import brentq
 
-from tiltbot_mj.contact import mode_from_feet
-from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
+from tiltbot_mj.contact.classifier import mode_from_feet
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 
 NQ = 8
 NU = 5
@@ -371,15 +371,6 @@ class HybridTrajectory:
                 out.append([float(e["t"]), int(e["z_to"])])
         return out
 
-    def to_log(self) -> RolloutLog:
-        """The shared :class:`~tiltbot_mj.log.RolloutLog` (``z`` as int8, events kept)."""
-        return RolloutLog(t=self.t, q=self.q, qd=self.qd, tau=self.tau,
-                          z=self.z.astype(np.int8), zmp=self.zmp,
-                          filter_active=self.filter_active, zmp_bounds=self.zmp_bounds,
-                          fell=self.fell, fall_time=self.fall_time, incomplete=bool(self.error),
-                          error=self.error, steps=self.steps, sim_wall_s=self.wall_s,
-                          events=list(self.events), saturated=self.saturated)
-
 
 # ============================================================================ helpers
 
@@ -421,7 +412,7 @@ def _raw_functions(am) -> dict:
     ke, pe (floats).
     """
     try:
-        from tiltbot_mj.analytic import AnalyticModel
+        from tiltbot_mj.model.analytic import AnalyticModel
     except ImportError:  # pragma: no cover - the analytic model is part of the package
         AnalyticModel = None
     if AnalyticModel is not None and type(am) is AnalyticModel:
@@ -1837,24 +1828,5 @@ def friction_of(model) -> float:
 
 def analytic_model(model):
     """The analytic rigid-body model of a compiled tiltbot MJCF."""
-    from tiltbot_mj.analytic import AnalyticModel
+    from tiltbot_mj.model.analytic import AnalyticModel
     return AnalyticModel.from_mjmodel(model)
-
-
-def rollout(model, scenario, controller, **options) -> RolloutLog:
-    """Run ``scenario`` in the hybrid engine with ``controller`` (``ctrl(t, q, qd, z)``).
-
-    Uses ``scenario.initial.q0/qd0`` as given (the rollout module resolves placement and
-    noise), ``scenario.sim.duration`` and the control period of
-    :func:`tiltbot_mj.scenario.resolve_timing`; the friction coefficient from the model, and
-    ``scenario.sim.friction`` (``"coulomb"``: sliding contacts, ``"stick"``: ``slip=False``). Returns the shared
-    :class:`~tiltbot_mj.log.RolloutLog` (``events`` filled, ``incomplete`` on an error).
-    """
-    from tiltbot_mj.scenario import resolve_timing
-    _, cdt, _ = resolve_timing(scenario, model.opt.timestep)
-    am = analytic_model(model)
-    options.setdefault("mu", friction_of(model))
-    options.setdefault("slip", getattr(scenario.sim, "friction", "coulomb") == "coulomb")
-    traj = simulate(am, scenario.initial.q0, scenario.initial.qd0, controller,
-                    scenario.sim.duration, control_dt=cdt, **options)
-    return traj.to_log()

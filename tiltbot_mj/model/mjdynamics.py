@@ -15,7 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tiltbot_mj.model import EDGE_SITES, Params, check_model
+from tiltbot_mj.model.mjcf import EDGE_SITES, Params, check_model
 
 _XZ = (0, 2)
 

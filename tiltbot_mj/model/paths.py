@@ -6,7 +6,7 @@ used; an installed wheel carries copies in ``tiltbot_mj/_data/`` (see ``setup.py
 
 import pathlib
 
-_PKG = pathlib.Path(__file__).resolve().parent
+_PKG = pathlib.Path(__file__).resolve().parents[1]  # the tiltbot_mj package
 _REPO = _PKG.parent
 
 

@@ -26,7 +26,8 @@ import typing
 import mujoco
 import numpy as np
 
-from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
+from tiltbot_mj.sim.log import RolloutLog
 
 MAX_WIDTH, MAX_HEIGHT = 3840, 2160
 DEFAULT_WIDTH, DEFAULT_HEIGHT, DEFAULT_FPS = 640, 480, 30

@@ -73,7 +73,8 @@ def bench_closed_loop(model, quick: bool = False) -> dict:
     """Closed-loop stepover beside a bare ``mj_step`` loop (see the module docstring)."""
     import mujoco
 
-    from tiltbot_mj import rollout, scenario
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     overrides = ["control.correction=true"] + (["sim.duration=0.5"] if quick else [])
     sc = scenario.load("stepover", overrides)
     repeats = 2 if quick else 5
@@ -127,7 +128,7 @@ def bench_analytic(model, quick: bool = False) -> dict:
         return {"available": False}
     import mujoco
 
-    from tiltbot_mj.analytic import AnalyticModel
+    from tiltbot_mj.model.analytic import AnalyticModel
     am = AnalyticModel.from_mjmodel(model)
     d = mujoco.MjData(model)
     calls = 500 if quick else 5000
@@ -166,9 +167,8 @@ def bench_analytic(model, quick: bool = False) -> dict:
 
 def bench_hybrid(model, quick: bool = False) -> dict:
     """Real-time factor of the hybrid simulator on the stepover."""
-    from tiltbot_mj import rollout, scenario
-    if not rollout.hybrid_available():
-        return {"available": False}
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     sc = scenario.load("stepover", ["sim.duration=0.2"] if quick else [])
     t0 = time.perf_counter()
     error = ""
@@ -187,7 +187,9 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
     """Per-frame cost of FrameRenderer beside a bare mujoco.Renderer on the same poses, ms."""
     import mujoco
 
-    from tiltbot_mj import render, rollout, scenario
+    from tiltbot_mj.sim import render
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     sc = scenario.load("stepover", ["sim.duration=0.5"] if quick else [])
     log = rollout.run(model, sc)
     rows = render.frame_rows(log.t, 30)
@@ -231,7 +233,7 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
 
 def bench_sweep(quick: bool = False) -> dict:
     """The same sweep of 16 walks of 10 s on 1 and 2 workers: elapsed_s of the jobs phase."""
-    from tiltbot_mj import sweep
+    from tiltbot_mj.studies import sweep
     n = 4 if quick else 16
     params = [sweep.parse_param(f"control.kp=300:600:{n}")]
     # long enough (about 0.2 s of wall time per job) that the jobs, not the process pool's
@@ -257,7 +259,7 @@ def run_all(quick: bool = False) -> dict:
     """Every section; a section that raises is reported as ``{"error": ...}``."""
     import mujoco
 
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.model.mjcf import load_model
     model = load_model()
     result = {"machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
                           "cpus": os.cpu_count(), "platform": platform.platform(),
@@ -355,13 +357,6 @@ def add_arguments(p) -> None:
                    help="short runs, few repeats (seconds; for smoke tests, numbers are noisy)")
 
 
-def add_parser(subparsers):
-    """Add ``bench`` to an argparse ``subparsers`` object; returns the subparser."""
-    p = subparsers.add_parser("bench", help=HELP, description=HELP)
-    add_arguments(p)
-    p.set_defaults(_run=main)
-    return p
-
 
 def main(args) -> int:
     """Run ``tiltbot bench``; prints the table or the JSON object; returns 0."""
@@ -373,11 +368,3 @@ def main(args) -> int:
     sys.stdout.flush()
     return 0
 
-
-def _register() -> None:
-    """Register ``bench`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
-    from tiltbot_mj import cli
-    cli.command("bench", help=HELP, arguments=add_arguments)(main)
-
-
-_register()

@@ -43,7 +43,7 @@ import typing
 
 import numpy as np
 
-from tiltbot_mj import paths
+from tiltbot_mj.model import paths
 
 MAX_CONTROL_DT = 1e-3  # the log is sampled at every control step, at most 1 ms apart
 PLACES = ("as_given", "ref_flat", "lowest_edge")
@@ -151,7 +151,7 @@ class Scenario:
 
     def trajectory_obj(self):
         """The :class:`~tiltbot_mj.trajectories.CosineTrajectory` of ``[trajectory]``."""
-        from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory
+        from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory
         tr = self.trajectory
         if tr.poses is not None:
             if tr.durations is None:

@@ -22,8 +22,9 @@ import numpy as np  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
-from tiltbot_mj.log import DOUBLE_SUPPORT, RolloutLog  # noqa: E402
-from tiltbot_mj.model import Params  # noqa: E402
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT  # noqa: E402
+from tiltbot_mj.sim.log import RolloutLog  # noqa: E402
+from tiltbot_mj.model.mjcf import Params  # noqa: E402
 
 MODE_COLORS = {0: "#d9d9d9", 1: "#fdb863", 2: "#b2df8a", 3: "#fb9a99",
                4: "#fee0b6", 5: "#a6cee3", 6: "#cab2d6", DOUBLE_SUPPORT: "#ffffb3"}

@@ -97,10 +97,10 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
-from tiltbot_mj import _kernels
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.model import check_model
-from tiltbot_mj.trajectories import CosineBlendTrajectory, CosineTrajectory, _check_time
+from tiltbot_mj.control import _kernels
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.model.mjcf import check_model
+from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory, _check_time
 
 NQ = 8
 NU = 5

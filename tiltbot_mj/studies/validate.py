@@ -43,7 +43,7 @@ Transition times: the hybrid's are exact event times; MuJoCo's are row times, ex
 touchdown is located between rows by the landing edge's height (:func:`segments`).
 
 Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
-[--whole-run]`` (registered with :mod:`tiltbot_mj.cli`; also ``python -m tiltbot_mj.validate``).
+[--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`).
 Bad input (an unknown case, a non-positive timestep or time constant) is one line on stderr and
 exit status 2.
 """
@@ -62,10 +62,10 @@ import typing
 import mujoco
 import numpy as np
 
-from tiltbot_mj import hybrid
-from tiltbot_mj.contact import ContactClassifier
-from tiltbot_mj.io import json_safe
-from tiltbot_mj.log import DOUBLE_SUPPORT
+from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.sim.io import json_safe
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 
 FLICKER_S = 0.003         # MuJoCo modes shorter than this are contact flicker
 DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchange of stance
@@ -117,8 +117,9 @@ def load_case(model: mujoco.MjModel, name, duration: float | None = None) -> Cas
     """The case of scenario ``name`` (``scenarios/NAME.toml``, or a ``scenario.Scenario``):
     its resolved initial state (placement applied, seed 0) and a fresh ``control.Controller``
     per call of ``make_torque`` (the same law drives both engines)."""
-    from tiltbot_mj import rollout, scenario
-    from tiltbot_mj.control import Controller
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.control.controller import Controller
     sc = scenario.load(name) if isinstance(name, str) else name
     q0, qd0 = rollout.initial_state(model, sc, seed=0)
     traj = sc.trajectory_obj()
@@ -396,7 +397,7 @@ def dynamics_model(model):
     try:
         return hybrid.analytic_model(model), "analytic"
     except ImportError:
-        from tiltbot_mj.mjdynamics import MujocoDynamics
+        from tiltbot_mj.model.mjdynamics import MujocoDynamics
         return MujocoDynamics(model), "mujoco-crb"
 
 
@@ -424,7 +425,7 @@ def validate(model=None, names=None, *, timestep=None, timeconst=None, control_d
     """
     names = list(ALL_CASES) if names is None else list(names)
     check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, control_dt)
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.model.mjcf import load_model
     model = load_model() if model is None else model
     dyn = "given"
     if am is None:
@@ -518,51 +519,17 @@ def run(args) -> int:
     return 0
 
 
-class _ArgError(Exception):
-    """argparse error of the stand-alone parser (one line, exit status 2)."""
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise _ArgError(message)
-
-
-def main(argv=None) -> int:
-    """``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
-    [--whole-run]``."""
-    p = _Parser(prog="tiltbot validate", description=HELP)
-    add_arguments(p)
-    try:
-        a = p.parse_args(argv)
-        names = list(ALL_CASES) if a.case is None else list(a.case)
-        check_inputs(names, a.timestep, a.timeconst)
-    except (_ArgError, ValueError) as exc:
-        print(f"tiltbot validate: {exc}", file=sys.stderr)
-        return 2
-    return run(a)
-
-
 HELP = "compare the hybrid simulator with MuJoCo on the validation cases"
 
 
-def _cli_run(args) -> int:
-    from tiltbot_mj import cli
+def main(args) -> int:
+    """``tiltbot validate``: check the input, then :func:`run`."""
+    from tiltbot_mj.studies import cmdline
     try:
         names = list(ALL_CASES) if args.case is None else list(args.case)
         check_inputs(names, args.timestep, args.timeconst)
     except ValueError as exc:
-        raise cli.BadInput(str(exc)) from None
+        raise cmdline.BadInput(str(exc)) from None
     return run(args)
 
 
-def _register() -> None:
-    """Register ``validate`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
-    from tiltbot_mj import cli
-    cli.command("validate", help=HELP, arguments=add_arguments)(_cli_run)
-
-
-_register()
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from tiltbot_mj.log import DOUBLE_SUPPORT
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 
 # Paper constants (CONVENTIONS.md), SI units.
 L_LINK = 0.205

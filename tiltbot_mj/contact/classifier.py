@@ -34,9 +34,9 @@ import dataclasses
 import mujoco
 import numpy as np
 
-from tiltbot_mj import _kernels
+from tiltbot_mj.contact import _kernels
 
-from tiltbot_mj.model import LINK_NAMES, check_model
+from tiltbot_mj.model.mjcf import LINK_NAMES, check_model
 
 FOOT_STATES = ("none", "flat", "left", "right")
 

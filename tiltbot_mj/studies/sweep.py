@@ -234,8 +234,8 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
     A job carries its scenario as the TOML data with all overrides applied (``data``), so a
     worker on another machine needs no file. Raises ``ValueError`` for a bad key or value.
     """
-    from tiltbot_mj import rollout
-    from tiltbot_mj import scenario as scn
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario as scn
     path = scn.find(scenario)
     base = scn.load(str(path), list(overrides))
     model = base.sim.model
@@ -267,14 +267,15 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
 
 @functools.lru_cache(maxsize=4)
 def _model(path: str | None):
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.model.mjcf import load_model
     return load_model(path)
 
 
 def _init_worker() -> None:
     """Import the simulation stack, compile the default model and load the compiled control
     kernels once per worker process (a two-step rollout), so that no job pays for it."""
-    from tiltbot_mj import rollout, scenario
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
     rollout.run(_model(None), scenario.load("stand", ["sim.duration=0.002"]))
 
 
@@ -315,8 +316,8 @@ def metrics(model, log) -> dict:
 
 def run_job(job: dict) -> dict:
     """Run one job (a dict from :func:`make_jobs`) and return its result row."""
-    from tiltbot_mj import rollout
-    from tiltbot_mj import scenario as scn
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario as scn
     t0 = time.perf_counter()
     sc = scn.from_dict(job["data"])
     model = _model(sc.sim.model)
@@ -495,7 +496,7 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
 def write_outputs(out: pathlib.Path, result: SweepResult, params: typing.Sequence[Param],
                   meta: dict) -> None:
     """``results.csv``, ``results.parquet``, ``sweep.json`` and ``summary.png``, atomically."""
-    from tiltbot_mj import io
+    from tiltbot_mj.sim import io
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -515,7 +516,7 @@ def write_outputs(out: pathlib.Path, result: SweepResult, params: typing.Sequenc
         "jobs": len(result.rows), "workers": result.workers, "elapsed_s": result.elapsed_s,
         "resumed": result.resumed,
         "params": [dataclasses.asdict(p) for p in params], **meta})
-    from tiltbot_mj import plots
+    from tiltbot_mj.sim import plots
     with io.atomic_path(out / "summary.png") as tmp:
         plots.save(plot_summary(result.rows, params, meta.get("scenario", "")), tmp)
 
@@ -604,13 +605,6 @@ def add_arguments(p) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
 
 
-def add_parser(subparsers):
-    """Add ``sweep`` to an argparse ``subparsers`` object; returns the subparser."""
-    p = subparsers.add_parser("sweep", help=HELP, description=HELP)
-    add_arguments(p)
-    p.set_defaults(_run=main)
-    return p
-
 
 HELP = "run one rollout per parameter set (grid or random), locally or on a dask cluster"
 
@@ -619,7 +613,7 @@ def main(args) -> int:
     """Run ``tiltbot sweep``; returns the exit status (0, or 2 for bad input via ValueError)."""
     import sys
 
-    from tiltbot_mj import cli
+    from tiltbot_mj.studies import cmdline
     try:
         params = [parse_param(t) for t in args.param]
         if args.dask_scheduler:
@@ -629,7 +623,7 @@ def main(args) -> int:
                 raise ValueError("--dask-scheduler needs dask.distributed; install the extra: "
                                  "pip install 'tiltbot_mj[cluster]'") from None
         out = pathlib.Path(args.out or f"runs/sweep-{pathlib.Path(args.scenario).stem}")
-        from tiltbot_mj import io
+        from tiltbot_mj.sim import io
         io.check_writable_dir(out, force=True)  # an existing directory is resumed, not refused
         bar = None
         if not args.quiet and sys.stderr.isatty():
@@ -650,9 +644,9 @@ def main(args) -> int:
             if bar is not None:
                 bar.close()
     except (ValueError, TypeError) as exc:
-        raise cli.BadInput(str(exc)) from None
+        raise cmdline.BadInput(str(exc)) from None
     except OSError as exc:
-        raise cli.BadInput(f"cannot connect or write ({exc}); check --dask-scheduler and "
+        raise cmdline.BadInput(f"cannot connect or write ({exc}); check --dask-scheduler and "
                            "--out") from None
     if not args.quiet:
         ups = sum(not r["fell"] for r in res.rows)
@@ -660,11 +654,3 @@ def main(args) -> int:
               f"{ups} stayed up; {res.workers} workers, {res.elapsed_s:.2f} s; outputs in {out}")
     return 0
 
-
-def _register() -> None:
-    """Register ``sweep`` with the ``tiltbot`` command line (``cli.PLUGINS`` imports us)."""
-    from tiltbot_mj import cli
-    cli.command("sweep", help=HELP, arguments=add_arguments)(main)
-
-
-_register()

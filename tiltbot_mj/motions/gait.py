@@ -37,8 +37,8 @@ import math
 
 import numpy as np
 
-from tiltbot_mj.log import MIN_STANCE, stance_runs
-from tiltbot_mj.motions import H_FOOT, L_FOOT, pose, swap, to_toml
+from tiltbot_mj.contact.modes import MIN_STANCE, stance_runs
+from tiltbot_mj.motions.stepover import H_FOOT, L_FOOT, pose, swap, to_toml
 
 LEGS_PER_STEP = 6
 # Leg indices (within one step) in which the ZMP filter may act: the swing with X flat (legs

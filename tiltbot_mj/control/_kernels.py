@@ -30,42 +30,11 @@ z = 2 or 5 (the filter's modes), 0 otherwise (double support holds a foot flat w
 from __future__ import annotations
 
 import math
-import os
-import pickle
 
-# Plain error messages: with highlighting on, numba's first compilation or cache load starts
-# colorama, which writes a terminal reset sequence to stdout at exit (stray output of e.g.
-# ``tiltbot run --quiet`` on a terminal). Read by numba when it is first imported.
-os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
+import numpy as np
 
-import numba  # noqa: E402
-import numpy as np  # noqa: E402
-from numba.core.caching import NullCache  # noqa: E402
-
-# Compiled code is cached on disk (numba's cache next to this file or in NUMBA_CACHE_DIR), so
-# only the first import on a machine compiles. A cache that cannot be used does not stop the
-# package: no writable cache location at all gives in-memory compilation (``_jit``); a cache
-# that fails while loading or saving (unreadable, corrupt, disk full) raises one of
-# ``CACHE_ERRORS`` from the first call, after which the callers call :func:`disable_cache`
-# and call again (compiled in memory).
-CACHE_ERRORS = (OSError, EOFError, pickle.UnpicklingError)
-_DISPATCHERS = []
-
-
-def _jit(func):
-    """``numba.njit(cache=True)``, or without the cache when there is no place to keep it."""
-    try:
-        d = numba.njit(cache=True)(func)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        d = numba.njit(func)
-    _DISPATCHERS.append(d)
-    return d
-
-
-def disable_cache() -> None:
-    """Compile the kernels in memory from now on (after a cache error, see CACHE_ERRORS)."""
-    for d in _DISPATCHERS:
-        d._cache = NullCache()
+from tiltbot_mj._compile import CACHE_ERRORS, disable_cache  # noqa: F401 (callers retry after a cache error)
+from tiltbot_mj._compile import jit as _jit
 
 # cfg offsets
 KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, USE_LEGS, N_MASK, MASK = (
@@ -510,92 +479,3 @@ def controller_step(t, kind, foot, stable, M, bias, qpos, qvel, xanchor, site_xp
     out[BU] = b_upper
     out[ERR] = error_norm
     return foot
-
-
-# --------------------------------------------------------------------------------------------
-# contact classification (ContactClassifier.classify, elliptic cones) and the rollout's
-# divergence test
-
-
-@_jit
-def classify_code(geom, efc_address, efc_force, pos, xpos, xmat, site_xpos, cls, thr, tol):
-    """``(state_ref * 4 + state_opp) * 2 + ground`` (states 0 none, 1 flat, 2 left, 3 right).
-
-    Same decisions as :meth:`tiltbot_mj.contact.ContactClassifier.classify` for an elliptic
-    cone. ``geom`` (ncon, 2), ``efc_address`` (ncon,), ``pos`` (ncon, 3) of the contacts;
-    ``efc_force`` (nefc,); ``xpos`` (nbody, 3), ``xmat`` (nbody, 9), ``site_xpos`` (nsite, 3)
-    world frame; ``cls`` int64 ``[floor, ref body, opp body, ref_edge_neg, ref_edge_pos,
-    opp_edge_neg, opp_edge_pos, kind of each geom (0 ref foot, 1 opp foot, 2 link, -1 other)]``;
-    ``thr`` the normal-force threshold, N; ``tol`` the sole tolerance, m.
-    """
-    floor = cls[0]
-    ground = 0
-    neg0 = False
-    neg1 = False
-    pos0 = False
-    pos1 = False
-    for i in range(geom.shape[0]):
-        g0 = geom[i, 0]
-        g1 = geom[i, 1]
-        if g0 == floor:
-            k = cls[7 + g1]
-        elif g1 == floor:
-            k = cls[7 + g0]
-        else:
-            continue
-        a = efc_address[i]
-        fn = efc_force[a] if a >= 0 else 0.0
-        if k < 0 or fn <= thr:
-            continue
-        if k == 2:
-            ground = 1
-            continue
-        body = cls[1 + k]
-        dx = pos[i, 0] - xpos[body, 0]
-        dy = pos[i, 1] - xpos[body, 1]
-        dz = pos[i, 2] - xpos[body, 2]
-        lz = xmat[body, 2] * dx + xmat[body, 5] * dy + xmat[body, 8] * dz
-        if lz >= tol:
-            ground = 1
-            continue
-        lx = xmat[body, 0] * dx + xmat[body, 3] * dy + xmat[body, 6] * dz
-        if k == 0:
-            if lx < 0:
-                neg0 = True
-            else:
-                pos0 = True
-        else:
-            if lx < 0:
-                neg1 = True
-            else:
-                pos1 = True
-    code = 0
-    for k in range(2):
-        neg = neg0 if k == 0 else neg1
-        pe = pos0 if k == 0 else pos1
-        s = 0
-        if neg and pe:
-            s = 1
-        elif neg or pe:
-            x_neg = site_xpos[cls[3 + 2 * k], 0]
-            x_pos = site_xpos[cls[4 + 2 * k], 0]
-            if neg:
-                s = 2 if x_neg < x_pos else 3
-            else:
-                s = 2 if x_pos < x_neg else 3
-        code = code * 4 + s
-    return code * 2 + ground
-
-
-@_jit
-def state_ok(qpos, qvel, tau, max_speed2):
-    """``|qvel|^2 < max_speed2`` and ``qpos``, ``tau`` finite (one test; NaN fails it)."""
-    ss = 0.0
-    for i in range(qvel.shape[0]):
-        ss += qvel[i] * qvel[i]
-    s = 0.0
-    for i in range(tau.shape[0]):
-        s += tau[i] * tau[i]
-    for i in range(qpos.shape[0]):
-        s += qpos[i]
-    return ss < max_speed2 and math.isfinite(s)

@@ -14,7 +14,7 @@ import pathlib
 import mujoco
 import numpy as np
 
-from tiltbot_mj import paths
+from tiltbot_mj.model import paths
 
 JOINT_NAMES = ("xi", "eta", "alpha", "beta1", "beta2", "beta3", "beta4", "beta5")
 LINK_NAMES = ("link1", "link2", "link3", "link4")

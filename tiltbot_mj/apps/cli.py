@@ -1,9 +1,11 @@
 """The ``tiltbot`` command line (also ``python -m tiltbot_mj``).
 
-Commands are registered with :func:`command`: one function that adds its arguments to a
-subparser and one that runs it and returns the exit status. Adding a command (``validate``,
-``tune``, ``analyze``, ``sweep``, ``bench``) is one decorated function pair in this module or in
-another module imported by :data:`PLUGINS`.
+The commands of this module (``scenarios``, ``run``, ``show``...) are registered with
+:func:`command`: one function that adds its arguments to a subparser and one that runs it and
+returns the exit status. The studies' commands (``validate``, ``analyze``, ``tune``, ``sweep``,
+``bench``) are listed in :data:`STUDIES`: each module there has ``HELP``,
+``add_arguments(parser)`` and ``main(args) -> int``. The command line imports its commands,
+never the reverse.
 
 Exit status: 0 success (a fall is a result, not an error), 2 bad input (one line on stderr, no
 traceback, nothing written), 3 the simulation diverged (log kept, ``summary.json`` says
@@ -24,25 +26,33 @@ import sys
 import time
 import typing
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 2, 3
+from tiltbot_mj.studies.cmdline import (
+    EXIT_BAD_INPUT,
+    EXIT_DIVERGED,
+    EXIT_OK,
+    BadInput,
+    Interrupted,
+    Parser,
+    Progress,
+    err,
+    integer,
+    is_tty,
+    note,
+    positive_float,
+    signals_raise,
+)
+
 OUTPUT_FILES = ("log.npz", "log.csv", "summary.json", "plot.png", "snapshots.png", "video.mp4")
-# Modules that register further commands when imported.
-PLUGINS: tuple[str, ...] = ("tiltbot_mj.sweep", "tiltbot_mj.bench", "tiltbot_mj.tune",
-                             "tiltbot_mj.analyze", "tiltbot_mj.validate")
+# The commands of the studies: name -> module with HELP, add_arguments(parser), main(args).
+STUDIES = {
+    "validate": "tiltbot_mj.studies.validate",
+    "analyze": "tiltbot_mj.studies.analyze",
+    "tune": "tiltbot_mj.studies.tune",
+    "sweep": "tiltbot_mj.studies.sweep",
+    "bench": "tiltbot_mj.studies.bench",
+}
 
 _COMMANDS: dict[str, tuple[typing.Callable, typing.Callable, str]] = {}
-
-
-class BadInput(Exception):
-    """Bad input from the user: printed as one line, exit status 2."""
-
-
-class Interrupted(BaseException):
-    """SIGTERM received (SIGINT raises KeyboardInterrupt)."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
 
 
 def command(name: str, help: str, arguments: typing.Callable[[argparse.ArgumentParser], None]):
@@ -56,90 +66,6 @@ def command(name: str, help: str, arguments: typing.Callable[[argparse.ArgumentP
     return deco
 
 
-# ----------------------------------------------------------------------------- helpers
-
-def _err(msg: str) -> None:
-    print(f"tiltbot: error: {' '.join(str(msg).split())}", file=sys.stderr)
-
-
-def _note(msg: str, quiet: bool) -> None:
-    if not quiet:
-        print(f"tiltbot: note: {msg}", file=sys.stderr)
-
-
-def _is_tty() -> bool:
-    return sys.stderr.isatty() and sys.stdout.isatty()
-
-
-class _Progress:
-    """tqdm bar on a terminal; nothing otherwise or with --quiet. Called as ``(done, total)``."""
-
-    def __init__(self, desc: str, quiet: bool, unit: str):
-        self.bar = None
-        if not quiet and _is_tty():
-            from tqdm import tqdm
-            # A terminal that reports a 0 x 0 size (a fresh pseudo-terminal) makes tqdm hide
-            # its bar; shutil falls back to 80 x 24 then.
-            size = shutil.get_terminal_size((80, 24))
-            self.bar = tqdm(total=1, desc=desc, unit=unit, leave=False, ncols=size.columns,
-                            nrows=size.lines)
-
-    def __call__(self, done: int, total: int) -> None:
-        if self.bar is not None:
-            self.bar.total = total
-            self.bar.n = done
-            self.bar.refresh()
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-def _positive_float(name):
-    def conv(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not v == v or v in (float("inf"), float("-inf")):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-        if v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
-        return v
-    return conv
-
-
-def _int(name, positive=True):
-    def conv(text):
-        try:
-            v = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if positive and v <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
-        return v
-    return conv
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors and exit status 2."""
-
-    def error(self, message):
-        raise BadInput(f"{message}; see `{self.prog} --help`")
-
-
-@contextlib.contextmanager
-def _signals_raise():
-    """SIGTERM raises :class:`Interrupted` (SIGINT raises KeyboardInterrupt already)."""
-    def handler(signum, frame):
-        raise Interrupted(signum)
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 # ----------------------------------------------------------------------------- scenarios
 
 def _scenarios_args(p):
@@ -148,7 +74,7 @@ def _scenarios_args(p):
 
 @command("scenarios", help="list the scenario files, one line each", arguments=_scenarios_args)
 def cmd_scenarios(args) -> int:
-    from tiltbot_mj import scenario
+    from tiltbot_mj.sim import scenario
     files = scenario.available()
     if not files:
         raise BadInput("no scenario files found; reinstall the package")
@@ -165,7 +91,7 @@ def cmd_scenarios(args) -> int:
 # ----------------------------------------------------------------------------- run
 
 def _set_help() -> str:
-    from tiltbot_mj import scenario
+    from tiltbot_mj.sim import scenario
     rows = scenario.describe_fields()
     return "settable keys: " + ", ".join(k for k, _, _ in rows)
 
@@ -177,23 +103,23 @@ def _run_args(p):
                    help="simulator: MuJoCo (default) or the analytic hybrid model")
     p.add_argument("--no-correction", action="store_true",
                    help="switch the ZMP-correcting filter off (same as --set control.correction=false)")
-    p.add_argument("--duration", type=_positive_float("--duration"), metavar="S",
+    p.add_argument("--duration", type=positive_float("--duration"), metavar="S",
                    help="simulated time in s (overrides sim.duration)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario key, e.g. --set control.kp=400 --set sim.timestep=0.0005 "
                         "(values in TOML syntax, checked against the schema; repeatable). "
                         + _set_help())
-    p.add_argument("--seed", type=_int("--seed", positive=False), default=0, metavar="N",
+    p.add_argument("--seed", type=integer("--seed", positive=False), default=0, metavar="N",
                    help="seed of the initial perturbation (initial.noise, initial.noise_qd); default 0")
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/SCENARIO)")
     p.add_argument("--force", action="store_true",
                    help="write into an existing non-empty output directory, replacing its files")
     p.add_argument("--render", action="store_true", help="also write video.mp4 (H.264, offscreen)")
-    p.add_argument("--fps", type=_int("--fps"), default=30, metavar="N",
+    p.add_argument("--fps", type=integer("--fps"), default=30, metavar="N",
                    help="video frame rate (default 30)")
-    p.add_argument("--width", type=_int("--width"), default=640, metavar="W",
+    p.add_argument("--width", type=integer("--width"), default=640, metavar="W",
                    help="video width in pixels, even, at most 3840 (default 640)")
-    p.add_argument("--height", type=_int("--height"), default=480, metavar="H",
+    p.add_argument("--height", type=integer("--height"), default=480, metavar="H",
                    help="video height in pixels, even, at most 2160 (default 480)")
     p.add_argument("--model", metavar="PATH",
                    help="MJCF of the robot (default: sim.model of the scenario, else the packaged "
@@ -204,7 +130,7 @@ def _run_args(p):
 @command("run", help="simulate a scenario and write log, summary, plots (and a video)",
          arguments=_run_args)
 def cmd_run(args) -> int:
-    from tiltbot_mj import scenario as scn
+    from tiltbot_mj.sim import scenario as scn
     quiet = args.quiet
 
     # ---- check every input before simulating or writing anything
@@ -217,13 +143,11 @@ def cmd_run(args) -> int:
         sc = scn.load(args.scenario, overrides)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
-    from tiltbot_mj import io, rollout
-    from tiltbot_mj.model import load_model
+    from tiltbot_mj.sim import io
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.model.mjcf import load_model
     if args.engine not in rollout.ENGINES:
         raise BadInput(f"unknown engine {args.engine!r}; choose mujoco or hybrid")
-    if args.engine == "hybrid" and not rollout.hybrid_available():
-        raise BadInput("engine 'hybrid' is not available (tiltbot_mj.hybrid.rollout missing); "
-                       "use --engine mujoco")
     model_path = args.model or sc.sim.model
     if model_path and sc.sim.model and not args.model and sc.source:
         mp = pathlib.Path(model_path)
@@ -246,7 +170,7 @@ def cmd_run(args) -> int:
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     if args.render:
-        from tiltbot_mj import render
+        from tiltbot_mj.sim import render
         try:
             render.check_size(args.width, args.height, args.fps)
             render.ffmpeg_exe()
@@ -265,12 +189,12 @@ def cmd_run(args) -> int:
             if v <= 0:
                 raise BadInput(f"{name} must be positive, got {v}")
     if args.render and os.environ.get("TILTBOT_GL_FALLBACK"):
-        _note("EGL could not render here; using OSMesa (set MUJOCO_GL to choose)", quiet)
+        note("EGL could not render here; using OSMesa (set MUJOCO_GL to choose)", quiet)
     for w in scn.warnings(sc):
-        _note(w, quiet)
+        note(w, quiet)
 
     # ---- simulate
-    bar = _Progress(f"{sc.name} ({args.engine})", quiet, "step")
+    bar = Progress(f"{sc.name} ({args.engine})", quiet, "step")
     diverged = None
     try:
         log = rollout.run(model, sc, engine=args.engine, seed=args.seed, progress=bar)
@@ -299,7 +223,7 @@ def cmd_run(args) -> int:
             with contextlib.suppress(FileNotFoundError):
                 (out / stale).unlink()
     if diverged:
-        _err(diverged)
+        err(diverged)
         return EXIT_DIVERGED
     if not quiet:
         s = "fell at t = %.3f s" % log.fall_time if log.fell else "did not fall"
@@ -309,7 +233,7 @@ def cmd_run(args) -> int:
 
 
 def _summary(sc, log, args, model, diverged) -> dict:
-    from tiltbot_mj import rollout
+    from tiltbot_mj.sim import rollout
     ts, cdt, nstep = rollout.resolve_timing(sc, model.opt.timestep)
     q = log.q
     final_z = int(log.z[-1]) if len(log.z) else None
@@ -345,7 +269,7 @@ def _summary(sc, log, args, model, diverged) -> dict:
 
 def _hip_progress(q) -> float:
     import numpy as np
-    from tiltbot_mj.plots import pose_points
+    from tiltbot_mj.sim.plots import pose_points
     if len(q) == 0:
         return 0.0
     hip = pose_points(np.asarray(q)[[0, -1]])["joints"][:, 2, 0]
@@ -353,7 +277,8 @@ def _hip_progress(q) -> float:
 
 
 def _write_outputs(out, model, sc, log, args, diverged) -> set[str]:
-    from tiltbot_mj import io, plots
+    from tiltbot_mj.sim import io
+    from tiltbot_mj.sim import plots
     written = set()
     io.write_npz(out / "log.npz", log.arrays())
     written.add("log.npz")
@@ -369,8 +294,8 @@ def _write_outputs(out, model, sc, log, args, diverged) -> set[str]:
         plots.save(plots.plot_snapshots(log, title=title), tmp)
     written.add("snapshots.png")
     if args.render and len(log.t):
-        from tiltbot_mj import render
-        bar = _Progress("video", args.quiet, "frame")
+        from tiltbot_mj.sim import render
+        bar = Progress("video", args.quiet, "frame")
         try:
             with io.atomic_path(out / "video.mp4") as tmp:
                 render.write_video(model, log, tmp, fps=args.fps, width=args.width,
@@ -395,20 +320,18 @@ def _reexec_osmesa() -> typing.NoReturn:
 # ----------------------------------------------------------------------------- main
 
 def build_parser() -> argparse.ArgumentParser:
-    for mod in PLUGINS:
-        try:
-            importlib.import_module(mod)
-        except ModuleNotFoundError as exc:  # a command module not (yet) shipped: skip it
-            if exc.name != mod:
-                raise
-    parser = _Parser(prog="tiltbot", description=(
+    parser = Parser(prog="tiltbot", description=(
         "Simulate and control the planar five-joint tilting robot (IFAC 2005 paper). "
         "Exit status: 0 ok (a fall is a result), 2 bad input, 3 diverged."))
     from tiltbot_mj import __version__
     parser.add_argument("--version", action="version", version=f"tiltbot {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
-    for name, (add, run, help_) in _COMMANDS.items():
+    commands = dict(_COMMANDS)
+    for name, module in STUDIES.items():
+        mod = importlib.import_module(module)
+        commands[name] = (mod.add_arguments, mod.main, mod.HELP)
+    for name, (add, run, help_) in commands.items():
         p = sub.add_parser(name, help=help_, description=help_)
         add(p)
         p.set_defaults(_run=run)
@@ -418,20 +341,17 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: typing.Sequence[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     try:
-        with _signals_raise():
+        with signals_raise():
             try:
                 args = build_parser().parse_args(argv)
                 return args._run(args)
             except BadInput as exc:
-                _err(exc)
+                err(exc)
                 return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        _err("interrupted (SIGINT); finished files are complete, unfinished ones were removed")
+        err("interrupted (SIGINT); finished files are complete, unfinished ones were removed")
         return 128 + signal.SIGINT
     except Interrupted as exc:
-        _err("terminated (SIGTERM); finished files are complete, unfinished ones were removed")
+        err("terminated (SIGTERM); finished files are complete, unfinished ones were removed")
         return 128 + exc.signum
 
-
-def entry() -> None:
-    sys.exit(main())
