@@ -231,12 +231,6 @@ def cycle_poses(p: WalkParams) -> np.ndarray:
     return np.array(one + two + [one[0]])
 
 
-def lowest_joint(ref_q, beta) -> float:
-    """Lowest world z (m) of the knees and the hip (P_2, P_3, P_4) of the pose
-    ``(ref_q (3,), beta (5,))``; a key pose needs it above the ground."""
-    return float(pose(np.concatenate([np.asarray(ref_q, float), beta])).joints[1:4, 1].min())
-
-
 def reach_com_margin(p: WalkParams) -> float:
     """How far (m) the COM of the ``reach`` shape lies beyond X's toe edge when X stands flat:
     positive means the robot rolls over the edge by itself (statics)."""

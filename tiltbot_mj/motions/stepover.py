@@ -187,19 +187,6 @@ def stepover_poses(step: float = 0.16, lift: float = 0.015, press: float = 0.005
     return {"start": start, "swing": swing, "land": land, "shift": shift, "end": end}
 
 
-def stepover_trajectory_table(poses: dict, swing_time: float = 1.6, shift_time: float = 1.2,
-                              lift_time: float = 0.4, t_start: float = 0.3) -> dict:
-    """The ``[trajectory]`` table (key-pose form) of a stepover from :func:`stepover_poses`:
-    the swing legs share ``swing_time``, the weight-shift legs ``shift_time`` (s)."""
-    legs = [poses["start"], *poses["swing"], poses["land"]]
-    n_sw = len(legs) - 1
-    shift = list(poses["shift"])
-    allp = legs + shift + [poses["end"]]
-    dur = [swing_time / n_sw] * n_sw + [shift_time / len(shift)] * len(shift) + [lift_time]
-    return {"poses": [list(map(float, p)) for p in allp], "durations": dur,
-            "t_start": float(t_start)}
-
-
 def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float = 0.002,
                            swing_lam: float = 0.7, n_shift: int = 2, lam_tall: float = 0.76,
                            a_hip: float = 0.09, a_knee: float = -0.29,
