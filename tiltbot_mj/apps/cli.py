@@ -17,13 +17,10 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import json
 import os
 import pathlib
-import shutil
 import signal
 import sys
-import time
 import typing
 
 from tiltbot_mj.studies.cmdline import (
@@ -36,7 +33,6 @@ from tiltbot_mj.studies.cmdline import (
     Progress,
     err,
     integer,
-    is_tty,
     note,
     positive_float,
     signals_raise,
@@ -169,6 +165,38 @@ def cmd_run(args) -> int:
         io.check_writable_dir(out, args.force)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
+    _check_video_args(args, model)
+    if args.render and os.environ.get("TILTBOT_GL_FALLBACK"):
+        note("EGL could not render here; using OSMesa (set MUJOCO_GL to choose)", quiet)
+    for w in scn.warnings(sc):
+        note(w, quiet)
+
+    # ---- simulate
+    bar = Progress(f"{sc.name} ({args.engine})", quiet, "step")
+    diverged = None
+    try:
+        log = rollout.run(model, sc, engine=args.engine, seed=args.seed, progress=bar)
+    except rollout.SimulationDiverged as exc:
+        log, diverged = exc.log, str(exc)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    finally:
+        bar.close()
+
+    _write_run(out, model, sc, log, args, diverged)
+    if diverged:
+        err(diverged)
+        return EXIT_DIVERGED
+    if not quiet:
+        s = "fell at t = %.3f s" % log.fall_time if log.fell else "did not fall"
+        print(f"{sc.name}: {len(log.t)} rows, {log.steps} physics steps in {log.sim_wall_s:.2f} s "
+              f"wall, {s}; outputs in {out}")
+    return EXIT_OK
+
+
+def _check_video_args(args, model) -> None:
+    """Check --render's size and frame rate and that a video can be made here (EGL, else a
+    re-run under OSMesa when the user did not choose the backend); BadInput otherwise."""
     if args.render:
         from tiltbot_mj.sim import render
         try:
@@ -188,24 +216,12 @@ def cmd_run(args) -> int:
         for name, v in (("--width", args.width), ("--height", args.height), ("--fps", args.fps)):
             if v <= 0:
                 raise BadInput(f"{name} must be positive, got {v}")
-    if args.render and os.environ.get("TILTBOT_GL_FALLBACK"):
-        note("EGL could not render here; using OSMesa (set MUJOCO_GL to choose)", quiet)
-    for w in scn.warnings(sc):
-        note(w, quiet)
 
-    # ---- simulate
-    bar = Progress(f"{sc.name} ({args.engine})", quiet, "step")
-    diverged = None
-    try:
-        log = rollout.run(model, sc, engine=args.engine, seed=args.seed, progress=bar)
-    except rollout.SimulationDiverged as exc:
-        log, diverged = exc.log, str(exc)
-    except ValueError as exc:
-        raise BadInput(str(exc)) from None
-    finally:
-        bar.close()
 
-    # ---- write (each file atomically; the directory only now)
+def _write_run(out: pathlib.Path, model, sc, log, args, diverged) -> None:
+    """Write the run's outputs, each file atomically; the directory is made only now and
+    removed again (if still empty) when writing fails or is interrupted."""
+    from tiltbot_mj.sim import io
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -222,14 +238,6 @@ def cmd_run(args) -> int:
         if stale not in written:
             with contextlib.suppress(FileNotFoundError):
                 (out / stale).unlink()
-    if diverged:
-        err(diverged)
-        return EXIT_DIVERGED
-    if not quiet:
-        s = "fell at t = %.3f s" % log.fall_time if log.fell else "did not fall"
-        print(f"{sc.name}: {len(log.t)} rows, {log.steps} physics steps in {log.sim_wall_s:.2f} s "
-              f"wall, {s}; outputs in {out}")
-    return EXIT_OK
 
 
 def _summary(sc, log, args, model, diverged) -> dict:
