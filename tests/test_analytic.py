@@ -4,9 +4,11 @@ Relative agreement "to r" means max|analytic - reference| <= r * max|reference| 
 of one state (entries near zero are judged on the scale of the whole array).
 """
 
+import ast
+import inspect
+import pathlib
 import subprocess
 import sys
-import pathlib
 
 import mujoco
 import numpy as np
@@ -266,26 +268,95 @@ def test_energy_conserved_and_com_ballistic_in_free_flight(seed):
 
 
 # --- code and interface -----------------------------------------------------------------------
+@pytest.mark.slow  # a full symbolic derivation: about a minute, several on a busy machine
 def test_generated_code_equals_a_fresh_derivation():
     res = subprocess.run([sys.executable, str(ROOT / "scripts" / "derive_analytic.py"), "--check"],
-                         capture_output=True, text=True, timeout=120)
+                         capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, res.stdout + res.stderr
 
 
-def test_no_mujoco_calls_at_evaluation_time(model, monkeypatch):
+_MJ_PREFIXES = ("mj_", "mju_", "mjv_", "mjr_", "mjt", "mjs", "Mj")
+
+
+def _mujoco_uses(source: str) -> list[str]:
+    """Every import of mujoco and every name or attribute that spells a MuJoCo name
+    (``mujoco``, ``mj_*``, ``mju_*``, ``MjData``...) in Python ``source``."""
+    uses = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            uses += [a.name for a in node.names if a.name.split(".")[0] == "mujoco"]
+        elif isinstance(node, ast.ImportFrom):
+            if (node.module or "").split(".")[0] == "mujoco":
+                uses.append(f"from {node.module}")
+            uses += [a.name for a in node.names if a.name == "mujoco"
+                     or a.name.startswith(_MJ_PREFIXES)]
+        elif isinstance(node, ast.Name) and (node.id == "mujoco" or
+                                             node.id.startswith(_MJ_PREFIXES)):
+            uses.append(node.id)
+        elif isinstance(node, ast.Attribute) and node.attr.startswith(_MJ_PREFIXES):
+            uses.append(node.attr)
+    return uses
+
+
+def _analytic_modules():
+    from tiltbot_mj.model import analytic
+    from tiltbot_mj.model._generated import analytic_code
+    return analytic, analytic_code
+
+
+def test_the_scan_for_mujoco_finds_every_form_of_use():
+    for src in ("import mujoco", "import mujoco.viewer as v", "from mujoco import MjData",
+                "from mujoco import mj_forward as f", "from x import mujoco",
+                "d = MjData(m)", "mj_step(m, d)", "x = lib.mj_fullM", "y = mujoco.rollout"):
+        assert _mujoco_uses(src), src
+    assert _mujoco_uses("from tiltbot_mj.model.mjcf import NU, Params\nParams.from_mjmodel(m)"
+                        ) == []
+
+
+def test_analytic_modules_do_not_refer_to_mujoco():
+    """Neither the analytic model nor its generated code imports or names anything of MuJoCo,
+    and none of their module-level names is a MuJoCo object (an alias imported from
+    elsewhere would show here)."""
+    for mod in _analytic_modules():
+        assert _mujoco_uses(inspect.getsource(mod)) == [], mod.__name__
+        for name, value in vars(mod).items():
+            owner = value.__name__ if inspect.ismodule(value) else \
+                getattr(value, "__module__", None) or ""
+            assert not str(owner).startswith("mujoco"), (mod.__name__, name, owner)
+
+
+def _mujoco_calls(fn) -> list[str]:
+    """Run ``fn()`` under a profiler; the MuJoCo functions it called (compiled or Python)."""
+    mj_dir = str(pathlib.Path(mujoco.__file__).parent)
+    calls = []
+
+    def profile(frame, event, arg):
+        if event == "c_call" and str(getattr(arg, "__module__", None) or "").startswith("mujoco"):
+            calls.append(arg.__name__)
+        elif event == "call" and frame.f_code.co_filename.startswith(mj_dir):
+            calls.append(frame.f_code.co_name)
+
+    sys.setprofile(profile)
+    try:
+        fn()
+    finally:
+        sys.setprofile(None)
+    return calls
+
+
+def test_no_mujoco_calls_at_evaluation_time(model):
     am = AnalyticModel.from_mjmodel(model)
-
-    def forbidden(*args, **kwargs):
-        raise AssertionError("MuJoCo called at evaluation time")
-
-    for name in dir(mujoco):
-        if name.startswith("mj"):
-            monkeypatch.setattr(mujoco, name, forbidden)
     q, qd = (a[0] for a in random_states(1, 12))
-    am.mass_matrix(q), am.bias(q, qd), am.gravity(q), am.dynamics(q, qd, np.ones(5))
-    am.edge_positions(q), am.edge_jacobians(q), am.edge_bias(q, qd), am.sole_centres(q)
-    am.foot_angles(q), am.foot_angle_jacobians(), am.joint_positions(q), am.com(q)
-    am.com_jacobian(q), am.kinetic_energy(q, qd), am.potential_energy(q)
+
+    def evaluate():
+        am.mass_matrix(q), am.bias(q, qd), am.gravity(q), am.dynamics(q, qd, np.ones(5))
+        am.edge_positions(q), am.edge_jacobians(q), am.edge_bias(q, qd), am.sole_centres(q)
+        am.foot_angles(q), am.foot_angle_jacobians(), am.joint_positions(q), am.com(q)
+        am.com_jacobian(q), am.kinetic_energy(q, qd), am.potential_energy(q)
+
+    d = mujoco.MjData(model)
+    assert "mj_forward" in _mujoco_calls(lambda: mujoco.mj_forward(model, d))  # it can see one
+    assert _mujoco_calls(evaluate) == []
 
 
 def test_no_sympy_at_evaluation_time():

@@ -5,6 +5,7 @@ import csv
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -38,6 +39,79 @@ def snapshot(path: pathlib.Path):
         return None
     return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*"))
             if p.is_file()}
+
+class TtyProcess:
+    """``python -m tiltbot_mj ARGS`` on a pseudo-terminal (so it shows its progress bars), its
+    output collected by a thread; :meth:`wait_for` blocks until a pattern appears in it."""
+
+    def __init__(self, args, cwd=REPO):
+        import pty
+        import threading
+        master, slave = pty.openpty()
+        self.proc = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", *map(str, args)],
+                                     cwd=cwd, stdin=slave, stdout=slave, stderr=slave)
+        os.close(slave)
+        self._master = master
+        self._chunks = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self):
+        while True:
+            try:
+                data = os.read(self._master, 4096)
+            except OSError:
+                break
+            if not data:
+                break
+            self._chunks.append(data)
+
+    @property
+    def text(self) -> str:
+        return b"".join(self._chunks).decode(errors="replace")
+
+    def wait_for(self, pattern: str, timeout: float = 300.0) -> re.Match:
+        """The first match of ``pattern`` in the output; fails if the process ends first."""
+        rx = re.compile(pattern)
+        deadline = time.monotonic() + timeout
+        while True:
+            m = rx.search(self.text)
+            if m:
+                return m
+            assert self.proc.poll() is None, f"exited {self.proc.returncode}: {self.text[-2000:]}"
+            assert time.monotonic() < deadline, f"no {pattern!r} in {self.text[-2000:]!r}"
+            time.sleep(0.02)
+
+    def finish(self, timeout: float = 300.0) -> tuple[int, str]:
+        """Wait for the exit; (exit status, everything it printed, bars stripped of ANSI)."""
+        rc = self.proc.wait(timeout=timeout)
+        self._reader.join(timeout=10)
+        os.close(self._master)
+        return rc, re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", self.text)
+
+
+# a tqdm bar that has counted n of total units with 0 < n < total: the loop runs
+BAR_MID_RUN = r"\|\s*(?P<n>[1-9]\d*)/(?P<total>\d+) \["
+
+
+def interrupt_mid_run(args, sig, pattern=BAR_MID_RUN, cwd=REPO):
+    """Start ``tiltbot ARGS`` on a terminal, wait until its output proves that its loop is
+    running (``pattern``; by default a progress bar past 0 and short of its total), send
+    ``sig``; returns (exit status, output, the readiness match)."""
+    p = TtyProcess(args, cwd=cwd)
+    m = p.wait_for(pattern)
+    if "n" in m.groupdict():
+        assert int(m["n"]) < int(m["total"]), m.group(0)
+    p.proc.send_signal(sig)
+    rc, text = p.finish()
+    return rc, text, m
+
+
+def error_lines(text: str) -> list[str]:
+    """The ``tiltbot: error:`` lines of a terminal's output (bars and notes aside)."""
+    return [ln.strip() for ln in text.replace("\r", "\n").splitlines()
+            if ln.strip().startswith("tiltbot: error:")]
+
 
 
 def test_run_stand_end_to_end(tmp_path, capsys):
@@ -236,17 +310,16 @@ def _check_complete_or_none(out: pathlib.Path):
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_during_simulation_leaves_nothing(tmp_path, sig):
+    """A real signal while the simulation runs: the progress bar on a terminal proves the
+    loop started (200 s of simulated time: it is far from done), then the signal."""
     out = tmp_path / "o"
-    p = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", "run", "stand", "--duration", "200",
-                          "--out", str(out), "--quiet"], cwd=REPO, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
-    time.sleep(2.5)  # imports done, well inside the 200 s simulation (about 10 s here)
-    assert p.poll() is None  # still simulating
-    p.send_signal(sig)
-    _, err = p.communicate(timeout=60)
-    assert p.returncode == 128 + sig, err
+    rc, text, m = interrupt_mid_run(["run", "stand", "--duration", "200", "--out", out], sig)
+    assert int(m["n"]) < int(m["total"]) // 2
+    assert rc == 128 + sig, text
     assert _check_complete_or_none(out) == set()  # interrupted in the simulation: nothing
-    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    lines = error_lines(text)
+    assert len(lines) == 1 and "Traceback" not in text, text
+    assert ("SIGINT" if sig == signal.SIGINT else "SIGTERM") in lines[0]
 
 
 @pytest.mark.parametrize("exc", [KeyboardInterrupt, cli.Interrupted(signal.SIGTERM)])
@@ -308,7 +381,7 @@ def test_ref_flat_placement_never_starts_a_foot_below_the_ground():
     # flat; the placement then raises the whole robot so that its lowest edge is on the ground,
     # and both engines start from it (the hybrid engine refuses a penetrating start).
     from tiltbot_mj import load_model
-    from tiltbot_mj.hybrid import simulator as hybrid
+    from tiltbot_mj import hybrid
     from tiltbot_mj.sim import rollout
     from tiltbot_mj.sim import scenario
     model = load_model()

@@ -136,24 +136,74 @@ def test_contact_mode_in_known_configurations(physics, name, q, z, feet):
     assert not physics.fallen()
 
 
-def test_contact_mode_equals_classify_along_an_episode():
-    e = env.load("walk", task_kwargs={"time_limit": 1.0, "random": 2})
+# The conventions' table of modes, by the two foot states (both feet touching: no z).
+_Z_OF_FEET = {("none", "none"): 0, ("right", "none"): 1, ("flat", "none"): 2,
+              ("left", "none"): 3, ("none", "right"): 4, ("none", "flat"): 5,
+              ("none", "left"): 6}
+_NEAR_EDGE = 2e-3  # m: a contact point this close (x-z) to a sole edge site is on that edge
+
+
+def _foot_state_from_edges_and_forces(m, d, foot):
+    """A foot's state from the normal forces its sole edges bear (``mj_contactForce`` of each
+    floor contact, given to the edge site it lies at) and the edges' world x; ``None`` where an
+    edge's force is too near the classifier's threshold (1e-3 of the weight) to tell."""
+    floor = m.geom("floor").id
+    body = m.body(f"foot_{foot}").id
+    sites = [d.site(f"{foot}_edge_{s}").xpos[[0, 2]].copy() for s in ("neg", "pos")]
+    force = [0.0, 0.0]
+    f6 = np.zeros(6)
+    for i in range(d.ncon):
+        c = d.contact[i]
+        pair = {int(c.geom1), int(c.geom2)}
+        if floor not in pair or not any(m.geom_bodyid[g] == body for g in pair - {floor}):
+            continue
+        for k in (0, 1):
+            if np.linalg.norm(c.pos[[0, 2]] - sites[k]) < _NEAR_EDGE:
+                mujoco.mj_contactForce(m, d, i, f6)
+                force[k] += f6[0]
+    threshold = 1e-3 * float(np.sum(m.body_mass)) * 9.81
+    if any(0.5 * threshold < f < 2 * threshold for f in force):
+        return None
+    loaded = [f >= 2 * threshold for f in force]
+    for k in (0, 1):
+        if loaded[k]:
+            assert sites[k][1] < 1e-4, (foot, k, sites[k])  # a loaded edge is on the floor
+    if all(loaded):
+        return "flat"
+    if not any(loaded):
+        return "none"
+    k = loaded.index(True)
+    return "left" if sites[k][0] < sites[1 - k][0] else "right"
+
+
+@pytest.mark.parametrize("ankle", [0.0, 1.5, -2.0])
+def test_contact_mode_agrees_with_edge_forces_along_an_episode(ankle):
+    """``contact_mode()`` against the mode read from the forces on each sole edge and the
+    edges' positions (not through the classifier), wherever the forces are clear of the
+    threshold. No torque: the walk's start stands flat until it falls; a constant ankle torque
+    tips the stand onto one edge (z = 1 or 3) and throws it into flight (z = 0)."""
+    task = "walk" if ankle == 0.0 else "stand"
+    e = env.load(task, task_kwargs={"time_limit": 1.0, "random": 2})
     e.reset()
-    seen = set()
+    seen, compared, rows = set(), 0, 0
     ts = None
     while ts is None or not ts.last():
-        ts = e.step(np.zeros(5))
+        ts = e.step(np.array([ankle, 0, 0, 0, 0]))
         p = e.physics
         z = p.contact_mode()
-        # The same data through a fresh forward pass of a copy: an independent evaluation.
-        m, d = p.model.ptr, mujoco.MjData(p.model.ptr)
-        d.qpos[:], d.qvel[:], d.ctrl[:], d.time = p.data.qpos, p.data.qvel, p.data.ctrl, p.data.time
-        mujoco.mj_forward(m, d)
-        assert z == classify(m, d).z
+        rows += 1
         assert ts.observation["contact_mode"].sum() == 1
         assert ts.observation["contact_mode"][7 if z is None else z] == 1
+        m, d = p.model.ptr, p.data.ptr
+        feet = tuple(_foot_state_from_edges_and_forces(m, d, f) for f in ("ref", "opp"))
+        if None in feet:
+            continue
+        compared += 1
+        assert z == _Z_OF_FEET.get(feet), (p.data.time, feet, z)
         seen.add(z)
-    assert 2 in seen  # it stood on the reference foot before collapsing
+    assert compared >= 0.9 * rows, (compared, rows)
+    want = {0.0: {2}, 1.5: {1, 0}, -2.0: {3, 0}}[ankle]
+    assert want <= seen, seen
 
 
 def test_support_and_security_bounds_of_a_flat_foot(physics):
