@@ -36,6 +36,8 @@ Outputs in ``--out`` (default ``runs/sweep-SCENARIO``):
   parameters and the base scenario.
 - ``summary.png``: the outcome over the first two parameters (or over the one).
 
+Exit status 3 when a job diverged (its row says ``incomplete``; every output is written).
+
 Metrics of a rollout (:func:`metrics`):
 
 - ``fell``, ``fall_time`` (s, NaN when it did not fall), ``incomplete`` (the run diverged);
@@ -52,6 +54,7 @@ Metrics of a rollout (:func:`metrics`):
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -300,7 +303,23 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
     jobs = make_jobs(scenario, params, sets, overrides, engine)
     sweep_id = _digest([j["hash"] for j in jobs])
     out = pathlib.Path(out)
+    created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    try:
+        return _run_jobs(out, jobs, sweep_id, params, workers, dask_scheduler, force, progress,
+                         {"scenario": scenario, "overrides": list(overrides), "random": random,
+                          "seed": seed, "engine": engine, "dask_scheduler": dask_scheduler,
+                          "sweep_id": sweep_id, "base": jobs[0]["data"] if jobs else None})
+    except BaseException:
+        if created:  # nothing was written (e.g. no scheduler there): leave no directory
+            with contextlib.suppress(OSError):
+                out.rmdir()
+        raise
+
+
+def _run_jobs(out, jobs, sweep_id, params, workers, dask_scheduler, force, progress, meta
+              ) -> SweepResult:
+    """The jobs phase of :func:`run_sweep` in the existing directory ``out``."""
     journal = Journal(out / JOURNAL, sweep_id)
     done, ids = journal.read()
     if ids - {sweep_id}:
@@ -333,10 +352,7 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
     ordered = [rows[i] for i in sorted(rows)]
     result = SweepResult(rows=ordered, columns=columns, workers=n_workers, elapsed_s=elapsed,
                          resumed=resumed)
-    write_outputs(out, result, params, {
-        "scenario": scenario, "overrides": list(overrides), "random": random, "seed": seed,
-        "engine": engine, "dask_scheduler": dask_scheduler, "sweep_id": sweep_id,
-        "base": jobs[0]["data"] if jobs else None})
+    write_outputs(out, result, params, meta)
     return result
 
 
@@ -459,7 +475,8 @@ HELP = "run one rollout per parameter set (grid or random), locally or on a dask
 
 
 def main(args) -> int:
-    """Run ``tiltbot sweep``; returns the exit status (0, or 2 for bad input via ValueError)."""
+    """Run ``tiltbot sweep``; returns the exit status: 0, 3 when a job diverged (its row has
+    ``incomplete = true``; all outputs written), 2 for bad input (via ``BadInput``)."""
     import sys
 
     from tiltbot_mj.studies import cmdline
@@ -501,5 +518,11 @@ def main(args) -> int:
         ups = sum(not r["fell"] for r in res.rows)
         print(f"sweep {args.scenario}: {len(res.rows)} jobs ({res.resumed} from the journal), "
               f"{ups} stayed up; {res.workers} workers, {res.elapsed_s:.2f} s; outputs in {out}")
-    return 0
+    diverged = [r["job"] for r in res.rows if r["incomplete"]]
+    if diverged:
+        cmdline.err(f"{len(diverged)} of {len(res.rows)} jobs diverged (job "
+                    f"{', '.join(map(str, diverged))}; incomplete = true in results.csv); "
+                    f"outputs in {out}")
+        return cmdline.EXIT_DIVERGED
+    return cmdline.EXIT_OK
 

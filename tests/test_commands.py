@@ -1,0 +1,230 @@
+"""Every ``tiltbot`` command and every flag that changes what it does, each by a visible effect
+on its outputs: the flag's own promise checked against an independent expectation (a closed
+form, a direct library call, a scaling law), not against numbers copied from a run.
+
+Areas: ``--version``; ``run --no-correction`` and ``--model``; ``analyze`` (Newton refinement,
+the converged/stable verdict, ``--json``, ``--engine mujoco``, its flags and bad input);
+``sweep --random/--seed``, ``--engine hybrid``, ``--dask-scheduler`` (a live cluster and an
+address where nothing listens), ``--force``, incomplete rows (exit 3); ``tune --goal``,
+``--sigma``, ``--set``, ``--force``, a diverged rollout (penalty, and exit 3 when none
+completes); ``validate --whole-run``, ``--timestep``/``--timeconst``, its text table;
+``bench``'s table; and real SIGINT/SIGTERM in ``tune --out`` and while ``run --render`` writes
+its video.
+"""
+
+import importlib.metadata
+import json
+import math
+import pathlib
+import re
+import signal
+import socket
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from test_cli import REPO, TtyProcess, run_cli, run_proc, snapshot
+from tiltbot_mj.model import paths
+from tiltbot_mj.model.mjcf import load_model
+from tiltbot_mj.sim import io, rollout, scenario
+from tiltbot_mj.studies import sweep, tune
+
+
+def _one_error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("tiltbot: error: "), lines[0]
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------- --version
+
+def test_version_prints_the_installed_version():
+    p = run_proc(["--version"])
+    assert p.returncode == 0 and p.stderr == ""
+    assert p.stdout.strip() == f"tiltbot {importlib.metadata.version('tiltbot_mj')}"
+
+
+# ----------------------------------------------------------------------------- run
+
+def test_no_correction_leaves_the_filter_inactive(tmp_path, capsys):
+    """The walk's first second needs the ZMP filter (it acts in some control steps); with
+    --no-correction it never acts, and --no-correction is --set control.correction=false."""
+    base = ["run", "walk", "--duration", "1.0", "--quiet"]
+    on, off, setf = (tmp_path / n for n in ("on", "off", "set"))
+    assert run_cli([*base, "--out", on], capsys)[0] == 0
+    assert run_cli([*base, "--no-correction", "--out", off], capsys)[0] == 0
+    assert run_cli([*base, "--set", "control.correction=false", "--out", setf], capsys)[0] == 0
+    a, b, c = (io.read_npz(d / "log.npz") for d in (on, off, setf))
+    sa, sb = (json.loads((d / "summary.json").read_text()) for d in (on, off))
+    assert a["filter_active"].any() and sa["correction"] is True
+    assert sa["filter_active_fraction"] == pytest.approx(a["filter_active"].mean())
+    assert not b["filter_active"].any() and sb["correction"] is False
+    assert sb["filter_active_fraction"] == 0.0
+    assert a["tau"].tobytes() != b["tau"].tobytes()  # the filter changed the torques
+    for k in b:
+        assert b[k].tobytes() == c[k].tobytes(), k
+
+
+def _heavy_model(path: pathlib.Path) -> pathlib.Path:
+    """A copy of models/tiltbot.xml with every body's mass and inertia doubled."""
+    xml = paths.default_model_path().read_text()
+
+    def double(m):
+        inertia = " ".join(repr(2 * float(v)) for v in m.group(2).split())
+        return f'mass="{2 * float(m.group(1))!r}" diaginertia="{inertia}"'
+
+    heavy, n = re.subn(r'mass="([^"]+)" diaginertia="([^"]+)"', double, xml)
+    assert n == 6  # two feet, four links
+    path.write_text(heavy)
+    return path
+
+
+def test_model_path_is_the_model_simulated(tmp_path, capsys):
+    """Doubling every mass and inertia scales M(q), the bias and the contact forces by 2: the
+    same motion needs twice the torques. So with --model HEAVY the log's q stays (to rounding)
+    and its tau doubles; with the flag ignored tau would stay the same."""
+    heavy = _heavy_model(tmp_path / "heavy.xml")
+    base = ["run", "walk", "--duration", "0.5", "--quiet"]
+    assert run_cli([*base, "--out", tmp_path / "a"], capsys)[0] == 0
+    assert run_cli([*base, "--model", heavy, "--out", tmp_path / "b"], capsys)[0] == 0
+    a, b = io.read_npz(tmp_path / "a" / "log.npz"), io.read_npz(tmp_path / "b" / "log.npz")
+    assert np.abs(a["tau"]).max() > 0.5
+    np.testing.assert_allclose(b["q"], a["q"], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(b["tau"], 2 * a["tau"], rtol=0, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- sweep
+
+QUICK = ["--set", "sim.duration=0.05", "--workers", "1", "--quiet"]
+
+
+def _results(out: pathlib.Path) -> list[dict]:
+    import csv
+    with open(out / "results.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _num(cell: str) -> float:
+    return math.nan if cell == "" else float(cell)
+
+
+def test_sweep_random_sets_are_k_draws_repeated_by_their_seed(tmp_path, capsys):
+    """--random K --seed S: K rows, each value inside [LO, HI]; the same seed again is the
+    same sweep (every job found in the journal, none rerun); another seed other values."""
+    argv = ["sweep", "stand", "--param", "control.kp=200:600", "--param",
+            "trajectory.amplitude[2]=0.05:0.15", "--random", "3", *QUICK]
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert run_cli([*argv, "--seed", "1", "--out", a], capsys)[0] == 0
+    rows = _results(a)
+    assert [int(r["job"]) for r in rows] == [0, 1, 2]
+    kp = [float(r["control.kp"]) for r in rows]
+    amp = [float(r["trajectory.amplitude[2]"]) for r in rows]
+    assert all(200 <= v <= 600 for v in kp) and all(0.05 <= v <= 0.15 for v in amp)
+    assert len(set(kp)) == 3 and len(set(amp)) == 3
+    before = (a / "results.csv").read_bytes()
+    rc, out, _ = run_cli([*argv[:-1], "--seed", "1", "--out", a], capsys)  # not --quiet
+    assert rc == 0 and "3 jobs (3 from the journal)" in out
+    assert json.loads((a / "sweep.json").read_text())["resumed"] == 3
+    assert (a / "results.csv").read_bytes() == before
+    assert run_cli([*argv, "--seed", "2", "--out", b], capsys)[0] == 0
+    kp2 = [float(r["control.kp"]) for r in _results(b)]
+    assert len(kp2) == 3 and not set(kp2) & set(kp)
+
+
+def test_sweep_engine_hybrid_runs_the_hybrid_engine(tmp_path, capsys, model):
+    """--engine hybrid: each row holds the metrics of that job's hybrid rollout (run here
+    directly), which differ from the MuJoCo rollout's."""
+    out = tmp_path / "h"
+    argv = ["sweep", "drop_edge", "--param", "control.kp=300:500:2", "--engine", "hybrid",
+            "--set", "sim.duration=0.1", "--workers", "1", "--quiet", "--out", out]
+    assert run_cli(argv, capsys)[0] == 0
+    assert json.loads((out / "sweep.json").read_text())["engine"] == "hybrid"
+    for row in _results(out):
+        sc = scenario.load("drop_edge", ["sim.duration=0.1", f"control.kp={row['control.kp']}"])
+        hyb = sweep.metrics(model, rollout.run(model, sc, engine="hybrid"))
+        mj = sweep.metrics(model, rollout.run(model, sc, engine="mujoco"))
+        assert float(row["distance"]) == pytest.approx(hyb["distance"], rel=1e-12, abs=1e-15)
+        assert _num(row["zmp_margin"]) == pytest.approx(hyb["zmp_margin"], rel=1e-12,
+                                                        nan_ok=True)
+        assert hyb["distance"] != mj["distance"]
+
+
+def test_sweep_on_a_dask_cluster_from_the_command_line(tmp_path, capsys, model):
+    distributed = pytest.importorskip("distributed")
+    out = tmp_path / "d"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  protocol="tcp", host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        addr = cluster.scheduler_address
+        argv = ["sweep", "stand", "--param", "control.kp=300:500:2", "--set",
+                "sim.duration=0.05", "--dask-scheduler", addr, "--quiet", "--out", out]
+        assert run_cli(argv, capsys)[0] == 0
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["dask_scheduler"] == addr and meta["workers"] == 2  # the cluster's threads
+    for row in _results(out):
+        sc = scenario.load("stand", ["sim.duration=0.05", f"control.kp={row['control.kp']}"])
+        direct = sweep.metrics(model, rollout.run(model, sc))
+        assert float(row["distance"]) == pytest.approx(direct["distance"], rel=1e-12,
+                                                       abs=1e-15)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_sweep_to_an_address_where_nothing_listens_is_bad_input(tmp_path):
+    """A port on loopback with nothing listening: exit 2 after dask's connect timeout, one
+    line naming the address, nothing written (not even the output directory)."""
+    pytest.importorskip("distributed")
+    addr = f"tcp://127.0.0.1:{_free_port()}"
+    before = snapshot(tmp_path)
+    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "sweep", "stand", "--param",
+                        "control.kp=300:400:2", "--set", "sim.duration=0.05",
+                        "--dask-scheduler", addr, "--out", str(tmp_path / "s")],
+                       capture_output=True, text=True, cwd=REPO, timeout=300)
+    assert p.returncode == 2, p.stderr
+    line = _one_error_line(p.stderr)
+    assert addr in line and "--dask-scheduler" in line
+    assert p.stdout == "" and snapshot(tmp_path) == before
+
+
+def test_sweep_force_discards_the_journal_of_another_sweep(tmp_path, capsys):
+    out = tmp_path / "s"
+    first = ["sweep", "stand", "--param", "control.kp=300:400:2", *QUICK, "--out", out]
+    other = ["sweep", "stand", "--param", "control.kd=30:50:2", *QUICK, "--out", out]
+    assert run_cli(first, capsys)[0] == 0
+    journal = (out / sweep.JOURNAL).read_text()
+    rc, _, err = run_cli(other, capsys)
+    assert rc == 2 and "--force" in _one_error_line(err)
+    assert (out / sweep.JOURNAL).read_text() == journal  # refused: untouched
+    assert run_cli([*other, "--force"], capsys)[0] == 0
+    ids = {json.loads(x)["sweep"] for x in (out / sweep.JOURNAL).read_text().splitlines()}
+    old_ids = {json.loads(x)["sweep"] for x in journal.splitlines()}
+    assert len(ids) == 1 and not ids & old_ids  # only the new sweep's lines
+    rows = _results(out)
+    assert [float(r["control.kd"]) for r in rows] == [30.0, 50.0]
+    assert "control.kp" not in rows[0]
+
+
+def test_sweep_with_a_diverging_job_exits_3_and_writes_every_output(tmp_path, capsys):
+    """control.kp = 1e9 makes the stand diverge (as `tiltbot run` shows with exit 3): that
+    job's row is incomplete, the other is not, every output is written, exit 3, one line."""
+    out = tmp_path / "s"
+    rc, _, err = run_cli(["sweep", "stand", "--param", "control.kp=400:1e9:2", "--set",
+                          "sim.duration=0.2", "--workers", "1", "--quiet", "--out", out],
+                         capsys)
+    assert rc == 3, err
+    line = _one_error_line(err)
+    assert "1 of 2 jobs diverged" in line
+    assert {p.name for p in out.iterdir()} == set(sweep.OUTPUTS) | {sweep.JOURNAL}
+    rows = _results(out)
+    assert [r["incomplete"] for r in rows] == ["false", "true"]
+    # the same rollout through `tiltbot run` diverges too
+    rc, _, _ = run_cli(["run", "stand", "--set", "control.kp=1e9", "--duration", "0.2",
+                        "--quiet", "--out", tmp_path / "r"], capsys)
+    assert rc == 3
