@@ -21,7 +21,7 @@ import pytest
 from test_cli import _bad_cases, run_cli, snapshot
 from tiltbot_mj.apps import cli
 from tiltbot_mj.control import controller as control
-from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj import hybrid
 from tiltbot_mj.model import paths
 from tiltbot_mj.model.analytic import AnalyticModel
 from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory

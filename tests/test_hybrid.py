@@ -2,15 +2,18 @@
 law, MuJoCo's own rigid-body integrator, or the plastic-impact formula)."""
 
 import copy
+import dataclasses
 import math
 
 import mujoco
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import tiltbot_mj
-from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj import hybrid
+from tiltbot_mj.hybrid import modes
 from tiltbot_mj.model.analytic import AnalyticModel
 
 AM = AnalyticModel()
@@ -83,8 +86,8 @@ def test_drop_lands_at_closed_form_time_and_loses_the_kinetic_energy():
 
 def _modes_at(q):
     e = AM.edge_positions(q)
-    return [hybrid._make_tilted(k, e) for k in range(4)] + [
-        hybrid._make_flat(f, e, float(AM.foot_angles(q)[f])) for f in (0, 1)]
+    return [modes.make_tilted(k, e) for k in range(4)] + [
+        modes.make_flat(f, e, float(AM.foot_angles(q)[f])) for f in (0, 1)]
 
 
 @settings(max_examples=40, deadline=None)
@@ -96,9 +99,9 @@ def test_impact_map_is_the_plastic_projection(qv, qdv):
     M = AM.mass_matrix(q)
     T = 0.5 * qd @ M @ qd
     for mode in _modes_at(q):
-        qd_plus, _ = sim._impact(mode, q, qd)
+        qd_plus, _ = sim.dynamics.impact(mode, q, qd)
         J = AM.edge_jacobians(q)[mode.point]
-        if mode.kind == hybrid.FLAT:
+        if mode.kind == modes.FLAT:
             J = np.vstack([J, AM.foot_angle_jacobians()[mode.foot]])
         Mi = np.linalg.inv(M)
         expect = qd - Mi @ J.T @ np.linalg.solve(J @ Mi @ J.T, J @ qd)
@@ -223,6 +226,46 @@ def test_infer_mode_and_errors():
         hybrid.simulate(AM, np.zeros(8), np.zeros(8), None, 0.1, foo=1)
 
 
+class _NoParams:
+    """The analytic model's functions without its parameters."""
+
+    def __init__(self, am):
+        self._am = am
+
+    def __getattr__(self, name):
+        if name == "params":
+            raise AttributeError(name)
+        return getattr(self._am, name)
+
+
+def test_model_without_params_is_refused_and_a_models_params_are_used():
+    with pytest.raises(ValueError, match=r"no params.*AnalyticModel\.from_mjmodel\(m\)") as exc:
+        hybrid.HybridSimulator(_NoParams(AM))
+    assert "\n" not in str(exc.value)
+    # The model's own foot height, masses and gravity (not the paper's) set the fall test,
+    # the weight and the Zeno threshold derived from it.
+    p = dataclasses.replace(P, foot_height=0.01, foot_mass=0.35, gravity=9.7)
+    sim = hybrid.HybridSimulator(AnalyticModel(p))
+    assert sim.weight == pytest.approx((4 * p.link_mass + 2 * 0.35) * 9.7, rel=1e-12)
+    assert sim.options.settle_force == pytest.approx(1e-3 * sim.weight, rel=1e-12)
+    # Standing flat, the reference foot's top corners are one foot height above the ground.
+    assert np.allclose(sim.fall_heights(stand_q())[3:5], 0.01, atol=1e-12)
+
+
+def test_options_are_typed_and_read_only():
+    opt = hybrid.HybridOptions()
+    assert dict(hybrid.DEFAULT_OPTIONS) == dataclasses.asdict(opt)
+    with pytest.raises(TypeError):
+        hybrid.DEFAULT_OPTIONS["mu"] = 1.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        opt.mu = 1.0
+    sim = hybrid.HybridSimulator(AM, mu=0.4, zeno_dt=1e-3, settle_force=0.02)
+    assert (sim.options.mu, sim.options.zeno_dt, sim.options.settle_force) == (0.4, 1e-3, 0.02)
+    assert sim.options.rtol == opt.rtol and sim.options.slip_on
+    with pytest.raises(TypeError, match="unknown option.*foo; known: method, rtol, atol"):
+        hybrid.HybridSimulator(AM, foo=1)
+
+
 # ============================================================================ double support
 # (an extension of the paper's seven modes: both feet in contact, z = -1)
 
@@ -298,14 +341,14 @@ def test_double_support_impact_is_the_plastic_projection_onto_both_feet():
     Mi = np.linalg.inv(M)
     e = AM.edge_positions(q)
     ej, ja = AM.edge_jacobians(q), AM.foot_angle_jacobians()
-    flat0 = hybrid._make_flat(0, e, 0.0)
-    for opp, J in ((hybrid._make_flat(1, e, 0.0), np.vstack([ej[0], ja[0], ej[2], ja[1]])),
-                   (hybrid._make_tilted(3, e), np.vstack([ej[0], ja[0], ej[3]]))):
-        mode = hybrid._make_double(opp, flat0)  # any order: the reference foot first
+    flat0 = modes.make_flat(0, e, 0.0)
+    for opp, J in ((modes.make_flat(1, e, 0.0), np.vstack([ej[0], ja[0], ej[2], ja[1]])),
+                   (modes.make_tilted(3, e), np.vstack([ej[0], ja[0], ej[3]]))):
+        mode = modes.make_double(opp, flat0)  # any order: the reference foot first
         assert mode.z == -1 and mode.ncon == J.shape[0] and mode.parts[0] is not opp
         for _ in range(5):
             qd = rng.normal(size=8)
-            qd_plus, _ = sim._impact(mode, q, qd)
+            qd_plus, _ = sim.dynamics.impact(mode, q, qd)
             expect = qd - Mi @ J.T @ np.linalg.solve(J @ Mi @ J.T, J @ qd)
             assert np.allclose(qd_plus, expect, atol=1e-10)
             assert 0.5 * qd_plus @ M @ qd_plus <= 0.5 * qd @ M @ qd + 1e-15
@@ -388,8 +431,7 @@ def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
     # double support was modelled the run chattered (thousands of Zeno settlements) into the
     # event limit. Duration: up to half a second after MuJoCo's first double support (found
     # from the scenario as it is, so a re-tuned motion is still covered).
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import rollout, scenario
     model = tiltbot_mj.load_model()
     sc = scenario.load("stepover")
     mj = rollout.run(model, sc, engine="mujoco")
@@ -447,8 +489,7 @@ def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
     # sim.friction = "coulomb" (default): the stepover's landing on the new foot after its
     # hop (3.06 s) has stick/slip switches; "stick" (the paper's assumption): none, the cone
     # exits are only reported.
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import rollout, scenario
     model = tiltbot_mj.load_model()
     logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=3.5",
                                                               f'sim.friction="{f}"']),

@@ -22,7 +22,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj import hybrid
 from tiltbot_mj.sim import scenario
 from tiltbot_mj.model.analytic import AnalyticModel
 

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from test_cli import run_cli
-from tiltbot_mj.hybrid import simulator as hybrid
+from tiltbot_mj import hybrid
 from tiltbot_mj.sim import io
 from tiltbot_mj.studies import sweep
 
@@ -61,7 +61,8 @@ def test_non_finite_torque_exit_3_one_line(engine, tmp_path):
 def test_hybrid_too_many_events_exit_3(tmp_path, capsys, monkeypatch):
     """The hybrid engine's event limit (Zeno not caught) stops the run at the first touchdown
     of a drop when the limit is 0; the rows of the flight before it are kept."""
-    monkeypatch.setitem(hybrid.DEFAULT_OPTIONS, "max_events", 0)
+    simulate = hybrid.simulate
+    monkeypatch.setattr(hybrid, "simulate", lambda *a, **k: simulate(*a, **k, max_events=0))
     out = tmp_path / "o"
     rc, _, err = run_cli(["run", "drop_flat", "--engine", "hybrid", "--duration", "0.15",
                           "--out", out, "--quiet"], capsys)

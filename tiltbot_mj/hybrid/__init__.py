@@ -2,17 +2,23 @@
 
 Layer above :mod:`tiltbot_mj.model` and :mod:`tiltbot_mj.contact`: constrained dynamics per
 mode (eq. 4), transitions (ZMP, normal force, touchdown), plastic impacts.
+
+Modules: ``simulator`` (:class:`HybridSimulator`, :func:`simulate`, the run loop), ``options``
+(:class:`HybridOptions`), ``modes`` (:class:`Mode` and its constructors), ``dynamics`` (KKT
+solve, impact map), ``events`` (transition surfaces), ``integrator`` (Runge-Kutta with event
+location), ``switching`` (smooth switches, contact LCP), ``friction`` (Coulomb), ``impact``
+(touchdowns, Zeno rule), ``record`` (events and warnings of a run).
 """
 
+from tiltbot_mj.hybrid.modes import EDGE_NAMES, Mode
+from tiltbot_mj.hybrid.options import DEFAULT_OPTIONS, HybridOptions
 from tiltbot_mj.hybrid.simulator import (
-    DEFAULT_OPTIONS,
     HybridSimulator,
     HybridTrajectory,
-    Mode,
     analytic_model,
     friction_of,
     simulate,
 )
 
-__all__ = ["DEFAULT_OPTIONS", "HybridSimulator", "HybridTrajectory", "Mode", "analytic_model",
-           "friction_of", "simulate"]
+__all__ = ["DEFAULT_OPTIONS", "EDGE_NAMES", "HybridOptions", "HybridSimulator",
+           "HybridTrajectory", "Mode", "analytic_model", "friction_of", "simulate"]
