@@ -1,6 +1,6 @@
 <!--
   tiltbot: the planar five-joint tilting robot of "A hybrid mechatronic tilting robot:
-  modeling, trajectories, and control" (IFAC 2005), built against CONVENTIONS.md.
+  modeling, trajectories, and control" (IFAC 2005), built against docs/conventions.md.
 
   Frames: world x horizontal (the paper's xi), z up (the paper's eta); the robot moves in the
   x-z plane and every hinge turns about (0, -1, 0), so a positive angle is counter-clockwise
@@ -16,7 +16,7 @@
   relative to link4, so that either foot standing flat has the same local frame.
 
   Parameters (paper): links 0.205 m, 0.107 kg; feet 0.2 m x 0.00706 m, 0.299 kg.
-  Inertias (CONVENTIONS assumptions, explicit so MuJoCo does not derive them from geoms):
+  Inertias (assumptions of docs/conventions.md, explicit so MuJoCo does not derive them from geoms):
     link: slender rod, COM at mid-length, I = m l^2 / 12 = 3.74723e-04 kg m^2;
     foot: uniform box,  COM at its centre,  I = m (l^2 + h^2) / 12 = 9.97909e-04 kg m^2.
   Only the axis -y enters the planar dynamics; the other two principal moments are set equal to

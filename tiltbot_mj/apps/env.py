@@ -10,7 +10,7 @@ accessors carry the paper's names (``beta``, ``foot_angle``, ``contact_mode``, `
     ts = e.reset()
     ts = e.step(np.zeros(5))          # torques on beta1..beta5, N m
 
-Frames (CONVENTIONS.md): world x horizontal (the paper's xi), z up (the paper's eta); planar
+Frames (docs/conventions.md): world x horizontal (the paper's xi), z up (the paper's eta); planar
 points are ``(x, z)``; angles are counter-clockwise positive about (0, -1, 0).
 
 Actions: the five joint torques ``tau`` (N m) on ``beta1..beta5``, bounded to
@@ -183,7 +183,7 @@ class Physics(mujoco.Physics):
         """Angle of a foot to the ground, rad, wrapped to [-pi, pi); 0: sole flat, facing down.
 
         ``"ref"``: alpha (``qpos[2]``). ``"opp"``: phi = alpha + beta1 + ... + beta5 + pi (the
-        opposite foot's frame is turned by pi relative to link 4, CONVENTIONS.md).
+        opposite foot's frame is turned by pi relative to link 4, docs/conventions.md).
         """
         qpos = self.data.qpos
         if foot == "ref":

@@ -1,6 +1,6 @@
 """Contact modes: each foot's state from MuJoCo's contacts, and the robot's mode z.
 
-Foot states (CONVENTIONS.md): ``"none"``, ``"flat"``, ``"left"``, ``"right"``; "left" is the
+Foot states (docs/conventions.md): ``"none"``, ``"flat"``, ``"left"``, ``"right"``; "left" is the
 sole edge with the smaller world x at the moment of contact. The robot's mode ``z`` follows the
 conventions' table:
 

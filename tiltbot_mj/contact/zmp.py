@@ -1,6 +1,6 @@
 """The zero moment point (ZMP) of the stance foot, measured from MuJoCo's contact forces.
 
-The ZMP is a world x coordinate on the ground (CONVENTIONS.md, "ZMP"): the point of the ground
+The ZMP is a world x coordinate on the ground (docs/conventions.md, "ZMP"): the point of the ground
 line (world z = 0) about which the moment of the ground reaction on the stance foot vanishes.
 For a flat foot it lies between the foot's edges; for a foot tilted about an edge it is that
 edge's x. It is undefined in flight and in double support (both feet touch): there the
@@ -26,7 +26,7 @@ Two independent computations are provided:
   the moments of all contacts about ``P`` are set to zero. It serves as the reference the
   ``cfrc_ext`` route is tested against.
 
-Assumption (both routes): the ground is the plane z = 0 (CONVENTIONS.md) and the stance foot
+Assumption (both routes): the ground is the plane z = 0 (docs/conventions.md) and the stance foot
 receives no ``xfrc_applied``; ``cfrc_ext`` would include such a force, the contact sum would not.
 """
 

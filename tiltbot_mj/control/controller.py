@@ -6,7 +6,7 @@ Equations of motion of the free robot, eq. (1), with the active contact constrai
     Jc qdd + Jcdot qd = 0                              (each constrained point does not move)
 
 ``q = (xi, eta, alpha, beta1..beta5)`` (8,), ``S = [0_(5x3) I_5]`` (only the joints are driven),
-``Jc`` (k, 8) and ``lam`` (k,) the constraint forces. ``k`` follows the mode z (CONVENTIONS.md):
+``Jc`` (k, 8) and ``lam`` (k,) the constraint forces. ``k`` follows the mode z (docs/conventions.md):
 
 ====================  ===  ===============================================================
 mode                  k    constraint rows
@@ -64,7 +64,7 @@ rows give ``lam`` affine in ``beta_dd``, independent of ``tau``::
 moment of the contact wrench about the world origin (``s`` the sole centre), so that the ZMP on
 the ground z = 0 is ``p_zmp = mu_z / f_y`` as in (7) (:func:`zmp_coefficients`).
 
-ZMP filter, eqs. (8)-(10), with the typo of (9) fixed (CONVENTIONS.md): on the violated bound
+ZMP filter, eqs. (8)-(10), with the typo of (9) fixed (docs/conventions.md): on the violated bound
 ``b`` (``b_lower`` = b_* or ``b_upper`` = b^*), ``A beta_dd = rhs`` with
 ``A_i = mu_z,i - b f_y,i`` and ``rhs = b f_y,0 - mu_z,0``; the correction closest to the nominal
 ``beta_dd_n`` is ``beta_dd_c = A^# rhs + (I - A^# A) beta_dd_n``, ``A^# = A^T / (A A^T)``.

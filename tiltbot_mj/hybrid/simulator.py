@@ -1,7 +1,7 @@
 """Event-driven simulator of the paper's hybrid model (sections 2.1-2.3), free of MuJoCo.
 
 The hybrid state is zeta = (q, qd, z): ``q = (xi, eta, alpha, beta1..beta5)`` (8,), its
-velocity ``qd`` (8,) and the contact mode ``z`` in 0..6 (CONVENTIONS.md), or -1 for double
+velocity ``qd`` (8,) and the contact mode ``z`` in 0..6 (docs/conventions.md), or -1 for double
 support (both feet in contact, an extension outside the paper's seven modes; the torque
 callable gets ``z = None`` there, as in the MuJoCo rollout). Points are world ``(x, z)``;
 edges are ordered ``ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos``.

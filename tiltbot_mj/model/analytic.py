@@ -1,6 +1,6 @@
 """The analytic Euler-Lagrange model of the flying tilting robot (paper section 2.2, eq. (1)).
 
-``M(q) qdd + N(q, qd) + G(q) = tau`` with ``q = (xi, eta, alpha, beta1..beta5)`` (CONVENTIONS.md)
+``M(q) qdd + N(q, qd) + G(q) = tau`` with ``q = (xi, eta, alpha, beta1..beta5)`` (docs/conventions.md)
 and ``tau = (0, 0, 0, tau1..tau5)``, plus the kinematics the hybrid model needs: the four sole
 edges (positions, Jacobians, Jdot qd), sole centres, foot angles, joint points, the total centre
 of mass, and the energies. All positions are world (x, z) with x horizontal and z up; angles

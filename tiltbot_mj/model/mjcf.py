@@ -1,6 +1,6 @@
 """The MuJoCo model: loading, names and the physical parameters it carries.
 
-Conventions (``CONVENTIONS.md``): ``q = (xi, eta, alpha, beta1..beta5)`` is ``qpos[0:8]`` and
+Conventions (``docs/conventions.md``): ``q = (xi, eta, alpha, beta1..beta5)`` is ``qpos[0:8]`` and
 ``qvel[0:8]``; ``ctrl[0:5]`` drives ``beta1..beta5``; the edge sites are ordered
 ``ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos``.
 """

@@ -1,7 +1,7 @@
 """The walking gait (paper sec. 3.3): key poses of a tilting walk and its trajectory table.
 
 One step, described from the stance foot X (the reference foot of the step) with the swing foot
-Y (the opposite foot); world (x, z), m; angles CCW, rad; walking towards +x (CONVENTIONS.md):
+Y (the opposite foot); world (x, z), m; angles CCW, rad; walking towards +x (docs/conventions.md):
 
 1. ``start``  X flat at the origin, Y flat, lifted ``lift`` above the ground, ``back`` behind X
               (sole centre at x = -back); the COM at x = ``com_start`` over X's sole.

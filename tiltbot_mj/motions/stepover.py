@@ -1,7 +1,7 @@
 """Stepover and walking motions (paper sec. 3.1, 3.3): key poses, their design, and what a
 rollout log says about the motion (landing, tilt alternations, steps, progress).
 
-Geometry (CONVENTIONS.md; world (x, z), angles CCW): ``R(th)(x, z) = (x cos th - z sin th,
+Geometry (docs/conventions.md; world (x, z), angles CCW): ``R(th)(x, z) = (x cos th - z sin th,
 x sin th + z cos th)``; link i has angle ``theta_i = alpha + beta_1 + ... + beta_i`` and runs
 from ``P_i`` to ``P_(i+1) = P_i + R(theta_i)(0, l)``; ``P_1 = (xi, eta) + R(alpha)(0, h_f)``.
 The opposite foot's sole centre is ``P_5 + R(theta_4 + beta_5)(0, h_f)`` and its angle
@@ -22,7 +22,7 @@ import numpy as np
 
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 
-# Paper constants (CONVENTIONS.md), SI units.
+# Paper constants (docs/conventions.md), SI units.
 L_LINK = 0.205
 L_FOOT = 0.2
 H_FOOT = 0.00706
