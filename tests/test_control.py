@@ -1,5 +1,8 @@
 """Computed torque, ZMP prediction and the ZMP filter: against forward dynamics, MuJoCo and
-closed-form projections."""
+closed-form projections. The compiled law (tiltbot_mj.control._kernels) is tested directly where
+it has a meaning of its own, and through Controller / ZmpFilter; the numpy reference of
+reference_control.py is tested here against MuJoCo (tests/test_kernels.py then holds the kernel
+to it)."""
 
 import math
 
@@ -7,13 +10,15 @@ import hypothesis.strategies as st
 import mujoco
 import numpy as np
 import pytest
+import reference_control as R
 import scipy.optimize
 from hypothesis import given, settings
 
-from tiltbot_mj.control import controller as C
 from tiltbot_mj.contact.classifier import ContactClassifier
-from tiltbot_mj.control.trajectories import CosineTrajectory
 from tiltbot_mj.contact.zmp import ZmpMeter
+from tiltbot_mj.control import _kernels as K
+from tiltbot_mj.control import controller as C
+from tiltbot_mj.control.trajectories import CosineTrajectory
 
 PENETRATION = 2.5e-4  # m, about the static penetration of a standing foot
 # Poses in which the reference foot can tilt about its left edge (z = 3) and the opposite foot
@@ -45,7 +50,7 @@ def place(model, data, foot, beta, tilt=0.0, edge="left"):
 
 def mj_rows(model, data, foot, kind):
     """Constraint rows and Jdot qd of a mode, from mj_jacSite / mj_jacDot (independent of
-    tiltbot_mj.control)."""
+    tiltbot_mj.control and of reference_control)."""
     if kind == "flight":
         return np.zeros((0, 8)), np.zeros(0)
     if kind == "flat":
@@ -145,12 +150,11 @@ def test_inverse_dynamics_gives_beta_dd_equal_v_under_constraints(model, data, f
         M, bias = mass_bias(model, data)
         Jc, jd = mj_rows(model, data, foot, kind)
         v = rng.normal(scale=5.0, size=5)
-        tau, qdd, lam = C.inverse_dynamics(M, bias, Jc, jd, v)
+        tau, qdd, lam = R.inverse_dynamics(M, bias, Jc, jd, v)
         qdd_f, lam_f = forward_constrained(M, bias, Jc, jd, tau)
         np.testing.assert_allclose(qdd_f[3:], v, atol=1e-9 * (1 + np.abs(v).max()))
         np.testing.assert_allclose(qdd_f, qdd, atol=1e-8)
         np.testing.assert_allclose(lam_f, lam, atol=1e-8)
-        np.testing.assert_allclose(C.computed_torque(M, bias, Jc, jd, v), tau, atol=1e-9)
 
 
 def test_reference_foot_flat_is_the_paper_form(model, data):
@@ -160,10 +164,13 @@ def test_reference_foot_flat_is_the_paper_form(model, data):
     v = rng.normal(size=5)
     Jc = np.hstack((np.eye(3), np.zeros((3, 5))))
     paper = M[3:, 3:] @ v + bias[3:]
-    assert np.array_equal(C.computed_torque(M, bias, Jc, np.zeros(3), v), paper)
-    assert np.array_equal(C.fixed_base_torque(M, bias, v), paper)
-    np.testing.assert_allclose(C.inverse_dynamics(M, bias, Jc, np.zeros(3), v)[0], paper,
+    np.testing.assert_allclose(R.inverse_dynamics(M, bias, Jc, np.zeros(3), v)[0], paper,
                                atol=1e-12)
+    rows, jd = K.new_rows()
+    rows[2, 2] = 1.0
+    tau = np.empty(5)
+    K.computed_torque(K.FLAT, 0, M, bias, rows, jd, v, tau)  # the compiled law, z = 2
+    np.testing.assert_allclose(tau, paper, rtol=1e-14, atol=1e-14)
 
 
 def test_point_jacobian_matches_mujoco(model, data):
@@ -175,13 +182,19 @@ def test_point_jacobian_matches_mujoco(model, data):
         for site, n in (("ref_edge_neg", 1), ("ref_sole", 1), ("opp_edge_pos", 6),
                         ("opp_sole", 6)):
             sid = model.site(site).id
-            J, jd = C.point_jacobian(anchors, data.site_xpos[sid][::2], data.qvel, n)
             jacp = np.zeros((3, 8))
             mujoco.mj_jacSite(model, data, jacp, None, sid)
             dp = np.zeros((3, 8))
             mujoco.mj_jacDot(model, data, dp, None, data.site_xpos[sid], model.site_bodyid[sid])
+            J, jd = R.point_jacobian(anchors, data.site_xpos[sid][::2], data.qvel, n)
             np.testing.assert_allclose(J, jacp[::2], atol=1e-12)
             np.testing.assert_allclose(jd, (dp @ data.qvel)[::2], atol=1e-12)
+            # the compiled rows (the product's path)
+            Jk, jdk = K.new_rows()
+            p = data.site_xpos[sid]
+            K.point_rows(data.qvel, data.xanchor, p[0], p[2], n, Jk, jdk)
+            np.testing.assert_allclose(Jk[:2], jacp[::2], atol=1e-12)
+            np.testing.assert_allclose(jdk[:2], (dp @ data.qvel)[::2], atol=1e-12)
 
 
 @pytest.mark.parametrize("z", [0, 1, 2, 3, 4, 5, 6, None])
@@ -273,7 +286,7 @@ def test_tilted_mode_explanation_predicts_the_divergence(model, data):
 
     assert spectral_radius(1.0) < 1.0          # mode-aware: gain 1
     assert spectral_radius(g) > 1.0            # fixed-base in this tilted pose: unstable
-    h_small = 2e-4                             # the issue: a 0.2 ms step hides it
+    h_small = 2e-4                             # a 0.2 ms step hides it
     A = np.array([[1 - h_small * g * kd, -h_small * g * kp],
                   [h_small * (1 - h_small * g * kd), 1 - h_small**2 * g * kp]])
     assert np.abs(np.linalg.eigvals(A)).max() < 1.0
@@ -318,7 +331,7 @@ def test_zmp_coefficients_match_constrained_forward_dynamics(model, data, foot):
         Jc, jd = mj_rows(model, data, foot, "flat")
         coef = f.coefficients(data, stance=foot)
         bdd = rng.normal(scale=3.0, size=5)
-        tau = C.inverse_dynamics(M, bias, Jc, jd, bdd)[0]
+        tau = R.inverse_dynamics(M, bias, Jc, jd, bdd)[0]
         _, lam = forward_constrained(M, bias, Jc, jd, tau)
         s = data.site_xpos[model.site(f"{foot}_sole").id]
         f_y = lam[1]
@@ -326,7 +339,7 @@ def test_zmp_coefficients_match_constrained_forward_dynamics(model, data, foot):
         assert coef.normal_force(bdd) == pytest.approx(f_y, rel=1e-9, abs=1e-9)
         assert coef.f_y0 + coef.f_yi @ bdd == pytest.approx(f_y, rel=1e-9, abs=1e-9)
         assert coef.mu_z0 + coef.mu_zi @ bdd == pytest.approx(mu_z, rel=1e-9, abs=1e-9)
-        pure = C.zmp_coefficients(M, bias, Jc, jd, s[::2])
+        pure = R.zmp_coefficients(M, bias, Jc, jd, s[::2])
         np.testing.assert_allclose(pure.f_yi, coef.f_yi, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(pure.mu_zi, coef.mu_zi, rtol=1e-9, atol=1e-9)
 
@@ -382,6 +395,14 @@ def _kkt_projection(A, rhs, bn, free):
     return out
 
 
+def kernel_correct(coef, bn, b_lower, b_upper, sel):
+    """The compiled filter (8)-(10) as a Correction."""
+    v = np.empty(5)
+    active, bound, p_n, unloading = K.correct(coef.f_y0, coef.f_yi, coef.mu_z0, coef.mu_zi, bn,
+                                              b_lower, b_upper, sel, v)
+    return C.Correction(v if active else bn, active, bound, p_n, unloading)
+
+
 @settings(max_examples=150, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.sampled_from(["all", "ref_ankle", "opp_ankle"]))
 def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant):
@@ -391,7 +412,12 @@ def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant):
     bn = rng.normal(scale=3.0, size=5)
     b_lower, b_upper = -0.08 + rng.normal(scale=0.01), 0.08 + rng.normal(scale=0.01)
     free = {"all": None, "ref_ankle": [0], "opp_ankle": [4]}[variant]
-    c = C.correct_zmp(coef, bn, b_lower, b_upper, free_joints=free)
+    c = kernel_correct(coef, bn, b_lower, b_upper, K.NO_SELECTION if free is None else free[0])
+    # the numpy reference decides the same
+    r = R.correct_zmp(coef, bn, b_lower, b_upper, free)
+    assert (c.active, c.unloading) == (r.active, r.unloading)
+    np.testing.assert_allclose((c.bound, c.zmp_nominal), (r.bound, r.zmp_nominal), rtol=1e-12)
+    np.testing.assert_allclose(c.beta_dd, r.beta_dd, rtol=1e-12, atol=1e-12)
     f_n = coef.normal_force(bn)
     if f_n <= 0:
         assert not c.active and c.unloading and np.array_equal(c.beta_dd, bn)
@@ -486,13 +512,19 @@ def test_filter_passes_unloading_nominal_unchanged(model, data):
     assert np.array_equal(ctrl.last.beta_dd, bn) and math.isnan(ctrl.last.zmp_predicted)
 
 
-def test_error_threshold_keeps_filter_off(model, data):
+def pushed_standing(model, data):
+    """The reference foot standing still, and a trajectory that holds the pose while commanding
+    joint accelerations whose ZMP lies far past b^*: (filter, its coefficients, push, traj)."""
     place(model, data, "ref", SWAY_OFFSET)
     f = C.ZmpFilter(model)
     coef = f.coefficients(data, stance="ref")
-    push = 40.0 * coef.mu_zi / (coef.mu_zi @ coef.mu_zi)   # ZMP far past b^*
+    push = 40.0 * coef.mu_zi / (coef.mu_zi @ coef.mu_zi)
     beta, beta_dot = data.qpos[3:].copy(), data.qvel[3:].copy()
-    traj = lambda t: (beta, beta_dot, push)  # noqa: E731
+    return f, coef, push, lambda t: (beta, beta_dot, push)
+
+
+def test_error_threshold_keeps_filter_off(model, data):
+    _, _, push, traj = pushed_standing(model, data)
     on = C.Controller(model, traj, error_threshold=math.inf)
     on.step(0.0, data, 2)
     assert on.last.filter_active and on.last.error_norm == 0.0
@@ -504,6 +536,54 @@ def test_error_threshold_keeps_filter_off(model, data):
     assert not off.last.filter_active
     on.step(0.0, data, 2)
     assert on.last.filter_active
+
+
+def test_margin_and_variant_changed_after_construction_are_used(model, data):
+    """Setting the filter's margin or variant later changes what ctrl.step and the filter do
+    (the compiled step reads them from its packed constants, which must follow)."""
+    f, coef, push, traj = pushed_standing(model, data)
+    ctrl = C.Controller(model, traj, error_threshold=math.inf)
+    edges = data.site_xpos[[model.site(f"ref_edge_{s}").id for s in ("neg", "pos")], 0]
+
+    def check(margin, ankle_only):
+        ctrl.step(0.0, data, 2)
+        last = ctrl.last
+        np.testing.assert_allclose(last.bounds, (edges.min() + margin, edges.max() - margin),
+                                   atol=1e-12)
+        assert last.filter_active and last.zmp_predicted == pytest.approx(last.bounds[1])
+        assert coef.zmp(last.beta_dd) == pytest.approx(last.bounds[1], abs=1e-9)
+        changed = np.flatnonzero(last.beta_dd != push)
+        assert list(changed) == [0] if ankle_only else len(changed) == 5
+        out, active = ctrl.filter.correct(data, push, stance="ref")
+        assert active
+        np.testing.assert_allclose(out, last.beta_dd, rtol=1e-12, atol=1e-12)
+
+    check(0.02, False)
+    ctrl.filter.margin = 0.05
+    check(0.05, False)
+    ctrl.filter.variant = "ankle"
+    check(0.05, True)
+    ctrl.margin, ctrl.variant = 0.03, "all"   # the controller's own names for the same
+    assert (ctrl.filter.margin, ctrl.filter.variant) == (0.03, "all")
+    check(0.03, False)
+    ctrl.filter = C.ZmpFilter(model, margin=0.01, variant="ankle")
+    check(0.01, True)
+    # a filter on its own follows its settings too, and rejects bad ones (keeping the old)
+    f.variant = "ankle"
+    out, active = f.correct(data, push, stance="ref")
+    assert active and list(np.flatnonzero(out != push)) == [0]
+    f.margin = 0.05
+    assert f.bounds(data, stance="ref") == pytest.approx((edges.min() + 0.05,
+                                                          edges.max() - 0.05), abs=1e-12)
+    with pytest.raises(ValueError, match="margin"):
+        f.margin = 0.1
+    with pytest.raises(TypeError, match="margin"):
+        f.margin = "wide"
+    with pytest.raises(ValueError, match="variant"):
+        f.variant = "hip"
+    assert (f.margin, f.variant) == (0.05, "ankle")
+    with pytest.raises(TypeError, match="ZmpFilter"):
+        ctrl.filter = object()
 
 
 # ------------------------------------------------------------------- closed loop in MuJoCo
@@ -564,14 +644,6 @@ def test_torque_limit_clips_and_reports(model, data):
 
 def test_bad_input_messages(model, data):
     traj = hold(np.zeros(5))
-    with pytest.raises(ValueError, match="shape"):
-        C.computed_torque(np.eye(8), np.zeros(8), None, None, np.zeros(4))
-    with pytest.raises(ValueError, match="finite"):
-        C.computed_torque(np.eye(8), np.full(8, np.nan), None, None, np.zeros(5))
-    with pytest.raises(ValueError, match="k = 0..3"):
-        C.inverse_dynamics(np.eye(8), np.zeros(8), np.zeros((4, 8)), np.zeros(4), np.zeros(5))
-    with pytest.raises(TypeError):
-        C.fixed_base_torque("M", np.zeros(8), np.zeros(5))
     with pytest.raises(ValueError, match="margin"):
         C.ZmpFilter(model, margin=0.1)
     with pytest.raises(ValueError, match="variant"):
@@ -588,6 +660,3 @@ def test_bad_input_messages(model, data):
     mujoco.mj_forward(model, data)
     with pytest.raises(ValueError, match="mode"):
         ctrl.step(0.0, data, 7)
-    with pytest.raises(ValueError, match="bounds"):
-        C.correct_zmp(C.ZmpCoefficients(1.0, np.ones(5), 0.0, np.ones(5)), np.zeros(5), 0.1,
-                      -0.1)

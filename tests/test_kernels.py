@@ -1,23 +1,26 @@
-"""The compiled per-step kernels (tiltbot_mj._kernels) against the readable numpy / Python
-references they replace: Controller.step vs Controller.step_reference, ContactClassifier.classify
-vs classify_reference, the trajectories' packed evaluation vs their __call__, the rollout's
-divergence test vs its numpy expression."""
+"""The compiled per-step kernels against readable numpy / Python references written in the
+tests: Controller.step vs reference_control.ReferenceController, ContactClassifier.classify vs
+reference_contact.classify (both cones), the trajectories' packed evaluation vs their __call__,
+the rollout's divergence test vs its numpy expression."""
 
+import copy
 import math
+import pathlib
 import subprocess
 import sys
 
 import mujoco
 import numpy as np
 import pytest
+import reference_contact
+from reference_control import ReferenceController
 
 from tiltbot_mj import _compile
-from tiltbot_mj.sim import _kernels as sim_kernels
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
-from tiltbot_mj.control import controller as C
 from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj.control import controller as C
 from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory
+from tiltbot_mj.sim import _kernels as sim_kernels
+from tiltbot_mj.sim import rollout, scenario
 
 RTOL = 1e-9
 MODES = (0, 1, 2, 3, 4, 5, 6, None)
@@ -75,7 +78,7 @@ def assert_same_step(a, b):
 
 
 def make_pair(model, trajectory, **kw):
-    return C.Controller(model, trajectory, **kw), C.Controller(model, trajectory, **kw)
+    return C.Controller(model, trajectory, **kw), ReferenceController(model, trajectory, **kw)
 
 
 CONFIGS = [
@@ -102,7 +105,7 @@ def test_step_matches_reference_in_every_mode(model, kw):
         traj.set(t, d, rng)
         for z in MODES:
             tau = fast.step(t, d, z)
-            tau_ref = ref.step_reference(t, d, z)
+            tau_ref = ref.step(t, d, z)
             assert tau is fast.last.tau
             assert_same_step(fast.last, ref.last)
             np.testing.assert_allclose(tau, tau_ref, rtol=RTOL, atol=RTOL)
@@ -151,7 +154,7 @@ def test_known_trajectories_in_the_kernel_match_their_call(model, kind):
         mujoco.mj_fwdVelocity(model, d)
         for z in (2, 5, 3):
             fast.step(float(t), d, z)
-            ref.step_reference(float(t), d, z)
+            ref.step(float(t), d, z)
             assert_same_step(fast.last, ref.last)
             active += ref.last.filter_active
     assert fast._traj[0] != 0.0  # evaluated by the kernel, not by Python
@@ -163,18 +166,19 @@ def test_settings_changed_after_construction_are_used(model, data):
     traj = CosineTrajectory(BETA_A, 0.1, 0.5, 0.0)
     fast, ref = make_pair(model, traj)
     random_state(model, data, rng)
-    for name, value in (("kp", 123.0), ("kd", np.full(5, 7.0)), ("correction", False),
+    for name, value in (("kp", 123.0), ("kd", np.full(5, 7.0)), ("margin", 0.06),
+                        ("variant", "ankle"), ("correction", False),
                         ("torque_limit", np.full(5, 0.5)), ("error_threshold", 1e-3)):
         setattr(fast, name, value)
         setattr(ref, name, value)
         for z in (2, 5, 1):
             fast.step(0.7, data, z)
-            ref.step_reference(0.7, data, z)
+            ref.step(0.7, data, z)
             assert_same_step(fast.last, ref.last)
     other = CosineTrajectory(BETA_A + 0.1, 0.2, 0.3, 1.0)
     fast.trajectory = ref.trajectory = other
     fast.step(0.9, data, 2)
-    ref.step_reference(0.9, data, 2)
+    ref.step(0.9, data, 2)
     assert_same_step(fast.last, ref.last)
 
 
@@ -191,7 +195,12 @@ def test_step_rejects_bad_mode_and_time(model, data):
 
 def test_classifier_matches_reference_along_rollouts(model):
     d = mujoco.MjData(model)
+    pyramidal = copy.deepcopy(model)
+    pyramidal.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    d_pyr = mujoco.MjData(pyramidal)
+    cl_pyr = ContactClassifier(pyramidal)
     seen = set()
+    seen_pyr = set()
     for name, corr in (("stepover", True), ("stepover", False), ("walk", False)):
         sc = scenario.load(name, [] if corr else ["control.correction=false"])
         log = rollout.run(model, sc)
@@ -202,12 +211,20 @@ def test_classifier_matches_reference_along_rollouts(model):
             d.ctrl[:] = log.tau[k]
             mujoco.mj_forward(model, d)
             s = cl.classify(d)
-            assert s is cl.classify_reference(d)
+            assert s is reference_contact.classify(cl, d)
             seen.add((s.z, s.ground_contact))
+            # a pyramidal cone: the forces from mj_contactForce, the same rules
+            d_pyr.qpos[:], d_pyr.qvel[:], d_pyr.ctrl[:] = d.qpos, d.qvel, d.ctrl
+            mujoco.mj_forward(pyramidal, d_pyr)
+            s_pyr = cl_pyr.classify(d_pyr)
+            assert s_pyr is reference_contact.classify(cl_pyr, d_pyr)
+            seen_pyr.add(s_pyr.z)
     # flat, both edges of a foot, flight, double support and a fall were all compared
     zs = {z for z, _ in seen}
     assert {0, 2, 5, None} <= zs and len(zs & {1, 3, 4, 6}) >= 2, seen
     assert any(g for _, g in seen), seen
+    # the pyramidal path classifies too (its forces differ a little from the elliptic ones)
+    assert {0, 2, 5} <= seen_pyr and seen_pyr & {1, 3, 4, 6}, seen_pyr
 
 
 def test_state_ok_is_the_numpy_test():
@@ -237,17 +254,21 @@ def fail(*args, **kwargs):
     raise OSError("cache unavailable")
 caching.Cache.load_overload = fail
 caching.Cache.save_overload = fail
+import sys
+sys.path.insert(0, sys.argv[1])
 import tiltbot_mj, mujoco
+import reference_contact
 from tiltbot_mj.contact.classifier import ContactClassifier
 m = tiltbot_mj.load_model()
 d = mujoco.MjData(m)
 d.qpos[1] = -1e-4
 mujoco.mj_forward(m, d)
 cl = ContactClassifier(m)
-assert cl.classify(d) is cl.classify_reference(d)
+assert cl.classify(d) is reference_contact.classify(cl, d)
 print("ok", cl.classify(d).z)
 """
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+    tests = str(pathlib.Path(__file__).resolve().parent)
+    r = subprocess.run([sys.executable, "-c", code, tests], capture_output=True, text=True,
                        timeout=300, cwd=tmp_path)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split()[0] == "ok"

@@ -2,22 +2,21 @@
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
 from tiltbot_mj._compile import CACHE_ERRORS, disable_cache  # noqa: F401 (callers retry after a cache error)
 from tiltbot_mj._compile import jit as _jit
+
 
 @_jit
 def classify_code(geom, efc_address, efc_force, pos, xpos, xmat, site_xpos, cls, thr, tol):
     """``(state_ref * 4 + state_opp) * 2 + ground`` (states 0 none, 1 flat, 2 left, 3 right).
 
-    Same decisions as :meth:`tiltbot_mj.contact.ContactClassifier.classify` for an elliptic
-    cone. ``geom`` (ncon, 2), ``efc_address`` (ncon,), ``pos`` (ncon, 3) of the contacts;
-    ``efc_force`` (nefc,); ``xpos`` (nbody, 3), ``xmat`` (nbody, 9), ``site_xpos`` (nsite, 3)
-    world frame; ``cls`` int64 ``[floor, ref body, opp body, ref_edge_neg, ref_edge_pos,
-    opp_edge_neg, opp_edge_pos, kind of each geom (0 ref foot, 1 opp foot, 2 link, -1 other)]``;
+    The rules of :mod:`tiltbot_mj.contact.classifier`, for
+    :meth:`~tiltbot_mj.contact.ContactClassifier.classify`. ``geom`` (ncon, 2), ``efc_address``
+    (ncon,), ``pos`` (ncon, 3) of the contacts; ``efc_force``: contact i's normal force is
+    ``efc_force[efc_address[i]]`` (0 where the address is negative); ``xpos`` (nbody, 3),
+    ``xmat`` (nbody, 9), ``site_xpos`` (nsite, 3) world frame; ``cls`` int64 ``[floor, ref
+    body, opp body, ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos, kind of each geom
+    (0 ref foot, 1 opp foot, 2 link, -1 other)]``;
     ``thr`` the normal-force threshold, N; ``tol`` the sole tolerance, m.
     """
     floor = cls[0]

@@ -24,7 +24,11 @@ How a foot's state is read: every active foot-floor contact whose normal force e
 along the foot's local x axis (MuJoCo puts up to two corner contacts on each edge of a box, one
 per side in y). Contacts on both edges mean flat; contacts on one edge mean tilted about it.
 Contacts of the foot's top face (a foot turned over) and of a link count as ``ground_contact``
-of the robot body (a fall), not as a foot state.
+of the robot body (a fall), not as a foot state. A foot tilted about one edge is "left" when that
+edge's world x is smaller than the other edge's, else "right".
+
+The rules are evaluated by one compiled kernel (:func:`tiltbot_mj.contact._kernels.classify_code`);
+a readable Python reference of them lives in the tests (tests/reference_contact.py).
 """
 
 from __future__ import annotations
@@ -35,7 +39,6 @@ import mujoco
 import numpy as np
 
 from tiltbot_mj.contact import _kernels
-
 from tiltbot_mj.model.mjcf import LINK_NAMES, check_model
 
 FOOT_STATES = ("none", "flat", "left", "right")
@@ -113,7 +116,6 @@ class ContactClassifier:
         self._geom_kind = np.full(model.ngeom, -1, dtype=np.int64)
         self._geom_kind[list(self.foot_geoms)] = (0, 1)
         self._geom_kind[list(self.link_geoms)] = 2
-        self._kind_list = self._geom_kind.tolist()
         # the 32 possible results, built once (ContactState is immutable)
         self._states = {
             (r, o, g): ContactState(z=_Z_TABLE.get((r, o)), ref=r, opp=o, ground_contact=g)
@@ -145,23 +147,23 @@ class ContactClassifier:
         return out
 
     def classify(self, data: mujoco.MjData) -> ContactState:
-        """The contact state of ``data`` (after ``mj_forward`` or ``mj_step``).
-
-        With an elliptic cone (the model's) the decisions of :meth:`classify_reference` are
-        taken by the compiled :func:`tiltbot_mj._kernels.classify_code`; otherwise this is
-        :meth:`classify_reference`.
-        """
+        """The contact state of ``data`` (after ``mj_forward`` or ``mj_step``), decided by the
+        compiled :func:`tiltbot_mj.contact._kernels.classify_code` (the rules of the module
+        docstring). With an elliptic cone (the model's) the kernel reads the normal forces from
+        ``efc_force``; with a pyramidal one they come from :meth:`normal_forces`."""
         n = data.ncon
         if n == 0:
             return self._states[("none", "none", False)]
-        if not self._elliptic:
-            return self.classify_reference(data)
         views = self._views
         if views is None or views[0] is not data:
             views = self._bind(data)
         con = data.contact
-        args = (con.geom, con.efc_address, data.efc_force, con.pos, views[1], views[2],
-                views[3], self._cls, self.force_threshold, self.sole_tolerance)
+        if self._elliptic:
+            adr, force = con.efc_address, data.efc_force
+        else:  # contact i's normal force at index i (0 for an inactive contact)
+            adr, force = np.arange(n, dtype=con.efc_address.dtype), self.normal_forces(data)
+        args = (con.geom, adr, force, con.pos, views[1], views[2], views[3], self._cls,
+                self.force_threshold, self.sole_tolerance)
         try:
             code = _kernels.classify_code(*args)
         except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
@@ -174,73 +176,6 @@ class ContactClassifier:
             raise TypeError(f"data must be a mujoco.MjData, got {type(data).__name__}")
         self._views = (data, data.xpos, data.xmat, data.site_xpos)
         return self._views
-
-    def classify_reference(self, data: mujoco.MjData) -> ContactState:
-        """:meth:`classify` as plain Python (any cone); the readable form of the rules.
-
-        A plain loop over the few contacts (at most a handful): on such short arrays it is
-        several times cheaper than vectorised numpy, and this runs at every control step.
-        """
-        n = data.ncon
-        if n == 0:
-            return self._states[("none", "none", False)]
-        con = data.contact
-        geom = con.geom.tolist()
-        if self._elliptic:
-            adr = con.efc_address.tolist()
-            efc = data.efc_force
-            fn = [efc[a] if a >= 0 else 0.0 for a in adr]
-        else:
-            fn = self.normal_forces(data).tolist()
-        floor, kinds, thr = self.floor, self._kind_list, self.force_threshold
-        ground = False
-        # per foot: (any sole contact on the local -x half, on the local +x half)
-        neg = [False, False]
-        pos_edge = [False, False]
-        frames = [None, None]
-        positions = None
-        for i in range(n):
-            g0, g1 = geom[i]
-            if g0 == floor:
-                k = kinds[g1]
-            elif g1 == floor:
-                k = kinds[g0]
-            else:
-                continue
-            if k < 0 or fn[i] <= thr:
-                continue
-            if k == 2:
-                ground = True
-                continue
-            if positions is None:
-                positions = con.pos.tolist()
-            if frames[k] is None:
-                body = self.foot_bodies[k]
-                frames[k] = (data.xpos[body].tolist(), data.xmat[body].tolist())
-            (ox, oy, oz), r = frames[k]
-            px, py, pz = positions[i]
-            dx, dy, dz = px - ox, py - oy, pz - oz
-            # foot-frame coordinates: local x = R[:, 0] . d, local z = R[:, 2] . d
-            lz = r[2] * dx + r[5] * dy + r[8] * dz
-            if lz >= self.sole_tolerance:
-                ground = True  # the foot's top face: the foot has turned over
-                continue
-            lx = r[0] * dx + r[3] * dy + r[6] * dz
-            if lx < 0:
-                neg[k] = True
-            else:
-                pos_edge[k] = True
-        states = ["none", "none"]
-        for k in (0, 1):
-            if neg[k] and pos_edge[k]:
-                states[k] = "flat"
-            elif neg[k] or pos_edge[k]:
-                s_neg, s_pos = self.edge_sites[k]
-                x_neg = data.site_xpos[s_neg, 0]
-                x_pos = data.site_xpos[s_pos, 0]
-                x_touch, x_free = (x_neg, x_pos) if neg[k] else (x_pos, x_neg)
-                states[k] = "left" if x_touch < x_free else "right"
-        return self._states[(states[0], states[1], ground)]
 
 
 def classify(model: mujoco.MjModel, data: mujoco.MjData, force_threshold: float | None = None

@@ -3,24 +3,13 @@
 Layer above :mod:`tiltbot_mj.contact`. Modules:
 
 - :mod:`~tiltbot_mj.control.trajectories`: desired joint trajectories β_d(t);
-- :mod:`~tiltbot_mj.control.controller`: :class:`Controller`, :class:`ZmpFilter`;
-- ``_kernels``: the compiled per-step path.
+- :mod:`~tiltbot_mj.control.controller`: :class:`Controller` (mode-aware computed torque);
+- :mod:`~tiltbot_mj.control.zmp_filter`: :class:`ZmpFilter` (ZMP prediction and correction);
+- ``_kernels``, ``_trajectory_kernels``: the compiled law, the one implementation of it.
 """
 
-from tiltbot_mj.control.controller import (
-    Controller,
-    ControlStep,
-    Correction,
-    ZmpCoefficients,
-    ZmpFilter,
-    computed_torque,
-    correct_zmp,
-    fixed_base_torque,
-    inverse_dynamics,
-    point_jacobian,
-    zmp_coefficients,
-)
+from tiltbot_mj.control.controller import DEFAULT_ERROR_THRESHOLD, Controller, ControlStep
+from tiltbot_mj.control.zmp_filter import Correction, ZmpCoefficients, ZmpFilter
 
-__all__ = ["Controller", "ControlStep", "Correction", "ZmpCoefficients", "ZmpFilter",
-           "computed_torque", "correct_zmp", "fixed_base_torque", "inverse_dynamics",
-           "point_jacobian", "zmp_coefficients"]
+__all__ = ["Controller", "ControlStep", "Correction", "DEFAULT_ERROR_THRESHOLD",
+           "ZmpCoefficients", "ZmpFilter"]
