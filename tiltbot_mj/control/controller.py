@@ -6,7 +6,8 @@ Equations of motion of the free robot, eq. (1), with the active contact constrai
     Jc qdd + Jcdot qd = 0                              (each constrained point does not move)
 
 ``q = (xi, eta, alpha, beta1..beta5)`` (8,), ``S = [0_(5x3) I_5]`` (only the joints are driven),
-``Jc`` (k, 8) and ``lam`` (k,) the constraint forces. ``k`` follows the mode z (docs/conventions.md):
+``Jc`` (k, 8) and ``lam`` (k,) the constraint forces. ``k`` follows the mode z
+(docs/conventions.md):
 
 ====================  ===  ===============================================================
 mode                  k    constraint rows
