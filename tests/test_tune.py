@@ -93,3 +93,118 @@ def test_tune_recovers_a_perturbed_stepover(perturbed, tmp_path, capsys):
     assert cli.main([*args, "--out", str(out2), "--workers", "2", "--quiet"]) == 0
     assert out2.read_bytes() == out.read_bytes()
     assert cli.main([*args, "--out", str(out2), "--quiet"]) == 2
+
+
+# ----------------------------------------------------------------------------- flags
+
+SHORT_STAND = ["--set", "sim.duration=0.3"]
+
+
+def _objectives(path) -> tuple[float, float]:
+    """The start's and the best objective that the written file's header reports."""
+    import re
+    m = re.search(r"objective ([-+.\deE]+) -> ([-+.\deE]+)", path.read_text())
+    return float(m[1]), float(m[2])
+
+
+def test_goal_selects_the_objective(tmp_path, capsys):
+    """--budget 1 scores the start only; --goal decides which objective scores it: the
+    header's number is tune.objective of that rollout under the chosen goal (the stand never
+    lands on the other side, so the stepover goal adds the not-landed term)."""
+    sc = S.load("stand", ["sim.duration=0.3"])
+    log = run(load_model(), sc)
+    want = {g: tune.objective(log, g, duration=0.3)[0] for g in tune.GOALS}
+    assert want["stepover"] >= want["stand"] + 4.0
+    for goal in (None, "stand", "stepover"):
+        out = tmp_path / f"{goal}.toml"
+        argv = ["tune", "stand", *SHORT_STAND, "--budget", "1", "--out", str(out), "--quiet"]
+        assert cli.main(argv + (["--goal", goal] if goal else [])) == 0
+        start, best = _objectives(out)
+        assert start == best == pytest.approx(want[goal or "stand"], rel=1e-5)
+        assert f"goal {goal or 'stand'}" in out.read_text()
+
+
+def test_set_changes_the_tuned_scenario_and_force_overwrites(tmp_path, capsys):
+    out = tmp_path / "t.toml"
+    argv = ["tune", "stand", *SHORT_STAND, "--budget", "1", "--out", str(out), "--quiet"]
+    assert cli.main([*argv, "--set", "control.kp=321"]) == 0
+    assert S.load(str(out)).control.kp == 321.0
+    first = out.read_bytes()
+    assert cli.main([*argv, "--set", "control.kp=432"]) == 2  # exists: refused, untouched
+    assert "--force" in capsys.readouterr().err and out.read_bytes() == first
+    assert cli.main([*argv, "--set", "control.kp=432", "--force"]) == 0
+    assert S.load(str(out)).control.kp == 432.0
+
+
+def test_sigma_is_the_first_generations_spread(monkeypatch, tmp_path):
+    """--sigma F: CMA-ES's first generation scatters around the start with a standard
+    deviation of F times each range. The rollouts are replaced by a cheap cost that records
+    the candidates (the search, not the robot, is under test here)."""
+    # the stand's frequency 0.5 Hz and amplitude[2] 0.05 rad in the middle of their ranges
+    # (away from the bounds, where cma folds the samples back)
+    keys = ["trajectory.frequency=0:1", "trajectory.amplitude[2]=0:0.1"]
+    data = S.load("stand").to_dict()
+    u0 = np.array([data["trajectory"]["frequency"], data["trajectory"]["amplitude"][2] / 0.1])
+    assert u0 == pytest.approx([0.5, 0.5])
+    popsize = 4 + int(3 * math.log(2))
+    spread = {}
+    for sigma in (0.02, 0.2):
+        seen = []
+
+        def fake(job, seen=seen):
+            x = np.array([v for _, v in job[1]])
+            seen.append(x)
+            return float(np.sum((x - [0.7, 0.07]) ** 2))
+
+        monkeypatch.setattr(tune, "_evaluate", fake)
+        out = tmp_path / f"s{sigma}.toml"
+        argv = ["tune", "stand", "--budget", "41", "--seed", "3", "--sigma", str(sigma),
+                "--out", str(out), "--quiet"]
+        for k in keys:
+            argv += ["--param", k]
+        assert cli.main(argv) == 0
+        assert len(seen) == 41
+        u = np.array(seen[1:1 + popsize]) / [1.0, 0.1]  # the first generation, unit cube
+        spread[sigma] = float(np.sqrt(np.mean((u - u0) ** 2)))
+    # 12 draws of a normal with std sigma: their RMS is within a factor 2 of sigma but for a
+    # probability of 0.4 % (chi-square, 12 degrees of freedom); the seed fixes the draws
+    for sigma, rms in spread.items():
+        assert 0.5 * sigma < rms < 2 * sigma, spread
+
+
+def test_a_diverging_candidate_is_penalised_and_never_chosen(monkeypatch, tmp_path, capsys):
+    """A range of control.kp that reaches gains at which the stand diverges: those rollouts
+    score DIVERGED_COST (each is checked to diverge when run directly), the search goes on,
+    exit 0, and the written gain runs without diverging."""
+    scored = []
+    real = tune._evaluate
+
+    def recording(job):
+        f = real(job)
+        scored.append((job[1][0][1], f))
+        return f
+
+    monkeypatch.setattr(tune, "_evaluate", recording)
+    out = tmp_path / "kp.toml"
+    assert cli.main(["tune", "stand", *SHORT_STAND, "--param", "control.kp=100:1e9",
+                     "--budget", "9", "--seed", "1", "--out", str(out), "--quiet"]) == 0
+    model = load_model()
+    diverged = [kp for kp, f in scored if f == tune.DIVERGED_COST]
+    assert diverged, scored
+    from tiltbot_mj.sim.rollout import SimulationDiverged
+    for kp in diverged[:2]:
+        with pytest.raises(SimulationDiverged):
+            run(model, S.load("stand", ["sim.duration=0.3", f"control.kp={kp!r}"]))
+    start, best = _objectives(out)
+    assert best <= start < tune.DIVERGED_COST
+    assert not run(model, S.load(str(out))).incomplete
+
+
+def test_no_completed_rollout_exits_3_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "t.toml"
+    rc = cli.main(["tune", "stand", "--set", "control.kp=1e9", *SHORT_STAND, "--budget", "3",
+                   "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 3, err
+    assert err.startswith("tiltbot: error:") and "\n" not in err and "diverged" in err
+    assert list(tmp_path.iterdir()) == []

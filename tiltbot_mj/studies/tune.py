@@ -26,7 +26,9 @@ the other side, then z = 5 on it to the end)::
 ``ZMP margin``: over the rows in stable contact, the mean distance of the measured ZMP from
 the nearer edge of the support, divided by half the foot length (1: at the centre, 0: at an
 edge), clipped to [0, 1]; ``tau_ref = 1 N m``. With ``goal = "stand"`` the landing terms are
-dropped and the final stable mode is the start's. A diverged rollout scores ``J = 30``.
+dropped and the final stable mode is the start's. A diverged rollout scores ``J = 30``
+(the search goes on); when no rollout completes (every one diverged or was infeasible) the
+command writes nothing and exits with status 3.
 
 Reproducible: CMA-ES is seeded (``cma`` option ``seed = S + 1``; ``cma`` reads 0 as "from the
 clock") and a rollout is deterministic, and results are gathered in candidate order whatever
@@ -411,6 +413,10 @@ def main(args) -> int:
                    sigma0=args.sigma, progress=bar)
     finally:
         bar.close()
+    if res.f_best >= DIVERGED_COST:
+        cmdline.err(f"no rollout of the {res.evaluations} completed (each diverged or was "
+                    f"infeasible, cost {DIVERGED_COST:g}); nothing written to {out}")
+        return cmdline.EXIT_DIVERGED
     values = ", ".join(f"{p.key} = {v:.6g}" for p, v in zip(res.params, res.x_best))
     comment = (f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}, seed {args.seed}, "
                f"{res.evaluations} rollouts)\nfrom {path.name}: objective {res.f_start:.6g} -> "
