@@ -25,7 +25,7 @@ import sys
 import numpy as np
 import pytest
 
-from test_cli import REPO, TtyProcess, run_cli, run_proc, snapshot
+from test_cli import REPO, error_lines, interrupt_mid_run, run_cli, run_proc, snapshot
 from tiltbot_mj.model import paths
 from tiltbot_mj.model.mjcf import load_model
 from tiltbot_mj.sim import io, rollout, scenario
@@ -228,3 +228,53 @@ def test_sweep_with_a_diverging_job_exits_3_and_writes_every_output(tmp_path, ca
     rc, _, _ = run_cli(["run", "stand", "--set", "control.kp=1e9", "--duration", "0.2",
                         "--quiet", "--out", tmp_path / "r"], capsys)
     assert rc == 3
+
+
+# ----------------------------------------------------------------------------- signals
+
+SIGNALS = [signal.SIGINT, signal.SIGTERM]
+
+
+def _signal_word(sig) -> str:
+    return "SIGINT" if sig == signal.SIGINT else "SIGTERM"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", SIGNALS)
+def test_signal_during_tune_writes_no_file(tmp_path, sig):
+    """A real signal while CMA-ES runs its rollouts (the bar has counted some of the 200):
+    exit 130/143, one error line, and no tuned file, not even a temporary one."""
+    out = tmp_path / "t.toml"
+    rc, text, _ = interrupt_mid_run(["tune", "stepover", "--budget", "200", "--out", out], sig)
+    assert rc == 128 + sig, text
+    lines = error_lines(text)
+    assert len(lines) == 1 and _signal_word(sig) in lines[0] and "Traceback" not in text
+    assert list(tmp_path.iterdir()) == []
+
+
+# the video's bar ("video: ...| n/total [") past its first frame
+VIDEO_MID_RUN = r"video:\s*\d+%\|[^|]*\|\s*(?P<n>[1-9]\d*)/(?P<total>\d+) \["
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", SIGNALS)
+def test_signal_while_the_video_is_written_keeps_the_finished_files(tmp_path, sig):
+    """A real signal while ``run --render`` encodes its video (its bar has counted frames,
+    short of the 601 of 20 s at 30 fps): the log, CSV and plots written before it are
+    complete, the video and the summary (written after it) are absent, no temporary file."""
+    out = tmp_path / "o"
+    rc, text, m = interrupt_mid_run(["run", "stand", "--duration", "20", "--render", "--out",
+                                     out], sig, pattern=VIDEO_MID_RUN)
+    assert int(m["total"]) == 601
+    assert rc == 128 + sig, text
+    lines = error_lines(text)
+    assert len(lines) == 1 and _signal_word(sig) in lines[0] and "Traceback" not in text
+    names = {p.name for p in out.iterdir()}
+    assert names == {"log.npz", "log.csv", "plot.png", "snapshots.png"}, names
+    log = io.read_npz(out / "log.npz")
+    assert log["t"].shape == (20001,) and log["t"][-1] == pytest.approx(20.0)
+    with open(out / "log.csv") as f:
+        assert sum(1 for _ in f) == 20002
+    from PIL import Image
+    for png in ("plot.png", "snapshots.png"):
+        Image.open(out / png).load()
