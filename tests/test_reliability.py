@@ -1,5 +1,5 @@
 """Diverging simulations (exit 3, log kept and marked incomplete), an interrupted sweep (real
-signals; finished rows kept and resumed), and reproducibility of both engines (issue 8).
+signals; finished rows kept and resumed), and reproducibility of both engines.
 
 The MuJoCo engine's divergence by a large gain is tested in ``test_cli``; here: MuJoCo's own
 warning (a non-finite control), both failures of the hybrid engine (step-size collapse, too
@@ -77,8 +77,12 @@ def test_hybrid_too_many_events_exit_3(tmp_path, capsys, monkeypatch):
 
 # ----------------------------------------------------------------------------- sweep signals
 
-SWEEP_ARGS = ["walk", "--param", "control.kp=200:600:12", "--workers", "1", "--set",
-              "sim.duration=1.0", "--set", "trajectory.t_start=0.0", "--quiet"]
+# Four jobs of 8 s of standing each (about a second of computing apiece, several on a busy
+# machine): once the first job's journal line is there, the next one is far from done.
+SWEEP_PARAM = "control.kp=300:600:4"
+SWEEP_SETS = ["sim.duration=8.0"]
+SWEEP_ARGS = ["stand", "--param", SWEEP_PARAM, "--workers", "1", "--set", *SWEEP_SETS,
+              "--quiet"]
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
@@ -88,30 +92,31 @@ def test_interrupted_sweep_keeps_rows_and_resumes(sig, tmp_path):
     p = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", "sweep", *SWEEP_ARGS, "--out",
                           str(out)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True)
-    deadline = time.monotonic() + 60
-    while not (journal.exists() and journal.read_text().count("\n") >= 2):
+    deadline = time.monotonic() + 300
+    # ready: one job finished (the pool runs), the other three to go
+    while not (journal.exists() and journal.read_text().count("\n") >= 1):
         assert p.poll() is None and time.monotonic() < deadline, p.stderr.read()
         time.sleep(0.02)
     p.send_signal(sig)
-    _, err = p.communicate(timeout=60)
+    _, err = p.communicate(timeout=300)
     assert p.returncode == 128 + sig, err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
     lines = journal.read_text().splitlines()
     kept = {json.loads(x)["row"]["job"]: json.loads(x)["row"]["wall_s"] for x in lines}
-    assert 2 <= len(kept) < 12  # finished rows kept, whole lines only; not all jobs ran
+    assert 1 <= len(kept) < 4  # finished rows kept, whole lines only; not all jobs ran
     names = {x.name for x in out.iterdir()}
     assert not any(n.startswith(io.TMP_PREFIX) for n in names)
     assert "results.csv" not in names  # written only when all jobs are done
-    # Resume: the journal's jobs are not rerun (same wall_s), the rest are, 12 rows in all.
-    res = sweep.run_sweep("walk", [sweep.parse_param("control.kp=200:600:12")], out,
-                          overrides=["sim.duration=1.0", "trajectory.t_start=0.0"], workers=1)
+    # Resume: the journal's jobs are not rerun (same wall_s), the rest are, 4 rows in all.
+    res = sweep.run_sweep("stand", [sweep.parse_param(SWEEP_PARAM)], out,
+                          overrides=SWEEP_SETS, workers=1)
     assert res.resumed == len(kept)
-    assert [r["job"] for r in res.rows] == list(range(12))
+    assert [r["job"] for r in res.rows] == list(range(4))
     for r in res.rows:
         if r["job"] in kept:
             assert r["wall_s"] == kept[r["job"]]
     with open(out / "results.csv") as f:
-        assert len(f.read().splitlines()) == 13
+        assert len(f.read().splitlines()) == 5
 
 
 # ----------------------------------------------------------------------------- reproducibility
