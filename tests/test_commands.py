@@ -278,3 +278,106 @@ def test_signal_while_the_video_is_written_keeps_the_finished_files(tmp_path, si
     from PIL import Image
     for png in ("plot.png", "snapshots.png"):
         Image.open(out / png).load()
+
+
+# ----------------------------------------------------------------------------- analyze
+
+def _analyze_json(*args) -> dict:
+    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "analyze", *args, "--json"],
+                       capture_output=True, text=True, cwd=REPO, timeout=3600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout)
+
+
+@pytest.fixture(scope="module")
+def walk_analysis():
+    return _analyze_json("walk")
+
+
+@pytest.mark.slow  # minutes: two Jacobians of ten columns plus Newton steps
+def test_analyze_walk_finds_a_converged_stable_fixed_point(walk_analysis, model):
+    """``tiltbot analyze walk --json``: Newton's steps shrink the residual of the approach to
+    a small one, and the fixed point is checked by evaluating the return map there afresh;
+    the verdict follows from the multipliers it reports."""
+    from tiltbot_mj.studies import stroboscopic
+    r = walk_analysis
+    assert r["engine"] == "hybrid" and r["converged"] is True and r["stable"] is True
+    assert r["residual"] < 1e-9
+    assert r["newton"] and r["newton"][-1][1] == r["residual"]  # refined by Newton
+    assert r["residual"] < 1e-3 * r["approach"][-1]
+    # the verdict from the numbers: |lambda| < 1, and the moduli at eps and eps/4 agree
+    lam = np.array(r["floquet_multipliers"])
+    moduli = np.hypot(lam[:, 0], lam[:, 1])
+    np.testing.assert_allclose(moduli, r["moduli"], rtol=1e-12, atol=0)
+    assert moduli.max() < 1.0
+    np.testing.assert_allclose(r["moduli_eps4"][0], moduli[0], rtol=1e-3)
+    # P(x*) = x*: one period of the hybrid closed loop from the reported fixed point
+    sc = scenario.load("walk")
+    sm = stroboscopic.StroboscopicMap(model, sc, r["phase"], cycle=r["cycles"])
+    x = np.array(r["fixed_point"])
+    fx, _ = sm.evaluate(x)
+    assert np.linalg.norm(fx - x) < 1e-8
+
+
+@pytest.mark.slow
+def test_analyze_text_shows_the_result(walk_analysis, monkeypatch, capsys):
+    """Without --json: the same result as lines (the computation replaced by its result)."""
+    from tiltbot_mj.studies import analyze
+    monkeypatch.setattr(analyze, "analyze", lambda *a, **k: walk_analysis)
+    rc, out, err = run_cli(["analyze", "walk"], capsys)
+    assert rc == 0 and err == ""
+    assert f"residual |P(x*) - x*| = {walk_analysis['residual']:.2e}" in out
+    assert out.count("|   |") == len(walk_analysis["moduli"])  # one line per multiplier
+    assert "converged (eps and eps/4 agree)" in out and out.rstrip().endswith("stable")
+
+
+def test_analyze_flags_reach_the_analysis(monkeypatch, capsys):
+    """Each flag is handed to the analysis (which is replaced by a recorder here)."""
+    from tiltbot_mj.studies import analyze
+    seen = {}
+
+    def record(model, sc, engine, eps, cycles, **opts):
+        seen.update(engine=engine, eps=eps, cycles=cycles, kp=sc.control.kp, **opts)
+        raise ValueError("recorded")
+
+    monkeypatch.setattr(analyze, "analyze", record)
+    rc, _, err = run_cli(["analyze", "walk", "--eps", "1e-5", "--cycles", "3", "--newton", "1",
+                          "--phase", "0.25", "--set", "control.kp=350"], capsys)
+    assert rc == 2 and "recorded" in err
+    assert seen == dict(engine="hybrid", eps=1e-5, cycles=3, newton=1, phase=0.25, kp=350.0)
+    seen.clear()
+    run_cli(["analyze", "walk", "--engine", "mujoco", "--height", "0.01"], capsys)
+    assert seen == dict(engine="mujoco", eps=None, cycles=None, newton=2, height=0.01,
+                        kp=scenario.load("walk").control.kp)
+
+
+@pytest.mark.slow
+def test_analyze_mujoco_engine_runs_to_a_result():
+    """--engine mujoco (touchdown section): twelve multipliers of the free coordinates, a
+    verdict that needs convergence, and the section at the default height."""
+    r = _analyze_json("walk", "--engine", "mujoco", "--newton", "0")
+    assert r["engine"] == "mujoco" and "touchdown" in r["section"]
+    assert r["section_height"] == 0.005 and r["eps"] == 1e-2
+    assert len(r["moduli"]) == len(r["free"]) == 12 and len(r["fixed_point"]) == 13
+    assert np.all(np.isfinite(r["moduli"])) and math.isfinite(r["residual"])
+    assert (not r["stable"]) or r["converged"]
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["nosuch"], "unknown scenario"),
+    (["walk", "--eps", "0"], "--eps must be positive"),
+    (["walk", "--eps", "nan"], "--eps must be finite"),
+    (["walk", "--cycles", "x"], "--cycles must be an integer"),
+    (["walk", "--cycles", "-1"], "cycles must be a non-negative integer"),
+    (["walk", "--newton", "1.5"], "--newton must be an integer"),
+    (["walk", "--phase", "0"], "--phase must be positive"),
+    (["walk", "--height", "-0.01"], "--height must be positive"),
+    (["walk", "--set", "control.nosuch=1"], "unknown --set key"),
+    (["walk", "--engine", "bullet"], "invalid choice"),
+])
+def test_analyze_bad_input(argv, words, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(["analyze", *argv], capsys)
+    assert rc == 2 and out == ""
+    assert words in _one_error_line(err)
+    assert list(tmp_path.iterdir()) == []
