@@ -2,8 +2,11 @@
 
 The objective is checked on logs built by hand (each term against its definition); the search
 is checked end to end: a stepover perturbed so that it falls even with the ZMP filter is
-recovered by ``tiltbot tune`` within a small stated budget, the written file loads and runs,
-and the same seed writes the same bytes (with one worker and with two).
+recovered by ``tiltbot tune`` within a stated budget for several seeds (the budget has a
+margin over the seeds measured, so that the test does not hang on one seed's random stream),
+the written file loads and runs, and the same seed writes the same bytes (one worker and two).
+The flags: --goal, --set, --force, --sigma, and a diverged rollout (penalty; exit 3 when no
+rollout completes).
 """
 
 import math
@@ -23,7 +26,11 @@ from tiltbot_mj.sim.rollout import run
 # (the old foot lifted) to poses[loop_from - 1] (the taller pose)
 RISE_INDEX = S.read_toml(S.find("stepover"))["trajectory"]["loop_from"] - 2
 RISE = f"trajectory.durations[{RISE_INDEX}]"
-RECOVERY_BUDGET = 10               # rollouts
+# Regression pin (rollouts), with a margin over CMA-ES's random stream: over seeds 0..7 the
+# first working candidate of this recovery came at rollout 2, 3, 10, 7, 3, 4, 9, 3 (measured
+# when the test was written); twice the worst of those.
+RECOVERY_BUDGET = 20
+RECOVERY_SEEDS = (1, 2, 3)
 
 
 def _log(z, zmp=None, fell=False, tau=0.0):
@@ -73,13 +80,15 @@ def perturbed(tmp_path_factory):
     return p
 
 
-def test_tune_recovers_a_perturbed_stepover(perturbed, tmp_path, capsys):
+@pytest.mark.slow  # 80 stepover rollouts
+@pytest.mark.parametrize("seed", RECOVERY_SEEDS)
+def test_tune_recovers_a_perturbed_stepover(perturbed, tmp_path, capsys, seed):
     model = load_model()
     start = run(model, S.load(str(perturbed)))
     assert start.fell                                    # it falls, even with the filter
     out = tmp_path / "a.toml"
     args = ["tune", str(perturbed), "--param", f"{RISE}=0.05:0.5", "--budget",
-            str(RECOVERY_BUDGET), "--seed", "1"]
+            str(RECOVERY_BUDGET), "--seed", str(seed)]
     assert cli.main([*args, "--out", str(out)]) == 0
     line = capsys.readouterr().out
     assert "objective" in line and str(out) in line
@@ -88,6 +97,8 @@ def test_tune_recovers_a_perturbed_stepover(perturbed, tmp_path, capsys):
     t_land = motions.landing_time(log.t, log.z)
     assert not log.fell and log.z[-1] == 5 and math.isfinite(t_land)
     assert tune.landed_other_side(log)
+    if seed != RECOVERY_SEEDS[0]:
+        return
     # same seed, two workers: the same file, byte for byte; no overwrite without --force
     out2 = tmp_path / "b.toml"
     assert cli.main([*args, "--out", str(out2), "--workers", "2", "--quiet"]) == 0
