@@ -2,10 +2,11 @@
 
     python scripts/make_motions.py [--check]
 
-The parameters below were found by seeded random searches over them, scored by the behaviour
+The design's parameters live in ``tiltbot_mj.motions.designs`` (``STEPOVER_POSES``,
+``STEPOVER_TIMES``, ``stepover_dict``). They were found by seeded random searches over them, scored by the behaviour
 the paper reports (Figs. 3-4): without the ZMP filter the robot lands, rocks between tilted
 right and tilted left and falls; with it the new stance foot stays flat. The last search,
-``python scripts/search_stepover.py --n 400 --seed 3 --scale 0.06 --all``, ran every
+``python research/search_stepover.py --n 400 --seed 3 --scale 0.06 --all``, ran every
 candidate in MuJoCo and in the hybrid engine and kept those with that behaviour in both
 (README, "Both engines"). The landing was then made vertical: the swing ends with the foot
 flat ``hover`` m above its landing spot and comes down in ``descent_time`` (a foot arriving
@@ -14,38 +15,14 @@ sliding on its heel grazes the ground, and the rigid and the soft contact part t
 """
 
 import argparse
-import math
 import pathlib
 
+from tiltbot_mj.motions import designs
 from tiltbot_mj.motions import stepover as motions
 from tiltbot_mj.model import paths
 
-POSES = dict(step=0.1148, lift=0.0132, press=0.0021, swing_lam=0.7298, n_shift=2,
-             lam_tall=0.7793, a_hip=0.0848, a_knee=-0.2748, hover=0.015)
-TIMES = dict(swing_time=2.4742, shift_time=0.3209, lift_time=0.1481, rise_time=0.1966,
-             osc_time=0.7144, t_start=0.2, descent_time=0.2)
-HOLD_AFTER = 2.4       # s simulated after the swing ends (the landing is just before it)
-ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
-
-
-def stepover_dict(pose_params: dict | None = None, time_params: dict | None = None) -> dict:
-    """The stepover scenario dict of the design ``POSES``, ``TIMES`` updated by the given
-    parameters."""
-    pp, tp = {**POSES, **(pose_params or {})}, {**TIMES, **(time_params or {})}
-    poses = motions.dynamic_stepover_poses(**pp)
-    tr = motions.dynamic_stepover_table(poses, **tp)
-    t_swing_end = tp["t_start"] + tp["swing_time"] + (
-        tp["descent_time"] if "hover" in poses else 0.0)   # the table's own rule
-    return {
-        "name": "stepover",
-        "description": ("Stepover: the swing foot passes over the stance foot through the "
-                        "stretched pose and lands; the old foot lifts and swings on"),
-        "sim": {"duration": round(t_swing_end + HOLD_AFTER, 3)},
-        "initial": {"q0": [0.0, 0.0, 0.0, *map(float, poses["start"])], "place": "ref_flat"},
-        "control": {"correction": True, "margin": 0.02, "double_support": "com",
-                    "error_threshold": ERROR_THRESHOLD},
-        "trajectory": tr,
-    }
+POSES, TIMES = designs.STEPOVER_POSES, designs.STEPOVER_TIMES
+stepover_dict = designs.stepover_dict
 
 
 def main():

@@ -2,7 +2,8 @@
 
     python scripts/make_walk.py [--check] [--set NAME=VALUE ...]
 
-The design parameters (WALK below) were found by scripts/search_walk.py (both engines);
+The design parameters (``tiltbot_mj.motions.designs.WALK``) were found by
+research/search_walk.py (both engines);
 ``--set`` changes one of them (e.g. ``--set time_scale=1.5``) and ``--check`` prints the
 summary of the run with and without correction instead of writing the file.
 """
@@ -11,32 +12,11 @@ import argparse
 import dataclasses
 import pathlib
 
-from tiltbot_mj.motions import gait
+from tiltbot_mj.motions import designs, gait
 from tiltbot_mj.model import paths
 
-# Found by ``python scripts/search_walk.py`` (knee-forward branch; README, "Both engines"):
-# with correction it walks in MuJoCo and in the hybrid engine, without it it falls in both,
-# and the corrected walk is a stable period-1 orbit (``tiltbot analyze walk``).
-WALK = dict(time_scale=1.4682, swing_time=0.2181, com_start=-0.0603, back=0.1789, lift=0.0392,
-            tilt_time=0.1815, start_guess=gait.KNEE_FORWARD)
-STEPS = 22
-LEG_RESOLUTION = 0.001  # s: legs in whole control steps (the stroboscopic map needs them)
-# ZMP filter: 2 cm security margin; never switched off by the control error (the tilting
-# legs are excluded by control.correction_legs instead, and the landing's error spikes would
-# otherwise switch it off exactly when the stance foot starts to tilt unintentionally).
-# The margin can decide the walk's periodic orbit: with 2 cm the corrected walk settles onto
-# a period-1 orbit (hybrid stroboscopic map: largest Floquet multiplier 6e-3); an earlier
-# design with 5 cm never settled (one multiplier 9.4, the stance ankle rate, growing through
-# unplanned heel tilts) although it still walked 22 steps in MuJoCo.
-MARGIN = 0.02
-ERROR_THRESHOLD = 1e6
-
-
-def walk_dict(params: dict | None = None) -> dict:
-    """The walk scenario dict of the design ``WALK`` updated by ``params``."""
-    p = gait.WalkParams(**{**WALK, **(params or {})})
-    return gait.scenario_dict(p, steps=STEPS, margin=MARGIN, error_threshold=ERROR_THRESHOLD,
-                              leg_resolution=LEG_RESOLUTION)
+WALK = designs.WALK
+walk_dict = designs.walk_dict
 
 
 def main():

@@ -2,14 +2,13 @@
 piecewise smooth), the hybrid stroboscopic map against the hybrid rollout, and the walk's
 Floquet multipliers converging between two finite-difference steps (CLI JSON)."""
 
-import json
 import math
 
 import numpy as np
 import pytest
 
 from tiltbot_mj import load_model
-from tiltbot_mj.studies import analyze
+from tiltbot_mj.studies import analyze, floquet, stroboscopic
 from tiltbot_mj.apps import cli
 from tiltbot_mj.sim import scenario
 
@@ -125,8 +124,8 @@ def test_structured_jacobian_converges_on_a_smooth_map():
     J4 = analyze.structured_jacobian(ev, x0, 2.5e-3, 0)[0]
     e4 = np.abs(J4 - exact).max()
     assert e4 < e1 / 10  # a quarter of eps cuts the error by about 16
-    assert analyze._moduli_agree(np.linalg.eigvals(exact), np.linalg.eigvals(J4))
-    assert not analyze._moduli_agree([2.0, 0.0], [2.5, 0.0])
+    assert floquet.moduli_agree(np.linalg.eigvals(exact), np.linalg.eigvals(J4))
+    assert not floquet.moduli_agree([2.0, 0.0], [2.5, 0.0])
 
 
 def test_stroboscopic_map_reproduces_the_hybrid_rollout():
@@ -138,7 +137,7 @@ def test_stroboscopic_map_reproduces_the_hybrid_rollout():
     sc = scenario.load("walk")
     sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES - 1)
     assert sm.approach.z[int(round(sm.t_s / sm.dt))] == 2  # the automatic phase: a flat stance
-    log = rollout.run(m, analyze._with_duration(sc, sm.t_s + sm.period), engine="hybrid")
+    log = rollout.run(m, stroboscopic.with_duration(sc, sm.t_s + sm.period), engine="hybrid")
     k = int(round(sm.t_s / sm.dt))
     assert log.z[k] == 2 and log.z[-1] == 2
     np.testing.assert_allclose(log.q[k, 1:3], 0, atol=1e-12)    # eta, alpha of a flat foot
@@ -155,7 +154,6 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     # central differences at eps / 4 along a random direction (the whole Jacobian's action;
     # a full second Jacobian would double the test's time). The shipped walk is stable:
     # every multiplier inside the unit circle.
-    from tiltbot_mj.sim import rollout
     m = load_model()
     sc = scenario.load("walk")
     sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES)
@@ -166,7 +164,7 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     h = eps / 4
     r = np.random.default_rng(0).standard_normal(10)
     r /= np.linalg.norm(r)
-    (fx, s0), (fp, sp), (fm, sm_) = analyze._map(sm.evaluate, [x, x + h * r, x - h * r], 2)
+    (fx, s0), (fp, sp), (fm, sm_) = floquet._map(sm.evaluate, [x, x + h * r, x - h * r], 2)
     # a period-1 orbit: the section state returns to itself (the approach has settled; stick/
     # slip switches are located to the integrator's tolerance)
     assert np.linalg.norm(fx - x) < 1e-5
@@ -193,8 +191,8 @@ def test_a_periodic_cosine_scenario_has_a_section_too():
     # the automatic phase is found in a flat stance of the reference foot
     m = load_model()
     sc = scenario.load("stand", ["sim.duration=1"])
-    assert analyze._loop_start(sc.trajectory_obj()) == sc.trajectory.t_start
-    assert analyze._loop_start(scenario.load("walk").trajectory_obj()) == \
+    assert stroboscopic.loop_start(sc.trajectory_obj()) == sc.trajectory.t_start
+    assert stroboscopic.loop_start(scenario.load("walk").trajectory_obj()) == \
         scenario.load("walk").trajectory.t_start  # loop_from = 0
     sm = analyze.StroboscopicMap(m, sc, phase=None, cycle=0)
     assert sm.period == pytest.approx(sc.trajectory_obj().period()) and math.isfinite(sm.period)

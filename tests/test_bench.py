@@ -4,7 +4,8 @@ import json
 import subprocess
 import sys
 
-SECTIONS = ("machine", "closed_loop", "analytic", "hybrid", "render", "sweep", "goals")
+SECTIONS = ("machine", "closed_loop", "analytic", "hybrid", "control", "engines", "render",
+            "sweep", "goals")
 
 
 def test_bench_quick_json_runs_and_prints_every_section():
@@ -22,8 +23,22 @@ def test_bench_quick_json_runs_and_prints_every_section():
     # The bare loop ran as many physics steps as the closed loop: one step per timestep.
     assert cl["physics_steps"] == round(cl["simulated_s"] / cl["timestep"])
     assert abs(cl["ratio"] - cl["closed_us_per_step"] / cl["bare_us_per_step"]) < 1e-9 * cl["ratio"]
+    assert cl["loop_us_per_step"] > 0
+    assert abs(cl["loop_ratio"] - cl["loop_us_per_step"] / cl["bare_us_per_step"]) < 1e-9
     if r["analytic"]["available"]:
         assert r["analytic"]["agree"] is True  # both sides computed the same M and N + G
+        assert r["analytic"]["mujoco_forward_us"] > 0 and r["analytic"]["mujoco_fwd_pos_vel_us"] > 0
+    ctl = r["control"]
+    assert set(ctl["parts_us"]) == {"trajectory", "controller_step", "classify",
+                                    "rne_post_constraint", "zmp_measure"}
+    assert set(ctl["every"]) == {"1", "2", "5", "10"}
+    for v in ctl["every"].values():
+        assert abs(v["ratio"] - v["us_per_step"] / ctl["bare_us_per_step"]) < 1e-9 * v["ratio"]
+        assert 0.0 <= v["filter_active"] <= 1.0
+    for row in r["engines"].values():
+        for engine in ("hybrid", "mujoco"):
+            e = row[engine]
+            assert e["simulated_s"] <= row["duration_s"] + 1e-9 and e["wall_s"] > 0
     sw = r["sweep"]
     assert abs(sw["speedup"] - sw["elapsed_s_1"] / sw["elapsed_s_2"]) < 1e-9 * sw["speedup"]
     assert set(r["goals"]) == {"closed_loop_ratio", "stepover_realtime_factor", "sweep_speedup"}

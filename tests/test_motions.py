@@ -182,41 +182,39 @@ def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(
     assert np.sqrt(np.mean(da * da)) < 0.01
 
 
-def _search_stepover():
-    import importlib.util
-    import pathlib
-    path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "search_stepover.py"
-    spec = importlib.util.spec_from_file_location("search_stepover", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_stepover_search_helpers():
-    ss = _search_stepover()
-    mm = ss.make_motions
-    before = dict(mm.POSES), dict(mm.TIMES)
+def test_stepover_design_and_its_evaluation():
+    from tiltbot_mj.motions import designs
+    from tiltbot_mj.studies import designs as evaluation
+    poses, times = designs.STEPOVER_POSES, designs.STEPOVER_TIMES
+    before = dict(poses), dict(times)
     # the unmoved design is the shipped scenario; a moved one differs and leaves the
-    # generator's parameters as they were
+    # design's parameters as they were
     shipped = S.load("stepover")
-    assert ss.design(dict(mm.POSES), dict(mm.TIMES))["trajectory"]["durations"] == \
+    assert designs.stepover_dict()["trajectory"]["durations"] == \
         pytest.approx(shipped.trajectory.durations, abs=1e-6)
-    moved = ss._perturbed(mm.POSES, mm.TIMES, 0)
-    assert moved[0]["n_shift"] == mm.POSES["n_shift"] and moved[1]["t_start"] == 0.2
-    assert moved != (mm.POSES, mm.TIMES) and moved == ss._perturbed(mm.POSES, mm.TIMES, 0)
-    d = ss.design(*moved)
-    assert d["trajectory"]["durations"] != mm.stepover_dict()["trajectory"]["durations"]
-    assert (dict(mm.POSES), dict(mm.TIMES)) == before
+    fixed = {"n_shift", "t_start"}
+
+    def moved_by(j):
+        r = np.random.default_rng(j)
+        return tuple(evaluation.perturbed(d, r, 0.02, fixed) for d in (poses, times))
+    moved = moved_by(0)
+    assert moved[0]["n_shift"] == poses["n_shift"] and moved[1]["t_start"] == 0.2
+    assert moved != (poses, times) and moved == moved_by(0) and moved != moved_by(1)
+    assert all(k in fixed or abs(v / poses[k] - 1) < 0.2 for k, v in moved[0].items())
+    d = designs.stepover_dict(*moved)
+    assert d["trajectory"]["durations"] != designs.stepover_dict()["trajectory"]["durations"]
+    assert (dict(poses), dict(times)) == before
     ok = {"fell": False, "stands": True, "alternations": 2}
     fall = {"fell": True, "stands": False, "alternations": 3}
     out = {("mujoco", True): ok, ("hybrid", True): ok,
            ("mujoco", False): fall, ("hybrid", False): fall}
-    assert ss.paper_result(out)
-    assert not ss.paper_result({**out, ("hybrid", False): {**fall, "fell": False}})
-    assert not ss.paper_result({**out, ("mujoco", False): {**fall, "alternations": 1}})
-    assert not ss.paper_result({**out, ("hybrid", True): {**ok, "stands": False}})
+    paper = evaluation.stepover_paper_result
+    assert paper(out)
+    assert not paper({**out, ("hybrid", False): {**fall, "fell": False}})
+    assert not paper({**out, ("mujoco", False): {**fall, "alternations": 1}})
+    assert not paper({**out, ("hybrid", True): {**ok, "stands": False}})
     a = {"segments": [(0.0, 2), (1.0, 3), (1.5, 0)], "alpha": np.zeros(4)}
     b = {"segments": [(0.0, 2), (1.002, 3), (1.6, 5)], "alpha": np.full(4, 0.1)}
-    g = ss.agreement({("mujoco", True): a, ("hybrid", True): b})
+    g = evaluation.stepover_agreement({("mujoco", True): a, ("hybrid", True): b})
     assert g["common_prefix"] == 2 and not g["same_modes"]
     assert g["prefix_gap_s"] == pytest.approx(0.002) and g["alpha_rms"] == pytest.approx(0.1)

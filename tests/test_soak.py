@@ -1,49 +1,56 @@
-"""A tiny soak (scripts/soak.py, n = 5): random settings run without a failure, and its
-counts add up to what each rollout, repeated on its own, gives."""
+"""A tiny soak: rollouts with random settings (scenario, engine, gains, margin, filter,
+initial noise, timestep, duration) end as finished, fell or diverged, never otherwise; the log
+they report (also a diverged one's) holds finite numbers; and the same settings give the same
+run again. (``research/soak.py`` runs hundreds of these.)"""
 
-import importlib.util
-import json
-import pathlib
+import numpy as np
+import pytest
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+from tiltbot_mj import load_model
+from tiltbot_mj.sim import rollout, scenario
 
-
-def _soak():
-    spec = importlib.util.spec_from_file_location("soak", REPO / "scripts" / "soak.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+SCENARIOS = ("stand", "drop_flat", "drop_edge", "flight", "tilt_push", "stepover", "walk")
 
 
-def test_tiny_soak_has_no_failure(tmp_path, capsys):
-    soak = _soak()
-    out = tmp_path / "soak.json"
-    rc = soak.main(["--n", "5", "--seed", "3", "--hybrid", "0.4", "--json", str(out)])
-    text = capsys.readouterr()
-    assert rc == 0, text.err
-    results = json.loads(out.read_text())
-    assert [r["i"] for r in results] == list(range(5))
-    assert {r["outcome"] for r in results} <= {"finished", "fell", "diverged"}
-    line = text.out.splitlines()[0]
-    for outcome in ("finished", "fell", "diverged"):
-        n = sum(r["outcome"] == outcome for r in results)
-        assert f"{n} {outcome}" in line
-    assert "0 failures" in line
-    # The settings are a pure function of (seed, i): rollout 2 on its own is the same run.
-    again = soak.run_one(dict(soak.draw(3, 2, 0.4), cli=False))
-    first = results[2]
-    assert again["sets"] == first["sets"] and again["outcome"] == first["outcome"]
-    assert again["t_end"] == first["t_end"]
+def _draw(i: int) -> tuple[str, str, int, list[str]]:
+    """Settings of rollout ``i``: scenario, engine, seed, ``--set`` overrides (sane ranges: a
+    gain up to 2e5 1/s^2 diverges at a 1 ms step, which is an outcome, not a failure)."""
+    rng = np.random.default_rng([3, i])
+    engine = "hybrid" if rng.random() < 0.4 else "mujoco"
+    duration = rng.uniform(0.05, 0.3) if engine == "hybrid" else rng.uniform(0.1, 1.5)
+    sets = [f"sim.duration={duration!r}",
+            f"sim.timestep={[0.00025, 0.0005, 0.001][rng.integers(3)]!r}",
+            "sim.control_dt=0.001",
+            f"control.kp={float(np.exp(rng.uniform(np.log(50.0), np.log(2e5))))!r}",
+            f"control.kd={float(rng.uniform(0.0, 120.0))!r}",
+            f"control.margin={float(rng.uniform(0.0, 0.06))!r}",
+            f"control.correction={'true' if rng.random() < 0.8 else 'false'}",
+            f'control.variant="{["all", "ankle"][rng.integers(2)]}"',
+            f"initial.noise={float(rng.uniform(0.0, 0.05))!r}",
+            f"initial.noise_qd={float(rng.uniform(0.0, 0.5))!r}"]
+    return SCENARIOS[rng.integers(len(SCENARIOS))], engine, int(rng.integers(2**31)), sets
 
 
-def test_a_broken_rollout_is_a_failure(monkeypatch):
-    """An unexpected exception inside a rollout is reported as a failure, not swallowed."""
-    soak = _soak()
-    from tiltbot_mj.sim import rollout
+def _run(model, i: int):
+    """``(outcome, log)`` of rollout ``i``; any exception but a divergence propagates."""
+    name, engine, seed, sets = _draw(i)
+    try:
+        log = rollout.run(model, scenario.load(name, sets), engine=engine, seed=seed)
+    except rollout.SimulationDiverged as exc:
+        return "diverged", exc.log
+    return ("fell" if log.fell else "finished"), log
 
-    def boom(*a, **k):
-        raise RuntimeError("injected")
-    monkeypatch.setattr(rollout, "run", boom)
-    res = soak.run_one(dict(soak.draw(0, 0, 0.0), cli=False))
-    assert res["outcome"] == "failure" and "injected" in res["error"]
-    assert soak.main(["--n", "1"]) == 1
+
+@pytest.mark.parametrize("i", range(5))
+def test_random_settings_end_in_a_known_outcome_with_a_finite_log(i):
+    model = load_model()
+    outcome, log = _run(model, i)
+    assert outcome in {"finished", "fell", "diverged"}
+    for k in ("t", "q", "qd", "tau"):
+        assert np.all(np.isfinite(np.asarray(getattr(log, k), float))), k
+    if outcome == "finished":
+        name, _, _, sets = _draw(i)
+        assert abs(log.t[-1] - scenario.load(name, sets).sim.duration) <= 0.0005 + 1e-9  # the grid
+    # the settings are a pure function of i, and a rollout of them is deterministic
+    again, log2 = _run(model, i)
+    assert again == outcome and np.array_equal(log2.q, log.q)

@@ -75,7 +75,10 @@ def test_segments_locate_a_touchdown_between_rows():
 
 
 def test_main_json(capsys):
-    assert validate.main(["--json", "--case", "flight"]) == 0
+    import argparse
+    parser = argparse.ArgumentParser()
+    validate.add_arguments(parser)
+    assert validate.main(parser.parse_args(["--json", "--case", "flight"])) == 0
     out = capsys.readouterr().out
     import json
     row = json.loads(out)["scenarios"][0]

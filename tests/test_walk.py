@@ -184,15 +184,14 @@ def test_knee_forward_branch_keeps_the_swing_foot_above_the_ground():
     assert low > 0 and knee.max() < 0
 
 
-def test_walk_search_designs_have_whole_millisecond_legs_and_judge_both_engines():
-    import importlib.util
-    import pathlib
-    path = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "search_walk.py"
-    spec = importlib.util.spec_from_file_location("search_walk", path)
-    sw = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(sw)
-    params = {k: (lo + hi) / 2 for k, (lo, hi) in sw.BOX.items()}
-    d = sw.design(params, gait.KNEE_FORWARD)
+def test_walk_designs_have_whole_millisecond_legs_and_are_judged_in_both_engines():
+    from tiltbot_mj.motions import designs
+    from tiltbot_mj.studies import designs as evaluation
+    # the shipped design moved by 5 % (not rounded): its legs are still whole milliseconds
+    params = evaluation.perturbed({k: v for k, v in designs.WALK.items() if k != "start_guess"},
+                                  0, 0.05, digits=None)
+    assert all(abs(v / designs.WALK[k] - 1) > 1e-6 for k, v in params.items())
+    d = designs.walk_dict(dict(params, start_guess=gait.KNEE_FORWARD))
     legs = np.array(d["trajectory"]["durations"])
     np.testing.assert_allclose(legs * 1000, np.round(legs * 1000), atol=1e-9)
     T = scenario.from_dict(d).trajectory_obj().period()
@@ -201,7 +200,8 @@ def test_walk_search_designs_have_whole_millisecond_legs_and_judge_both_engines(
         gait.scenario_dict(gait.WalkParams(time_scale=1.4), leg_resolution=0.0)
     ok = {("mujoco", True): (False, None, 8, 1.0), ("hybrid", True): (False, None, 8, 1.0),
           ("mujoco", False): (True, 3.0, 2, 0.3), ("hybrid", False): (True, 4.0, 2, 0.3)}
-    assert sw.paper_result(ok)
-    assert not sw.paper_result({**ok, ("hybrid", False): (False, None, 8, 1.0)})
-    assert not sw.paper_result({**ok, ("mujoco", True): (True, 5.0, 3, 0.5)})
-    assert not sw.paper_result({**ok, ("mujoco", False): (True, 9.0, 6, 0.9)})  # too late
+    paper = evaluation.walk_paper_result
+    assert paper(ok)
+    assert not paper({**ok, ("hybrid", False): (False, None, 8, 1.0)})
+    assert not paper({**ok, ("mujoco", True): (True, 5.0, 3, 0.5)})
+    assert not paper({**ok, ("mujoco", False): (True, 9.0, 6, 0.9)})  # too late

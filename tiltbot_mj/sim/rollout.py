@@ -13,6 +13,10 @@ MuJoCo loop, per control step k (time t_k = k * control_dt)::
 ``d``; therefore row k of the log holds one consistent instant: (t_k, q_k, qd_k, tau_k, z_k,
 zmp_k). The last row (t = duration) is computed with ``mj_forward`` and not integrated.
 
+:func:`closed_loop` is this loop, the only one of the package: :func:`run` gives it the
+scenario's start and rows; the studies (``validate``, ``analyze``, ``bench``) give it their own
+start, rows, per-row probes or a ``watch`` that ends it early.
+
 Ends of a run:
 - a fall (a link or a foot's top face touches the floor, ``ContactState.ground_contact``) ends
   the run at that row with ``fell=True`` and ``fall_time``; not an error;
@@ -209,59 +213,115 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
     d.qpos[:] = q0
     d.qvel[:] = qd0
     ctrl = controller if controller is not None else make_controller(m, scenario)
-    classifier = ContactClassifier(m)
-    zmp_meter = ZmpMeter(m, classifier)
-    measure = zmp_meter.measure
-    nan = np.nan
-
     n_rows = int(round(scenario.sim.duration / cdt)) + 1
-    t = np.arange(n_rows) * cdt
-    q = np.zeros((n_rows, 8))
-    qd = np.zeros((n_rows, 8))
-    tau = np.zeros((n_rows, 5))
-    z = np.zeros(n_rows, dtype=np.int8)
-    zmp = np.full(n_rows, np.nan)
-    filt = np.zeros(n_rows, dtype=bool)
-    bounds = np.full((n_rows, 2), np.nan)
-    sat = np.zeros(n_rows, dtype=bool)
+    log = closed_loop(m, d, ctrl, np.arange(n_rows) * cdt, nstep=nstep,
+                      progress=progress).log
+    if log.error:
+        raise SimulationDiverged(log.error, log)
+    return log
 
-    # Mode of the initial state, for the controller's first call.
-    mujoco.mj_forward(m, d)
-    z_prev = classifier.classify(d).z
+
+_FROM_STATE = object()  # closed_loop's z0 default: classify the starting state
+
+
+@dataclasses.dataclass
+class LoopRun:
+    """What :func:`closed_loop` returns.
+
+    Attributes:
+      log: the rows run (``fell``, ``incomplete`` and ``error`` as in :func:`run`; a
+        divergence is reported here, not raised).
+      probes: ``{name: (rows, ...) array}``, one value per logged row (``probes`` argument).
+      z: the mode classified at the last row run (the controller's ``z`` of a next row).
+      stopped: ``watch`` ended the loop (at row ``len(log.t)``, which was not controlled).
+    """
+
+    log: RolloutLog
+    probes: dict
+    z: typing.Any
+    stopped: bool = False
+
+
+def closed_loop(m: mujoco.MjModel, d: mujoco.MjData, ctrl, t: np.ndarray, *, nstep: int = 1,
+                z0=_FROM_STATE, forward_last: bool = True, classifier=None,
+                watch: typing.Callable | None = None, probes: dict | None = None,
+                progress: typing.Callable[[int, int], None] | None = None) -> LoopRun:
+    """The MuJoCo closed loop (module docstring) from the state in ``d`` over the rows ``t``.
+
+    Args:
+      m, d: the model (its timestep is the physics step) and the data holding the start
+        (``qpos``, ``qvel``); ``d`` is advanced in place.
+      ctrl: controller with ``step(t, data, z) -> tau (5,)`` and ``last`` (``filter_active``,
+        ``bounds``, ``saturated``).
+      t: (N,) row times, s, ``nstep`` physics steps apart (``d.time`` is set to each).
+      nstep: physics steps per row (the torque is held over the ``nstep - 1`` extra ones).
+      z0: the controller's mode for the first row; default: ``mj_forward`` and the mode of
+        the starting state.
+      forward_last: the last row is computed with ``mj_forward`` and not integrated (a log
+        ending at ``t[-1]``); ``False`` integrates every row (``d`` ends one row after it).
+      classifier: a ``ContactClassifier`` of ``m`` (default: a new one).
+      watch: ``watch(k, t_k, d) -> bool`` after ``mj_step1`` of row k; True ends the loop
+        before row k is controlled or logged.
+      probes: ``{name: (shape, fn)}``; ``fn(d)`` after ``mj_step1`` of each row (state and
+        kinematics at t_k) gives that row's value of shape ``shape``.
+      progress: ``progress(rows_done, rows_total)`` about a hundred times.
+
+    Returns:
+      :class:`LoopRun`. A fall ends the rows at the fall's row; a divergence before the
+      diverged row (``log.incomplete``).
+    """
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"), _quiet_mujoco_warnings():
+        return _closed_loop(m, d, ctrl, np.asarray(t, dtype=float), nstep, z0, forward_last,
+                            ContactClassifier(m) if classifier is None else classifier,
+                            watch, probes or {}, progress)
+
+
+def _closed_loop(m, d, ctrl, t, nstep, z0, forward_last, classifier, watch, probes,
+                 progress) -> LoopRun:
+    """:func:`closed_loop` with its arguments resolved."""
+    measure = ZmpMeter(m, classifier).measure
+    nan = np.nan
+    n_rows = len(t)
+    q, qd, tau, z, zmp, filt, bounds, sat = rows_out = _row_buffers(n_rows)
+    probe_fns = [(np.zeros((n_rows,) + tuple(shape)), fn) for shape, fn in probes.values()]
+
+    if z0 is _FROM_STATE:  # mode of the initial state, for the controller's first call
+        mujoco.mj_forward(m, d)
+        z0 = classifier.classify(d).z
+    z_prev = z0
     for w in _WARNINGS:
         d.warning[w].number = 0
-
     step1, step2, step, post = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step, \
         mujoco.mj_rnePostConstraint
     forward = mujoco.mj_forward
     classify = classifier.classify
     warn = [d.warning[w] for w in _WARNINGS]
     isfinite = np.isfinite
-    state_ok = _kernels.state_ok  # |qd|^2 < max_speed2 and q, tau finite
+    state_ok = _state_check()  # |qd|^2 < max_speed2 and q, tau finite
     max_speed2 = MAX_SPEED**2
     ctrl_step = ctrl.step
     qpos, qvel, dctrl = d.qpos, d.qvel, d.ctrl
-    try:
-        state_ok(qpos, qvel, np.zeros(5), max_speed2)  # compiled (or loaded) before the loop
-    except _kernels.CACHE_ERRORS:
-        _kernels.disable_cache()
     every = max(1, n_rows // 100)
-    fell, fall_time, error = False, float("nan"), ""
-    rows = n_rows
-    steps = 0
+    fell, fall_time, error, stopped = False, float("nan"), "", False
+    rows, steps = n_rows, 0
     wall0 = time.perf_counter()
     for k in range(n_rows):
         tk = t[k]
         d.time = tk
         step1(m, d)
+        if watch is not None and watch(k, tk, d):
+            rows, stopped = k, True
+            break
         q[k] = qpos
         qd[k] = qvel
+        for arr, fn in probe_fns:
+            arr[k] = fn(d)
         u = ctrl_step(tk, d, z_prev)
         if type(u) is not np.ndarray:  # a controller may return any (5,) sequence
             u = np.asarray(u, dtype=float)
         tau[k] = u
         dctrl[:] = u
-        last = k == n_rows - 1
+        last = forward_last and k == n_rows - 1
         if last:
             forward(m, d)
         else:
@@ -294,11 +354,11 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
             error = (f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
                      f"({bad}); lower sim.timestep or the control gains")
             break
+        z_prev = zk
         if cs.ground_contact:
             fell, fall_time = True, float(tk)
             rows = k + 1
             break
-        z_prev = zk
         if nstep > 1 and not last:
             for _ in range(nstep - 1):
                 step(m, d)
@@ -309,10 +369,28 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
     if progress is not None:
         progress(rows, n_rows)
 
-    log = RolloutLog(t=t[:rows], q=q[:rows], qd=qd[:rows], tau=tau[:rows], z=z[:rows],
-                     zmp=zmp[:rows], filter_active=filt[:rows], zmp_bounds=bounds[:rows],
-                     fell=fell, fall_time=fall_time, incomplete=bool(error), error=error,
-                     steps=steps, sim_wall_s=wall, saturated=sat[:rows])
-    if error:
-        raise SimulationDiverged(error, log)
-    return log
+    q, qd, tau, z, zmp, filt, bounds, sat = (a[:rows] for a in rows_out)
+    log = RolloutLog(t=t[:rows], q=q, qd=qd, tau=tau, z=z, zmp=zmp, filter_active=filt,
+                     zmp_bounds=bounds, fell=fell, fall_time=fall_time, incomplete=bool(error),
+                     error=error, steps=steps, sim_wall_s=wall, saturated=sat)
+    return LoopRun(log, {name: arr[:rows] for name, (arr, _) in zip(probes, probe_fns)},
+                   z_prev, stopped)
+
+
+def _row_buffers(n_rows: int) -> tuple:
+    """Empty rows of a log: q, qd (N, 8), tau (N, 5), z (N,) int8, zmp (N,) NaN,
+    filter_active (N,), zmp_bounds (N, 2) NaN, saturated (N,)."""
+    return (np.zeros((n_rows, 8)), np.zeros((n_rows, 8)), np.zeros((n_rows, 5)),
+            np.zeros(n_rows, dtype=np.int8), np.full(n_rows, np.nan),
+            np.zeros(n_rows, dtype=bool), np.full((n_rows, 2), np.nan),
+            np.zeros(n_rows, dtype=bool))
+
+
+def _state_check():
+    """The compiled ``state_ok(qpos, qvel, tau, max_speed2)``, compiled (or loaded from the
+    cache, or compiled in memory when the cache fails) before the loop uses it."""
+    try:
+        _kernels.state_ok(np.zeros(8), np.zeros(8), np.zeros(5), 1.0)
+    except _kernels.CACHE_ERRORS:
+        _kernels.disable_cache()
+    return _kernels.state_ok

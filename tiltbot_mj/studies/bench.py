@@ -13,17 +13,30 @@ Sections (keys of the JSON object):
     and timestep from the same initial state: ``d.ctrl[:] = tau``; ``mj_step`` with the logged
     torques replayed, as many physics steps. ``ratio`` = closed-loop time per physics step /
     bare time per physics step (goal <= 3); ``realtime_factor`` = simulated time / loop wall
-    time (goal >= 20); ``realtime_factor_end_to_end`` includes the rollout's set-up.
+    time (goal >= 20); ``realtime_factor_end_to_end`` includes the rollout's set-up;
+    ``loop_us_per_step`` (``loop_ratio``) the same loop with a controller that returns zeros
+    (the loop's own cost; the robot falls early, so fewer steps).
 ``analytic``
     ``AnalyticModel.mass_matrix(q) + bias(q, qd)`` (M and N + G) in microseconds per call on
     random states, beside MuJoCo's cheapest sequence for the dense M and ``qfrc_bias``
-    (``mj_kinematics, mj_comPos, mj_crb, mj_fullM, mj_comVel, mj_rne``); absent module:
-    ``{"available": false}``.
+    (``mj_kinematics, mj_comPos, mj_crb, mj_fullM, mj_comVel, mj_rne``), and
+    ``mujoco_fwd_pos_vel_us`` (``mj_fwdPosition, mj_fwdVelocity, mj_fullM``: with collision
+    detection and the constraint set-up a step needs) and ``mujoco_forward_us``
+    (``mj_forward, mj_fullM``); absent module: ``{"available": false}``.
 ``hybrid``
     Real-time factor of the hybrid simulator (``engine="hybrid"``) on the same stepover.
+``control``
+    ``parts_us``: microseconds per call of the pieces of a control step (trajectory,
+    ``Controller.step``, classification, ``mj_rnePostConstraint``, measured ZMP) on a robot
+    standing and swaying; ``every``: the closed loop per physics step beside bare ``mj_step``
+    when the controller runs every 1, 2, 5 or 10 physics steps.
+``engines``
+    Real-time factor of both engines on the same scenarios (the stepover run for 5 s), with the
+    hybrid's integrator steps and events.
 ``render``
     Milliseconds per frame of :class:`tiltbot_mj.render.FrameRenderer` (markers and text)
-    beside a bare ``mujoco.Renderer`` (``update_scene`` + ``render``) on the same poses.
+    beside a bare ``mujoco.Renderer`` (``update_scene`` + ``render``) on the same poses;
+    ``video_ms``: per frame of ``render.write_video`` (with the H.264 encoding).
 ``sweep``
     ``elapsed_s`` of the same sweep of 16 walks of 10 s on 1 and on 2 worker processes;
     ``speedup`` = elapsed(1) / elapsed(2) (goal >= 1.8 for 16 walks).
@@ -49,11 +62,6 @@ GOALS = {"closed_loop_ratio_max": 3.0, "stepover_realtime_factor_min": 20.0,
          "sweep_speedup_min": 1.8}
 
 
-def _best(fn, repeats: int) -> float:
-    """Smallest wall time of ``repeats`` calls of ``fn()``, s."""
-    return _best_pair(fn, None, repeats)[0]
-
-
 def _best_pair(fa, fb, repeats: int) -> tuple[float, float]:
     """Smallest wall times (s) of ``fa()`` and ``fb()``, called alternately ``repeats`` times
     each, so that a burst of load on the machine hits both alike."""
@@ -67,6 +75,20 @@ def _best_pair(fa, fb, repeats: int) -> tuple[float, float]:
             fb()
             tb = min(tb, time.perf_counter() - t0)
     return ta, tb
+
+
+class _ZeroTorque:
+    """A controller that applies no torque: the rollout loop's own cost (MuJoCo, the mode
+    classification, the measured ZMP, logging) without the control law's."""
+
+    def __init__(self):
+        import types
+        self.last = types.SimpleNamespace(filter_active=False, saturated=False,
+                                          bounds=np.full(2, np.nan))
+        self._tau = np.zeros(5)
+
+    def step(self, t, data, z):
+        return self._tau
 
 
 def bench_closed_loop(model, quick: bool = False) -> dict:
@@ -98,12 +120,17 @@ def bench_closed_loop(model, quick: bool = False) -> dict:
             mujoco.mj_step(m, d, n)
             done += n
 
-    loop_walls = []
+    loop_walls, zero_runs = [], []
 
     def closed():
         loop_walls.append(rollout.run(model, sc).sim_wall_s)
 
+    def zero():
+        z = rollout.run(model, sc, controller=_ZeroTorque())
+        zero_runs.append(z.sim_wall_s / max(z.steps, 1))
+
     t_end_to_end, t_bare = _best_pair(closed, bare, repeats)
+    _best_pair(zero, None, repeats)
     t_loop = min(loop_walls)
     sim_time = float(log.t[-1]) if rows else 0.0
     per_closed = t_loop / max(steps, 1)
@@ -115,6 +142,8 @@ def bench_closed_loop(model, quick: bool = False) -> dict:
         "closed_us_per_step": per_closed * 1e6, "bare_us_per_step": per_bare * 1e6,
         "steps_per_s": 1.0 / per_closed, "bare_steps_per_s": 1.0 / per_bare,
         "ratio": per_closed / per_bare,
+        "loop_us_per_step": min(zero_runs) * 1e6,
+        "loop_ratio": min(zero_runs) / per_bare,
         "realtime_factor": sim_time / t_loop if t_loop else float("nan"),
         "realtime_factor_end_to_end": sim_time / t_end_to_end,
         "bare_realtime_factor": sim_time / t_bare if t_bare else float("nan"),
@@ -160,8 +189,23 @@ def bench_analytic(model, quick: bool = False) -> dict:
     mujoco.mj_fullM(model, d, full)
     agree = bool(np.allclose(am.mass_matrix(mj_q), full, atol=1e-10)
                  and np.allclose(am.bias(mj_q, mj_qd), d.qfrc_bias, atol=1e-8))
+    def mj_fwd_pos_vel():
+        for q, qd in zip(qs, qds):
+            d.qpos[:], d.qvel[:] = q, qd
+            mujoco.mj_fwdPosition(model, d)
+            mujoco.mj_fwdVelocity(model, d)
+            mujoco.mj_fullM(model, d, full)
+
+    def mj_forward():
+        for q, qd in zip(qs, qds):
+            d.qpos[:], d.qvel[:] = q, qd
+            mujoco.mj_forward(model, d)
+            mujoco.mj_fullM(model, d, full)
+
     t_a, t_m = (t / calls * 1e6 for t in _best_pair(analytic, mj, repeats))
+    t_pv, t_fw = (t / calls * 1e6 for t in _best_pair(mj_fwd_pos_vel, mj_forward, repeats))
     return {"available": True, "analytic_us": t_a, "mujoco_us": t_m, "ratio": t_a / t_m,
+            "mujoco_fwd_pos_vel_us": t_pv, "mujoco_forward_us": t_fw,
             "calls": calls, "agree": agree}
 
 
@@ -181,6 +225,97 @@ def bench_hybrid(model, quick: bool = False) -> dict:
     return {"available": True, "simulated_s": sim_time, "wall_s": wall,
             "realtime_factor": sim_time / wall if wall else float("nan"),
             "fell": bool(log.fell), "events": len(log.events), "error": error}
+
+
+SWAY_OFFSET = np.array([0.0, 0.2, -0.4, 0.2, 0.0])  # rad: the standing pose of ``control``
+SWAY_AMPLITUDE = np.array([0.0, 0.0, 0.08, 0.0, 0.0])  # rad: its hip sway (filter active at times)
+CONTROL_EVERY = (1, 2, 5, 10)  # physics steps per control step in ``control``
+
+
+def bench_control(model, quick: bool = False) -> dict:
+    """The pieces of one control step (us per call) on a robot standing on the reference foot
+    and swaying, and the closed loop (:func:`tiltbot_mj.sim.rollout.closed_loop`) per physics
+    step beside a bare ``mj_step`` loop when the controller runs every 1, 2, 5 or 10 physics
+    steps (torque held in between)."""
+    import mujoco
+
+    from tiltbot_mj.contact.classifier import ContactClassifier
+    from tiltbot_mj.contact.zmp import ZmpMeter
+    from tiltbot_mj.control.controller import Controller
+    from tiltbot_mj.control.trajectories import CosineTrajectory
+    from tiltbot_mj.sim import rollout
+    calls, steps, repeats = (200, 1000, 1) if quick else (5000, 20000, 3)
+    d = mujoco.MjData(model)
+
+    def start():
+        mujoco.mj_resetData(model, d)
+        d.qpos[3:] = SWAY_OFFSET + SWAY_AMPLITUDE
+        d.qpos[1] = -2.5e-4  # about the static sink of the soft contact
+        mujoco.mj_forward(model, d)
+
+    start()
+    mujoco.mj_step(model, d, 200)
+    traj = CosineTrajectory(SWAY_OFFSET, SWAY_AMPLITUDE, 2.0, 0.0)
+    ctrl, cls = Controller(model, traj), ContactClassifier(model)
+    meter, state = ZmpMeter(model, cls), cls.classify(d)
+    items = {"trajectory": lambda: traj(0.3), "controller_step": lambda: ctrl.step(0.3, d, 2),
+             "classify": lambda: cls.classify(d),
+             "rne_post_constraint": lambda: mujoco.mj_rnePostConstraint(model, d),
+             "zmp_measure": lambda: meter.measure(d, state)}
+    parts = {name: _best_pair(lambda fn=fn: [fn() for _ in range(calls)], None, repeats)[0]
+             / calls * 1e6 for name, fn in items.items()}
+    per_bare = _best_pair(lambda: (start(), mujoco.mj_step(model, d, steps)), None,
+                          repeats)[0] / steps
+    every = {}
+    for n in CONTROL_EVERY:
+        runs = []
+
+        def closed(n=n):
+            start()
+            c = Controller(model, CosineTrajectory(SWAY_OFFSET, SWAY_AMPLITUDE, 2.0, 0.0,
+                                                   t_start=0.1))
+            log = rollout.closed_loop(model, d, c, np.arange(steps // n) * n * model.opt.timestep,
+                                      nstep=n, forward_last=False).log
+            runs.append((log.sim_wall_s / max(log.steps, 1), float(log.filter_active.mean())))
+        _best_pair(closed, None, repeats)
+        per, active = min(runs)
+        every[str(n)] = {"us_per_step": per * 1e6, "ratio": per / per_bare,
+                         "filter_active": active}
+    return {"parts_us": parts, "bare_us_per_step": per_bare * 1e6, "every": every,
+            "physics_steps": steps, "timestep": float(model.opt.timestep), "repeats": repeats}
+
+
+ENGINE_SCENARIOS = ("drop_edge", "tilt_push", "stand", "stepover", "walk")
+ENGINE_DURATIONS = {"stepover": 5.0}  # s: a 5 s stepover faster than real time
+
+
+def bench_engines(model, quick: bool = False) -> dict:
+    """Real-time factor (simulated time / wall time, the rollout's set-up included) of both
+    engines on the same scenarios (``ENGINE_SCENARIOS``), with the hybrid's integrator steps
+    and events and how each run ended."""
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario
+    names = ("drop_edge",) if quick else ENGINE_SCENARIOS
+    out = {}
+    for name in names:
+        dur = 0.1 if quick else ENGINE_DURATIONS.get(name)
+        sc = scenario.load(name, [] if dur is None else [f"sim.duration={dur}"])
+        row = {"duration_s": float(sc.sim.duration)}
+        for engine in ("hybrid", "mujoco"):
+            t0 = time.perf_counter()
+            try:
+                log, error = rollout.run(model, sc, engine=engine), ""
+            except rollout.SimulationDiverged as exc:
+                log, error = exc.log, str(exc)
+            wall = time.perf_counter() - t0
+            sim_time = float(log.t[-1]) if len(log.t) else 0.0
+            row[engine] = {"simulated_s": sim_time, "wall_s": wall,
+                           "realtime_factor": sim_time / wall if wall else float("nan"),
+                           "steps": int(log.steps), "events": len(log.events or []),
+                           "fell": bool(log.fell), "z_end": int(log.z[-1]) if len(log.z) else None,
+                           "error": error}
+        out[name] = row
+    return out
 
 
 def bench_render(model, quick: bool = False, width: int = 640, height: int = 480) -> dict:
@@ -226,9 +361,27 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
     finally:
         bare_r.close()
         fr.close()
-    return {"available": True, "backend": render.backend(), "frames": int(len(rows)),
-            "width": width, "height": height, "frame_ms": t_f, "bare_ms": t_b,
-            "ratio": t_f / t_b}
+    out = {"available": True, "backend": render.backend(), "frames": int(len(rows)),
+           "width": width, "height": height, "frame_ms": t_f, "bare_ms": t_b,
+           "ratio": t_f / t_b}
+    out.update(_bench_video(model, log, width, height, repeats, t_b))
+    return out
+
+
+def _bench_video(model, log, width: int, height: int, repeats: int, bare_ms: float) -> dict:
+    """``video_ms``: per frame of :func:`tiltbot_mj.sim.render.write_video` (markers, overlay
+    and H.264 encoding) of the whole log at 30 fps, and ``video_ratio`` to the bare frame;
+    ``video_error`` instead when the video cannot be written here."""
+    from tiltbot_mj.sim import render
+    frames = len(render.frame_rows(log.t, 30))
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            t_v = _best_pair(lambda: render.write_video(model, log, os.path.join(tmp, "v.mp4"),
+                                                        fps=30, width=width, height=height),
+                             None, repeats)[0] / max(frames, 1) * 1e3
+        except Exception as exc:  # no ffmpeg or no OpenGL: report it, do not fail the bench
+            return {"video_error": " ".join(str(exc).split())[:200]}
+    return {"video_frames": frames, "video_ms": t_v, "video_ratio": t_v / bare_ms}
 
 
 def bench_sweep(quick: bool = False) -> dict:
@@ -267,6 +420,8 @@ def run_all(quick: bool = False) -> dict:
     sections = (("closed_loop", lambda: bench_closed_loop(model, quick)),
                 ("analytic", lambda: bench_analytic(model, quick)),
                 ("hybrid", lambda: bench_hybrid(model, quick)),
+                ("control", lambda: bench_control(model, quick)),
+                ("engines", lambda: bench_engines(model, quick)),
                 ("render", lambda: bench_render(model, quick)),
                 ("sweep", lambda: bench_sweep(quick)))
     for name, fn in sections:
@@ -325,7 +480,8 @@ def format_table(r: dict) -> str:
     sec("closed_loop", lambda s: (
         f"  closed loop ({s['scenario']}, correction {'on' if s['correction'] else 'off'}, "
         f"{s['physics_steps']} steps): {s['closed_us_per_step']:.1f} us/step vs bare mj_step "
-        f"{s['bare_us_per_step']:.1f} us/step = {s['ratio']:.2f}x; "
+        f"{s['bare_us_per_step']:.1f} us/step = {s['ratio']:.2f}x (zero-torque loop "
+        f"{s['loop_us_per_step']:.1f} us/step); "
         f"{s['steps_per_s']:.0f} steps/s, {s['realtime_factor']:.1f}x real time "
         f"({s['realtime_factor_end_to_end']:.1f}x end to end)"))
     sec("analytic", lambda s: (
@@ -335,9 +491,18 @@ def format_table(r: dict) -> str:
         f"  hybrid simulator: {s['simulated_s']:.2f} s simulated in {s['wall_s']:.2f} s = "
         f"{s['realtime_factor']:.2f}x real time" + (f" (stopped: {s['error']})" if s["error"]
                                                       else "")))
+    sec("control", lambda s: (
+        "  control step parts: " + ", ".join(f"{k} {v:.2f} us" for k, v in s["parts_us"].items())
+        + "\n  control every N physics steps, loop cost per physics step: " + ", ".join(
+            f"N = {k}: {v['us_per_step']:.1f} us ({v['ratio']:.2f}x bare)"
+            for k, v in s["every"].items())))
+    sec("engines", lambda s: "\n".join(
+        f"  engines on {k}: {v['duration_s']:.2f} s, hybrid {v['hybrid']['realtime_factor']:.2f}x, "
+        f"mujoco {v['mujoco']['realtime_factor']:.2f}x real time" for k, v in s.items()))
     sec("render", lambda s: (
         f"  render {s['width']}x{s['height']} ({s['backend']}): {s['frame_ms']:.2f} ms/frame vs "
-        f"bare Renderer {s['bare_ms']:.2f} ms = {s['ratio']:.2f}x"))
+        f"bare Renderer {s['bare_ms']:.2f} ms = {s['ratio']:.2f}x"
+        + (f"; video {s['video_ms']:.2f} ms/frame" if "video_ms" in s else "")))
     sec("sweep", lambda s: (
         f"  sweep of {s['jobs']} walks: {s['elapsed_s_1']:.2f} s on 1 worker, "
         f"{s['elapsed_s_2']:.2f} s on 2 = {s['speedup']:.2f}x"))

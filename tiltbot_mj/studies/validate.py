@@ -3,13 +3,9 @@
 Each validation case is one initial state ``(q0, qd0)`` and one torque law
 ``torque(t, q, qd, z) -> (5,)`` (a fresh instance per engine), run
 
-- in MuJoCo by a small loop per control step k (t_k = k dt)::
-
-      mj_step1 -> tau = torque(t_k, q_k, qd_k, z_{k-1}) -> mj_step2 -> mj_rnePostConstraint
-      -> classify (mode z_k, foot contact forces) -> ZMP_k
-
-  (the same order as :mod:`tiltbot_mj.rollout`: row k is the state at t_k with the forces under
-  tau_k); the measured ZMP is ``sum(x_i f_z,i) / sum(f_z,i)`` over the foot-floor contacts;
+- in MuJoCo by the rollout's closed loop (:func:`tiltbot_mj.sim.rollout.closed_loop`: row k
+  is the state at t_k with the forces under tau_k, the mode z_k and the measured ZMP of the
+  stance foot; a plain torque law gets ``(t_k, q_k, qd_k, z_(k-1))``);
 - in :func:`tiltbot_mj.hybrid.simulate` on the analytic model (or, while it is missing, on
   :class:`tiltbot_mj.mjdynamics.MujocoDynamics`, reported as ``"dynamics"``).
 
@@ -55,15 +51,14 @@ import copy
 import dataclasses
 import json
 import math
-import sys
 import time
+import types
 import typing
 
 import mujoco
 import numpy as np
 
-from tiltbot_mj.hybrid import simulator as hybrid
-from tiltbot_mj.contact.classifier import ContactClassifier
+from tiltbot_mj import hybrid
 from tiltbot_mj.sim.io import json_safe
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 
@@ -97,13 +92,17 @@ TRANSITION_TOL_S = 0.005  # s, matched transition times
 # landings with both feet near the ground), so no rigid-contact engine can be held to MuJoCo
 # there. The basic cases reproduce over their whole duration; the motions part at their
 # first contact event that the soft contact's parameters decide
-# (``python scripts/stepover_divergence.py`` shows it for the stepover).
+# (``python research/stepover_divergence.py`` shows it for the stepover).
 HORIZON_VARIANTS = (("timeconst", 0.5), ("timeconst", 2.0), ("timestep", 0.5))
 
 
 @dataclasses.dataclass
 class Case:
-    """A validation case: initial state (8,) + (8,), duration (s), torque-law factory."""
+    """A validation case: initial state (8,) + (8,), duration (s), torque-law factory.
+
+    ``make_torque()`` returns a fresh law per run: a controller with ``step(t, data, z)`` and
+    ``last`` (``control.Controller``; MuJoCo runs it as a rollout does), or a plain
+    ``torque(t, q, qd, z) -> (5,)``."""
 
     name: str
     description: str
@@ -141,72 +140,54 @@ def set_contact(model: mujoco.MjModel, timestep=None, timeconst=None):
     return m
 
 
+class _TorqueLaw:
+    """A plain torque law ``torque(t, q, qd, z)`` in the controller interface of
+    :func:`tiltbot_mj.sim.rollout.closed_loop` (``step(t, data, z)``, ``last``); ``z`` is
+    passed as -1 in double support."""
+
+    _NO_INFO = types.SimpleNamespace(filter_active=False, bounds=(math.nan, math.nan),
+                                     saturated=False)
+
+    def __init__(self, torque):
+        self.torque = torque
+        self.last = self._NO_INFO
+
+    def step(self, t, data, z):
+        return self.torque(t, data.qpos.copy(), data.qvel.copy(),
+                           DOUBLE_SUPPORT if z is None else z)
+
+
 def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> dict:
-    """Run ``case`` in MuJoCo; rows every ``control_dt`` (a multiple of the timestep).
+    """Run ``case`` in MuJoCo (:func:`tiltbot_mj.sim.rollout.closed_loop`, its measured ZMP);
+    rows every ``control_dt`` (a multiple of the timestep).
 
     Returns dict of arrays: t (N,), q, qd (N, 8), tau (N, 5), z (N,) (-1: double support),
-    zmp (N,) (NaN without foot contact), energy (N,), edge_z (N, 4) (world z of the sole edges
-    ``hybrid.EDGE_NAMES`` at q_k, m: where :func:`segments` locates touchdowns), and ``fell``.
+    zmp (N,) (NaN without a stance foot), energy (N,), edge_z (N, 4) (world z of the sole
+    edges ``hybrid.EDGE_NAMES`` at q_k, m: where :func:`segments` locates touchdowns), and
+    ``fell``. A divergence ends the rows before it.
     """
+    from tiltbot_mj.sim import rollout
     m = model
     d = mujoco.MjData(m)
     nstep = max(1, int(round(control_dt / m.opt.timestep)))
     d.qpos[:] = case.q0
     d.qvel[:] = case.qd0
     torque = case.make_torque()
-    cls = ContactClassifier(m)
-    feet = set(cls.foot_geoms)
-    floor = cls.floor
+    ctrl = torque if hasattr(torque, "step") else _TorqueLaw(torque)
     n = int(round(case.duration / control_dt)) + 1
-    out = dict(t=np.arange(n) * control_dt, q=np.zeros((n, 8)), qd=np.zeros((n, 8)),
-               tau=np.zeros((n, 5)), z=np.zeros(n, int), zmp=np.full(n, np.nan),
-               energy=np.zeros(n), edge_z=np.zeros((n, 4)))
     edge_sites = [m.site(e).id for e in hybrid.EDGE_NAMES]
-    mujoco.mj_forward(m, d)
-    z_prev = cls.classify(d).z
     M = np.zeros((8, 8))
-    f6 = np.zeros(6)
-    frame = np.zeros(9)
-    fell, rows = False, n
-    for k in range(n):
-        d.time = out["t"][k]
-        mujoco.mj_step1(m, d)
-        q, qd = d.qpos.copy(), d.qvel.copy()
-        u = np.asarray(torque(d.time, q, qd, DOUBLE_SUPPORT if z_prev is None else z_prev))
-        d.ctrl[:] = u
+
+    def energy(d):
         mujoco.mj_fullM(m, d, M)
-        out["q"][k], out["qd"][k], out["tau"][k] = q, qd, u
-        out["edge_z"][k] = d.site_xpos[edge_sites, 2]
-        out["energy"][k] = 0.5 * qd @ M @ qd + float(
+        return 0.5 * d.qvel @ M @ d.qvel + float(
             np.sum(m.body_mass * d.xipos[:, 2]) * -m.opt.gravity[2])
-        if k == n - 1:
-            mujoco.mj_forward(m, d)
-        else:
-            mujoco.mj_step2(m, d)
-        cs = cls.classify(d)
-        out["z"][k] = DOUBLE_SUPPORT if cs.z is None else cs.z
-        fz = xs = 0.0
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g = {int(c.geom[0]), int(c.geom[1])}
-            if floor in g and g & feet:
-                mujoco.mj_contactForce(m, d, i, f6)
-                frame[:] = c.frame
-                fw = frame.reshape(3, 3).T @ f6[:3]
-                fz += abs(fw[2])
-                xs += abs(fw[2]) * c.pos[0]
-        if fz > 1e-9:
-            out["zmp"][k] = xs / fz
-        z_prev = cs.z
-        if cs.ground_contact:
-            fell, rows = True, k + 1
-            break
-        if k < n - 1:
-            for _ in range(nstep - 1):
-                mujoco.mj_step(m, d)
-    res = {key: (v[:rows] if isinstance(v, np.ndarray) else v) for key, v in out.items()}
-    res["fell"] = fell
-    return res
+
+    run = rollout.closed_loop(m, d, ctrl, np.arange(n) * control_dt, nstep=nstep, probes={
+        "energy": ((), energy), "edge_z": ((4,), lambda d: d.site_xpos[edge_sites, 2])})
+    log = run.log
+    return dict(t=log.t, q=log.q, qd=log.qd, tau=log.tau, z=log.z.astype(int), zmp=log.zmp,
+                **run.probes, fell=log.fell)
 
 
 # ============================================================================ comparison

@@ -1,6 +1,6 @@
 """Convergence of the walk's Floquet multipliers over the finite-difference step.
 
-    python scripts/analyze_convergence.py [--eps 1e-3,1e-4,...] [--cycles 4] [--phase 0.13]
+    python research/analyze_convergence.py [--eps 1e-3,1e-4,...] [--cycles 4] [--phase 0.13]
 
 Hybrid engine, stroboscopic section (tiltbot_mj.analyze): from the section state after
 ``--cycles`` periods of the scenario's own rollout, the Jacobian of the return map by
@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from tiltbot_mj import load_model
-from tiltbot_mj.studies import analyze
+from tiltbot_mj.studies import analyze, stroboscopic
 from tiltbot_mj.sim import rollout
 from tiltbot_mj.sim import scenario
 
@@ -35,7 +35,7 @@ def main() -> None:
     if a.x:
         x = np.load(a.x)
     else:
-        log = rollout.run(m, analyze._with_duration(sc, sm.t_s + 0.01), engine="hybrid")
+        log = rollout.run(m, stroboscopic.with_duration(sc, sm.t_s + 0.01), engine="hybrid")
         k = int(round(sm.t_s / sm.dt))
         x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
     fx, s0 = sm.evaluate(x)

@@ -1,10 +1,10 @@
 """Seeded random search over the walk design with both engines in the loop.
 
-    python scripts/search_walk.py [--n 60] [--seed 0] [--workers 2] [--duration 12]
+    python research/search_walk.py [--n 60] [--seed 0] [--workers 2] [--duration 12]
                                   [--branch knee-forward|default] [--perturb 4] [--scale S]
 
 For each design (six ``tiltbot_mj.gait.WalkParams`` drawn uniformly from the box ``BOX``; with
-``--scale S`` instead every numeric parameter of the shipped design, ``scripts/make_walk.py``,
+``--scale S`` instead every numeric parameter of the shipped design, ``tiltbot_mj.motions.designs.WALK``,
 moved by a uniform factor in ``1 +- S``), it
 runs the walk in MuJoCo and in the hybrid engine, with and without correction, for
 ``--duration`` s. The paper's result is kept when:
@@ -31,75 +31,47 @@ import dataclasses
 import json
 import math
 import multiprocessing
-import pathlib
 import sys
 
 import numpy as np
 
 from tiltbot_mj import load_model
-from tiltbot_mj.studies import analyze
-from tiltbot_mj.motions import gait
-from tiltbot_mj.sim import rollout
+from tiltbot_mj.motions import designs, gait
 from tiltbot_mj.sim import scenario
-
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import make_walk  # noqa: E402
+from tiltbot_mj.studies import designs as evaluation
+from tiltbot_mj.studies import floquet, stroboscopic
 
 BOX = {"time_scale": (1.3, 1.7), "swing_time": (0.17, 0.26), "com_start": (-0.072, -0.05),
        "back": (0.16, 0.22), "lift": (0.02, 0.04), "tilt_time": (0.05, 0.25)}
 BRANCHES = {"knee-forward": gait.KNEE_FORWARD, "default": None}
-MAX_FALL_S = 8.0  # s: the uncorrected walk must fall by then
+MAX_FALL_S = evaluation.MAX_FALL_S
+outcomes = evaluation.walk_outcomes
+paper_result = evaluation.walk_paper_result
 
 
 def design(params: dict, branch, duration=None) -> dict:
     """The walk scenario (a dict) of ``params`` on ``branch``, legs in whole milliseconds."""
-    d = make_walk.walk_dict(dict(params, start_guess=branch))
+    d = designs.walk_dict(dict(params, start_guess=branch))
     if duration is not None:
         d["sim"]["duration"] = float(duration)
     return d
 
 
-def four_runs(d: dict):
-    """``((engine, correction), log)`` of the scenario dict ``d`` in MuJoCo and in the hybrid
-    engine, each with and without correction (``d`` is left with correction on)."""
-    m = load_model()
-    try:
-        for engine in ("mujoco", "hybrid"):
-            for corr in (True, False):
-                d["control"]["correction"] = corr
-                yield (engine, corr), rollout.run(m, scenario.from_dict(d), engine=engine)
-    finally:
-        d["control"]["correction"] = True
-
-
-def outcomes(d: dict) -> dict:
-    """``{(engine, correction): (fell, fall_time, steps, distance)}`` of the four runs."""
-    return {key: (bool(log.fell), float(log.fall_time) if log.fell else None,
-                  gait.real_steps(log.t, log.z), round(float(log.q[-1, 0] - log.q[0, 0]), 3))
-            for key, log in four_runs(d)}
-
-
-def paper_result(out: dict) -> bool:
-    """Walks with correction and falls without it (within MAX_FALL_S), in both engines."""
-    return all(not out[(e, True)][0] and out[(e, False)][0] and out[(e, False)][1] < MAX_FALL_S
-               for e in ("mujoco", "hybrid"))
-
-
 def residual(params: dict, branch) -> tuple:
     """``(phase, |P(x) - x|)`` of the hybrid stroboscopic map in the second cycle, at the
-    middle of its longest flat stance of the reference foot (``analyze.flat_stance_phase``)."""
+    middle of its longest flat stance of the reference foot (``stroboscopic.flat_stance_phase``)."""
     sc = scenario.from_dict(design(params, branch))
     m = load_model()
     try:
-        phase, log = analyze.flat_stance_phase(m, sc, 1)
-    except (ValueError, analyze.GaitFell):
+        phase, log = stroboscopic.flat_stance_phase(m, sc, 1)
+    except (ValueError, floquet.GaitFell):
         return None, math.inf
-    sm = analyze.StroboscopicMap(m, sc, phase=phase, cycle=1)
+    sm = stroboscopic.StroboscopicMap(m, sc, phase=phase, cycle=1)
     k = int(round(sm.t_s / sm.dt))
     x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
     try:
         y, _ = sm.evaluate(x)
-    except analyze.GaitFell:
+    except floquet.GaitFell:
         return phase, math.inf
     return phase, float(np.linalg.norm(y - x))
 
@@ -114,8 +86,7 @@ def _candidate(job):
         return None
     same = 0
     for j in range(n_perturb):
-        r = np.random.default_rng(j)
-        moved = {k: v * (1 + 0.02 * r.standard_normal()) for k, v in params.items()}
+        moved = evaluation.perturbed(params, j, 0.02, digits=None)
         try:
             same += paper_result(outcomes(design(moved, branch, duration)))
         except ValueError:
@@ -146,7 +117,7 @@ def main(argv=None):
         draws = [{k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in BOX.items()}
                  for _ in range(a.n)]
     else:
-        base = {f.name: getattr(gait.WalkParams(**make_walk.WALK), f.name)
+        base = {f.name: getattr(gait.WalkParams(**designs.WALK), f.name)
                 for f in dataclasses.fields(gait.WalkParams) if f.name != "start_guess"}
         draws = [{k: round(float(v * rng.uniform(1 - a.scale, 1 + a.scale)), 4)
                   for k, v in base.items()} for _ in range(a.n)]

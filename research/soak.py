@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Soak test: many short closed-loop rollouts with random parameters, counted by outcome.
 
-    python scripts/soak.py [--n 300] [--seed 0] [--workers 4] [--hybrid 0.1] [--cli]
+    python research/soak.py [--n 300] [--seed 0] [--workers 4] [--hybrid 0.1] [--cli]
 
 Rollout i draws its settings from ``numpy.random.default_rng([seed, i])`` (so any single
 rollout can be repeated with ``--only i``): a shipped scenario, the engine (hybrid with
@@ -19,7 +19,7 @@ and the script exits with status 1; otherwise it prints the counts and exits 0.
 
 By default each rollout calls ``tiltbot_mj.rollout.run`` (the code path of ``tiltbot run``
 without writing files); ``--cli`` runs ``tiltbot run`` itself in-process per rollout
-(``tiltbot_mj.cli.main``, outputs into a temporary directory; slower: it draws the plots).
+(``tiltbot_mj.apps.cli.main``, outputs into a temporary directory; slower: it draws the plots).
 """
 
 from __future__ import annotations

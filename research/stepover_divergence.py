@@ -14,7 +14,7 @@ Prints three tables (about a minute):
    holding, the paper's assumption) and other contact parameters, and the hybrid's stick/slip
    switches of the whole run (its contacts slide by Coulomb's law with the model's mu).
 
-Run: ``python scripts/stepover_divergence.py``.
+Run: ``python research/stepover_divergence.py``.
 """
 
 import copy

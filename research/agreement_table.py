@@ -2,14 +2,14 @@
 
 Prints a Markdown table: for each validation case and each (timestep, solref time constant),
 whether the mode sequences agree, the largest transition gap, and the RMS of alpha, q and the
-ZMP. Run: ``python scripts/agreement_table.py [--case NAME ...]`` (all cases of
+ZMP. Run: ``python research/agreement_table.py [--case NAME ...]`` (all cases of
 ``validate.ALL_CASES`` by default, the contact-transition cases and the stepover and walk
 motions: a few minutes; the motions take most of it).
 
 A solref time constant below two timesteps is not stable in MuJoCo; such pairs are skipped.
 Each case is compared up to MuJoCo's reproducibility horizon at that setting
 (``validate.horizon``: the motions part there); ``--whole`` compares the whole scenarios
-instead (``scripts/stepover_divergence.py`` shows why the stepover's engines part).
+instead (``research/stepover_divergence.py`` shows why the stepover's engines part).
 """
 
 import argparse
