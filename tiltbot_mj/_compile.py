@@ -39,3 +39,12 @@ def disable_cache() -> None:
     """Compile the kernels in memory from now on (after a cache error, see CACHE_ERRORS)."""
     for d in _DISPATCHERS:
         d._cache = NullCache()
+
+
+def call(kernel, *args):
+    """``kernel(*args)``; after a compiled-code cache error, compiled in memory instead."""
+    try:
+        return kernel(*args)
+    except CACHE_ERRORS:
+        disable_cache()
+        return kernel(*args)

@@ -38,7 +38,7 @@ import math
 
 import numpy as np
 
-from tiltbot_mj._compile import CACHE_ERRORS, disable_cache
+from tiltbot_mj._compile import CACHE_ERRORS, call, disable_cache  # noqa: F401 (used by the callers)
 from tiltbot_mj._compile import jit as _jit
 from tiltbot_mj.control._trajectory_kernels import eval_blend, eval_cosine
 
@@ -50,15 +50,6 @@ TAU, V, VN, ACTIVE, SAT, ZMP, BOUNDS, ERR = 0, 5, 10, 15, 16, 17, 18, 20
 OUT_SIZE = 21
 FLIGHT, FLAT, EDGE_LEFT, EDGE_RIGHT = 0, 1, 2, 3
 NO_SELECTION = -1  # correct(): all five joints free
-
-
-def call(kernel, *args):
-    """``kernel(*args)``; after a compiled-code cache error, compiled in memory instead."""
-    try:
-        return kernel(*args)
-    except CACHE_ERRORS:
-        disable_cache()
-        return kernel(*args)
 
 
 @_jit

@@ -76,7 +76,6 @@ import mujoco
 import numpy as np
 
 from tiltbot_mj.control import _kernels
-from tiltbot_mj.control._trajectory_kernels import pack_blend, pack_cosine
 from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory, _check_time
 from tiltbot_mj.control.zmp_filter import (  # noqa: F401 (ZmpFilter et al.: names of this module)
     NQ,
@@ -195,11 +194,9 @@ def _packed_trajectory(traj) -> tuple[np.ndarray, int | None]:
     """The kernel's constants of a known trajectory type (code 0: evaluated in Python) and its
     number of legs (``None`` unless a key-pose blend)."""
     if type(traj) is CosineBlendTrajectory:
-        return (pack_blend(traj._times, traj.durations, traj.poses, traj._half, traj.loop_from),
-                len(traj.durations))
+        return traj.packed, len(traj.durations)
     if type(traj) is CosineTrajectory:
-        return (pack_cosine(traj.offset, traj.amplitude, 2.0 * np.pi * traj.frequency,
-                            traj.phase, traj.t_start, traj.t_end), None)
+        return traj.packed, None
     return np.zeros(1), None
 
 

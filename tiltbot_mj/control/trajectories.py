@@ -17,7 +17,25 @@ import math
 
 import numpy as np
 
+from tiltbot_mj._compile import call
+from tiltbot_mj.control._trajectory_kernels import (
+    eval_blend,
+    eval_cosine,
+    pack_blend,
+    pack_cosine,
+)
+
 NJ = 5
+
+
+def _evaluate(kernel, packed: np.ndarray, t: float):
+    """``(beta, beta_dot, beta_ddot)``, (5,) each, of a packed trajectory at time ``t`` by its
+    compiled evaluation (the formulas above; tests/test_trajectories.py checks them against
+    finite differences and closed forms)."""
+    _check_time(t)
+    bd, bdd, bddd = np.empty(NJ), np.empty(NJ), np.empty(NJ)
+    call(kernel, float(t), packed, bd, bdd, bddd)
+    return bd, bdd, bddd
 
 
 def _floats(name: str, value) -> np.ndarray:
@@ -106,33 +124,14 @@ class CosineTrajectory:
         object.__setattr__(self, "t_end", _time("t_end", self.t_end))
         if not (math.isfinite(self.t_start) and self.t_end > self.t_start):
             raise ValueError(f"need a finite t_start < t_end, got {self.t_start}, {self.t_end}")
-        # per-call constants: amplitude, angular frequency 2 pi f, phase; (5,) for one harmonic
-        w = 2.0 * np.pi * self.frequency
-        flat = (self.amplitude, w, self.phase)
-        if self.amplitude.shape[1] == 1:
-            flat = tuple(a[:, 0].copy() for a in flat)
-        object.__setattr__(self, "_flat", flat)
+        # the constants of the compiled evaluation (_trajectory_kernels.pack_cosine)
+        object.__setattr__(self, "packed", pack_cosine(
+            self.offset, self.amplitude, 2.0 * np.pi * self.frequency, self.phase,
+            self.t_start, self.t_end))
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
-        _check_time(t)
-        moving = self.t_start <= t <= self.t_end
-        tau = min(max(t, self.t_start), self.t_end) - self.t_start
-        amp, w, phase = self._flat
-        arg = w * tau + phase
-        c = np.cos(arg)
-        ac = amp * c
-        if amp.ndim == 1:  # one harmonic: no reduction over k
-            pos = self.offset + ac
-            if not moving:
-                return pos, np.zeros(NJ), np.zeros(NJ)
-            return pos, -(amp * w) * np.sin(arg), -(w * w) * ac
-        pos = self.offset + ac.sum(axis=1)
-        if not moving:
-            return pos, np.zeros(NJ), np.zeros(NJ)
-        vel = -(amp * w * np.sin(arg)).sum(axis=1)
-        acc = -(w * w * ac).sum(axis=1)
-        return pos, vel, acc
+        return _evaluate(eval_cosine, self.packed, t)
 
     def period(self) -> float:
         """Common period (s) when all non-zero frequencies are rational multiples, else ``inf``."""
@@ -198,10 +197,11 @@ class CosineBlendTrajectory:
         object.__setattr__(self, "poses", p)
         object.__setattr__(self, "durations", dur)
         object.__setattr__(self, "_times", self.t_start + np.concatenate([[0.0], np.cumsum(dur)]))
-        # per-call constants: leg start times and durations as floats, half steps (K, 5)
         object.__setattr__(self, "_times_list", self._times.tolist())
         object.__setattr__(self, "_dur_list", dur.tolist())
-        object.__setattr__(self, "_half", 0.5 * np.diff(p, axis=0))
+        # the constants of the compiled evaluation (_trajectory_kernels.pack_blend)
+        object.__setattr__(self, "packed", pack_blend(self._times, dur, p, 0.5 * np.diff(p, axis=0),
+                                                      self.loop_from))
 
     @property
     def t_end(self) -> float:
@@ -230,16 +230,4 @@ class CosineBlendTrajectory:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
-        _check_time(t)
-        k, s = self.leg_at(t)
-        if k < 0:
-            return self.poses[0].copy(), np.zeros(NJ), np.zeros(NJ)
-        if k >= len(self.durations):
-            return self.poses[-1].copy(), np.zeros(NJ), np.zeros(NJ)
-        half = self._half[k]
-        w = math.pi / self._dur_list[k]
-        c = math.cos(math.pi * s)
-        pos = self.poses[k] + (1.0 - c) * half
-        vel = (w * math.sin(math.pi * s)) * half
-        acc = (w * w * c) * half
-        return pos, vel, acc
+        return _evaluate(eval_blend, self.packed, t)
