@@ -1,4 +1,4 @@
-"""Bad input from the command line and to the library (issue 8).
+"""Bad input from the command line and to the library.
 
 Command line (``tiltbot run`` and ``tiltbot sweep``, plus ``bench``'s parser): exit status 2,
 exactly one line on stderr naming the problem and the fix, no traceback, nothing on stdout, and
@@ -177,6 +177,7 @@ def test_existing_output_directory_is_left_unchanged(tmp_path, monkeypatch, caps
         assert snapshot(tmp_path) == before
 
 
+@pytest.mark.slow  # a fresh interpreter per case
 @pytest.mark.parametrize("command, argv, words", [
     ("run", ["stand", "--model", "{tmp}/fifo.xml"], "is not a file"),
     ("run", ["{tmp}/latin1.toml"], "is not UTF-8"),

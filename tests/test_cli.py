@@ -230,6 +230,7 @@ def test_bad_input_exit_2_one_line_nothing_written(tmp_path, capsys):
         assert snapshot(tmp_path) == before, extra
 
 
+@pytest.mark.slow  # three fresh interpreters
 def test_bad_input_from_the_real_command_line(tmp_path):
     """The same contract through the console entry point (no traceback, exit 2)."""
     for extra in (["nosuch"], ["stand", "--set", "control.kp=nan"],
@@ -308,6 +309,7 @@ def _check_complete_or_none(out: pathlib.Path):
     return names
 
 
+@pytest.mark.slow  # a fresh interpreter per signal
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_during_simulation_leaves_nothing(tmp_path, sig):
     """A real signal while the simulation runs: the progress bar on a terminal proves the
@@ -344,6 +346,7 @@ def test_interrupt_inside_a_file_write_leaves_no_partial_file(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow  # three fresh interpreters
 def test_progress_bar_only_on_a_terminal(tmp_path):
     """Pipes: no bar, no notes (stderr empty). A pseudo-terminal: tqdm's bar; --quiet: none."""
     import pty

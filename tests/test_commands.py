@@ -177,6 +177,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # dask's 10 s connect timeout in a fresh interpreter
 def test_sweep_to_an_address_where_nothing_listens_is_bad_input(tmp_path):
     """A port on loopback with nothing listening: exit 2 after dask's connect timeout, one
     line naming the address, nothing written (not even the output directory)."""
@@ -365,6 +366,7 @@ def test_analyze_mujoco_engine_runs_to_a_result():
 
 @pytest.mark.parametrize("argv, words", [
     (["nosuch"], "unknown scenario"),
+    (["drop_flat"], "not periodic"),
     (["walk", "--eps", "0"], "--eps must be positive"),
     (["walk", "--eps", "nan"], "--eps must be finite"),
     (["walk", "--cycles", "x"], "--cycles must be an integer"),
@@ -381,3 +383,67 @@ def test_analyze_bad_input(argv, words, tmp_path, monkeypatch, capsys):
     assert rc == 2 and out == ""
     assert words in _one_error_line(err)
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- validate
+
+def _validate(*args) -> dict:
+    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "validate", *args, "--json"],
+                       capture_output=True, text=True, cwd=REPO, timeout=1800)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (row,) = json.loads(p.stdout)["scenarios"]
+    return row
+
+
+@pytest.mark.slow  # two validations in fresh interpreters
+def test_validate_finer_mujoco_settings_approach_the_rigid_model():
+    """--timestep and --timeconst set MuJoCo's step and contact time constant (echoed), and
+    a finer step with a stiffer contact brings MuJoCo's drop closer to the rigid model's:
+    the touchdown gap and the q difference shrink. The rigid touchdown is the free fall's
+    sqrt(2 h / g) from 3 cm."""
+    coarse = _validate("--case", "drop_flat")
+    fine = _validate("--case", "drop_flat", "--timestep", "0.0005", "--timeconst", "0.002")
+    assert (coarse["mujoco_timestep"], coarse["mujoco_timeconst"]) == (0.001, 0.004)
+    assert (fine["mujoco_timestep"], fine["mujoco_timeconst"]) == (0.0005, 0.002)
+    assert fine["transitions_hybrid"][0] == pytest.approx(math.sqrt(2 * 0.03 / 9.81), abs=1e-4)
+    assert fine["max_transition_gap_s"] < coarse["max_transition_gap_s"]
+    assert fine["q_rms"] < coarse["q_rms"]
+
+
+def test_validate_text_table_shows_each_case(monkeypatch, capsys, model):
+    """The table (no --json): one line per case with the verdict, both mode sequences and
+    the numbers of the result (a real validation, then printed)."""
+    from tiltbot_mj.studies import validate
+    res = validate.validate(model, ["drop_flat"])
+    monkeypatch.setattr(validate, "validate", lambda *a, **k: res)
+    rc, out, err = run_cli(["validate", "--case", "drop_flat"], capsys)
+    assert rc == 0 and err == ""
+    (r,) = res["scenarios"]
+    line = next(ln for ln in out.splitlines() if ln.startswith("drop_flat"))
+    assert ("agrees" if r["agrees"] else "DIFFERS") in line
+    assert f"mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']}" in line
+    assert f"gap {r['max_transition_gap_s'] * 1e3:.2f} ms" in line
+    assert f"alpha rms {r['alpha_rms']:.2e} rad" in line
+
+
+@pytest.mark.slow  # the stepover in both engines
+def test_validate_whole_run_compares_the_whole_motion():
+    r = _validate("--case", "stepover", "--whole-run")
+    assert r["window_s"] == pytest.approx(r["duration_s"])
+
+
+# ----------------------------------------------------------------------------- bench
+
+@pytest.mark.slow  # a quick bench still runs every section
+def test_bench_prints_its_table():
+    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "bench", "--quick"],
+                       capture_output=True, text=True, cwd=REPO, timeout=1800)
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = p.stdout.strip().splitlines()
+    assert lines[0].startswith("tiltbot bench (quick;")
+    for words in ("closed loop (", "M + N + G", "hybrid simulator", "render ", "sweep of "):
+        (line,) = [ln for ln in lines if ln.strip().startswith(words.split()[0])]
+        assert words in line or "failed" in line or "not available" in line, line
+    goals = [ln for ln in lines if ln.strip().startswith("goal ")]
+    assert len(goals) == 3 and all(re.search(r"\((met|NOT met|not measured)\)", g)
+                                   for g in goals)

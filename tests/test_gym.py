@@ -74,6 +74,7 @@ def test_bad_arguments_are_rejected():
         e.step(np.zeros(3))
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_a_new_users_script_renders_headless():
     """gymnasium imported first, as a user would; rendering must not reach for GLFW."""
     import subprocess

@@ -136,6 +136,7 @@ def test_load_model_errors(tmp_path):
         tiltbot_mj.load_model(p)
 
 
+@pytest.mark.slow  # builds a wheel
 def test_wheel_ships_model_and_scenarios(tmp_path):
     """A non-editable install finds the model: the wheel carries models/ and scenarios/."""
     root = pathlib.Path(tiltbot_mj.__file__).resolve().parent.parent

@@ -40,6 +40,7 @@ def _diverged(out: pathlib.Path, err: str, rows_max: int) -> dict:
     return summary
 
 
+@pytest.mark.slow  # a fresh interpreter per engine
 @pytest.mark.parametrize("engine", ["mujoco", "hybrid"])
 def test_non_finite_torque_exit_3_one_line(engine, tmp_path):
     """kp = 1e308 makes the torque overflow to inf at the first error: MuJoCo warns (bad
@@ -85,6 +86,7 @@ SWEEP_ARGS = ["stand", "--param", SWEEP_PARAM, "--workers", "1", "--set", *SWEEP
               "--quiet"]
 
 
+@pytest.mark.slow  # a sweep process and its resume
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_interrupted_sweep_keeps_rows_and_resumes(sig, tmp_path):
     out = tmp_path / "s"

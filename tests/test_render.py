@@ -108,6 +108,7 @@ def test_probe_reports_a_missing_backend(model, monkeypatch):
     assert "no EGL device" in msg and "MUJOCO_GL=osmesa" in msg and "\n" not in msg
 
 
+@pytest.mark.slow  # two runs in fresh interpreters
 def test_falls_back_to_osmesa_when_egl_fails(tmp_path):
     """EGL made unusable (no vendor library): the command restarts itself with OSMesa."""
     import os
