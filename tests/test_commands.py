@@ -447,3 +447,31 @@ def test_bench_prints_its_table():
     goals = [ln for ln in lines if ln.strip().startswith("goal ")]
     assert len(goals) == 3 and all(re.search(r"\((met|NOT met|not measured)\)", g)
                                    for g in goals)
+
+
+# ----------------------------------------------------------------------------- bad input
+
+@pytest.mark.parametrize("argv, words", [
+    (["scenarios", "--nosuch"], "unrecognized arguments"),
+    (["run", "stand", "--engine", "bullet"], "unknown engine"),
+    (["validate", "--case", "nosuch"], "unknown case"),
+    (["validate", "--timeconst", "0"], "--timeconst must be a positive"),
+    (["analyze", "walk", "--eps", "-1"], "--eps must be positive"),
+    (["tune", "stand", "--sigma", "0"], "--sigma must be in (0, 1]"),
+    (["tune", "stand", "--sigma", "nan"], "--sigma must be in (0, 1]"),
+    (["tune", "stand", "--workers", "0"], "--workers must be positive"),
+    (["tune", "stand", "--goal", "fly"], "invalid choice"),
+    (["tune", "stand", "--set", "control.kp=abc"], "control.kp must be a number"),
+    (["tune", "stand", "--out", "nodir/t.toml"], "does not exist"),
+    (["sweep", "stand", "--param", "control.kp=1:2", "--workers", "1"], "has no N"),
+    (["sweep", "stand", "--param", "control.kp=1:2:2", "--dask-scheduler", "nonsense://x",
+      "--workers", "1"], "--dask-scheduler"),
+    (["bench", "--quick", "--nosuch"], "unrecognized arguments"),
+])
+def test_every_command_rejects_bad_input(argv, words, tmp_path, monkeypatch, capsys):
+    """Exit 2, one line naming the problem, nothing on stdout, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = run_cli(argv, capsys)
+    assert rc == 2 and out == "", err
+    assert words in _one_error_line(err)
+    assert list(tmp_path.iterdir()) == []

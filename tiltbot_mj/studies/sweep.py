@@ -263,7 +263,12 @@ def _execute_local(todo, workers, on_row):
 
 def _execute_dask(todo, address, on_row):
     from distributed import Client, as_completed
-    with Client(address, timeout="10s") as client:
+    try:
+        client = Client(address, timeout="10s")
+    except ValueError as exc:  # not an address dask can parse
+        raise ValueError(f"--dask-scheduler {address!r}: {exc}; give e.g. "
+                         "tcp://HOST:8786") from None
+    with client:
         workers = sum(client.nthreads().values())
         if workers == 0:
             raise ValueError(f"the dask cluster at {address} has no workers; start some with "
@@ -303,7 +308,7 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
     jobs = make_jobs(scenario, params, sets, overrides, engine)
     sweep_id = _digest([j["hash"] for j in jobs])
     out = pathlib.Path(out)
-    created = not out.exists()
+    created = [d for d in (out, *out.parents) if not d.exists()]  # innermost first
     out.mkdir(parents=True, exist_ok=True)
     try:
         return _run_jobs(out, jobs, sweep_id, params, workers, dask_scheduler, force, progress,
@@ -311,9 +316,9 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
                           "seed": seed, "engine": engine, "dask_scheduler": dask_scheduler,
                           "sweep_id": sweep_id, "base": jobs[0]["data"] if jobs else None})
     except BaseException:
-        if created:  # nothing was written (e.g. no scheduler there): leave no directory
+        for d in created:  # nothing written (e.g. no scheduler there): leave no directory
             with contextlib.suppress(OSError):
-                out.rmdir()
+                d.rmdir()  # only if empty
         raise
 
 
