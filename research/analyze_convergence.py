@@ -15,9 +15,8 @@ import time
 import numpy as np
 
 from tiltbot_mj import load_model
+from tiltbot_mj.sim import rollout, scenario
 from tiltbot_mj.studies import analyze, stroboscopic
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
 
 
 def main() -> None:
@@ -48,8 +47,12 @@ def main() -> None:
         lam = analyze.floquet_multipliers(J) if ok else np.full(10, np.nan)
         kc = {k: kinds.count(k) for k in sorted(set(kinds))}
         ch = (np.abs(J - prev).max() / np.abs(J).max()) if prev is not None and ok else np.nan
-        print(f"eps {eps:.1e}  |lambda| " + " ".join(f"{v:.3e}" for v in np.abs(lam)[:4])
-              + f"  dJ/J {ch:.1e}  {kc}  ({time.perf_counter() - t0:.0f} s)", flush=True)
+        print(
+            f"eps {eps:.1e}  |lambda| "
+            + " ".join(f"{v:.3e}" for v in np.abs(lam)[:4])
+            + f"  dJ/J {ch:.1e}  {kc}  ({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
         prev = J if ok else None
 
 

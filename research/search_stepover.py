@@ -61,11 +61,20 @@ def _candidate(job):
         out = outcomes(design(poses, times))
     except (ValueError, rollout.SimulationDiverged):
         return None
-    row = {"poses": poses, "times": times,
-           "outcomes": {f"{e}/{'corr' if c else 'no-corr'}":
-                        [v["fell"], v["fall_time"], v["alternations"], v["stands"]]
-                        for (e, c), v in out.items()},
-           "paper": paper_result(out)}
+    row = {
+        "poses": poses,
+        "times": times,
+        "outcomes": {
+            f"{e}/{'corr' if c else 'no-corr'}": [
+                v["fell"],
+                v["fall_time"],
+                v["alternations"],
+                v["stands"],
+            ]
+            for (e, c), v in out.items()
+        },
+        "paper": paper_result(out),
+    }
     row.update(agreement(out))
     if row["paper"] and n_perturb:
         same = sum(_same(*_perturbed(poses, times, j)) for j in range(n_perturb))
@@ -79,9 +88,13 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--scale", type=float, default=0.15, help="relative half-width of the box")
-    ap.add_argument("--perturb", type=int, default=0,
-                    help="for each kept design, this many designs moved by 2 %% (seeded): "
-                    "how many keep the paper's result")
+    ap.add_argument(
+        "--perturb",
+        type=int,
+        default=0,
+        help="for each kept design, this many designs moved by 2 %% (seeded): "
+        "how many keep the paper's result",
+    )
     ap.add_argument("--all", action="store_true", help="print every design, not only kept ones")
     a = ap.parse_args(argv)
     if a.n < 1 or a.workers < 1 or not 0 < a.scale < 1 or a.perturb < 0:
@@ -89,19 +102,21 @@ def main(argv=None):
     rng = np.random.default_rng(a.seed)
 
     def draw(base):
-        return {k: (v if k in FIXED else round(float(v * rng.uniform(1 - a.scale, 1 + a.scale)),
-                                               4)) for k, v in base.items()}
+        return {
+            k: (v if k in FIXED else round(float(v * rng.uniform(1 - a.scale, 1 + a.scale)), 4))
+            for k, v in base.items()
+        }
 
-    jobs = [(draw(POSES), draw(TIMES), a.perturb)
-            for _ in range(a.n)]
+    jobs = [(draw(POSES), draw(TIMES), a.perturb) for _ in range(a.n)]
     kept = 0
     with multiprocessing.Pool(a.workers) as pool:
         for row in pool.imap(_candidate, jobs):
             if row is not None and (row["paper"] or a.all):
                 kept += row["paper"]
                 print(json.dumps(row), flush=True)
-    print(f"{kept} of {a.n} designs reproduce the paper's stepover in both engines",
-          file=sys.stderr)
+    print(
+        f"{kept} of {a.n} designs reproduce the paper's stepover in both engines", file=sys.stderr
+    )
 
 
 if __name__ == "__main__":

@@ -41,8 +41,14 @@ from tiltbot_mj.sim import scenario
 from tiltbot_mj.studies import designs as evaluation
 from tiltbot_mj.studies import floquet, stroboscopic
 
-BOX = {"time_scale": (1.3, 1.7), "swing_time": (0.17, 0.26), "com_start": (-0.072, -0.05),
-       "back": (0.16, 0.22), "lift": (0.02, 0.04), "tilt_time": (0.05, 0.25)}
+BOX = {
+    "time_scale": (1.3, 1.7),
+    "swing_time": (0.17, 0.26),
+    "com_start": (-0.072, -0.05),
+    "back": (0.16, 0.22),
+    "lift": (0.02, 0.04),
+    "tilt_time": (0.05, 0.25),
+}
 BRANCHES = {"knee-forward": gait.KNEE_FORWARD, "default": None}
 MAX_FALL_S = evaluation.MAX_FALL_S
 outcomes = evaluation.walk_outcomes
@@ -92,9 +98,13 @@ def _candidate(job):
         except ValueError:
             pass
     phase, res = residual(params, branch)
-    return {"params": params, "outcomes": {f"{e}/{'corr' if c else 'no-corr'}": v
-                                           for (e, c), v in out.items()},
-            "perturbations_same": f"{same}/{n_perturb}", "phase": phase, "residual": res}
+    return {
+        "params": params,
+        "outcomes": {f"{e}/{'corr' if c else 'no-corr'}": v for (e, c), v in out.items()},
+        "perturbations_same": f"{same}/{n_perturb}",
+        "phase": phase,
+        "residual": res,
+    }
 
 
 def main(argv=None):
@@ -105,22 +115,39 @@ def main(argv=None):
     ap.add_argument("--duration", type=float, default=12.0, help="s per run")
     ap.add_argument("--branch", choices=sorted(BRANCHES), default="knee-forward")
     ap.add_argument("--perturb", type=int, default=4, help="perturbed designs per kept one")
-    ap.add_argument("--scale", type=float, default=None,
-                    help="draw around the shipped design (relative half-width) instead of BOX")
+    ap.add_argument(
+        "--scale",
+        type=float,
+        default=None,
+        help="draw around the shipped design (relative half-width) instead of BOX",
+    )
     a = ap.parse_args(argv)
-    if a.n < 1 or a.workers < 1 or not a.duration > 0 or a.perturb < 0 or not (
-            a.scale is None or 0 < a.scale < 1):
-        ap.error("--n, --workers must be >= 1, --duration > 0, --perturb >= 0 and --scale in "
-                 "(0, 1)")
+    if (
+        a.n < 1
+        or a.workers < 1
+        or not a.duration > 0
+        or a.perturb < 0
+        or not (a.scale is None or 0 < a.scale < 1)
+    ):
+        ap.error(
+            "--n, --workers must be >= 1, --duration > 0, --perturb >= 0 and --scale in (0, 1)"
+        )
     rng = np.random.default_rng(a.seed)
     if a.scale is None:
-        draws = [{k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in BOX.items()}
-                 for _ in range(a.n)]
+        draws = [
+            {k: round(float(rng.uniform(lo, hi)), 4) for k, (lo, hi) in BOX.items()}
+            for _ in range(a.n)
+        ]
     else:
-        base = {f.name: getattr(gait.WalkParams(**designs.WALK), f.name)
-                for f in dataclasses.fields(gait.WalkParams) if f.name != "start_guess"}
-        draws = [{k: round(float(v * rng.uniform(1 - a.scale, 1 + a.scale)), 4)
-                  for k, v in base.items()} for _ in range(a.n)]
+        base = {
+            f.name: getattr(gait.WalkParams(**designs.WALK), f.name)
+            for f in dataclasses.fields(gait.WalkParams)
+            if f.name != "start_guess"
+        }
+        draws = [
+            {k: round(float(v * rng.uniform(1 - a.scale, 1 + a.scale)), 4) for k, v in base.items()}
+            for _ in range(a.n)
+        ]
     jobs = [(p, BRANCHES[a.branch], a.duration, a.perturb) for p in draws]
     kept = 0
     with multiprocessing.Pool(a.workers) as pool:
@@ -128,8 +155,10 @@ def main(argv=None):
             if row is not None:
                 kept += 1
                 print(json.dumps(row), flush=True)
-    print(f"{kept} of {a.n} designs walk with correction and fall without it in both engines",
-          file=sys.stderr)
+    print(
+        f"{kept} of {a.n} designs walk with correction and fall without it in both engines",
+        file=sys.stderr,
+    )
 
 
 if __name__ == "__main__":

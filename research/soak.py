@@ -59,13 +59,19 @@ def draw(seed: int, i: int, hybrid_fraction: float) -> dict:
         f"initial.noise={float(rng.uniform(0.0, 0.05))!r}",
         f"initial.noise_qd={float(rng.uniform(0.0, 0.5))!r}",
     ]
-    return {"i": i, "scenario": name, "engine": engine, "seed": int(rng.integers(2**31)),
-            "sets": sets}
+    return {
+        "i": i,
+        "scenario": name,
+        "engine": engine,
+        "seed": int(rng.integers(2**31)),
+        "sets": sets,
+    }
 
 
 def _finite_log(log) -> bool:
-    return all(np.all(np.isfinite(np.asarray(getattr(log, k), float)))
-               for k in ("t", "q", "qd", "tau"))
+    return all(
+        np.all(np.isfinite(np.asarray(getattr(log, k), float))) for k in ("t", "q", "qd", "tau")
+    )
 
 
 def run_one(job: dict) -> dict:
@@ -85,20 +91,24 @@ def run_one(job: dict) -> dict:
 
 
 def _run_library(job, res):
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
     from tiltbot_mj.model.mjcf import load_model
+    from tiltbot_mj.sim import rollout, scenario
+
     model = _model()
     sc = scenario.load(job["scenario"], job["sets"])
     try:
-        log = rollout.run(model if model is not None else load_model(), sc, engine=job["engine"],
-                          seed=job["seed"])
+        log = rollout.run(
+            model if model is not None else load_model(), sc, engine=job["engine"], seed=job["seed"]
+        )
     except rollout.SimulationDiverged as exc:
         if not _finite_log(exc.log):
             res["error"] = f"diverged log holds non-finite numbers: {exc}"
             return
-        res.update(outcome="diverged", error=str(exc),
-                   t_end=float(exc.log.t[-1]) if len(exc.log.t) else 0.0)
+        res.update(
+            outcome="diverged",
+            error=str(exc),
+            t_end=float(exc.log.t[-1]) if len(exc.log.t) else 0.0,
+        )
         return
     if not _finite_log(log):
         res["error"] = "log with non-finite numbers reported as a result"
@@ -112,10 +122,20 @@ def _run_cli(job, res):
     import pathlib
 
     from tiltbot_mj.apps import cli
+
     with tempfile.TemporaryDirectory() as d:
         out = pathlib.Path(d) / "run"
-        argv = ["run", job["scenario"], "--engine", job["engine"], "--seed", str(job["seed"]),
-                "--out", str(out), "--quiet"]
+        argv = [
+            "run",
+            job["scenario"],
+            "--engine",
+            job["engine"],
+            "--seed",
+            str(job["seed"]),
+            "--out",
+            str(out),
+            "--quiet",
+        ]
         for s in job["sets"]:
             argv += ["--set", s]
         err = _io.StringIO()
@@ -127,6 +147,7 @@ def _run_cli(job, res):
             return
         summary = json.loads((out / "summary.json").read_text())
         from tiltbot_mj.sim import io
+
         log = io.log_from_npz(out / "log.npz")
         if not _finite_log(log):
             res["error"] = "log with non-finite numbers written"
@@ -140,8 +161,9 @@ def _run_cli(job, res):
         if lines:
             res["error"] = f"exit 0 with stderr output: {lines}"
             return
-        res.update(outcome="fell" if summary["fell"] else "finished",
-                   t_end=summary["simulated_time"])
+        res.update(
+            outcome="fell" if summary["fell"] else "finished", t_end=summary["simulated_time"]
+        )
 
 
 _MODEL = None
@@ -154,6 +176,7 @@ def _model():
 def _init_worker():
     global _MODEL
     from tiltbot_mj.model.mjcf import load_model
+
     _MODEL = load_model()
 
 
@@ -162,11 +185,20 @@ def main(argv=None) -> int:
     p.add_argument("--n", type=int, default=300, help="number of rollouts (default 300)")
     p.add_argument("--seed", type=int, default=0, help="seed of the settings (default 0)")
     p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--hybrid", type=float, default=0.1,
-                   help="probability of the hybrid engine per rollout (default 0.1)")
+    p.add_argument(
+        "--hybrid",
+        type=float,
+        default=0.1,
+        help="probability of the hybrid engine per rollout (default 0.1)",
+    )
     p.add_argument("--cli", action="store_true", help="run `tiltbot run` in-process per rollout")
-    p.add_argument("--only", type=int, action="append", metavar="I",
-                   help="run only rollout I (repeatable; to repeat a failure)")
+    p.add_argument(
+        "--only",
+        type=int,
+        action="append",
+        metavar="I",
+        help="run only rollout I (repeatable; to repeat a failure)",
+    )
     p.add_argument("--json", metavar="PATH", help="also write every result to PATH as JSON")
     a = p.parse_args(argv)
     if a.n < 1 or a.workers < 1 or not 0.0 <= a.hybrid <= 1.0:
@@ -179,27 +211,34 @@ def main(argv=None) -> int:
         results = [run_one(j) for j in jobs]
     else:
         ctx = multiprocessing.get_context("spawn")
-        with concurrent.futures.ProcessPoolExecutor(a.workers, mp_context=ctx,
-                                                    initializer=_init_worker) as pool:
+        with concurrent.futures.ProcessPoolExecutor(
+            a.workers, mp_context=ctx, initializer=_init_worker
+        ) as pool:
             results = list(pool.map(run_one, jobs))
     wall = time.perf_counter() - t0
     counts = collections.Counter(r["outcome"] for r in results)
     by_engine = collections.Counter((r["engine"], r["outcome"]) for r in results)
     failures = [r for r in results if r["outcome"] == "failure"]
     for r in failures:
-        print(f"FAILURE rollout {r['i']}: {r['scenario']} ({r['engine']}, seed {r['seed']}) "
-              f"--set {' --set '.join(r['sets'])}\n{r['error']}", file=sys.stderr)
+        print(
+            f"FAILURE rollout {r['i']}: {r['scenario']} ({r['engine']}, seed {r['seed']}) "
+            f"--set {' --set '.join(r['sets'])}\n{r['error']}",
+            file=sys.stderr,
+        )
     if a.json:
         with open(a.json, "w") as f:
             json.dump(results, f, indent=1, default=str)
-    print(f"soak: {len(results)} rollouts in {wall:.1f} s ({a.workers} workers): "
-          f"{counts['finished']} finished, {counts['fell']} fell, {counts['diverged']} diverged, "
-          f"{counts['failure']} failures")
+    print(
+        f"soak: {len(results)} rollouts in {wall:.1f} s ({a.workers} workers): "
+        f"{counts['finished']} finished, {counts['fell']} fell, {counts['diverged']} diverged, "
+        f"{counts['failure']} failures"
+    )
     for engine in ("mujoco", "hybrid"):
         n = sum(v for (e, _), v in by_engine.items() if e == engine)
         if n:
-            parts = ", ".join(f"{by_engine[(engine, o)]} {o}" for o in
-                              ("finished", "fell", "diverged", "failure"))
+            parts = ", ".join(
+                f"{by_engine[(engine, o)]} {o}" for o in ("finished", "fell", "diverged", "failure")
+            )
             print(f"  {engine}: {n} rollouts: {parts}")
     return 1 if failures else 0
 

@@ -60,8 +60,18 @@ OUTPUT = ROOT / "tiltbot_mj" / "model" / "_generated" / "analytic_code.py"
 # ---------------------------------------------------------------------------------------------
 # Symbols
 # ---------------------------------------------------------------------------------------------
-PARAM_NAMES = ("link_length", "link_mass", "link_com", "link_inertia", "foot_length",
-               "foot_height", "foot_mass", "foot_com", "foot_inertia", "gravity")
+PARAM_NAMES = (
+    "link_length",
+    "link_mass",
+    "link_com",
+    "link_inertia",
+    "foot_length",
+    "foot_height",
+    "foot_mass",
+    "foot_com",
+    "foot_inertia",
+    "gravity",
+)
 PARAMS = sp.symbols(PARAM_NAMES, positive=True)
 (l, m_l, c_l, I_l, l_f, h_f, m_f, c_f, I_f, g) = PARAMS
 PARAM_SET = set(PARAMS)
@@ -86,24 +96,28 @@ def rot(th, x, z):
 # ---------------------------------------------------------------------------------------------
 # Geometry in absolute coordinates p
 # ---------------------------------------------------------------------------------------------
-BASE = sp.Matrix([Q[0], Q[1]])                 # reference sole centre (xi, eta)
-A1 = BASE + rot(TH[0], 0, h_f)                 # A3: ankle on the top face
-JOINTS = [A1]                                  # P_1 .. P_5 = A1, knee, hip, knee, A2
+BASE = sp.Matrix([Q[0], Q[1]])  # reference sole centre (xi, eta)
+A1 = BASE + rot(TH[0], 0, h_f)  # A3: ankle on the top face
+JOINTS = [A1]  # P_1 .. P_5 = A1, knee, hip, knee, A2
 for i in range(1, 5):
     JOINTS.append(JOINTS[-1] + rot(TH[i], 0, l))
 A2 = JOINTS[4]
-SOLE_OPP = A2 + rot(TH[5], 0, h_f)             # A2, A3: opposite sole centre
-PHI = TH[5] + sp.pi                            # opposite foot frame angle
+SOLE_OPP = A2 + rot(TH[5], 0, h_f)  # A2, A3: opposite sole centre
+PHI = TH[5] + sp.pi  # opposite foot frame angle
 SOLES = [BASE, SOLE_OPP]
 # edges: sole centre + R(foot angle)(-+foot_length/2, 0), order of EDGE_SITES
-EDGES = [BASE + rot(TH[0], -l_f / 2, 0), BASE + rot(TH[0], l_f / 2, 0),
-         SOLE_OPP + rot(PHI, -l_f / 2, 0), SOLE_OPP + rot(PHI, l_f / 2, 0)]
+EDGES = [
+    BASE + rot(TH[0], -l_f / 2, 0),
+    BASE + rot(TH[0], l_f / 2, 0),
+    SOLE_OPP + rot(PHI, -l_f / 2, 0),
+    SOLE_OPP + rot(PHI, l_f / 2, 0),
+]
 
 # bodies: (centre of mass, index of its absolute angle in TH, mass, inertia about the COM); A4
 BODIES = [(BASE + rot(TH[0], 0, c_f), 0, m_f, I_f)]
 for i in range(1, 5):
     BODIES.append((JOINTS[i - 1] + rot(TH[i], 0, c_l), i, m_l, I_l))
-BODIES.append((A2 + rot(TH[5], 0, h_f - c_f), 5, m_f, I_f))   # A2: foot turned by pi
+BODIES.append((A2 + rot(TH[5], 0, h_f - c_f), 5, m_f, I_f))  # A2: foot turned by pi
 TOTAL_MASS = sum(b[2] for b in BODIES)
 COM = sum((b[2] * b[0] for b in BODIES), sp.zeros(2, 1)) / TOTAL_MASS
 
@@ -140,27 +154,34 @@ def derive_dynamics():
     m_p = m_p.applyfunc(compact)
     pd = sp.Matrix(PD)
     U = sp.Rational(1, 2) * (pd.T * m_p * pd)[0, 0]
-    V = g * sum(m * com[1] for com, _, m, _ in BODIES)          # A6
+    V = g * sum(m * com[1] for com, _, m, _ in BODIES)  # A6
     L = U - V
     # Euler-Lagrange: E_i = d/dt dL/dpd_i - dL/dp_i, d/dt by the chain rule in (p, pd, pdd)
     eqs = []
     for i in range(NP):
         dl_dpd = sp.diff(L, PD[i])
-        ddt = sum(sp.diff(dl_dpd, P[k]) * PD[k] + sp.diff(dl_dpd, PD[k]) * PDD[k]
-                  for k in range(NP))
+        ddt = sum(
+            sp.diff(dl_dpd, P[k]) * PD[k] + sp.diff(dl_dpd, PD[k]) * PDD[k] for k in range(NP)
+        )
         eqs.append(sp.expand(ddt - sp.diff(L, P[i])))
     zero_pd = {s: 0 for s in PD + PDD}
     m_el = sp.Matrix(NP, NP, lambda i, k: sp.diff(eqs[i], PDD[k]))
     g_p = [compact(e.subs(zero_pd)) for e in eqs]
-    n_p = [compact(eqs[i] - sum(m_el[i, k] * PDD[k] for k in range(NP)) - g_p[i])
-           for i in range(NP)]
+    n_p = [
+        compact(eqs[i] - sum(m_el[i, k] * PDD[k] for k in range(NP)) - g_p[i]) for i in range(NP)
+    ]
     # self-checks: the mass matrix read off the E-L equations is M_p, and N_p is the
     # Christoffel form N_i = sum_jk 1/2 (dM_ij/dp_k + dM_ik/dp_j - dM_jk/dp_i) pd_j pd_k
     assert all(sp.expand(e) == 0 for e in (m_el - m_p)), "E-L mass matrix differs from M_p"
     for i in range(NP):
-        chris = sum(sp.Rational(1, 2) * (sp.diff(m_p[i, j], P[k]) + sp.diff(m_p[i, k], P[j])
-                                         - sp.diff(m_p[j, k], P[i])) * PD[j] * PD[k]
-                    for j in range(NP) for k in range(NP))
+        chris = sum(
+            sp.Rational(1, 2)
+            * (sp.diff(m_p[i, j], P[k]) + sp.diff(m_p[i, k], P[j]) - sp.diff(m_p[j, k], P[i]))
+            * PD[j]
+            * PD[k]
+            for j in range(NP)
+            for k in range(NP)
+        )
         assert sp.expand(compact(chris) - n_p[i]) == 0, f"Christoffel form differs in row {i}"
     assert all(sp.expand(gi - sp.diff(V, P[i])) == 0 for i, gi in enumerate(g_p))
     return m_p, n_p, g_p, U, V
@@ -222,13 +243,15 @@ class Constants:
             return self.coefficient(expr)
         funcs = sorted(expr.atoms(sp.Function), key=sp.default_sort_key)
         dummies = {f: sp.Dummy() for f in funcs}
-        bare = sorted(expr.subs(dummies).free_symbols - PARAM_SET - set(dummies.values()),
-                      key=sp.default_sort_key)
+        bare = sorted(
+            expr.subs(dummies).free_symbols - PARAM_SET - set(dummies.values()),
+            key=sp.default_sort_key,
+        )
         gens = funcs + bare
         poly = sp.Poly(expr, *gens)
         terms = []
         for monom, coeff in sorted(poly.as_dict(native=False).items()):
-            mono = sp.Mul(*[gen ** e for gen, e in zip(gens, monom)])
+            mono = sp.Mul(*[gen**e for gen, e in zip(gens, monom)])
             terms.append(self.coefficient(coeff) * mono)
         return sp.Add(*terms)
 
@@ -244,8 +267,8 @@ class Function:
 
     def __init__(self, name, doc, args, outputs, post=None, returns_tuple=True):
         self.name, self.doc, self.args = name, doc, args
-        self.outputs = outputs          # list of sympy expressions in p (before hoisting)
-        self.post = post                # callable(list of atoms) -> (assignments, outputs)
+        self.outputs = outputs  # list of sympy expressions in p (before hoisting)
+        self.post = post  # callable(list of atoms) -> (assignments, outputs)
         self.returns_tuple = returns_tuple
 
 
@@ -278,9 +301,10 @@ def post_vector(atoms):
 
 def post_rows(n_rows):
     def post(atoms):
-        rows = [atoms[r * NP:(r + 1) * NP] for r in range(n_rows)]
+        rows = [atoms[r * NP : (r + 1) * NP] for r in range(n_rows)]
         assigns, out = _suffix_rows(rows, NP)
         return assigns, [e for row in out for e in row]
+
     return post
 
 
@@ -315,8 +339,7 @@ def post_mass_matrix(atoms):
 def _angle_lines(expr_symbols, args):
     """Lines computing theta_i (and theta_i_d) from q (and qd), as far as needed."""
     lines = []
-    for names, base, beta, want in (
-            (TH, Q[2], Q[3:], "q"), (THD, QD[2], QD[3:], "qd")):
+    for names, base, beta, want in ((TH, Q[2], Q[3:], "q"), (THD, QD[2], QD[3:], "qd")):
         if want not in args:
             continue
         used = [i for i, t in enumerate(names) if t in expr_symbols]
@@ -329,12 +352,16 @@ def _angle_lines(expr_symbols, args):
 
 
 # delta_a_b = theta_b - theta_a = beta_{a+1} + ... + beta_b (a < b); adjacent ones are a beta
-DELTA = {(a, b): (Q[2 + b] if b == a + 1 else sp.Symbol(f"delta{a}_{b}"))
-         for a in range(6) for b in range(a + 1, 6)}
+DELTA = {
+    (a, b): (Q[2 + b] if b == a + 1 else sp.Symbol(f"delta{a}_{b}"))
+    for a in range(6)
+    for b in range(a + 1, 6)
+}
 
 
 def _use_deltas(expr):
     """sin/cos(theta_a - theta_b) -> sin/cos(+-delta): one subtraction (or none) per pair."""
+
     def sub(f):
         for (a, b), d in DELTA.items():
             if f.args[0] == TH[b] - TH[a]:
@@ -342,12 +369,16 @@ def _use_deltas(expr):
             if f.args[0] == TH[a] - TH[b]:
                 return f.func(-d)
         return f
+
     return expr.replace(lambda x: isinstance(x, (sp.sin, sp.cos)), sub)
 
 
 def _delta_lines(expr_symbols):
-    return [f"{d} = theta{b} - theta{a}" for (a, b), d in DELTA.items()
-            if b > a + 1 and d in expr_symbols]
+    return [
+        f"{d} = theta{b} - theta{a}"
+        for (a, b), d in DELTA.items()
+        if b > a + 1 and d in expr_symbols
+    ]
 
 
 def _unpack(symbols, needed):
@@ -385,7 +416,7 @@ def emit_function(fn: Function, consts: Constants) -> list[str]:
         needed = all_syms & set(names)
         if all_syms & set(rates):
             top = max(i for i, t in enumerate(rates) if t in all_syms)
-            needed |= set(names[2:3 + top])
+            needed |= set(names[2 : 3 + top])
         header.append(f"{_unpack(names, needed)} = {arg}")
     header += _angle_lines(all_syms, fn.args) + _delta_lines(all_syms)
     sig = ", ".join(fn.args)
@@ -414,33 +445,63 @@ def functions():
         u_direct += sp.Rational(1, 2) * (m * (v[0] ** 2 + v[1] ** 2) + inertia * THD[k] ** 2)
     assert sp.expand(compact(u_direct) - compact(U)) == 0
     # foot angles in q: alpha and phi = alpha + beta1 + ... + beta5 + pi
-    foot_j = [sp.Matrix([[Q[2]]]).jacobian(sp.Matrix(Q)),
-              sp.Matrix([[sum(Q[2:]) + sp.pi]]).jacobian(sp.Matrix(Q))]
+    foot_j = [
+        sp.Matrix([[Q[2]]]).jacobian(sp.Matrix(Q)),
+        sp.Matrix([[sum(Q[2:]) + sp.pi]]).jacobian(sp.Matrix(Q)),
+    ]
     return [
-        Function("mass_matrix", "M(q), (8, 8) row-major as a 64-tuple.", ["q"], upper,
-                 post_mass_matrix),
-        Function("bias", "N(q, qd) + G(q) as an 8-tuple (MuJoCo's qfrc_bias).", ["q", "qd"],
-                 [n + gg for n, gg in zip(n_p, g_p)], post_vector),
+        Function(
+            "mass_matrix", "M(q), (8, 8) row-major as a 64-tuple.", ["q"], upper, post_mass_matrix
+        ),
+        Function(
+            "bias",
+            "N(q, qd) + G(q) as an 8-tuple (MuJoCo's qfrc_bias).",
+            ["q", "qd"],
+            [n + gg for n, gg in zip(n_p, g_p)],
+            post_vector,
+        ),
         Function("gravity", "G(q) = dV/dq as an 8-tuple.", ["q"], g_p, post_vector),
-        Function("edge_positions", "World (x, z) of the 4 edges, (4, 2) row-major.", ["q"],
-                 flat(EDGES)),
-        Function("edge_jacobians", "d(edge x, z)/dq, (4, 2, 8) row-major.", ["q"],
-                 flat(edge_j), post_rows(8)),
-        Function("edge_bias", "Jdot qd of the 4 edges, (4, 2) row-major.", ["q", "qd"],
-                 flat([jdot_pd(e) for e in EDGES])),
-        Function("sole_centres", "World (x, z) of the 2 sole centres, (2, 2) row-major.",
-                 ["q"], flat(SOLES)),
-        Function("foot_angles", "(alpha, phi), phi = alpha + sum(beta) + pi.", ["q"],
-                 [TH[0], PHI]),
-        Function("foot_angle_jacobians", "d(alpha, phi)/dq, (2, 8) row-major.", [],
-                 flat(foot_j)),
-        Function("joint_positions", "World (x, z) of A1, knee, hip, knee, A2; (5, 2).", ["q"],
-                 flat(JOINTS)),
+        Function(
+            "edge_positions", "World (x, z) of the 4 edges, (4, 2) row-major.", ["q"], flat(EDGES)
+        ),
+        Function(
+            "edge_jacobians",
+            "d(edge x, z)/dq, (4, 2, 8) row-major.",
+            ["q"],
+            flat(edge_j),
+            post_rows(8),
+        ),
+        Function(
+            "edge_bias",
+            "Jdot qd of the 4 edges, (4, 2) row-major.",
+            ["q", "qd"],
+            flat([jdot_pd(e) for e in EDGES]),
+        ),
+        Function(
+            "sole_centres",
+            "World (x, z) of the 2 sole centres, (2, 2) row-major.",
+            ["q"],
+            flat(SOLES),
+        ),
+        Function("foot_angles", "(alpha, phi), phi = alpha + sum(beta) + pi.", ["q"], [TH[0], PHI]),
+        Function("foot_angle_jacobians", "d(alpha, phi)/dq, (2, 8) row-major.", [], flat(foot_j)),
+        Function(
+            "joint_positions",
+            "World (x, z) of A1, knee, hip, knee, A2; (5, 2).",
+            ["q"],
+            flat(JOINTS),
+        ),
         Function("com", "World (x, z) of the total centre of mass.", ["q"], flat([COM])),
-        Function("com_jacobian", "d(com x, z)/dq, (2, 8) row-major.", ["q"], flat([com_j]),
-                 post_rows(2)),
-        Function("kinetic_energy", "U = sum 1/2 m |v|^2 + 1/2 I w^2 in the rates (not via M).", ["q", "qd"],
-                 [compact(u_direct)], returns_tuple=False),
+        Function(
+            "com_jacobian", "d(com x, z)/dq, (2, 8) row-major.", ["q"], flat([com_j]), post_rows(2)
+        ),
+        Function(
+            "kinetic_energy",
+            "U = sum 1/2 m |v|^2 + 1/2 I w^2 in the rates (not via M).",
+            ["q", "qd"],
+            [compact(u_direct)],
+            returns_tuple=False,
+        ),
         Function("potential_energy", "V(q) = g sum m z_com.", ["q"], [V], returns_tuple=False),
     ]
 
@@ -472,14 +533,18 @@ def make({param_sig}):
 def generate() -> str:
     fns = functions()
     consts = Constants()
-    for fn in fns:                       # first pass: collect every coefficient
+    for fn in fns:  # first pass: collect every coefficient
         for e in fn.outputs:
             consts.hoist(e)
     const_assign = consts.finalize()
-    c_repl, c_red = sp.cse([e for _, e in const_assign], symbols=sp.numbered_symbols("c"),
-                           order="canonical")
-    lines = [HEADER.format(param_names=PARAM_NAMES, param_sig=", ".join(PARAM_NAMES),
-                           sympy_version=sp.__version__).rstrip()]
+    c_repl, c_red = sp.cse(
+        [e for _, e in const_assign], symbols=sp.numbered_symbols("c"), order="canonical"
+    )
+    lines = [
+        HEADER.format(
+            param_names=PARAM_NAMES, param_sig=", ".join(PARAM_NAMES), sympy_version=sp.__version__
+        ).rstrip()
+    ]
     lines += [f"    {s} = {_PRINT(e)}" for s, e in c_repl]
     lines += [f"    {k} = {_PRINT(e)}" for (k, _), e in zip(const_assign, c_red)]
     for fn in fns:
@@ -492,19 +557,24 @@ def generate() -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--check", action="store_true",
-                    help="compare with the committed file instead of writing it")
+    ap.add_argument(
+        "--check", action="store_true", help="compare with the committed file instead of writing it"
+    )
     ap.add_argument("--output", type=pathlib.Path, default=OUTPUT)
     args = ap.parse_args(argv)
     text = generate()
     if args.check:
         old = args.output.read_text() if args.output.exists() else ""
         if old != text:
-            diff = difflib.unified_diff(old.splitlines(), text.splitlines(), "committed",
-                                        "derived", lineterm="", n=1)
+            diff = difflib.unified_diff(
+                old.splitlines(), text.splitlines(), "committed", "derived", lineterm="", n=1
+            )
             sys.stdout.write("\n".join(list(diff)[:40]) + "\n")
-            print(f"{args.output} differs from a fresh derivation (sympy {sp.__version__}); "
-                  "run python scripts/derive_analytic.py", file=sys.stderr)
+            print(
+                f"{args.output} differs from a fresh derivation (sympy {sp.__version__}); "
+                "run python scripts/derive_analytic.py",
+                file=sys.stderr,
+            )
             return 1
         print(f"{args.output} matches a fresh derivation")
         return 0

@@ -56,13 +56,16 @@ def command(name: str, help: str, arguments: typing.Callable[[argparse.ArgumentP
 
     ``arguments(parser)`` adds the command's options to its subparser.
     """
+
     def deco(run):
         _COMMANDS[name] = (arguments, run, help)
         return run
+
     return deco
 
 
 # ----------------------------------------------------------------------------- scenarios
+
 
 def _scenarios_args(p):
     pass
@@ -71,6 +74,7 @@ def _scenarios_args(p):
 @command("scenarios", help="list the scenario files, one line each", arguments=_scenarios_args)
 def cmd_scenarios(args) -> int:
     from tiltbot_mj.sim import scenario
+
     files = scenario.available()
     if not files:
         raise BadInput("no scenario files found; reinstall the package")
@@ -86,47 +90,96 @@ def cmd_scenarios(args) -> int:
 
 # ----------------------------------------------------------------------------- run
 
+
 def _set_help() -> str:
     from tiltbot_mj.sim import scenario
+
     rows = scenario.describe_fields()
     return "settable keys: " + ", ".join(k for k, _, _ in rows)
 
 
 def _run_args(p):
-    p.add_argument("scenario", metavar="SCENARIO",
-                   help="scenario name (see `tiltbot scenarios`) or path to a .toml file")
-    p.add_argument("--engine", default="mujoco", metavar="{mujoco,hybrid}",
-                   help="simulator: MuJoCo (default) or the analytic hybrid model")
-    p.add_argument("--no-correction", action="store_true",
-                   help="switch the ZMP-correcting filter off (same as --set control.correction=false)")
-    p.add_argument("--duration", type=positive_float("--duration"), metavar="S",
-                   help="simulated time in s (overrides sim.duration)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a scenario key, e.g. --set control.kp=400 --set sim.timestep=0.0005 "
-                        "(values in TOML syntax, checked against the schema; repeatable). "
-                        + _set_help())
-    p.add_argument("--seed", type=integer("--seed", positive=False), default=0, metavar="N",
-                   help="seed of the initial perturbation (initial.noise, initial.noise_qd); default 0")
+    p.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        help="scenario name (see `tiltbot scenarios`) or path to a .toml file",
+    )
+    p.add_argument(
+        "--engine",
+        default="mujoco",
+        metavar="{mujoco,hybrid}",
+        help="simulator: MuJoCo (default) or the analytic hybrid model",
+    )
+    p.add_argument(
+        "--no-correction",
+        action="store_true",
+        help="switch the ZMP-correcting filter off (same as --set control.correction=false)",
+    )
+    p.add_argument(
+        "--duration",
+        type=positive_float("--duration"),
+        metavar="S",
+        help="simulated time in s (overrides sim.duration)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. --set control.kp=400 --set sim.timestep=0.0005 "
+        "(values in TOML syntax, checked against the schema; repeatable). " + _set_help(),
+    )
+    p.add_argument(
+        "--seed",
+        type=integer("--seed", positive=False),
+        default=0,
+        metavar="N",
+        help="seed of the initial perturbation (initial.noise, initial.noise_qd); default 0",
+    )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/SCENARIO)")
-    p.add_argument("--force", action="store_true",
-                   help="write into an existing non-empty output directory, replacing its files")
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="write into an existing non-empty output directory, replacing its files",
+    )
     p.add_argument("--render", action="store_true", help="also write video.mp4 (H.264, offscreen)")
-    p.add_argument("--fps", type=integer("--fps"), default=30, metavar="N",
-                   help="video frame rate (default 30)")
-    p.add_argument("--width", type=integer("--width"), default=640, metavar="W",
-                   help="video width in pixels, even, at most 3840 (default 640)")
-    p.add_argument("--height", type=integer("--height"), default=480, metavar="H",
-                   help="video height in pixels, even, at most 2160 (default 480)")
-    p.add_argument("--model", metavar="PATH",
-                   help="MJCF of the robot (default: sim.model of the scenario, else the packaged "
-                        "models/tiltbot.xml)")
+    p.add_argument(
+        "--fps",
+        type=integer("--fps"),
+        default=30,
+        metavar="N",
+        help="video frame rate (default 30)",
+    )
+    p.add_argument(
+        "--width",
+        type=integer("--width"),
+        default=640,
+        metavar="W",
+        help="video width in pixels, even, at most 3840 (default 640)",
+    )
+    p.add_argument(
+        "--height",
+        type=integer("--height"),
+        default=480,
+        metavar="H",
+        help="video height in pixels, even, at most 2160 (default 480)",
+    )
+    p.add_argument(
+        "--model",
+        metavar="PATH",
+        help="MJCF of the robot (default: sim.model of the scenario, else the packaged "
+        "models/tiltbot.xml)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars, notes or result line")
 
 
-@command("run", help="simulate a scenario and write log, summary, plots (and a video)",
-         arguments=_run_args)
+@command(
+    "run",
+    help="simulate a scenario and write log, summary, plots (and a video)",
+    arguments=_run_args,
+)
 def cmd_run(args) -> int:
     from tiltbot_mj.sim import scenario as scn
+
     quiet = args.quiet
 
     # ---- check every input before simulating or writing anything
@@ -139,9 +192,9 @@ def cmd_run(args) -> int:
         sc = scn.load(args.scenario, overrides)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
-    from tiltbot_mj.sim import io
-    from tiltbot_mj.sim import rollout
     from tiltbot_mj.model.mjcf import load_model
+    from tiltbot_mj.sim import io, rollout
+
     if args.engine not in rollout.ENGINES:
         raise BadInput(f"unknown engine {args.engine!r}; choose mujoco or hybrid")
     model_path = args.model or sc.sim.model
@@ -188,9 +241,11 @@ def cmd_run(args) -> int:
         err(diverged)
         return EXIT_DIVERGED
     if not quiet:
-        s = "fell at t = %.3f s" % log.fall_time if log.fell else "did not fall"
-        print(f"{sc.name}: {len(log.t)} rows, {log.steps} physics steps in {log.sim_wall_s:.2f} s "
-              f"wall, {s}; outputs in {out}")
+        s = f"fell at t = {log.fall_time:.3f} s" if log.fell else "did not fall"
+        print(
+            f"{sc.name}: {len(log.t)} rows, {log.steps} physics steps in {log.sim_wall_s:.2f} s "
+            f"wall, {s}; outputs in {out}"
+        )
     return EXIT_OK
 
 
@@ -199,13 +254,17 @@ def _check_video_args(args, model) -> None:
     re-run under OSMesa when the user did not choose the backend); BadInput otherwise."""
     if args.render:
         from tiltbot_mj.sim import render
+
         try:
             render.check_size(args.width, args.height, args.fps)
             render.ffmpeg_exe()
             render.probe(model)
         except render.RenderUnavailable as exc:
-            if (render.backend() == "egl" and not render.user_chose_backend()
-                    and not os.environ.get("TILTBOT_GL_FALLBACK")):
+            if (
+                render.backend() == "egl"
+                and not render.user_chose_backend()
+                and not os.environ.get("TILTBOT_GL_FALLBACK")
+            ):
                 _reexec_osmesa()
             raise BadInput(str(exc)) from None
         except (ValueError, TypeError) as exc:
@@ -222,6 +281,7 @@ def _write_run(out: pathlib.Path, model, sc, log, args, diverged) -> None:
     """Write the run's outputs, each file atomically; the directory is made only now and
     removed again (if still empty) when writing fails or is interrupted."""
     from tiltbot_mj.sim import io
+
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -242,6 +302,7 @@ def _write_run(out: pathlib.Path, model, sc, log, args, diverged) -> None:
 
 def _summary(sc, log, args, model, diverged) -> dict:
     from tiltbot_mj.sim import rollout
+
     ts, cdt, nstep = rollout.resolve_timing(sc, model.opt.timestep)
     q = log.q
     final_z = int(log.z[-1]) if len(log.z) else None
@@ -277,7 +338,9 @@ def _summary(sc, log, args, model, diverged) -> dict:
 
 def _hip_progress(q) -> float:
     import numpy as np
+
     from tiltbot_mj.sim.plots import pose_points
+
     if len(q) == 0:
         return 0.0
     hip = pose_points(np.asarray(q)[[0, -1]])["joints"][:, 2, 0]
@@ -285,8 +348,8 @@ def _hip_progress(q) -> float:
 
 
 def _write_outputs(out, model, sc, log, args, diverged) -> set[str]:
-    from tiltbot_mj.sim import io
-    from tiltbot_mj.sim import plots
+    from tiltbot_mj.sim import io, plots
+
     written = set()
     io.write_npz(out / "log.npz", log.arrays())
     written.add("log.npz")
@@ -303,11 +366,19 @@ def _write_outputs(out, model, sc, log, args, diverged) -> set[str]:
     written.add("snapshots.png")
     if args.render and len(log.t):
         from tiltbot_mj.sim import render
+
         bar = Progress("video", args.quiet, "frame")
         try:
             with io.atomic_path(out / "video.mp4") as tmp:
-                render.write_video(model, log, tmp, fps=args.fps, width=args.width,
-                                   height=args.height, progress=bar)
+                render.write_video(
+                    model,
+                    log,
+                    tmp,
+                    fps=args.fps,
+                    width=args.width,
+                    height=args.height,
+                    progress=bar,
+                )
         finally:
             bar.close()
         written.add("video.mp4")
@@ -327,11 +398,17 @@ def _reexec_osmesa() -> typing.NoReturn:
 
 # ----------------------------------------------------------------------------- main
 
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="tiltbot", description=(
-        "Simulate and control the planar five-joint tilting robot (IFAC 2005 paper). "
-        "Exit status: 0 ok (a fall is a result), 2 bad input, 3 diverged."))
+    parser = Parser(
+        prog="tiltbot",
+        description=(
+            "Simulate and control the planar five-joint tilting robot (IFAC 2005 paper). "
+            "Exit status: 0 ok (a fall is a result), 2 bad input, 3 diverged."
+        ),
+    )
     from tiltbot_mj import __version__
+
     parser.add_argument("--version", action="version", version=f"tiltbot {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=Parser)
     sub.required = True
@@ -362,4 +439,3 @@ def main(argv: typing.Sequence[str] | None = None) -> int:
     except Interrupted as exc:
         err("terminated (SIGTERM); finished files are complete, unfinished ones were removed")
         return 128 + exc.signum
-

@@ -57,10 +57,10 @@ from dm_control.suite import base
 from dm_control.utils import containers, rewards
 from dm_env import specs
 
-from tiltbot_mj.model import paths
 from tiltbot_mj.contact.classifier import ContactClassifier, ContactState
-from tiltbot_mj.model.mjcf import EDGE_SITES, NU
 from tiltbot_mj.contact.zmp import ZmpMeter
+from tiltbot_mj.model import paths
+from tiltbot_mj.model.mjcf import EDGE_SITES, NU
 
 _DEFAULT_TIME_LIMIT = {"stand": 5.0, "stepover": 3.0, "walk": 10.0}  # s
 CONTROL_TIMESTEP = 0.005  # s: five 1 ms physics steps per action
@@ -264,8 +264,10 @@ class Physics(mujoco.Physics):
         if s is None:
             return None
         if 2 * margin >= s[1] - s[0]:
-            raise ValueError(f"margin {margin} m leaves no security subset of the "
-                             f"{s[1] - s[0]:.3f} m support; use a smaller margin")
+            raise ValueError(
+                f"margin {margin} m leaves no security subset of the "
+                f"{s[1] - s[0]:.3f} m support; use a smaller margin"
+            )
         return np.array([s[0] + margin, s[1] - margin])
 
     def zmp(self) -> float | None:
@@ -307,15 +309,17 @@ class Physics(mujoco.Physics):
 
 # ------------------------------------------------------------------------------- tasks
 
+
 class _TiltbotTask(base.Task):
     """Shared parts: start pose, bounded torque actions, observations, fall termination."""
 
-    def __init__(self, torque_limit: float = TORQUE_LIMIT, init_noise: float = INIT_NOISE,
-                 random=None):
+    def __init__(
+        self, torque_limit: float = TORQUE_LIMIT, init_noise: float = INIT_NOISE, random=None
+    ):
         """Args:
-          torque_limit: bound of each joint torque, N m (> 0).
-          init_noise: std of the Gaussian perturbation of beta at reset, rad (>= 0).
-          random: ``numpy.random.RandomState``, an integer seed, or None.
+        torque_limit: bound of each joint torque, N m (> 0).
+        init_noise: std of the Gaussian perturbation of beta at reset, rad (>= 0).
+        random: ``numpy.random.RandomState``, an integer seed, or None.
         """
         if not (math.isfinite(torque_limit) and torque_limit > 0):
             raise ValueError(f"torque_limit must be a finite number > 0, got {torque_limit}")
@@ -328,15 +332,15 @@ class _TiltbotTask(base.Task):
     def action_spec(self, physics):
         """Five joint torques on beta1..beta5, N m, each in [-torque_limit, torque_limit]."""
         lim = np.full(NU, self._torque_limit)
-        return specs.BoundedArray(shape=(NU,), dtype=float, minimum=-lim, maximum=lim,
-                                  name="tau")
+        return specs.BoundedArray(shape=(NU,), dtype=float, minimum=-lim, maximum=lim, name="tau")
 
     def before_step(self, action, physics):
         """Apply the clipped torques; raises ValueError for a wrong shape or non-finite action."""
         a = np.asarray(action, dtype=float)
         if a.shape != (NU,):
-            raise ValueError(f"action must have shape (5,) (torques on beta1..beta5), "
-                             f"got {a.shape}")
+            raise ValueError(
+                f"action must have shape (5,) (torques on beta1..beta5), got {a.shape}"
+            )
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {a}; replace nan/inf by torques")
         physics.set_control(np.clip(a, -self._torque_limit, self._torque_limit))
@@ -411,8 +415,9 @@ class Stand(_TiltbotTask):
     def get_reward(self, physics):
         if physics.fallen():
             return 0.0
-        standing = rewards.tolerance(physics.com()[1], bounds=(_STAND_HEIGHT, float("inf")),
-                                     margin=_STAND_HEIGHT / 2)
+        standing = rewards.tolerance(
+            physics.com()[1], bounds=(_STAND_HEIGHT, float("inf")), margin=_STAND_HEIGHT / 2
+        )
         return float(standing * (1 + 3 * _zmp_inside(physics, self._margin)) / 4)
 
 
@@ -427,10 +432,16 @@ class Stepover(_TiltbotTask):
         if physics.fallen():
             return 0.0
         height = physics.sole_centre("opp")[1]
-        down = rewards.tolerance(height, bounds=(-float("inf"), _SOLE_DOWN), margin=0.8,
-                                 sigmoid="linear", value_at_margin=0.0)
-        flat = rewards.tolerance(physics.foot_angle("opp"), bounds=(-0.05, 0.05),
-                                 margin=math.pi / 2)
+        down = rewards.tolerance(
+            height,
+            bounds=(-float("inf"), _SOLE_DOWN),
+            margin=0.8,
+            sigmoid="linear",
+            value_at_margin=0.0,
+        )
+        flat = rewards.tolerance(
+            physics.foot_angle("opp"), bounds=(-0.05, 0.05), margin=math.pi / 2
+        )
         return float(down * flat)
 
 
@@ -451,10 +462,16 @@ class Walk(_TiltbotTask):
     def get_reward(self, physics):
         if physics.fallen():
             return 0.0
-        upright = rewards.tolerance(physics.com()[1], bounds=(_WALK_HEIGHT, float("inf")),
-                                    margin=_WALK_HEIGHT)
-        move = rewards.tolerance(physics.com_velocity()[0], bounds=(self._speed, float("inf")),
-                                 margin=self._speed, value_at_margin=0.5, sigmoid="linear")
+        upright = rewards.tolerance(
+            physics.com()[1], bounds=(_WALK_HEIGHT, float("inf")), margin=_WALK_HEIGHT
+        )
+        move = rewards.tolerance(
+            physics.com_velocity()[0],
+            bounds=(self._speed, float("inf")),
+            margin=self._speed,
+            value_at_margin=0.5,
+            sigmoid="linear",
+        )
         return float(upright * (5 * move + 1) / 6)
 
 
@@ -493,8 +510,9 @@ def walk(time_limit=None, random=None, environment_kwargs=None, **task_kwargs):
 TASK_NAMES = tuple(_TASKS)
 
 
-def load(task_name: str, task_kwargs: dict | None = None,
-         environment_kwargs: dict | None = None) -> control.Environment:
+def load(
+    task_name: str, task_kwargs: dict | None = None, environment_kwargs: dict | None = None
+) -> control.Environment:
     """A ``dm_control.rl.control.Environment`` of task ``"stand"``, ``"stepover"`` or ``"walk"``.
 
     Args:

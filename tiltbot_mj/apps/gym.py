@@ -61,11 +61,20 @@ class TiltbotEnv(gymnasium.Env):
         ``init_noise``, ``margin`` / ``speed``).
     """
 
-    metadata = {"render_modes": ["rgb_array"],
-                "render_fps": int(round(1.0 / _env.CONTROL_TIMESTEP))}
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": int(round(1.0 / _env.CONTROL_TIMESTEP)),
+    }
 
-    def __init__(self, task: str = "stand", render_mode: str | None = None, width: int = 480,
-                 height: int = 360, camera: str = "track", **task_kwargs):
+    def __init__(
+        self,
+        task: str = "stand",
+        render_mode: str | None = None,
+        width: int = 480,
+        height: int = 360,
+        camera: str = "track",
+        **task_kwargs,
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         if "random" in task_kwargs:
@@ -74,23 +83,29 @@ class TiltbotEnv(gymnasium.Env):
         self.render_mode = render_mode
         self._dm = _env.load(task, task_kwargs=task_kwargs)
         physics = self._dm.physics
-        if not (0 < width <= physics.model.vis.global_.offwidth
-                and 0 < height <= physics.model.vis.global_.offheight):
-            raise ValueError(f"width x height = {width} x {height} exceeds the model's offscreen "
-                             f"buffer {physics.model.vis.global_.offwidth} x "
-                             f"{physics.model.vis.global_.offheight}; render smaller frames")
+        if not (
+            0 < width <= physics.model.vis.global_.offwidth
+            and 0 < height <= physics.model.vis.global_.offheight
+        ):
+            raise ValueError(
+                f"width x height = {width} x {height} exceeds the model's offscreen "
+                f"buffer {physics.model.vis.global_.offwidth} x "
+                f"{physics.model.vis.global_.offheight}; render smaller frames"
+            )
         self._width, self._height, self._camera = int(width), int(height), camera
         self._renderer: mujoco.Renderer | None = None
 
         aspec = self._dm.action_spec()
-        self.action_space = spaces.Box(low=aspec.minimum.astype(np.float64),
-                                       high=aspec.maximum.astype(np.float64),
-                                       shape=aspec.shape, dtype=np.float64)
+        self.action_space = spaces.Box(
+            low=aspec.minimum.astype(np.float64),
+            high=aspec.maximum.astype(np.float64),
+            shape=aspec.shape,
+            dtype=np.float64,
+        )
         ospec = self._dm.observation_spec()
         self._obs_sizes = {k: int(np.prod(v.shape)) for k, v in ospec.items()}
         n = sum(self._obs_sizes.values())
-        self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(n,),
-                                            dtype=np.float64)
+        self.observation_space = spaces.Box(low=-np.inf, high=np.inf, shape=(n,), dtype=np.float64)
 
     @property
     def physics(self) -> _env.Physics:
@@ -98,13 +113,16 @@ class TiltbotEnv(gymnasium.Env):
         return self._dm.physics
 
     def _flat(self, observation) -> np.ndarray:
-        return np.concatenate([np.asarray(v, dtype=np.float64).ravel()
-                               for v in observation.values()])
+        return np.concatenate(
+            [np.asarray(v, dtype=np.float64).ravel() for v in observation.values()]
+        )
 
     def _info(self, observation) -> dict:
-        return {"observation": {k: np.array(v) for k, v in observation.items()},
-                "z": self.physics.contact_mode(),
-                "t": float(self.physics.data.time)}
+        return {
+            "observation": {k: np.array(v) for k, v in observation.items()},
+            "z": self.physics.contact_mode(),
+            "t": float(self.physics.data.time),
+        }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode; ``seed`` reseeds the perturbation of the start pose."""
@@ -118,19 +136,27 @@ class TiltbotEnv(gymnasium.Env):
         """Hold the torques ``action`` (5,), N m, for one control step (5 ms)."""
         a = np.asarray(action, dtype=np.float64)
         if a.shape != (5,):
-            raise ValueError(f"action must have shape (5,) (torques on beta1..beta5), "
-                             f"got {a.shape}")
+            raise ValueError(
+                f"action must have shape (5,) (torques on beta1..beta5), got {a.shape}"
+            )
         ts = self._dm.step(a)
         terminated = bool(ts.last() and ts.discount == 0.0)
         truncated = bool(ts.last() and not terminated)
-        return (self._flat(ts.observation), float(ts.reward), terminated, truncated,
-                self._info(ts.observation))
+        return (
+            self._flat(ts.observation),
+            float(ts.reward),
+            terminated,
+            truncated,
+            self._info(ts.observation),
+        )
 
     def render(self):
         """An RGB frame ``(height, width, 3)`` uint8 of the current state (``rgb_array``)."""
         if self.render_mode is None:
-            gymnasium.logger.warn("render() called without render_mode; make the environment "
-                                  "with render_mode='rgb_array'")
+            gymnasium.logger.warn(
+                "render() called without render_mode; make the environment "
+                "with render_mode='rgb_array'"
+            )
             return None
         if self._renderer is None:
             _check_backend()
@@ -152,11 +178,17 @@ def _check_backend() -> None:
     a context headless.
     """
     from mujoco.rendering.classic import gl_context
+
     ctx = getattr(gl_context, "GLContext", None)
-    if ctx is not None and "glfw" in getattr(ctx, "__module__", "") and not os.environ.get(
-            "DISPLAY"):
-        raise RuntimeError("mujoco was imported before tiltbot_mj and chose GLFW, which needs a "
-                           "display; import tiltbot_mj first or set MUJOCO_GL=egl")
+    if (
+        ctx is not None
+        and "glfw" in getattr(ctx, "__module__", "")
+        and not os.environ.get("DISPLAY")
+    ):
+        raise RuntimeError(
+            "mujoco was imported before tiltbot_mj and chose GLFW, which needs a "
+            "display; import tiltbot_mj first or set MUJOCO_GL=egl"
+        )
 
 
 def register() -> None:
@@ -164,8 +196,11 @@ def register() -> None:
     for env_id, task in ENV_IDS.items():
         if env_id in gymnasium.registry:
             continue
-        gymnasium.register(id=env_id, entry_point="tiltbot_mj.gym:TiltbotEnv",
-                           kwargs={"task": task, "render_mode": "rgb_array"})
+        gymnasium.register(
+            id=env_id,
+            entry_point="tiltbot_mj.gym:TiltbotEnv",
+            kwargs={"task": task, "render_mode": "rgb_array"},
+        )
 
 
 register()

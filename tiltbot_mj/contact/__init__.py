@@ -15,5 +15,11 @@ from tiltbot_mj.contact.classifier import (
     mode_from_feet,
 )
 
-__all__ = ["FOOT_STATES", "Z_FEET", "ContactClassifier", "ContactState", "classify",
-           "mode_from_feet"]
+__all__ = [
+    "FOOT_STATES",
+    "Z_FEET",
+    "ContactClassifier",
+    "ContactState",
+    "classify",
+    "mode_from_feet",
+]

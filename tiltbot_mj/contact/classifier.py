@@ -119,14 +119,20 @@ class ContactClassifier:
         # the 32 possible results, built once (ContactState is immutable)
         self._states = {
             (r, o, g): ContactState(z=_Z_TABLE.get((r, o)), ref=r, opp=o, ground_contact=g)
-            for r in FOOT_STATES for o in FOOT_STATES for g in (False, True)
+            for r in FOOT_STATES
+            for o in FOOT_STATES
+            for g in (False, True)
         }
         # the same states by the kernel's code (state_ref * 4 + state_opp) * 2 + ground
-        self._by_code = tuple(self._states[(r, o, g)] for r in FOOT_STATES for o in FOOT_STATES
-                              for g in (False, True))
-        self._cls = np.concatenate((
-            [self.floor, *self.foot_bodies, *self.edge_sites[0], *self.edge_sites[1]],
-            self._geom_kind)).astype(np.int64)
+        self._by_code = tuple(
+            self._states[(r, o, g)] for r in FOOT_STATES for o in FOOT_STATES for g in (False, True)
+        )
+        self._cls = np.concatenate(
+            (
+                [self.floor, *self.foot_bodies, *self.edge_sites[0], *self.edge_sites[1]],
+                self._geom_kind,
+            )
+        ).astype(np.int64)
         self._views = None
 
     def normal_forces(self, data: mujoco.MjData) -> np.ndarray:
@@ -162,8 +168,18 @@ class ContactClassifier:
             adr, force = con.efc_address, data.efc_force
         else:  # contact i's normal force at index i (0 for an inactive contact)
             adr, force = np.arange(n, dtype=con.efc_address.dtype), self.normal_forces(data)
-        args = (con.geom, adr, force, con.pos, views[1], views[2], views[3], self._cls,
-                self.force_threshold, self.sole_tolerance)
+        args = (
+            con.geom,
+            adr,
+            force,
+            con.pos,
+            views[1],
+            views[2],
+            views[3],
+            self._cls,
+            self.force_threshold,
+            self.sole_tolerance,
+        )
         try:
             code = _kernels.classify_code(*args)
         except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
@@ -178,8 +194,9 @@ class ContactClassifier:
         return self._views
 
 
-def classify(model: mujoco.MjModel, data: mujoco.MjData, force_threshold: float | None = None
-             ) -> ContactState:
+def classify(
+    model: mujoco.MjModel, data: mujoco.MjData, force_threshold: float | None = None
+) -> ContactState:
     """Contact state of the robot in ``data``: ``s.z`` in 0..6 or ``None``, ``s.ref``, ``s.opp``.
 
     A convenience wrapper around :class:`ContactClassifier`; in a loop, build the classifier once.

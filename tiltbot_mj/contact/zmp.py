@@ -43,11 +43,14 @@ FOOT_KEYS = ("ref", "opp")
 
 def _check_data(model: mujoco.MjModel, data) -> None:
     if not isinstance(data, mujoco.MjData):
-        raise TypeError(f"data must be a mujoco.MjData, got {type(data).__name__}; "
-                        "pass mujoco.MjData(model)")
+        raise TypeError(
+            f"data must be a mujoco.MjData, got {type(data).__name__}; pass mujoco.MjData(model)"
+        )
     if data.qpos.shape != (model.nq,):
-        raise ValueError(f"data has nq = {data.qpos.shape[0]}, the model {model.nq}; "
-                         "build data with mujoco.MjData(model)")
+        raise ValueError(
+            f"data has nq = {data.qpos.shape[0]}, the model {model.nq}; "
+            "build data with mujoco.MjData(model)"
+        )
 
 
 def _foot_index(foot) -> int:
@@ -69,8 +72,12 @@ class ZmpMeter:
         undefined (``None``); default 1e-6 of the robot's weight.
     """
 
-    def __init__(self, model: mujoco.MjModel, classifier: ContactClassifier | None = None,
-                 min_normal_force: float | None = None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        classifier: ContactClassifier | None = None,
+        min_normal_force: float | None = None,
+    ):
         check_model(model)
         self.model = model
         self.classifier = ContactClassifier(model) if classifier is None else classifier
@@ -78,8 +85,9 @@ class ZmpMeter:
         # The point cfrc_ext's torque is taken about: subtree COM of each foot's root body.
         self.root_bodies = tuple(int(model.body_rootid[b]) for b in self.foot_bodies)
         weight = float(np.sum(model.body_mass) * np.linalg.norm(model.opt.gravity))
-        self.min_normal_force = 1e-6 * weight if min_normal_force is None else float(
-            min_normal_force)
+        self.min_normal_force = (
+            1e-6 * weight if min_normal_force is None else float(min_normal_force)
+        )
 
     def foot_zmp(self, data: mujoco.MjData, foot: int) -> float | None:
         """ZMP (world x, m) of the contact wrench on foot ``foot`` (0 = ref, 1 = opp).

@@ -11,5 +11,11 @@ Layer above :mod:`tiltbot_mj.contact`. Modules:
 from tiltbot_mj.control.controller import DEFAULT_ERROR_THRESHOLD, Controller, ControlStep
 from tiltbot_mj.control.zmp_filter import Correction, ZmpCoefficients, ZmpFilter
 
-__all__ = ["Controller", "ControlStep", "Correction", "DEFAULT_ERROR_THRESHOLD",
-           "ZmpCoefficients", "ZmpFilter"]
+__all__ = [
+    "Controller",
+    "ControlStep",
+    "Correction",
+    "DEFAULT_ERROR_THRESHOLD",
+    "ZmpCoefficients",
+    "ZmpFilter",
+]

@@ -44,7 +44,20 @@ from tiltbot_mj.control._trajectory_kernels import eval_blend, eval_cosine
 
 # cfg offsets
 KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, USE_LEGS, N_MASK, MASK = (
-    0, 5, 10, 11, 12, 13, 14, 15, 20, 26, 27, 28, 29)
+    0,
+    5,
+    10,
+    11,
+    12,
+    13,
+    14,
+    15,
+    20,
+    26,
+    27,
+    28,
+    29,
+)
 # out offsets (BOUNDS: two entries)
 TAU, V, VN, ACTIVE, SAT, ZMP, BOUNDS, ERR = 0, 5, 10, 15, 16, 17, 18, 20
 OUT_SIZE = 21
@@ -426,8 +439,23 @@ def saturate(cfg, tau):
 
 
 @_jit
-def controller_step(t, kind, foot, stable, M, bias, qpos, qvel, xanchor, site_xpos,
-                    subtree_com, cfg, traj, tbuf, out):
+def controller_step(
+    t,
+    kind,
+    foot,
+    stable,
+    M,
+    bias,
+    qpos,
+    qvel,
+    xanchor,
+    site_xpos,
+    subtree_com,
+    cfg,
+    traj,
+    tbuf,
+    out,
+):
     """One control step into ``out`` (module docstring for the packed arguments).
 
     Args:
@@ -472,8 +500,7 @@ def controller_step(t, kind, foot, stable, M, bias, qpos, qvel, xanchor, site_xp
         b_lower, b_upper = foot_bounds(site_xpos, i0, i1, cfg[MARGIN])
         if cfg[CORR] != 0.0 and error_norm <= cfg[THRESH] and legs_ok:
             sel = NO_SELECTION if cfg[FREE] < 0.0 else (0 if foot == 0 else 4)
-            active, bound, p_n, _ = correct(f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper,
-                                            sel, v)
+            active, bound, p_n, _ = correct(f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper, sel, v)
             zmp_pred = bound if active else p_n
         else:
             zmp_pred = predicted_zmp(f_y0, f_yi, mu_z0, mu_zi, v)

@@ -21,19 +21,30 @@ def pack_blend(times, durations, poses, half, loop_from) -> np.ndarray:
     """``[1, K, loop_from (-1 none), times (K+1), durations (K), poses (K+1, 5), half (K, 5)]``."""
     k = len(durations)
     lf = -1.0 if loop_from is None else float(loop_from)
-    return np.concatenate(([1.0, float(k), lf], np.asarray(times, float),
-                           np.asarray(durations, float), np.asarray(poses, float).ravel(),
-                           np.asarray(half, float).ravel()))
+    return np.concatenate(
+        (
+            [1.0, float(k), lf],
+            np.asarray(times, float),
+            np.asarray(durations, float),
+            np.asarray(poses, float).ravel(),
+            np.asarray(half, float).ravel(),
+        )
+    )
 
 
 def pack_cosine(offset, amp, w, phase, t_start, t_end) -> np.ndarray:
     """``[2, K, t_start, t_end, offset (5), amp (5, K), w (5, K), phase (5, K)]``."""
     amp = np.asarray(amp, float).reshape(5, -1)
     k = amp.shape[1]
-    return np.concatenate(([2.0, float(k), float(t_start), float(t_end)],
-                           np.asarray(offset, float), amp.ravel(),
-                           np.asarray(w, float).reshape(5, k).ravel(),
-                           np.asarray(phase, float).reshape(5, k).ravel()))
+    return np.concatenate(
+        (
+            [2.0, float(k), float(t_start), float(t_end)],
+            np.asarray(offset, float),
+            amp.ravel(),
+            np.asarray(w, float).reshape(5, k).ravel(),
+            np.asarray(phase, float).reshape(5, k).ravel(),
+        )
+    )
 
 
 @_jit

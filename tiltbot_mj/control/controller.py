@@ -168,15 +168,18 @@ def _correction_legs(value, trajectory) -> frozenset | None:
     if value is None:
         return None
     if not hasattr(trajectory, "leg_at"):
-        raise TypeError("correction_legs needs a key-pose trajectory with leg_at(t) "
-                        "(CosineBlendTrajectory); drop correction_legs or give poses")
+        raise TypeError(
+            "correction_legs needs a key-pose trajectory with leg_at(t) "
+            "(CosineBlendTrajectory); drop correction_legs or give poses"
+        )
     try:
         legs = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         raise TypeError("correction_legs must be a list of leg indices") from None
     if not np.all(np.isfinite(legs)) or np.any(legs != np.round(legs)) or np.any(legs < 0):
-        raise ValueError(f"correction_legs must be non-negative integers, got {value}; give "
-                         "leg indices 0..K-1")
+        raise ValueError(
+            f"correction_legs must be non-negative integers, got {value}; give leg indices 0..K-1"
+        )
     return frozenset(int(k) for k in legs)
 
 
@@ -232,14 +235,25 @@ class Controller:
     and variant) are used from the next step on.
     """
 
-    def __init__(self, model: mujoco.MjModel, trajectory, kp=400.0, kd=40.0,
-                 torque_limit=None, correction: bool = True, margin: float = 0.02,
-                 variant: str = "all", error_threshold: float = DEFAULT_ERROR_THRESHOLD,
-                 double_support: str = "last", correction_legs=None):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        trajectory,
+        kp=400.0,
+        kd=40.0,
+        torque_limit=None,
+        correction: bool = True,
+        margin: float = 0.02,
+        variant: str = "all",
+        error_threshold: float = DEFAULT_ERROR_THRESHOLD,
+        double_support: str = "last",
+        correction_legs=None,
+    ):
         check_model(model)
         if double_support not in DOUBLE_SUPPORT_RULES:
-            raise ValueError(f"double_support must be one of {DOUBLE_SUPPORT_RULES}, got "
-                             f"{double_support!r}")
+            raise ValueError(
+                f"double_support must be one of {DOUBLE_SUPPORT_RULES}, got {double_support!r}"
+            )
         # "last": hold the last single-support stance foot (module docstring); "com": hold the
         # foot whose sole centre is nearer (in world x) to the robot's COM, i.e. the foot that
         # carries most of the weight in a slow weight shift. Assumption of "com": the stance
@@ -247,8 +261,10 @@ class Controller:
         self.double_support = double_support
         self._root = model.body("foot_ref").id
         if not callable(trajectory):
-            raise TypeError("trajectory must be callable as trajectory(t) -> (beta_d, "
-                            "beta_d_dot, beta_d_ddot); pass a CosineTrajectory")
+            raise TypeError(
+                "trajectory must be callable as trajectory(t) -> (beta_d, "
+                "beta_d_dot, beta_d_ddot); pass a CosineTrajectory"
+            )
         self.model = model
         self.trajectory = trajectory
         self.kp = _gain("kp", kp)
@@ -335,8 +351,9 @@ class Controller:
         try:
             mode = _STEP_MODES[z]
         except (KeyError, TypeError):
-            raise ValueError(f"z must be a mode 0..6, or None / -1 for double support, "
-                             f"got {z!r}") from None
+            raise ValueError(
+                f"z must be a mode 0..6, or None / -1 for double support, got {z!r}"
+            ) from None
         if mode[1] != _kernels.FLIGHT:
             self._held_foot = mode[0]
         return mode
@@ -360,13 +377,31 @@ class Controller:
         if self._traj[0] == 0.0:  # a trajectory the kernel does not know: evaluate it here
             tb = self._tbuf
             tb[0:5], tb[5:10], tb[10:15] = traj(t)
-            tb[15] = 1.0 if (self.correction_legs is None
-                             or traj.leg_at(t)[0] in self.correction_legs) else 0.0
+            tb[15] = (
+                1.0
+                if (self.correction_legs is None or traj.leg_at(t)[0] in self.correction_legs)
+                else 0.0
+            )
         M = self._M
         mujoco.mj_fullM(self.model, data, M)
         out = np.empty(_kernels.OUT_SIZE)
-        args = (float(t), kind, foot, stable, M, views[1], views[2], views[3], views[4],
-                views[5], views[6], self._cfg, self._traj, self._tbuf, out)
+        args = (
+            float(t),
+            kind,
+            foot,
+            stable,
+            M,
+            views[1],
+            views[2],
+            views[3],
+            views[4],
+            views[5],
+            views[6],
+            self._cfg,
+            self._traj,
+            self._tbuf,
+            out,
+        )
         try:
             foot = _kernels.controller_step(*args)
         except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
@@ -376,21 +411,37 @@ class Controller:
             self._held_foot = foot
             label = _LABELS[foot] + "flat"
         k = _kernels
-        tau = out[k.TAU:k.TAU + NU]
+        tau = out[k.TAU : k.TAU + NU]
         saturated = float(out[k.SAT]) != 0.0
         if saturated:
             self.saturation_count += 1
-        self.last = ControlStep(t, tau, out[k.V:k.V + NU], out[k.VN:k.VN + NU],
-                                float(out[k.ACTIVE]) != 0.0, saturated, float(out[k.ZMP]),
-                                out[k.BOUNDS:k.BOUNDS + 2], float(out[k.ERR]), label)
+        self.last = ControlStep(
+            t,
+            tau,
+            out[k.V : k.V + NU],
+            out[k.VN : k.VN + NU],
+            float(out[k.ACTIVE]) != 0.0,
+            saturated,
+            float(out[k.ZMP]),
+            out[k.BOUNDS : k.BOUNDS + 2],
+            float(out[k.ERR]),
+            label,
+        )
         return tau
 
     def _bind(self, data):
         """Cache the views of ``data``'s arrays the kernel reads (MjData buffers are fixed)."""
         if not isinstance(data, mujoco.MjData):
             raise TypeError(f"data must be a mujoco.MjData, got {type(data).__name__}")
-        self._views = (data, data.qfrc_bias, data.qpos, data.qvel, data.xanchor,
-                       data.site_xpos, data.subtree_com)
+        self._views = (
+            data,
+            data.qfrc_bias,
+            data.qpos,
+            data.qvel,
+            data.xanchor,
+            data.site_xpos,
+            data.subtree_com,
+        )
         return self._views
 
     def _pack(self, traj) -> None:
@@ -399,17 +450,17 @@ class Controller:
         packed, n_legs = _packed_trajectory(traj)
         flt = self._filter
         cfg = np.zeros(k.MASK)
-        cfg[k.KP:k.KP + NU] = self.kp
-        cfg[k.KD:k.KD + NU] = self.kd
+        cfg[k.KP : k.KP + NU] = self.kp
+        cfg[k.KD : k.KD + NU] = self.kd
         cfg[k.MARGIN] = flt.margin
         cfg[k.THRESH] = self.error_threshold
         cfg[k.CORR] = float(self.correction)
         cfg[k.FREE] = -1.0 if flt.variant == "all" else 1.0  # all / the stance ankle
         cfg[k.HAS_LIM] = float(self.torque_limit is not None)
         if self.torque_limit is not None:
-            cfg[k.LIM:k.LIM + NU] = self.torque_limit
+            cfg[k.LIM : k.LIM + NU] = self.torque_limit
         sites = flt.sites
-        cfg[k.SITES:k.SITES + 6] = (*sites.sole, *sites.edges[0], *sites.edges[1])
+        cfg[k.SITES : k.SITES + 6] = (*sites.sole, *sites.edges[0], *sites.edges[1])
         cfg[k.ROOT] = self._root
         mask = np.zeros(0)
         if self.correction_legs is not None and n_legs is not None:
@@ -423,6 +474,13 @@ class Controller:
 
 
 __all__ = [
-    "Controller", "ControlStep", "ZmpFilter", "ZmpCoefficients", "Correction",
-    "STABLE_MODES", "DEFAULT_ERROR_THRESHOLD", "DOUBLE_SUPPORT_RULES", "VARIANTS",
+    "Controller",
+    "ControlStep",
+    "ZmpFilter",
+    "ZmpCoefficients",
+    "Correction",
+    "STABLE_MODES",
+    "DEFAULT_ERROR_THRESHOLD",
+    "DOUBLE_SUPPORT_RULES",
+    "VARIANTS",
 ]

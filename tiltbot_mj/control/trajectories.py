@@ -42,15 +42,17 @@ def _floats(name: str, value) -> np.ndarray:
     """``value`` as a float array; ``TypeError`` (one line, naming ``name``) if it is not
     numbers, ``ValueError`` if it is a ragged nested list."""
     if isinstance(value, (str, bytes)) or value is None:
-        raise TypeError(f"{name} must be numbers (an array of shape (5,) or (5, K)), got "
-                        f"{type(value).__name__}")
+        raise TypeError(
+            f"{name} must be numbers (an array of shape (5,) or (5, K)), got {type(value).__name__}"
+        )
     try:
         return np.asarray(value, dtype=float)
     except TypeError:
         raise TypeError(f"{name} must be numbers, got {value!r}") from None
     except ValueError:
-        raise ValueError(f"{name} must be a rectangular array of numbers (5,) or (5, K), got "
-                         f"{value!r}") from None
+        raise ValueError(
+            f"{name} must be a rectangular array of numbers (5,) or (5, K), got {value!r}"
+        ) from None
 
 
 def _time(name: str, value) -> float:
@@ -125,9 +127,18 @@ class CosineTrajectory:
         if not (math.isfinite(self.t_start) and self.t_end > self.t_start):
             raise ValueError(f"need a finite t_start < t_end, got {self.t_start}, {self.t_end}")
         # the constants of the compiled evaluation (_trajectory_kernels.pack_cosine)
-        object.__setattr__(self, "packed", pack_cosine(
-            self.offset, self.amplitude, 2.0 * np.pi * self.frequency, self.phase,
-            self.t_start, self.t_end))
+        object.__setattr__(
+            self,
+            "packed",
+            pack_cosine(
+                self.offset,
+                self.amplitude,
+                2.0 * np.pi * self.frequency,
+                self.phase,
+                self.t_start,
+                self.t_end,
+            ),
+        )
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Desired (beta, beta_dot, beta_ddot) at time ``t``, each of shape (5,)."""
@@ -175,15 +186,21 @@ class CosineBlendTrajectory:
     def __post_init__(self):
         p = np.asarray(self.poses, dtype=float)
         if p.ndim != 2 or p.shape[1] != NJ or p.shape[0] < 2:
-            raise ValueError(f"poses must have shape (K+1, 5) with K >= 1, got {p.shape}; "
-                             "give one row of five joint angles per key pose")
+            raise ValueError(
+                f"poses must have shape (K+1, 5) with K >= 1, got {p.shape}; "
+                "give one row of five joint angles per key pose"
+            )
         dur = np.asarray(self.durations, dtype=float).reshape(-1)
         if dur.shape != (p.shape[0] - 1,):
-            raise ValueError(f"durations must have one entry per leg ({p.shape[0] - 1}), got "
-                             f"{dur.shape[0]}; give K durations for K+1 poses")
+            raise ValueError(
+                f"durations must have one entry per leg ({p.shape[0] - 1}), got "
+                f"{dur.shape[0]}; give K durations for K+1 poses"
+            )
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(dur)) and np.all(dur > 0)):
-            raise ValueError("poses must be finite and durations finite and positive; fix the "
-                             "[trajectory] poses / durations")
+            raise ValueError(
+                "poses must be finite and durations finite and positive; fix the "
+                "[trajectory] poses / durations"
+            )
         if not math.isfinite(self.t_start):
             raise ValueError(f"t_start must be finite, got {self.t_start}")
         if self.loop_from is not None:
@@ -191,8 +208,10 @@ class CosineBlendTrajectory:
             if not 0 <= j < p.shape[0] - 1:
                 raise ValueError(f"loop_from must index a key pose 0..{p.shape[0] - 2}, got {j}")
             if not np.allclose(p[-1], p[j], atol=1e-6):
-                raise ValueError(f"a periodic trajectory must end at its pose {j}; make the last "
-                                 "pose equal to poses[loop_from]")
+                raise ValueError(
+                    f"a periodic trajectory must end at its pose {j}; make the last "
+                    "pose equal to poses[loop_from]"
+                )
             object.__setattr__(self, "loop_from", j)
         object.__setattr__(self, "poses", p)
         object.__setattr__(self, "durations", dur)
@@ -200,8 +219,11 @@ class CosineBlendTrajectory:
         object.__setattr__(self, "_times_list", self._times.tolist())
         object.__setattr__(self, "_dur_list", dur.tolist())
         # the constants of the compiled evaluation (_trajectory_kernels.pack_blend)
-        object.__setattr__(self, "packed", pack_blend(self._times, dur, p, 0.5 * np.diff(p, axis=0),
-                                                      self.loop_from))
+        object.__setattr__(
+            self,
+            "packed",
+            pack_blend(self._times, dur, p, 0.5 * np.diff(p, axis=0), self.loop_from),
+        )
 
     @property
     def t_end(self) -> float:
@@ -212,7 +234,7 @@ class CosineBlendTrajectory:
         """Duration of the repeated cycle (s); ``inf`` if not periodic."""
         if self.loop_from is None:
             return math.inf
-        return float(np.sum(self.durations[self.loop_from:]))
+        return float(np.sum(self.durations[self.loop_from :]))
 
     def leg_at(self, t: float) -> tuple[int, float]:
         """``(k, s)``: the leg index and its normalised time ``s`` in [0, 1) at time ``t``;

@@ -59,11 +59,14 @@ def _array(name: str, value, shape: tuple) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be an array of numbers of shape {shape}, "
-                        f"got {type(value).__name__}") from None
+        raise TypeError(
+            f"{name} must be an array of numbers of shape {shape}, got {type(value).__name__}"
+        ) from None
     if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}; pass {name} for the "
-                         "8 coordinates (xi, eta, alpha, beta1..beta5) or 5 joints as documented")
+        raise ValueError(
+            f"{name} must have shape {shape}, got {a.shape}; pass {name} for the "
+            "8 coordinates (xi, eta, alpha, beta1..beta5) or 5 joints as documented"
+        )
     if not np.all(np.isfinite(a)):
         raise ValueError(f"{name} must be finite, got NaN or inf; check the state or the model")
     return a
@@ -78,9 +81,13 @@ class FootSites(NamedTuple):
 
     @classmethod
     def of(cls, model: mujoco.MjModel) -> FootSites:
-        return cls((model.site("ref_sole").id, model.site("opp_sole").id),
-                   ((model.site("ref_edge_neg").id, model.site("ref_edge_pos").id),
-                    (model.site("opp_edge_neg").id, model.site("opp_edge_pos").id)))
+        return cls(
+            (model.site("ref_sole").id, model.site("opp_sole").id),
+            (
+                (model.site("ref_edge_neg").id, model.site("ref_edge_pos").id),
+                (model.site("opp_edge_neg").id, model.site("opp_edge_pos").id),
+            ),
+        )
 
 
 class ZmpCoefficients(NamedTuple):
@@ -106,9 +113,16 @@ class ZmpCoefficients(NamedTuple):
     def zmp(self, beta_dd: np.ndarray) -> float:
         """Predicted ZMP (world x, m) for (5,) joint accelerations; NaN if ``f_y <= 0``."""
         bdd = _array("beta_dd", beta_dd, (NU,))
-        return float(_kernels.call(_kernels.predicted_zmp, float(self.f_y0),
-                                   self._vec(self.f_yi), float(self.mu_z0),
-                                   self._vec(self.mu_zi), bdd))
+        return float(
+            _kernels.call(
+                _kernels.predicted_zmp,
+                float(self.f_y0),
+                self._vec(self.f_yi),
+                float(self.mu_z0),
+                self._vec(self.mu_zi),
+                bdd,
+            )
+        )
 
     @staticmethod
     def _vec(a) -> np.ndarray:
@@ -174,8 +188,9 @@ class ZmpFilter:
         check_model(model)
         self.model = model
         self.sites = FootSites.of(model)
-        self._half_foot = 0.5 * float(np.linalg.norm(model.site("ref_edge_pos").pos
-                                                     - model.site("ref_edge_neg").pos))
+        self._half_foot = 0.5 * float(
+            np.linalg.norm(model.site("ref_edge_pos").pos - model.site("ref_edge_neg").pos)
+        )
         self.revision = 0  # counts the changes of margin / variant (a controller repacks)
         self.margin = margin
         self.variant = variant
@@ -223,9 +238,18 @@ class ZmpFilter:
     def _coefficients(self, data, foot: int, M: np.ndarray) -> ZmpCoefficients:
         f_yi = np.empty(NU)
         mu_zi = np.empty(NU)
-        f_y0, mu_z0 = _kernels.call(_kernels.stance_coefficients, foot, self.sites.sole[foot], M,
-                                    data.qfrc_bias, data.qvel, data.xanchor, data.site_xpos,
-                                    f_yi, mu_zi)
+        f_y0, mu_z0 = _kernels.call(
+            _kernels.stance_coefficients,
+            foot,
+            self.sites.sole[foot],
+            M,
+            data.qfrc_bias,
+            data.qvel,
+            data.xanchor,
+            data.site_xpos,
+            f_yi,
+            mu_zi,
+        )
         return ZmpCoefficients(float(f_y0), f_yi, float(mu_z0), mu_zi)
 
     def _bounds(self, data, foot: int) -> tuple[float, float]:
@@ -273,8 +297,9 @@ class ZmpFilter:
         coef = self.coefficients(data, stance)
         return math.nan if coef is None else coef.zmp(bdd)
 
-    def correct_full(self, data: mujoco.MjData, beta_dd_nominal: np.ndarray, stance=None
-                     ) -> Correction:
+    def correct_full(
+        self, data: mujoco.MjData, beta_dd_nominal: np.ndarray, stance=None
+    ) -> Correction:
         """Like :meth:`correct`, returning the whole :class:`Correction`."""
         bn = _array("beta_dd_nominal", beta_dd_nominal, (NU,))
         M = self._prepare(data)
@@ -285,13 +310,24 @@ class ZmpFilter:
         b_lower, b_upper = self._bounds(data, foot)
         v = np.empty(NU)
         active, bound, p_n, unloading = _kernels.call(
-            _kernels.correct, c.f_y0, c.f_yi, c.mu_z0, c.mu_zi, bn, b_lower, b_upper,
-            self.selection(foot), v)
-        return Correction(v if active else bn, bool(active), float(bound), float(p_n),
-                          bool(unloading))
+            _kernels.correct,
+            c.f_y0,
+            c.f_yi,
+            c.mu_z0,
+            c.mu_zi,
+            bn,
+            b_lower,
+            b_upper,
+            self.selection(foot),
+            v,
+        )
+        return Correction(
+            v if active else bn, bool(active), float(bound), float(p_n), bool(unloading)
+        )
 
-    def correct(self, data: mujoco.MjData, beta_dd_nominal: np.ndarray, stance=None
-                ) -> tuple[np.ndarray, bool]:
+    def correct(
+        self, data: mujoco.MjData, beta_dd_nominal: np.ndarray, stance=None
+    ) -> tuple[np.ndarray, bool]:
         """``(beta_dd, active)``: the nominal accelerations (5,), or if their ZMP leaves
         [b_*, b^*] the minimum-norm ones that put it on the violated bound (eq. (10))."""
         c = self.correct_full(data, beta_dd_nominal, stance)

@@ -20,5 +20,14 @@ from tiltbot_mj.hybrid.simulator import (
     simulate,
 )
 
-__all__ = ["DEFAULT_OPTIONS", "EDGE_NAMES", "HybridOptions", "HybridSimulator",
-           "HybridTrajectory", "Mode", "analytic_model", "friction_of", "simulate"]
+__all__ = [
+    "DEFAULT_OPTIONS",
+    "EDGE_NAMES",
+    "HybridOptions",
+    "HybridSimulator",
+    "HybridTrajectory",
+    "Mode",
+    "analytic_model",
+    "friction_of",
+    "simulate",
+]

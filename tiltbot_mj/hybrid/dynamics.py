@@ -73,8 +73,9 @@ class FlatFunctions:
         self.edge_positions, self.edge_jacobians = flat(am.edge_positions), flat(am.edge_jacobians)
         self.edge_bias, self.foot_angles = flat(am.edge_bias), flat(am.foot_angles)
         self.joint_positions = flat(am.joint_positions)
-        self.kinetic_energy = lambda q, qd: am.kinetic_energy(np.asarray(q, float),
-                                                              np.asarray(qd, float))
+        self.kinetic_energy = lambda q, qd: am.kinetic_energy(
+            np.asarray(q, float), np.asarray(qd, float)
+        )
         self.potential_energy = lambda q: am.potential_energy(np.asarray(q, float))
 
     def fall_heights(self, ql, e=None) -> list:
@@ -166,7 +167,7 @@ class ContactDynamics:
             return np.vstack([Ja, Jb]), (None if qd is None else np.concatenate([ba, bb]))
         ql = np.asarray(q, float).tolist()
         p = mode.point
-        J = _fromiter(self.fn.edge_jacobians(ql), _F64, 64)[16 * p:16 * p + 16].reshape(2, NQ)
+        J = _fromiter(self.fn.edge_jacobians(ql), _F64, 64)[16 * p : 16 * p + 16].reshape(2, NQ)
         b = None
         if qd is not None:
             eb = self.fn.edge_bias(ql, np.asarray(qd, float).tolist())
@@ -190,8 +191,11 @@ class ContactDynamics:
         ql = np.asarray(q, float).tolist()
         e = self.fn.edge_positions(ql)
         p = mode.point
-        c = [e[2 * p + 1] - mode.anchor[1]] if mode.slip else [e[2 * p] - mode.anchor[0],
-                                                                  e[2 * p + 1] - mode.anchor[1]]
+        c = (
+            [e[2 * p + 1] - mode.anchor[1]]
+            if mode.slip
+            else [e[2 * p] - mode.anchor[0], e[2 * p + 1] - mode.anchor[1]]
+        )
         if mode.kind == FLAT:
             c.append(self.fn.foot_angles(ql)[mode.foot] - mode.angle)
         return np.array(c)
@@ -215,7 +219,8 @@ class ContactDynamics:
             raise SimulationStop(
                 f"double support constraints lose rank at t = {t:.6f} s ({r} of {mode.ncon} "
                 f"independent rows, smallest singular value {smin:.2e}): the closed chain "
-                "between the feet is singular; the KKT system has no unique solution there")
+                "between the feet is singular; the KKT system has no unique solution there"
+            )
 
     # ------------------------------------------------------------------ KKT system
     def mass(self, ql) -> np.ndarray:
@@ -238,10 +243,10 @@ class ContactDynamics:
             K = np.zeros((NQ + k, NQ + k))
             K[:NQ, :NQ] = M
             p = mode.point
-            J = _fromiter(self.fn.edge_jacobians(ql), _F64, 64)[16 * p:16 * p + 16]
+            J = _fromiter(self.fn.edge_jacobians(ql), _F64, 64)[16 * p : 16 * p + 16]
             J.shape = (2, NQ)
-            K[NQ:NQ + 2, :NQ] = J
-            K[:NQ, NQ:NQ + 2] = -J.T
+            K[NQ : NQ + 2, :NQ] = J
+            K[:NQ, NQ : NQ + 2] = -J.T
             if k == 3:
                 ja = self.ja[mode.foot]
                 K[NQ + 2, :NQ] = ja
@@ -255,15 +260,15 @@ class ContactDynamics:
         r = NQ
         for part in parts_of(mode):
             p = part.point
-            J = ej[16 * p:16 * p + 16]
+            J = ej[16 * p : 16 * p + 16]
             J.shape = (2, NQ)
             if part.slip:
                 K[r, :NQ] = J[1]
                 K[:NQ, r] = -(J[1] - part.slip * mu * J[0]) if friction else -J[1]
                 r += 1
             else:
-                K[r:r + 2, :NQ] = J
-                K[:NQ, r:r + 2] = -J.T
+                K[r : r + 2, :NQ] = J
+                K[:NQ, r : r + 2] = -J.T
                 r += 2
             if part.kind == FLAT:
                 ja = self.ja[part.foot]

@@ -61,14 +61,14 @@ class EventSurfaces:
         mode = self.mode
         self.kinds, self.index = [], []
         h0 = self.fn.edge_positions(q.tolist())
-        self.touch = [(k, _offset(h0[2 * k + 1], opt.touch_slack))
-                      for k in range(4) if k not in mode.edges]
+        self.touch = [
+            (k, _offset(h0[2 * k + 1], opt.touch_slack)) for k in range(4) if k not in mode.edges
+        ]
         self._add("touchdown", [k for k, _ in self.touch])
         self.force = []
         if mode.kind != FLIGHT and not (mode.kind == TILTED and mode.settled):
             base = opt.settle_force if mode.settled else 0.0
-            self.force = [(k, base + _offset(f0[k, 1] + base, opt.force_slack))
-                          for k in mode.edges]
+            self.force = [(k, base + _offset(f0[k, 1] + base, opt.force_slack)) for k in mode.edges]
         self._add("force", [k for k, _ in self.force])
         fh0 = self.fn.fall_heights(q.tolist(), h0)
         self.fh_min = opt.fall_height
@@ -150,7 +150,7 @@ class EventSurfaces:
         for part, d in self.fric:
             if part.slip:
                 p16 = 16 * part.point
-                out.append(part.slip * float(ej[p16:p16 + 8] @ qdv) + d)
+                out.append(part.slip * float(ej[p16 : p16 + 8] @ qdv) + d)
             else:
                 ks = part.edges
                 fx = sum(f[k, 0] for k in ks)
@@ -163,8 +163,10 @@ class EventSurfaces:
         each foot's force in its own cone)."""
         mu = self.mu_cone
         if self.double:
-            return min(mu * (f[0, 1] + f[1, 1]) - abs(f[0, 0] + f[1, 0]),
-                       mu * (f[2, 1] + f[3, 1]) - abs(f[2, 0] + f[3, 0]))
+            return min(
+                mu * (f[0, 1] + f[1, 1]) - abs(f[0, 0] + f[1, 0]),
+                mu * (f[2, 1] + f[3, 1]) - abs(f[2, 0] + f[3, 0]),
+            )
         fx, fz = f.sum(axis=0)
         return mu * fz - abs(fx)
 

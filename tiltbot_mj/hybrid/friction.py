@@ -40,8 +40,9 @@ class Coulomb:
         friction event of theirs until the next interval).
     """
 
-    def __init__(self, am, dyn: ContactDynamics, forces: ForceCache, opt: HybridOptions,
-                 record: RunRecord):
+    def __init__(
+        self, am, dyn: ContactDynamics, forces: ForceCache, opt: HybridOptions, record: RunRecord
+    ):
         self.am, self.dyn, self.forces, self.opt, self.record = am, dyn, forces, opt, record
         self.slip_on = opt.slip_on
         self.mu = opt.friction
@@ -52,7 +53,7 @@ class Coulomb:
         edges of a flat foot)."""
         p = part.point
         ej = np.fromiter(self.dyn.fn.edge_jacobians(q.tolist()), _F64, 64)
-        return float(ej[16 * p:16 * p + 8] @ qd)
+        return float(ej[16 * p : 16 * p + 8] @ qd)
 
     def cone_slip(self, fx, fz, forced=False) -> int:
         """Slip direction (+-1) a sticking contact with force (f_x, f_z) takes: against its
@@ -105,8 +106,9 @@ class Coulomb:
                 fx, fz = part_force(f, part)
                 s = self.cone_slip(fx, fz, forced)
                 if s:
-                    self.record.event(t, mode.z, mode.z, "slip", foot=part.foot, slip=s,
-                                      ratio=float(abs(fx) / fz))
+                    self.record.event(
+                        t, mode.z, mode.z, "slip", foot=part.foot, slip=s, ratio=float(abs(fx) / fz)
+                    )
                     return with_part(mode, with_slip(part, s))
                 continue
             new = self._unslide(t, mode, part, q, qd, tau, forced)
@@ -130,8 +132,15 @@ class Coulomb:
         s = -part.slip if forced else (-1 if fx2 > 0 else 1)
         if s == part.slip:
             return None  # still sliding the same way (just after its start)
-        self.record.event(t, mode.z, mode.z, "slip", foot=part.foot, slip=s,
-                          ratio=float(abs(fx2) / fz2) if fz2 > 0 else math.inf)
+        self.record.event(
+            t,
+            mode.z,
+            mode.z,
+            "slip",
+            foot=part.foot,
+            slip=s,
+            ratio=float(abs(fx2) / fz2) if fz2 > 0 else math.inf,
+        )
         return with_part(mode, with_slip(part, s))
 
     def impulse_consistent(self, mode: Mode, q, qd_plus, Lam, T_minus) -> bool:
@@ -147,4 +156,3 @@ class Coulomb:
             elif part.slip * self.slip_velocity(part, q, qd_plus) < -self.opt.release_vtol:
                 return False
         return not (mode.sliding and self.am.kinetic_energy(q, qd_plus) > T_minus * (1 + 1e-12))
-

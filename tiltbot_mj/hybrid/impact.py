@@ -94,8 +94,9 @@ class Touchdown:
       opt: options; record: the run's events and warnings.
     """
 
-    def __init__(self, am, dyn: ContactDynamics, coulomb: Coulomb, opt: HybridOptions,
-                 record: RunRecord):
+    def __init__(
+        self, am, dyn: ContactDynamics, coulomb: Coulomb, opt: HybridOptions, record: RunRecord
+    ):
         self.am, self.dyn, self.coulomb, self.opt, self.record = am, dyn, coulomb, opt, record
         self.last_impact = {0: -float("inf"), 1: -float("inf")}
 
@@ -120,9 +121,16 @@ class Touchdown:
                 (chosen, qd_plus, Lam), consistent = found, True
             kind = "touchdown"
         T_plus = self.am.kinetic_energy(q, qd_plus)
-        self.record.event(t, mode.z, chosen.z, kind, impulse=Lam.tolist(),
-                          energy_lost=float(ld.T_minus - T_plus), consistent=consistent,
-                          edges=[EDGE_NAMES[k] for k in touching])
+        self.record.event(
+            t,
+            mode.z,
+            chosen.z,
+            kind,
+            impulse=Lam.tolist(),
+            energy_lost=float(ld.T_minus - T_plus),
+            consistent=consistent,
+            edges=[EDGE_NAMES[k] for k in touching],
+        )
         q, qd_plus = self.dyn.project(chosen, q, qd_plus)
         return chosen, q, qd_plus
 
@@ -134,8 +142,7 @@ class Touchdown:
         vz = np.einsum("kij,j->ki", J4, qd)[:, 1]
         foot = touching[0] // 2
         other = 1 - foot
-        both = all(e[k, 1] <= opt.touch_tol + opt.touch_slack
-                   for k in (2 * foot, 2 * foot + 1))
+        both = all(e[k, 1] <= opt.touch_tol + opt.touch_slack for k in (2 * foot, 2 * foot + 1))
         ang = float(am.foot_angles(q)[foot])
         own, held = mode.part(foot), mode.part(other)
         if held is not None:
@@ -155,8 +162,9 @@ class Touchdown:
             if held.kind == FLAT:
                 others += [make_tilted(2 * other, e), make_tilted(2 * other + 1, e)]
             cands = cands + [make_double(c, o) for c in cands for o in others]
-        return Landing(q, qd, J4, foot, held, cands, am.kinetic_energy(q, qd),
-                       generalized_torque(tau))
+        return Landing(
+            q, qd, J4, foot, held, cands, am.kinetic_energy(q, qd), generalized_torque(tau)
+        )
 
     def _settle(self, t, ld: Landing):
         """The Zeno rule: ``(mode, qd_plus, Lam, consistent)`` of the settled impact."""
@@ -169,10 +177,12 @@ class Touchdown:
         consistent = self.consistent(ld, chosen, qd_plus, Lam)
         if chosen.kind == TILTED:
             self.record.warn(
-                t, "pulling_contact",
+                t,
+                "pulling_contact",
                 f"{EDGE_NAMES[chosen.point]} lifts off and lands again within zeno_dt: with "
                 f"friction holding the edge would have to pull (the real foot would slide); "
-                f"contact kept until it pushes again")
+                f"contact kept until it pushes again",
+            )
         return chosen, qd_plus, Lam, consistent
 
     def _search(self, ld: Landing):
@@ -202,13 +212,19 @@ class Touchdown:
         paper's candidate. Other foot in contact: keep both feet down (settled double support,
         as a kept pulling contact), since releasing a foot that moves into the ground only
         starts a chatter of impacts."""
-        doubles = [c for c in ld.cands if c.kind == DOUBLE
-                   and self.dyn.constraint_rank(c, ld.q)[0] == c.ncon]
+        doubles = [
+            c
+            for c in ld.cands
+            if c.kind == DOUBLE and self.dyn.constraint_rank(c, ld.q)[0] == c.ncon
+        ]
         chosen = dataclasses.replace(doubles[0], settled=True) if doubles else ld.cands[0]
         qd_plus, Lam = self.dyn.impact(chosen, ld.q, ld.qd)
-        self.record.warn(t, "inconsistent_impact",
-                         f"no mode without a pulling impulse for edges "
-                         f"{[EDGE_NAMES[k] for k in touching]}; used z = {chosen.z}")
+        self.record.warn(
+            t,
+            "inconsistent_impact",
+            f"no mode without a pulling impulse for edges "
+            f"{[EDGE_NAMES[k] for k in touching]}; used z = {chosen.z}",
+        )
         return chosen, qd_plus, Lam
 
     def consistent(self, ld: Landing, c: Mode, qd_plus, Lam, forces=False) -> bool:
@@ -218,8 +234,9 @@ class Touchdown:
         q = ld.q
         if np.any(self.dyn.normal_values(c, q, Lam) < 0):
             return False
-        if self.coulomb.slip_on and not self.coulomb.impulse_consistent(c, q, qd_plus, Lam,
-                                                                        ld.T_minus):
+        if self.coulomb.slip_on and not self.coulomb.impulse_consistent(
+            c, q, qd_plus, Lam, ld.T_minus
+        ):
             return False
         released = [k for k in ld.held_edges if k not in c.edges]
         v = np.einsum("kj,j->k", ld.J4[released, 1, :], qd_plus) if released else _EMPTY

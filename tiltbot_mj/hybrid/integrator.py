@@ -34,7 +34,7 @@ class Tableau:
         self.n = int(c.n_stages)
         self.A = [np.array(c.A[s, :s], float) for s in range(self.n)]
         self.B = np.array(c.B, float)
-        self.C = np.array(c.C[:self.n], float)
+        self.C = np.array(c.C[: self.n], float)
         self.exponent = -1.0 / (c.error_estimator_order + 1)
         self.dop = name == "DOP853"
         if self.dop:
@@ -60,7 +60,7 @@ class Tableau:
         """Dense output ``sol(t') -> y`` on [t_old, t] (DOP853: 3 extra stages)."""
         if self.dop:
             Kx = np.empty((self.n + 1 + len(self.A_extra), len(y)))
-            Kx[:self.n + 1] = K
+            Kx[: self.n + 1] = K
             for s, (a, c) in enumerate(zip(self.A_extra, self.C_extra), start=self.n + 1):
                 Kx[s] = fun(t_old + c * h, y_old + (a[:s] @ Kx[:s]) * h)
             dy = y - y_old
@@ -74,12 +74,14 @@ class Tableau:
                     out += fi
                     out *= x if i % 2 == 0 else 1 - x
                 return out + y_old
+
             return sol
         Q = K.T @ self.P
 
         def sol(tt):
             x = (tt - t_old) / h
             return y_old + h * (Q @ np.cumprod(np.full(Q.shape[1], x)))
+
         return sol
 
 
@@ -119,12 +121,12 @@ def _step(fun, t, y, f, h_abs, t1, snap, K, tab, rtol, atol):
         scale = atol + np.maximum(np.abs(y), np.abs(y_new)) * rtol
         err = tab.error_norm(K, h, scale)
         if err < 1:
-            factor = 10.0 if err == 0 else min(10.0, 0.9 * err ** expo)
+            factor = 10.0 if err == 0 else min(10.0, 0.9 * err**expo)
             if rejected:
                 factor = min(1.0, factor)
             return t_new, y_new, f_new, h, h_abs * factor
         # also a non-finite error (a state that blew up) rejects the step
-        h_abs *= max(0.2, 0.9 * err ** expo) if math.isfinite(err) else 0.2
+        h_abs *= max(0.2, 0.9 * err**expo) if math.isfinite(err) else 0.2
         rejected = True
 
 
@@ -149,8 +151,7 @@ class _SolveIvpEvent:
         return self.gfun(t, y)[self.i]
 
 
-def integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step,
-              gone=None):
+def integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step, gone=None):
     """Integrate ``y' = fun(t, y)`` from t0 to t1, stopping at the first terminal event.
 
     ``gfun(t, y) -> (n_events,)``: all event functions together; ``gone(i, t, y)``
@@ -175,17 +176,30 @@ def integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first
     while t < t1:
         done = _step(fun, t, y, f, h_abs, t1, snap, K, tab, rtol, atol)
         if done is None:
-            return (-1, t, y, steps, t_events, y_events,
-                    "Required step size is less than spacing between numbers.")
+            return (
+                -1,
+                t,
+                y,
+                steps,
+                t_events,
+                y_events,
+                "Required step size is less than spacing between numbers.",
+            )
         t_new, y_new, f_new, h, h_abs = done
         steps += 1
         g_new = gfun(t_new, y_new)
-        active = np.nonzero(((g <= 0) & (g_new >= 0) & (direction >= 0))
-                            | ((g >= 0) & (g_new <= 0) & (direction <= 0)))[0]
+        active = np.nonzero(
+            ((g <= 0) & (g_new >= 0) & (direction >= 0))
+            | ((g >= 0) & (g_new <= 0) & (direction <= 0))
+        )[0]
         if active.size:
             sol = tab.dense(fun, t, t_new, y, y_new, f, f_new, K, h)
-            roots = np.array([brentq(_on_dense, t, t_new, args=(gone, i, sol),
-                                     xtol=4 * _EPS, rtol=4 * _EPS) for i in active])
+            roots = np.array(
+                [
+                    brentq(_on_dense, t, t_new, args=(gone, i, sol), xtol=4 * _EPS, rtol=4 * _EPS)
+                    for i in active
+                ]
+            )
             term = terminal[active]
             stop = math.inf
             if term.any():
@@ -200,13 +214,20 @@ def integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first
     return 0, t, y, steps, t_events, y_events, "reached t1"
 
 
-def integrate_solve_ivp(fun, gfun, t0, t1, y0, direction, terminal, method, rtol, atol,
-                        first_step):
+def integrate_solve_ivp(fun, gfun, t0, t1, y0, direction, terminal, method, rtol, atol, first_step):
     """:func:`integrate` through ``scipy.integrate.solve_ivp`` (any of its methods), with
     one wrapper per event; the same return value."""
     evs = [_SolveIvpEvent(gfun, i, terminal[i], direction[i]) for i in range(len(direction))]
-    sol = solve_ivp(fun, (t0, t1), y0, method=method, rtol=rtol, atol=atol,
-                    events=evs or None, first_step=first_step)
+    sol = solve_ivp(
+        fun,
+        (t0, t1),
+        y0,
+        method=method,
+        rtol=rtol,
+        atol=atol,
+        events=evs or None,
+        first_step=first_step,
+    )
     steps = max(len(sol.t) - 1, 0)
     t_events = sol.t_events if evs else []
     y_events = sol.y_events if evs else []

@@ -162,16 +162,22 @@ def make_tilted(edge: int, edge_xz: np.ndarray) -> Mode:
     other = edge ^ 1
     side = "left" if edge_xz[edge, 0] < edge_xz[other, 0] else "right"
     feet = (side, "none") if foot == 0 else ("none", side)
-    return Mode(TILTED, foot, edge, (float(edge_xz[edge, 0]), 0.0), math.nan,
-                mode_from_feet(*feet))
+    return Mode(TILTED, foot, edge, (float(edge_xz[edge, 0]), 0.0), math.nan, mode_from_feet(*feet))
 
 
 def make_flat(foot: int, edge_xz: np.ndarray, foot_angle: float, settled=False) -> Mode:
     """Flat on ``foot``, held at its neg edge's current x and the nearest multiple of 2 pi."""
     feet = ("flat", "none") if foot == 0 else ("none", "flat")
     target = 2 * math.pi * round(foot_angle / (2 * math.pi))
-    return Mode(FLAT, foot, 2 * foot, (float(edge_xz[2 * foot, 0]), 0.0), target,
-                mode_from_feet(*feet), settled)
+    return Mode(
+        FLAT,
+        foot,
+        2 * foot,
+        (float(edge_xz[2 * foot, 0]), 0.0),
+        target,
+        mode_from_feet(*feet),
+        settled,
+    )
 
 
 def mode_from_edges(on, edge_xz: np.ndarray, foot_angles) -> Mode:
@@ -234,8 +240,10 @@ def slip_variants(mode: Mode, slip_on: bool):
     if not slip_on:
         return
     ps = parts_of(mode)
-    combos = sorted((c for c in itertools.product((0, -1, 1), repeat=len(ps)) if any(c)),
-                    key=lambda c: sum(1 for s in c if s))
+    combos = sorted(
+        (c for c in itertools.product((0, -1, 1), repeat=len(ps)) if any(c)),
+        key=lambda c: sum(1 for s in c if s),
+    )
     for combo in combos:
         m = mode
         for part, s in zip(ps, combo):

@@ -16,33 +16,33 @@ import types
 class HybridOptions:
     """The simulator's options (units in the comments)."""
 
-    method: str = "DOP853"      # explicit Runge-Kutta of order 8 with dense output (RK45: ~1.4x
-                                # faster, differs by up to ~1e-11 rad in smooth runs, ~1e-9 in
-                                # chatter)
+    method: str = "DOP853"  # explicit Runge-Kutta of order 8 with dense output (RK45: ~1.4x
+    # faster, differs by up to ~1e-11 rad in smooth runs, ~1e-9 in
+    # chatter)
     rtol: float = 1e-10
     atol: float = 1e-11
-    touch_slack: float = 1e-9   # m: offset of a touchdown surface for an edge that starts on
-                                # the ground
-    force_slack: float = 1e-9   # N: offset of a force surface for a force that starts at 0
-    touch_tol: float = 1e-8     # m: edges this close to the ground at a touchdown land together
-    start_tol: float = 1e-6     # m: edges this close to the ground in q0 are in contact
-                                # (z0=None)
-    zeno_dt: float = 2e-4       # s: impacts of one foot closer than this settle it flat;
-                                # impacts of the two feet closer than this settle in double
-                                # support
+    touch_slack: float = 1e-9  # m: offset of a touchdown surface for an edge that starts on
+    # the ground
+    force_slack: float = 1e-9  # N: offset of a force surface for a force that starts at 0
+    touch_tol: float = 1e-8  # m: edges this close to the ground at a touchdown land together
+    start_tol: float = 1e-6  # m: edges this close to the ground in q0 are in contact
+    # (z0=None)
+    zeno_dt: float = 2e-4  # s: impacts of one foot closer than this settle it flat;
+    # impacts of the two feet closer than this settle in double
+    # support
     release_vtol: float = 1e-9  # m/s: a released edge of the other foot may move down this fast
-                                # after an impact and still count as leaving the ground
+    # after an impact and still count as leaving the ground
     settle_force: float | None = None  # N: tilt threshold of a settled flat foot (None: 1e-3
-                                       # of the weight)
+    # of the weight)
     max_events: int = 5000
-    fall_height: float = 0.0    # m: a knee, the hip or a foot's top corner at or below this is
-                                # a fall
-    mu: float | None = None     # Coulomb friction coefficient (None: infinite, contacts never
-                                # slide)
-    slip: bool = True           # contacts slide when their sticking force reaches the cone
-                                # (False: friction always holds, as in the paper; exits of the
-                                # cone are then only reported in traj.warnings)
-    stick_vtol: float = 1e-7    # m/s: a sliding contact this slow is tested for sticking
+    fall_height: float = 0.0  # m: a knee, the hip or a foot's top corner at or below this is
+    # a fall
+    mu: float | None = None  # Coulomb friction coefficient (None: infinite, contacts never
+    # slide)
+    slip: bool = True  # contacts slide when their sticking force reaches the cone
+    # (False: friction always holds, as in the paper; exits of the
+    # cone are then only reported in traj.warnings)
+    stick_vtol: float = 1e-7  # m/s: a sliding contact this slow is tested for sticking
 
     @classmethod
     def from_kwargs(cls, **options) -> HybridOptions:
@@ -50,8 +50,10 @@ class HybridOptions:
         options if one is unknown."""
         unknown = set(options) - set(DEFAULT_OPTIONS)
         if unknown:
-            raise TypeError(f"unknown option(s) {', '.join(sorted(unknown))}; known: "
-                            f"{', '.join(DEFAULT_OPTIONS)}")
+            raise TypeError(
+                f"unknown option(s) {', '.join(sorted(unknown))}; known: "
+                f"{', '.join(DEFAULT_OPTIONS)}"
+            )
         return cls(**options)
 
     @property
@@ -66,4 +68,5 @@ class HybridOptions:
 
 
 DEFAULT_OPTIONS = types.MappingProxyType(
-    {f.name: f.default for f in dataclasses.fields(HybridOptions)})
+    {f.name: f.default for f in dataclasses.fields(HybridOptions)}
+)

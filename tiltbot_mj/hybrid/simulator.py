@@ -68,62 +68,11 @@ from tiltbot_mj.hybrid.modes import (
     release,
 )
 from tiltbot_mj.hybrid.options import HybridOptions
-from tiltbot_mj.hybrid.record import RunRecord, SimulationStop
+from tiltbot_mj.hybrid.record import HybridTrajectory, RunRecord, SimulationStop
 from tiltbot_mj.hybrid.switching import SmoothSwitch
 from tiltbot_mj.model.analytic import AnalyticModel
 
 MAX_SEGMENTS = 2000  # event segments in one control interval before the run is stopped
-
-
-@dataclasses.dataclass
-class HybridTrajectory:
-    """Result of :func:`simulate`, one row per control step (N rows).
-
-    Attributes:
-      t: (N,) s. q, qd: (N, 8). tau: (N, 5) N m, applied from the row to the next.
-      z: (N,) mode 0..6 at the row (after any event at that instant); -1 in double support.
-      zmp: (N,) world x of the ZMP, m, from the contact forces (NaN in flight).
-      lam: (N, 4, 2) force of the ground on each edge, world (f_x, f_z), N; for a flat foot the
-        tangential force (statically indeterminate) is split in proportion to the normal forces.
-      energy: (N,) kinetic + potential energy, J.
-      filter_active: (N,) bool, zmp_bounds: (N, 2): from ``torque.last`` when it has them.
-      saturated: (N,) bool from ``torque.last`` (False otherwise).
-      events: mode transitions at their exact times: dicts with ``t``, ``z_from``, ``z_to``,
-        ``kind`` (``tilt``, ``lift_off``, ``touchdown``, ``zeno_settle``, ``initial_impact``,
-        ``fall``; ``slip`` and ``stick`` for friction switches, z unchanged, with ``foot``) and
-        for impacts ``impulse`` (Lam), ``energy_lost`` (J, >= 0), ``consistent``.
-      warnings: dicts (``t``, ``kind``, ``detail``): friction-cone exits, inconsistent impacts.
-      fell, fall_time: the run ended in a fall at ``fall_time`` (NaN otherwise).
-      error: non-empty if the run stopped early on a numerical failure.
-      steps: accepted integrator steps.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    tau: np.ndarray
-    z: np.ndarray
-    zmp: np.ndarray
-    lam: np.ndarray
-    energy: np.ndarray
-    filter_active: np.ndarray
-    zmp_bounds: np.ndarray
-    saturated: np.ndarray
-    events: list
-    warnings: list
-    fell: bool = False
-    fall_time: float = math.nan
-    error: str = ""
-    steps: int = 0
-    wall_s: float = 0.0
-
-    def modes(self) -> list[list[float]]:
-        """Mode sequence ``[[t_start, z], ...]`` with exact event times."""
-        out = [[float(self.t[0]), int(self.z[0])]] if len(self.t) else []
-        for e in self.events:
-            if e["z_to"] != e["z_from"] and e["kind"] != "fall":
-                out.append([float(e["t"]), int(e["z_to"])])
-        return out
 
 
 def _vec(name: str, v, n: int) -> np.ndarray:
@@ -156,7 +105,8 @@ def _model_params(am):
         raise ValueError(
             f"the rigid-body model {type(am).__name__} has {what} (the hybrid simulator needs "
             "the foot height, total mass and gravity); build it with "
-            "AnalyticModel.from_mjmodel(m) or AnalyticModel()")
+            "AnalyticModel.from_mjmodel(m) or AnalyticModel()"
+        )
     return float(params.foot_height), float(params.total_mass), float(params.gravity)
 
 
@@ -206,13 +156,16 @@ class HybridSimulator:
     def accelerations(self, mode: Mode, q, qd, tau):
         """KKT solve of eq. (4) with ``J qdd + Jdot qd = 0``: returns ``(qdd (8,), lam)``
         (``lam`` in the full layout of ``Mode.nforce``)."""
-        return self.dynamics.solve(mode, np.asarray(q, float).tolist(),
-                                   np.asarray(qd, float).tolist(), generalized_torque(tau))
+        return self.dynamics.solve(
+            mode,
+            np.asarray(q, float).tolist(),
+            np.asarray(qd, float).tolist(),
+            generalized_torque(tau),
+        )
 
     def edge_forces(self, mode: Mode, q, lam) -> np.ndarray:
         """Ground force on each edge, world (f_x, f_z), (4, 2), from the multipliers ``lam``."""
-        return edge_forces(mode, self.functions.edge_positions(np.asarray(q, float).tolist()),
-                           lam)
+        return edge_forces(mode, self.functions.edge_positions(np.asarray(q, float).tolist()), lam)
 
     def zmp(self, mode: Mode, q, lam) -> float:
         """World x of the ZMP for the multipliers ``lam`` (NaN in flight or without load).
@@ -244,11 +197,14 @@ class HybridSimulator:
         ``q``, anchored there. For z = -1 the feet's contacts come from the geometry: edges
         within ``start_tol`` of the ground (both edges of a foot: flat; one: tilted)."""
         if z == DOUBLE_SUPPORT:
-            mode = mode_from_edges(self._edges_on_ground(q), self.am.edge_positions(q),
-                                   self.am.foot_angles(q))
+            mode = mode_from_edges(
+                self._edges_on_ground(q), self.am.edge_positions(q), self.am.foot_angles(q)
+            )
             if mode.kind != DOUBLE:
-                raise ValueError("z = -1 (double support) needs both feet within start_tol of "
-                                 "the ground in q; lower the raised foot or pick a mode 0..6")
+                raise ValueError(
+                    "z = -1 (double support) needs both feet within start_tol of "
+                    "the ground in q; lower the raised foot or pick a mode 0..6"
+                )
             return mode
         if z not in range(7):
             raise ValueError(f"z must be a mode number 0..6 or -1 (double support), got {z!r}")
@@ -278,13 +234,15 @@ class HybridSimulator:
         e = self.am.edge_positions(q)
         if np.min(e[:, 1]) < -tol:
             k = int(np.argmin(e[:, 1]))
-            raise ValueError(f"{EDGE_NAMES[k]} is {-e[k, 1]:.3g} m below the ground in q0; "
-                             "raise eta so that no edge penetrates")
-        return mode_from_edges(self._edges_on_ground(q, qd), self.am.edge_positions(q),
-                               self.am.foot_angles(q))
+            raise ValueError(
+                f"{EDGE_NAMES[k]} is {-e[k, 1]:.3g} m below the ground in q0; "
+                "raise eta so that no edge penetrates"
+            )
+        return mode_from_edges(
+            self._edges_on_ground(q, qd), self.am.edge_positions(q), self.am.foot_angles(q)
+        )
 
-    def simulate(self, q0, qd0, t_end, torque=None, control_dt=0.001, z0=None
-                 ) -> HybridTrajectory:
+    def simulate(self, q0, qd0, t_end, torque=None, control_dt=0.001, z0=None) -> HybridTrajectory:
         """Simulate from ``(q0, qd0)`` for ``t_end`` seconds.
 
         Args:
@@ -304,21 +262,34 @@ class HybridSimulator:
         qd0 = _vec("qd0", qd0, NQ)
         if not (isinstance(t_end, (int, float)) and math.isfinite(t_end) and t_end > 0):
             raise ValueError(f"duration must be a positive finite number of seconds, got {t_end!r}")
-        if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt)
-                and 0 < control_dt <= t_end):
+        if not (
+            isinstance(control_dt, (int, float))
+            and math.isfinite(control_dt)
+            and 0 < control_dt <= t_end
+        ):
             raise ValueError(f"control_dt must be in (0, duration], got {control_dt!r}")
         if torque is not None and not callable(torque):
-            raise TypeError(f"torque must be a callable torque(t, q, qd, z) or None, got "
-                            f"{type(torque).__name__}")
+            raise TypeError(
+                f"torque must be a callable torque(t, q, qd, z) or None, got "
+                f"{type(torque).__name__}"
+            )
         return _Run(self, torque).run(q0, qd0, float(t_end), float(control_dt), z0)
 
 
 def _rows(n: int) -> dict:
     """Empty log rows of a run with ``n`` control steps."""
-    return dict(q=np.zeros((n, NQ)), qd=np.zeros((n, NQ)), tau=np.zeros((n, NU)),
-                z=np.zeros(n, dtype=int), zmp=np.full(n, np.nan), lam=np.zeros((n, 4, 2)),
-                energy=np.zeros(n), filter_active=np.zeros(n, bool),
-                zmp_bounds=np.full((n, 2), np.nan), saturated=np.zeros(n, bool))
+    return dict(
+        q=np.zeros((n, NQ)),
+        qd=np.zeros((n, NQ)),
+        tau=np.zeros((n, NU)),
+        z=np.zeros(n, dtype=int),
+        zmp=np.full(n, np.nan),
+        lam=np.zeros((n, 4, 2)),
+        energy=np.zeros(n),
+        filter_active=np.zeros(n, bool),
+        zmp_bounds=np.full((n, 2), np.nan),
+        saturated=np.zeros(n, bool),
+    )
 
 
 class _Run:
@@ -335,8 +306,9 @@ class _Run:
         self.record = RunRecord(self.opt.max_events)
         self.forces = ForceCache(self.dyn)
         self.coulomb = Coulomb(self.am, self.dyn, self.forces, self.opt, self.record)
-        self.switch = SmoothSwitch(self.am, self.dyn, self.forces, self.coulomb, self.opt,
-                                   self.record)
+        self.switch = SmoothSwitch(
+            self.am, self.dyn, self.forces, self.coulomb, self.opt, self.record
+        )
         self.touchdown = Touchdown(self.am, self.dyn, self.coulomb, self.opt, self.record)
         self.steps = 0
         self.mode = None
@@ -369,10 +341,15 @@ class _Run:
         q, _ = dyn.project(mode, q, qd)
         if J.shape[0] and np.max(np.abs(J @ qd)) > 1e-9:
             qd_plus, Lam = dyn.impact(mode, q, qd)
-            self.record.event(0.0, mode.z, mode.z, "initial_impact", impulse=Lam.tolist(),
-                              energy_lost=float(am.kinetic_energy(q, qd)
-                                                - am.kinetic_energy(q, qd_plus)),
-                              consistent=True)
+            self.record.event(
+                0.0,
+                mode.z,
+                mode.z,
+                "initial_impact",
+                impulse=Lam.tolist(),
+                energy_lost=float(am.kinetic_energy(q, qd) - am.kinetic_energy(q, qd_plus)),
+                consistent=True,
+            )
         q, qd = dyn.project(mode, q, qd)
         return mode, q, qd
 
@@ -386,7 +363,8 @@ class _Run:
         rows["lam"][k] = f
         ql = q.tolist()
         rows["energy"][k] = float(fn.kinetic_energy(ql, qd.tolist())) + float(
-            fn.potential_energy(ql))
+            fn.potential_energy(ql)
+        )
         rows["filter_active"][k] = bool(_attr(last, "filter_active", False))
         b = _attr(last, "bounds", None)
         if b is not None:
@@ -422,15 +400,23 @@ class _Run:
         except SimulationStop as exc:
             error = str(exc)
         except np.linalg.LinAlgError as exc:
-            error = (f"singular KKT matrix near t = {float(T[max(rows_done - 1, 0)]):.6f} s in "
-                     f"mode z = {self.mode.z} ({exc}): the simulation diverged or reached a "
-                     "singular configuration; lower the control gains or check the scenario")
+            error = (
+                f"singular KKT matrix near t = {float(T[max(rows_done - 1, 0)]):.6f} s in "
+                f"mode z = {self.mode.z} ({exc}): the simulation diverged or reached a "
+                "singular configuration; lower the control gains or check the scenario"
+            )
         m = rows_done
-        return HybridTrajectory(t=T[:m], events=self.record.events,
-                                warnings=self.record.warnings, fell=self.fell,
-                                fall_time=self.fall_time, error=error, steps=self.steps,
-                                wall_s=time.perf_counter() - wall0,
-                                **{k: v[:m] for k, v in rows.items()})
+        return HybridTrajectory(
+            t=T[:m],
+            events=self.record.events,
+            warnings=self.record.warnings,
+            fell=self.fell,
+            fall_time=self.fall_time,
+            error=error,
+            steps=self.steps,
+            wall_s=time.perf_counter() - wall0,
+            **{k: v[:m] for k, v in rows.items()},
+        )
 
     def _interval(self, t, t1, q, qd, tau):
         """One control interval [t, t1] under the held torque ``tau``: segments between events
@@ -443,7 +429,8 @@ class _Run:
                 raise SimulationStop(
                     f"no progress at t = {t:.6f} s in mode z = {self.mode.z}: more than "
                     f"{MAX_SEGMENTS} event segments in one control interval; the contact state "
-                    "cannot be resolved there")
+                    "cannot be resolved there"
+                )
             mode = self.mode = self.switch.consistent(t, self.mode, q, qd, tau)
             t, q, qd, fired = self._segment(t, t1, mode, q, qd, tau)
             if not fired:
@@ -452,8 +439,13 @@ class _Run:
             kinds = {kind for kind, _ in fired}
             if "fall" in kinds:
                 self.fell, self.fall_time = True, t
-                self.record.event(t, mode.z, mode.z, "fall",
-                                  points=[int(i) for kind, i in fired if kind == "fall"])
+                self.record.event(
+                    t,
+                    mode.z,
+                    mode.z,
+                    "fall",
+                    points=[int(i) for kind, i in fired if kind == "fall"],
+                )
                 break
             if "touchdown" in kinds:
                 self.mode, q, qd = self._on_touchdown(t, mode, q, qd, fired, tau)
@@ -469,9 +461,12 @@ class _Run:
         touching = [i for kind, i in fired if kind == "touchdown"]
         h = self.am.edge_positions(q)[:, 1]
         for kk in range(4):
-            if (kk not in touching and kk not in mode.edges
-                    and kk // 2 == touching[0] // 2
-                    and h[kk] <= self.opt.touch_tol + self.opt.touch_slack):
+            if (
+                kk not in touching
+                and kk not in mode.edges
+                and kk // 2 == touching[0] // 2
+                and h[kk] <= self.opt.touch_tol + self.opt.touch_slack
+            ):
                 touching.append(kk)
         return self.touchdown(t, mode, q, qd, touching, tau)
 
@@ -480,8 +475,14 @@ class _Run:
         _, lam, _ = self.forces(mode, q, qd, tau)
         ks = [i for kind, i in fired if kind == "force"]
         new, kind = release(mode, ks, self.am.edge_positions(q))
-        self.record.event(t, mode.z, new.z, kind, zmp=self.sim.zmp(mode, q, lam),
-                          edges=[EDGE_NAMES[k] for k in ks])
+        self.record.event(
+            t,
+            mode.z,
+            new.z,
+            kind,
+            zmp=self.sim.zmp(mode, q, lam),
+            edges=[EDGE_NAMES[k] for k in ks],
+        )
         q, qd = self.dyn.project(new, q, qd)
         return new, q, qd
 
@@ -514,19 +515,41 @@ class _Run:
         first = min(t1 - t0, 1e-3)
         if self.sim.tableau is not None and len(ev):
             status, t, y, nsteps, t_events, y_events, message = integrate(
-                flow, ev.values, t0, t1, y0, ev.direction, ev.terminal, self.sim.tableau,
-                opt.rtol, opt.atol, first, ev.value)
+                flow,
+                ev.values,
+                t0,
+                t1,
+                y0,
+                ev.direction,
+                ev.terminal,
+                self.sim.tableau,
+                opt.rtol,
+                opt.atol,
+                first,
+                ev.value,
+            )
         else:  # no events (cannot happen with fall events unless all points are down) or
             # an implicit method: scipy's solve_ivp
             status, t, y, nsteps, t_events, y_events, message = integrate_solve_ivp(
-                flow, ev.values, t0, t1, y0, ev.direction, ev.terminal, opt.method, opt.rtol,
-                opt.atol, first)
+                flow,
+                ev.values,
+                t0,
+                t1,
+                y0,
+                ev.direction,
+                ev.terminal,
+                opt.method,
+                opt.rtol,
+                opt.atol,
+                first,
+            )
         self.steps += nsteps
         if status == -1:
             raise SimulationStop(
                 f"integration failed at t = {t:.6f} s in mode z = {mode.z} ({message}): the "
                 "simulation diverged; lower the control gains or check the scenario's torques "
-                "(or pass other rtol/atol to simulate)")
+                "(or pass other rtol/atol to simulate)"
+            )
         for kind, te, ye in zip(ev.kinds, t_events, y_events):
             if kind == "cone":
                 for tt, yy in zip(te, ye):
@@ -540,8 +563,9 @@ class _Run:
         return t, y[:NQ].copy(), y[NQ:].copy(), fired
 
 
-def simulate(am, q0, qd0, torque, duration, control_dt=0.001, z0=None, **options
-             ) -> HybridTrajectory:
+def simulate(
+    am, q0, qd0, torque, duration, control_dt=0.001, z0=None, **options
+) -> HybridTrajectory:
     """Simulate the hybrid model ``am`` (see :class:`HybridSimulator`) for ``duration`` s.
 
     ``torque(t, q, qd, z) -> (5,)`` or ``None``; ``options``: the fields of
@@ -560,4 +584,3 @@ def friction_of(model) -> float:
 def analytic_model(model):
     """The analytic rigid-body model of a compiled tiltbot MJCF."""
     return AnalyticModel.from_mjmodel(model)
-

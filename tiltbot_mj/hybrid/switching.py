@@ -56,8 +56,15 @@ class SmoothSwitch:
       run's force cache; coulomb: the run's friction switches; opt: options; record: events.
     """
 
-    def __init__(self, am, dyn: ContactDynamics, forces: ForceCache, coulomb: Coulomb,
-                 opt: HybridOptions, record: RunRecord):
+    def __init__(
+        self,
+        am,
+        dyn: ContactDynamics,
+        forces: ForceCache,
+        coulomb: Coulomb,
+        opt: HybridOptions,
+        record: RunRecord,
+    ):
         self.am, self.dyn, self.forces, self.coulomb = am, dyn, forces, coulomb
         self.opt, self.record = opt, record
 
@@ -94,21 +101,38 @@ class SmoothSwitch:
                     self._switch_event(t, mode, new, q, lam)
                     return new
             new, kind = release(mode, (worst,), self.am.edge_positions(q))
-            self.record.event(t, mode.z, new.z, kind,
-                              zmp=zmp(mode, self.am.edge_positions(q), lam),
-                              edges=[EDGE_NAMES[worst]])
+            self.record.event(
+                t,
+                mode.z,
+                new.z,
+                kind,
+                zmp=zmp(mode, self.am.edge_positions(q), lam),
+                edges=[EDGE_NAMES[worst]],
+            )
             mode = new
         return mode
 
     def _switch_event(self, t, mode: Mode, new: Mode, q, lam):
         """The event of a switch from ``mode`` to ``new`` chosen by :meth:`lcp`."""
         lost = [k for k in mode.edges if k not in new.edges]
-        kind = (("lift_off" if any(new.part(fo) is None for fo in (0, 1)
-                                   if mode.part(fo) is not None) else "tilt")
-                if lost else "slip")
-        self.record.event(t, mode.z, new.z, kind, zmp=zmp(mode, self.am.edge_positions(q), lam),
-                          edges=[EDGE_NAMES[k] for k in lost],
-                          slip=[p.slip for p in parts_of(new)])
+        kind = (
+            (
+                "lift_off"
+                if any(new.part(fo) is None for fo in (0, 1) if mode.part(fo) is not None)
+                else "tilt"
+            )
+            if lost
+            else "slip"
+        )
+        self.record.event(
+            t,
+            mode.z,
+            new.z,
+            kind,
+            zmp=zmp(mode, self.am.edge_positions(q), lam),
+            edges=[EDGE_NAMES[k] for k in lost],
+            slip=[p.slip for p in parts_of(new)],
+        )
 
     def lcp(self, mode: Mode, q, qd, tau, thr):
         """The first force-consistent contact state reachable from ``mode`` at ``(q, qd)``,
@@ -130,15 +154,13 @@ class SmoothSwitch:
         vtol = self.opt.stick_vtol
         tau_full = generalized_torque(tau)
         for kept in _kept_sets(mode, e):
-            released = [k for k in mode.edges
-                        if not any(k in p.edges for p in kept)]
+            released = [k for k in mode.edges if not any(k in p.edges for p in kept)]
             frics = [_velocity_slips(float(ej[p.point, 0] @ qd), vtol) for p in kept]
-            for slips in sorted(itertools.product(*frics),
-                                key=lambda c: sum(1 for s in c if s)):
-                parts = [with_slip(stick(p, e) if s == 0 else p, s)
-                         for p, s in zip(kept, slips)]
-                cand = combine(parts, settled=mode.settled and mode.kind == DOUBLE
-                               and len(parts) == 2)
+            for slips in sorted(itertools.product(*frics), key=lambda c: sum(1 for s in c if s)):
+                parts = [with_slip(stick(p, e) if s == 0 else p, s) for p, s in zip(kept, slips)]
+                cand = combine(
+                    parts, settled=mode.settled and mode.kind == DOUBLE and len(parts) == 2
+                )
                 if self._admissible(cand, q, qd, tau_full, thr, released, ej, eb):
                     return cand
         return None
@@ -183,9 +205,11 @@ def _kept_sets(mode: Mode, e):
             opts += [with_slip(make_tilted(k, e), part.slip) for k in (i, j)]
         opts.append(None)
         options.append(opts)
-    combos = sorted(itertools.product(*options),
-                    key=lambda c: sum(len(p.edges) for p in c if p is not None),
-                    reverse=True)
+    combos = sorted(
+        itertools.product(*options),
+        key=lambda c: sum(len(p.edges) for p in c if p is not None),
+        reverse=True,
+    )
     for combo in combos:
         kept = [p for p in combo if p is not None]
         if kept:  # flight needs no forces; the event loop finds it by itself

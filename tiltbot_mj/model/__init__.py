@@ -26,6 +26,20 @@ from tiltbot_mj.model.mjcf import (
     load_model,
 )
 
-__all__ = ["EDGE_SITES", "FOOT_BODIES", "GRAVITY", "JOINT_NAMES", "LINK_NAMES", "NQ", "NU",
-           "PAPER_FOOT_HEIGHT", "PAPER_FOOT_LENGTH", "PAPER_FOOT_MASS", "PAPER_LINK_LENGTH",
-           "PAPER_LINK_MASS", "Params", "check_model", "load_model"]
+__all__ = [
+    "EDGE_SITES",
+    "FOOT_BODIES",
+    "GRAVITY",
+    "JOINT_NAMES",
+    "LINK_NAMES",
+    "NQ",
+    "NU",
+    "PAPER_FOOT_HEIGHT",
+    "PAPER_FOOT_LENGTH",
+    "PAPER_FOOT_MASS",
+    "PAPER_LINK_LENGTH",
+    "PAPER_LINK_MASS",
+    "Params",
+    "check_model",
+    "load_model",
+]

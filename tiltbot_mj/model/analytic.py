@@ -42,8 +42,7 @@ def _vector(x, name: str, n: int, what: str) -> list[float]:
         try:
             arr = np.asarray(x, dtype=np.float64)
         except (TypeError, ValueError):
-            raise TypeError(f"{name} must be real numbers {what}; "
-                            f"got {type(x).__name__}") from None
+            raise TypeError(f"{name} must be real numbers {what}; got {type(x).__name__}") from None
         if arr.shape != (n,):
             raise ValueError(f"{name} must have shape ({n},) {what}; got shape {arr.shape}")
         values = arr.tolist()
@@ -51,8 +50,10 @@ def _vector(x, name: str, n: int, what: str) -> list[float]:
     if total - total != 0.0:  # cheap screen: nan or inf somewhere (or a sum that overflows)
         for v in values:
             if not _isfinite(v):
-                raise ValueError(f"{name} must be finite {what}; "
-                                 f"got {np.array2string(np.asarray(values), max_line_width=10**6)}")
+                raise ValueError(
+                    f"{name} must be finite {what}; "
+                    f"got {np.array2string(np.asarray(values), max_line_width=10**6)}"
+                )
     return values
 
 
@@ -83,7 +84,9 @@ class AnalyticModel:
         if params is None:
             params = Params()
         if not isinstance(params, Params):
-            raise TypeError(f"params must be a tiltbot_mj.model.Params; got {type(params).__name__}")
+            raise TypeError(
+                f"params must be a tiltbot_mj.model.Params; got {type(params).__name__}"
+            )
         values = dataclasses.asdict(params)
         for key, v in values.items():
             if not (isinstance(v, (int, float)) and _isfinite(v) and v >= 0):
@@ -103,10 +106,12 @@ class AnalyticModel:
         self._com_jacobian = f["com_jacobian"]
         self._kinetic_energy = f["kinetic_energy"]
         self._potential_energy = f["potential_energy"]
-        self._foot_angle_jacobians = np.array(f["foot_angle_jacobians"](), dtype=float).reshape(2, 8)
+        self._foot_angle_jacobians = np.array(f["foot_angle_jacobians"](), dtype=float).reshape(
+            2, 8
+        )
 
     @classmethod
-    def from_mjmodel(cls, model) -> "AnalyticModel":
+    def from_mjmodel(cls, model) -> AnalyticModel:
         """Analytic model with the parameters compiled into a tiltbot ``mujoco.MjModel``."""
         return cls(Params.from_mjmodel(model))
 
@@ -156,8 +161,7 @@ class AnalyticModel:
 
     def edge_bias(self, q, qd) -> np.ndarray:
         """Jdot qd of each edge point, (4, 2): edge acceleration = J qdd + Jdot qd."""
-        return _array(self._edge_bias(_vector(q, "q", 8, _Q), _vector(qd, "qd", 8, _QD)),
-                      (4, 2))
+        return _array(self._edge_bias(_vector(q, "q", 8, _Q), _vector(qd, "qd", 8, _QD)), (4, 2))
 
     def sole_centres(self, q) -> np.ndarray:
         """World (x, z) of the reference and opposite sole centres, (2, 2)."""

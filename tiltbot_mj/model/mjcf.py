@@ -61,7 +61,7 @@ class Params:
         return 4 * self.link_mass + 2 * self.foot_mass
 
     @classmethod
-    def from_mjmodel(cls, model: mujoco.MjModel) -> "Params":
+    def from_mjmodel(cls, model: mujoco.MjModel) -> Params:
         """Read the planar parameters from a compiled tiltbot model (one source of truth)."""
         check_model(model)
         b = {n: model.body(n).id for n in ("foot_ref", "link1", "link2", "foot_opp")}
@@ -136,8 +136,10 @@ def load_model(path: str | os.PathLike | None = None) -> mujoco.MjModel:
     try:
         text = p.read_text()
     except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"model file {p} cannot be read ({exc.__class__.__name__}); "
-                         "check its permissions and encoding") from None
+        raise ValueError(
+            f"model file {p} cannot be read ({exc.__class__.__name__}); "
+            "check its permissions and encoding"
+        ) from None
     if not text.lstrip().startswith("<"):
         raise ValueError(f"model file {p} is not XML; pass an MJCF file such as models/tiltbot.xml")
     try:

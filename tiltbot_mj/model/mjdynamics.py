@@ -137,4 +137,5 @@ def _copy_without_contacts(model: mujoco.MjModel) -> mujoco.MjModel:
 def copy_model(model: mujoco.MjModel) -> mujoco.MjModel:
     """An independent copy of ``model`` (its options can be changed without side effects)."""
     import copy
+
     return copy.deepcopy(model)

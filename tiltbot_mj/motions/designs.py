@@ -25,15 +25,38 @@ from __future__ import annotations
 from tiltbot_mj.motions import gait
 from tiltbot_mj.motions import stepover as motions
 
-STEPOVER_POSES = dict(step=0.1148, lift=0.0132, press=0.0021, swing_lam=0.7298, n_shift=2,
-                      lam_tall=0.7793, a_hip=0.0848, a_knee=-0.2748, hover=0.015)
-STEPOVER_TIMES = dict(swing_time=2.4742, shift_time=0.3209, lift_time=0.1481, rise_time=0.1966,
-                      osc_time=0.7144, t_start=0.2, descent_time=0.2)
-STEPOVER_HOLD_AFTER = 2.4       # s simulated after the swing ends (the landing is just before it)
+STEPOVER_POSES = dict(
+    step=0.1148,
+    lift=0.0132,
+    press=0.0021,
+    swing_lam=0.7298,
+    n_shift=2,
+    lam_tall=0.7793,
+    a_hip=0.0848,
+    a_knee=-0.2748,
+    hover=0.015,
+)
+STEPOVER_TIMES = dict(
+    swing_time=2.4742,
+    shift_time=0.3209,
+    lift_time=0.1481,
+    rise_time=0.1966,
+    osc_time=0.7144,
+    t_start=0.2,
+    descent_time=0.2,
+)
+STEPOVER_HOLD_AFTER = 2.4  # s simulated after the swing ends (the landing is just before it)
 STEPOVER_ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
 
-WALK = dict(time_scale=1.4682, swing_time=0.2181, com_start=-0.0603, back=0.1789, lift=0.0392,
-            tilt_time=0.1815, start_guess=gait.KNEE_FORWARD)
+WALK = dict(
+    time_scale=1.4682,
+    swing_time=0.2181,
+    com_start=-0.0603,
+    back=0.1789,
+    lift=0.0392,
+    tilt_time=0.1815,
+    start_guess=gait.KNEE_FORWARD,
+)
 WALK_STEPS = 22
 LEG_RESOLUTION = 0.001  # s: legs in whole control steps (the stroboscopic map needs them)
 # ZMP filter: 2 cm security margin; never switched off by the control error (the tilting
@@ -54,16 +77,23 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
     tp = {**STEPOVER_TIMES, **(time_params or {})}
     poses = motions.dynamic_stepover_poses(**pp)
     tr = motions.dynamic_stepover_table(poses, **tp)
-    t_swing_end = tp["t_start"] + tp["swing_time"] + (
-        tp["descent_time"] if "hover" in poses else 0.0)   # the table's own rule
+    t_swing_end = (
+        tp["t_start"] + tp["swing_time"] + (tp["descent_time"] if "hover" in poses else 0.0)
+    )  # the table's own rule
     return {
         "name": "stepover",
-        "description": ("Stepover: the swing foot passes over the stance foot through the "
-                        "stretched pose and lands; the old foot lifts and swings on"),
+        "description": (
+            "Stepover: the swing foot passes over the stance foot through the "
+            "stretched pose and lands; the old foot lifts and swings on"
+        ),
         "sim": {"duration": round(t_swing_end + STEPOVER_HOLD_AFTER, 3)},
         "initial": {"q0": [0.0, 0.0, 0.0, *map(float, poses["start"])], "place": "ref_flat"},
-        "control": {"correction": True, "margin": 0.02, "double_support": "com",
-                    "error_threshold": STEPOVER_ERROR_THRESHOLD},
+        "control": {
+            "correction": True,
+            "margin": 0.02,
+            "double_support": "com",
+            "error_threshold": STEPOVER_ERROR_THRESHOLD,
+        },
         "trajectory": tr,
     }
 
@@ -71,6 +101,10 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
 def walk_dict(params: dict | None = None) -> dict:
     """The walk scenario dict of the design ``WALK`` updated by ``params``."""
     p = gait.WalkParams(**{**WALK, **(params or {})})
-    return gait.scenario_dict(p, steps=WALK_STEPS, margin=WALK_MARGIN,
-                              error_threshold=WALK_ERROR_THRESHOLD,
-                              leg_resolution=LEG_RESOLUTION)
+    return gait.scenario_dict(
+        p,
+        steps=WALK_STEPS,
+        margin=WALK_MARGIN,
+        error_threshold=WALK_ERROR_THRESHOLD,
+        leg_resolution=LEG_RESOLUTION,
+    )

@@ -75,30 +75,46 @@ def solve_pose(ref_q, swing_sole, swing_angle: float, com_x: float, guess=None) 
       (5,) beta, rad. Raises ``ValueError`` if the residual stays above 0.01 mm (out of reach).
     """
     from scipy.optimize import least_squares
+
     ref_q = np.asarray(ref_q, float)
     target = np.asarray(swing_sole, float)
     if ref_q.shape != (3,) or target.shape != (2,):
-        raise ValueError(f"ref_q must be (3,) and swing_sole (2,), got {ref_q.shape}, "
-                         f"{target.shape}; pass (xi, eta, alpha) and (x, z)")
+        raise ValueError(
+            f"ref_q must be (3,) and swing_sole (2,), got {ref_q.shape}, "
+            f"{target.shape}; pass (xi, eta, alpha) and (x, z)"
+        )
     _check_finite("swing_angle, com_x", float(swing_angle), float(com_x))
     g = _GUESS if guess is None else np.asarray(guess, float)
 
     def eqs(b):
         P = pose(np.concatenate([ref_q, b]))
-        return np.array([P.opp_sole[0] - target[0], P.opp_sole[1] - target[1],
-                         0.2 * math.remainder(P.opp_angle - swing_angle, 2 * math.pi),
-                         P.com[0] - com_x])
+        return np.array(
+            [
+                P.opp_sole[0] - target[0],
+                P.opp_sole[1] - target[1],
+                0.2 * math.remainder(P.opp_angle - swing_angle, 2 * math.pi),
+                P.com[0] - com_x,
+            ]
+        )
 
     # Nearest solution: exact equations (heavily weighted) plus a small pull towards guess.
     best = None
     for w in (1e-2, 1e-3, 1e-4, 0.0):
         x0 = g if best is None else best
-        sol = least_squares(lambda b: np.concatenate([1e3 * eqs(b), w * (b - g)]), x0,
-                            xtol=1e-14, ftol=1e-14, gtol=1e-14, max_nfev=2000)
+        sol = least_squares(
+            lambda b: np.concatenate([1e3 * eqs(b), w * (b - g)]),
+            x0,
+            xtol=1e-14,
+            ftol=1e-14,
+            gtol=1e-14,
+            max_nfev=2000,
+        )
         best = sol.x
     if np.abs(eqs(best)).max() > 1e-5:
-        raise ValueError(f"no pose with the swing foot at {tuple(target)}, angle "
-                         f"{swing_angle}, COM x {com_x}; bring the feet closer")
+        raise ValueError(
+            f"no pose with the swing foot at {tuple(target)}, angle "
+            f"{swing_angle}, COM x {com_x}; bring the feet closer"
+        )
     return best
 
 
@@ -155,8 +171,14 @@ class WalkParams:
 
     def durations(self) -> list[float]:
         """The LEGS_PER_STEP leg durations of one step, s."""
-        d = [self.swing_time / 2, self.swing_time / 2, self.reach_time, self.tilt_time,
-             self.shift_time, self.lift_time]
+        d = [
+            self.swing_time / 2,
+            self.swing_time / 2,
+            self.reach_time,
+            self.tilt_time,
+            self.shift_time,
+            self.lift_time,
+        ]
         return [self.time_scale * x for x in d]
 
     def step_time(self) -> float:
@@ -169,9 +191,10 @@ def _continued(spec0, spec1, guess, n: int = 12) -> np.ndarray:
     the solution stays on the branch of ``guess`` (knees on the same side)."""
     b = np.asarray(guess, float)
     for lam in np.linspace(0.0, 1.0, n + 1)[1:]:
-        ref, sole, ang, com = (np.asarray(a0, float) + lam * (np.asarray(a1, float)
-                                                             - np.asarray(a0, float))
-                               for a0, a1 in zip(spec0, spec1))
+        ref, sole, ang, com = (
+            np.asarray(a0, float) + lam * (np.asarray(a1, float) - np.asarray(a0, float))
+            for a0, a1 in zip(spec0, spec1)
+        )
         b = solve_pose(ref, sole, float(ang), float(com), guess=b)
     return b
 
@@ -226,8 +249,10 @@ def cycle_poses(p: WalkParams) -> np.ndarray:
     two = [swap(b) + off for b in one]
     last = _unwrap(s["start"], swap(one[-1]) + off)
     if not np.allclose(last, one[0], atol=1e-9):
-        raise ValueError("the gait's two-step cycle does not close (a joint turns by a full "
-                         "revolution per cycle); choose other design parameters")
+        raise ValueError(
+            "the gait's two-step cycle does not close (a joint turns by a full "
+            "revolution per cycle); choose other design parameters"
+        )
     return np.array(one + two + [one[0]])
 
 
@@ -253,9 +278,15 @@ def touchdown_times(t, z, min_stance: float = MIN_STANCE) -> np.ndarray:
     return stance_runs(t, z, min_stance)[0]
 
 
-def scenario_dict(p: WalkParams, steps: int = 22, t_start: float = 0.2, correction=True,
-                  margin: float = 0.02, error_threshold: float | None = None,
-                  leg_resolution: float | None = None) -> dict:
+def scenario_dict(
+    p: WalkParams,
+    steps: int = 22,
+    t_start: float = 0.2,
+    correction=True,
+    margin: float = 0.02,
+    error_threshold: float | None = None,
+    leg_resolution: float | None = None,
+) -> dict:
     """The walk scenario (a dict for :func:`tiltbot_mj.scenario.from_dict`);
     ``error_threshold`` None: the controller's default. ``leg_resolution`` (s): each leg
     duration rounded to a multiple of it (0.001: whole 1 ms control steps, so that the period
@@ -265,25 +296,49 @@ def scenario_dict(p: WalkParams, steps: int = 22, t_start: float = 0.2, correcti
     dur = p.durations() * 2
     if leg_resolution is not None:
         if not (isinstance(leg_resolution, (int, float)) and leg_resolution > 0):
-            raise ValueError(f"leg_resolution must be a positive number of seconds, got "
-                             f"{leg_resolution!r}")
+            raise ValueError(
+                f"leg_resolution must be a positive number of seconds, got {leg_resolution!r}"
+            )
         dur = [round(round(x / leg_resolution) * leg_resolution, 9) for x in dur]
     legs = [k for k in STABLE_LEGS] + [k + LEGS_PER_STEP for k in STABLE_LEGS]
     return {
         "name": "walk",
-        "description": ("Tilting walk: the swing foot is carried forward, the robot rolls over "
-                        "the stance foot's toe edge, lands flat, shifts its weight; the stance "
-                        "foot alternates every step"),
+        "description": (
+            "Tilting walk: the swing foot is carried forward, the robot rolls over "
+            "the stance foot's toe edge, lands flat, shifts its weight; the stance "
+            "foot alternates every step"
+        ),
         "sim": {"duration": round(t_start + steps * sum(dur[:LEGS_PER_STEP]), 3)},
         "initial": {"q0": [0.0, 0.0, 0.0, *map(float, poses[0])], "place": "ref_flat"},
-        "control": {"correction": correction, "margin": margin, "double_support": "com",
-                    "correction_legs": sorted(legs), "error_threshold": error_threshold},
-        "trajectory": {"poses": [list(map(float, b)) for b in poses],
-                       "durations": [float(x) for x in dur], "loop_from": 0,
-                       "t_start": float(t_start)},
+        "control": {
+            "correction": correction,
+            "margin": margin,
+            "double_support": "com",
+            "correction_legs": sorted(legs),
+            "error_threshold": error_threshold,
+        },
+        "trajectory": {
+            "poses": [list(map(float, b)) for b in poses],
+            "durations": [float(x) for x in dur],
+            "loop_from": 0,
+            "t_start": float(t_start),
+        },
     }
 
 
-__all__ = ["WalkParams", "solve_pose", "toe_pivot_ref", "step_poses", "cycle_poses",
-           "reach_com_margin", "scenario_dict", "real_steps", "touchdown_times", "MIN_STANCE", "STABLE_LEGS", "LEGS_PER_STEP", "to_toml",
-           "H_FOOT"]
+__all__ = [
+    "WalkParams",
+    "solve_pose",
+    "toe_pivot_ref",
+    "step_poses",
+    "cycle_poses",
+    "reach_com_margin",
+    "scenario_dict",
+    "real_steps",
+    "touchdown_times",
+    "MIN_STANCE",
+    "STABLE_LEGS",
+    "LEGS_PER_STEP",
+    "to_toml",
+    "H_FOOT",
+]

@@ -42,8 +42,10 @@ def _q(q) -> np.ndarray:
     except (TypeError, ValueError):
         raise TypeError(f"q must be an array of 8 numbers, got {type(q).__name__}") from None
     if a.shape != (8,):
-        raise ValueError(f"q must have shape (8,) = (xi, eta, alpha, beta1..beta5), got "
-                         f"{a.shape}; pass one configuration")
+        raise ValueError(
+            f"q must have shape (8,) = (xi, eta, alpha, beta1..beta5), got "
+            f"{a.shape}; pass one configuration"
+        )
     if not np.all(np.isfinite(a)):
         raise ValueError("q must be finite; check the configuration for NaN or inf")
     return a
@@ -75,7 +77,7 @@ def pose(q) -> Pose:
     q = _q(q)
     s0 = q[:2]
     alpha = q[2]
-    th = alpha + np.cumsum(q[3:7])                      # theta_1..theta_4
+    th = alpha + np.cumsum(q[3:7])  # theta_1..theta_4
     p = np.zeros((5, 2))
     p[0] = s0 + _rot(alpha, 0.0, H_FOOT)
     for i in range(4):
@@ -91,8 +93,7 @@ def pose(q) -> Pose:
     ref_edges = s0 + _rot(alpha, e, np.zeros(2))
     opp_edges = opp + _rot(phi, e, np.zeros(2))
     wrap = lambda a: (a + math.pi) % (2 * math.pi) - math.pi  # noqa: E731
-    return Pose(s0.copy(), opp, float(wrap(alpha)), float(wrap(phi)), p, com, ref_edges,
-                opp_edges)
+    return Pose(s0.copy(), opp, float(wrap(alpha)), float(wrap(phi)), p, com, ref_edges, opp_edges)
 
 
 def swap(beta) -> np.ndarray:
@@ -110,8 +111,7 @@ def swap(beta) -> np.ndarray:
 _GUESS = np.array([-1.157, 1.4348, 2.0912, -0.1907, 0.9589])
 
 
-def standing_pose(swing_x: float, swing_z: float, com_x: float = 0.0, guess=None
-                  ) -> np.ndarray:
+def standing_pose(swing_x: float, swing_z: float, com_x: float = 0.0, guess=None) -> np.ndarray:
     """Joint angles (5,) with the reference foot flat at the origin and the opposite foot flat
     (sole down) with its sole centre at world ``(swing_x, swing_z)`` and the robot's COM at
     world x ``com_x`` (m).
@@ -120,19 +120,33 @@ def standing_pose(swing_x: float, swing_z: float, com_x: float = 0.0, guess=None
     in beta) is taken (SLSQP). Raises ``ValueError`` if none is found (residual above 0.1 mm).
     """
     from scipy.optimize import minimize
+
     g = _GUESS if guess is None else np.asarray(guess, float)
 
     def eqs(b):
         P = pose(np.concatenate([[0.0, 0.0, 0.0], b]))
-        return np.array([P.opp_sole[0] - swing_x, P.opp_sole[1] - swing_z,
-                         P.com[0] - com_x, 0.1 * math.remainder(P.opp_angle, 2 * math.pi)])
+        return np.array(
+            [
+                P.opp_sole[0] - swing_x,
+                P.opp_sole[1] - swing_z,
+                P.com[0] - com_x,
+                0.1 * math.remainder(P.opp_angle, 2 * math.pi),
+            ]
+        )
 
-    sol = minimize(lambda b: float((b - g) @ (b - g)), g, jac=lambda b: 2 * (b - g),
-                   constraints=[{"type": "eq", "fun": eqs}], method="SLSQP",
-                   options={"ftol": 1e-14, "maxiter": 500})
+    sol = minimize(
+        lambda b: float((b - g) @ (b - g)),
+        g,
+        jac=lambda b: 2 * (b - g),
+        constraints=[{"type": "eq", "fun": eqs}],
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
     if np.abs(eqs(sol.x)).max() > 1e-4:
-        raise ValueError(f"no standing pose with the swing foot at ({swing_x}, {swing_z}) and "
-                         f"the COM at x = {com_x}; bring the feet closer")
+        raise ValueError(
+            f"no standing pose with the swing foot at ({swing_x}, {swing_z}) and "
+            f"the COM at x = {com_x}; bring the feet closer"
+        )
     return sol.x
 
 
@@ -141,6 +155,7 @@ def balanced_scaling(beta, lam: float, com_x: float = 0.0) -> np.ndarray:
     x ``com_x`` over the reference foot standing flat at the origin (lam in [0, 1]): a pose
     between ``beta`` and the stretched one (all zero)."""
     from scipy.optimize import brentq
+
     b = lam * np.asarray(beta, float)
 
     def f(b1):
@@ -156,9 +171,14 @@ def balanced_scaling(beta, lam: float, com_x: float = 0.0) -> np.ndarray:
     return b
 
 
-def stepover_poses(step: float = 0.16, lift: float = 0.015, press: float = 0.005,
-                   swing_lams=(0.5,), com_start: float = 0.0,
-                   n_shift: int = 3) -> dict[str, np.ndarray]:
+def stepover_poses(
+    step: float = 0.16,
+    lift: float = 0.015,
+    press: float = 0.005,
+    swing_lams=(0.5,),
+    com_start: float = 0.0,
+    n_shift: int = 3,
+) -> dict[str, np.ndarray]:
     """Key poses (each (5,), rad) of a stepover from the reference foot onto the opposite one.
 
     Frame: the reference foot flat at the origin. ``start``: the swing (opposite) foot flat,
@@ -187,10 +207,17 @@ def stepover_poses(step: float = 0.16, lift: float = 0.015, press: float = 0.005
     return {"start": start, "swing": swing, "land": land, "shift": shift, "end": end}
 
 
-def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float = 0.002,
-                           swing_lam: float = 0.7, n_shift: int = 2, lam_tall: float = 0.76,
-                           a_hip: float = 0.09, a_knee: float = -0.29,
-                           hover: float | None = 0.015) -> dict:
+def dynamic_stepover_poses(
+    step: float = 0.12,
+    lift: float = 0.013,
+    press: float = 0.002,
+    swing_lam: float = 0.7,
+    n_shift: int = 2,
+    lam_tall: float = 0.76,
+    a_hip: float = 0.09,
+    a_knee: float = -0.29,
+    hover: float | None = 0.015,
+) -> dict:
     """Key poses (each (5,), rad) of the dynamic stepover of ``scenarios/stepover.toml``.
 
     The swing of :func:`stepover_poses` (one balanced pose at ``swing_lam`` on either side of
@@ -209,9 +236,8 @@ def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float
     key pose keeps the COM over the stance foot; dynamically the repeated swing pushes the
     ZMP past the new foot's edges, which only the ZMP filter prevents (paper sec. 3.2).
     """
-    P = stepover_poses(step=step, lift=lift, press=press, swing_lams=(swing_lam,),
-                       n_shift=n_shift)
-    base = standing_pose(-step, lift, com_x=0.0)      # in the new stance foot's frame
+    P = stepover_poses(step=step, lift=lift, press=press, swing_lams=(swing_lam,), n_shift=n_shift)
+    base = standing_pose(-step, lift, com_x=0.0)  # in the new stance foot's frame
     tall = balanced_scaling(base, lam_tall, 0.0)
     d = np.array([0.0, -a_knee, a_hip, a_knee, 0.0])
     if hover is not None:
@@ -222,10 +248,16 @@ def dynamic_stepover_poses(step: float = 0.12, lift: float = 0.013, press: float
     return P
 
 
-def dynamic_stepover_table(poses: dict, swing_time: float = 2.39, shift_time: float = 0.31,
-                           lift_time: float = 0.14, rise_time: float = 0.2,
-                           osc_time: float = 0.71, t_start: float = 0.2,
-                           descent_time: float = 0.2) -> dict:
+def dynamic_stepover_table(
+    poses: dict,
+    swing_time: float = 2.39,
+    shift_time: float = 0.31,
+    lift_time: float = 0.14,
+    rise_time: float = 0.2,
+    osc_time: float = 0.71,
+    t_start: float = 0.2,
+    descent_time: float = 0.2,
+) -> dict:
     """The ``[trajectory]`` table of :func:`dynamic_stepover_poses`: swing legs sharing
     ``swing_time`` (ending at ``hover`` when the poses have it, then the descent onto the
     landing pose in ``descent_time``), shift legs sharing ``shift_time``, the lift, the rise,
@@ -235,13 +267,24 @@ def dynamic_stepover_table(poses: dict, swing_time: float = 2.39, shift_time: fl
     legs = [poses["start"], *poses["swing"], poses["hover"] if hover else poses["land"]]
     n_sw = len(legs) - 1
     shift = list(poses["shift"])
-    allp = legs + ([poses["land"]] if hover else []) + shift + [
-        poses["end"], poses["tall"], poses["osc"][0], poses["osc"][1], poses["osc"][0]]
-    dur = ([swing_time / n_sw] * n_sw + ([descent_time] if hover else [])
-           + [shift_time / len(shift)] * len(shift)
-           + [lift_time, rise_time, osc_time / 2, osc_time, osc_time])
-    return {"poses": [list(map(float, p)) for p in allp], "durations": [float(x) for x in dur],
-            "t_start": float(t_start), "loop_from": len(allp) - 3}
+    allp = (
+        legs
+        + ([poses["land"]] if hover else [])
+        + shift
+        + [poses["end"], poses["tall"], poses["osc"][0], poses["osc"][1], poses["osc"][0]]
+    )
+    dur = (
+        [swing_time / n_sw] * n_sw
+        + ([descent_time] if hover else [])
+        + [shift_time / len(shift)] * len(shift)
+        + [lift_time, rise_time, osc_time / 2, osc_time, osc_time]
+    )
+    return {
+        "poses": [list(map(float, p)) for p in allp],
+        "durations": [float(x) for x in dur],
+        "t_start": float(t_start),
+        "loop_from": len(allp) - 3,
+    }
 
 
 # --------------------------------------------------------------------------------------------

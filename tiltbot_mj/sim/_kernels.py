@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from tiltbot_mj._compile import CACHE_ERRORS, disable_cache  # noqa: F401 (callers retry after a cache error)
 from tiltbot_mj._compile import jit as _jit
+
 
 @_jit
 def state_ok(qpos, qvel, tau, max_speed2):

@@ -31,8 +31,9 @@ def atomic_path(path: str | os.PathLike) -> typing.Iterator[pathlib.Path]:
     the format from it).
     """
     path = pathlib.Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=TMP_PREFIX + path.stem + "-", suffix=path.suffix,
-                               dir=path.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=TMP_PREFIX + path.stem + "-", suffix=path.suffix, dir=path.parent
+    )
     os.close(fd)
     tmp = pathlib.Path(tmp)
     try:
@@ -89,15 +90,25 @@ def write_npz(path, arrays: dict[str, np.ndarray]) -> None:
 def log_columns(log: RolloutLog) -> tuple[list[str], np.ndarray]:
     """CSV header and (N, C) table of a log: t, q (by name), qd, tau, z, zmp, filter, bounds."""
     from tiltbot_mj.model.mjcf import JOINT_NAMES
-    names = ["t"] + [f"q_{n}" for n in JOINT_NAMES] + [f"qd_{n}" for n in JOINT_NAMES] \
-        + [f"tau_beta{i}" for i in range(1, 6)] + ["z", "zmp", "filter_active", "b_lower",
-                                                    "b_upper"]
+
+    names = (
+        ["t"]
+        + [f"q_{n}" for n in JOINT_NAMES]
+        + [f"qd_{n}" for n in JOINT_NAMES]
+        + [f"tau_beta{i}" for i in range(1, 6)]
+        + ["z", "zmp", "filter_active", "b_lower", "b_upper"]
+    )
     n = len(log.t)
-    cols = [np.asarray(log.t).reshape(n, 1), np.asarray(log.q).reshape(n, 8),
-            np.asarray(log.qd).reshape(n, 8), np.asarray(log.tau).reshape(n, 5),
-            np.asarray(log.z, float).reshape(n, 1), np.asarray(log.zmp).reshape(n, 1),
-            np.asarray(log.filter_active, float).reshape(n, 1),
-            np.asarray(log.zmp_bounds).reshape(n, 2)]
+    cols = [
+        np.asarray(log.t).reshape(n, 1),
+        np.asarray(log.q).reshape(n, 8),
+        np.asarray(log.qd).reshape(n, 8),
+        np.asarray(log.tau).reshape(n, 5),
+        np.asarray(log.z, float).reshape(n, 1),
+        np.asarray(log.zmp).reshape(n, 1),
+        np.asarray(log.filter_active, float).reshape(n, 1),
+        np.asarray(log.zmp_bounds).reshape(n, 2),
+    ]
     return names, np.hstack(cols) if n else np.zeros((0, len(names)))
 
 
@@ -110,9 +121,14 @@ def write_csv(path, log: RolloutLog) -> None:
             w = csv.writer(fh)
             w.writerow(names)
             for row in table:
-                w.writerow(["" if not math.isfinite(v) else
-                            (str(int(v)) if j in ints else repr(float(v)))
-                            for j, v in enumerate(row)])
+                w.writerow(
+                    [
+                        ""
+                        if not math.isfinite(v)
+                        else (str(int(v)) if j in ints else repr(float(v)))
+                        for j, v in enumerate(row)
+                    ]
+                )
 
 
 def read_npz(path) -> dict[str, np.ndarray]:
@@ -136,11 +152,14 @@ def check_writable_dir(out: pathlib.Path, force: bool) -> None:
     out = pathlib.Path(out)
     if out.exists():
         if not out.is_dir():
-            raise ValueError(f"output path {out} exists and is not a directory; choose another "
-                             "--out")
+            raise ValueError(
+                f"output path {out} exists and is not a directory; choose another --out"
+            )
         if any(out.iterdir()) and not force:
-            raise ValueError(f"output directory {out} is not empty; pass --force to overwrite "
-                             "or choose another --out")
+            raise ValueError(
+                f"output directory {out} is not empty; pass --force to overwrite "
+                "or choose another --out"
+            )
         if not _can_write(out):
             raise ValueError(f"output directory {out} is not writable; choose another --out")
         return
@@ -148,11 +167,14 @@ def check_writable_dir(out: pathlib.Path, force: bool) -> None:
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
-        raise ValueError(f"cannot create output directory {out}: {parent} is not a directory; "
-                         "choose another --out")
+        raise ValueError(
+            f"cannot create output directory {out}: {parent} is not a directory; "
+            "choose another --out"
+        )
     if not _can_write(parent):
-        raise ValueError(f"cannot create output directory {out}: {parent} is not writable; "
-                         "choose another --out")
+        raise ValueError(
+            f"cannot create output directory {out}: {parent} is not writable; choose another --out"
+        )
 
 
 def _can_write(directory: pathlib.Path) -> bool:

@@ -83,9 +83,21 @@ class RolloutLog:
 def from_hybrid(traj) -> RolloutLog:
     """The :class:`RolloutLog` of a :class:`tiltbot_mj.hybrid.HybridTrajectory` (``z`` as
     int8, the exact events kept, ``incomplete`` when the run stopped on an error)."""
-    return RolloutLog(t=traj.t, q=traj.q, qd=traj.qd, tau=traj.tau,
-                      z=traj.z.astype(np.int8), zmp=traj.zmp,
-                      filter_active=traj.filter_active, zmp_bounds=traj.zmp_bounds,
-                      fell=traj.fell, fall_time=traj.fall_time, incomplete=bool(traj.error),
-                      error=traj.error, steps=traj.steps, sim_wall_s=traj.wall_s,
-                      events=list(traj.events), saturated=traj.saturated)
+    return RolloutLog(
+        t=traj.t,
+        q=traj.q,
+        qd=traj.qd,
+        tau=traj.tau,
+        z=traj.z.astype(np.int8),
+        zmp=traj.zmp,
+        filter_active=traj.filter_active,
+        zmp_bounds=traj.zmp_bounds,
+        fell=traj.fell,
+        fall_time=traj.fall_time,
+        incomplete=bool(traj.error),
+        error=traj.error,
+        steps=traj.steps,
+        sim_wall_s=traj.wall_s,
+        events=list(traj.events),
+        saturated=traj.saturated,
+    )

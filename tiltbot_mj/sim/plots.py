@@ -23,14 +23,29 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT  # noqa: E402
-from tiltbot_mj.sim.log import RolloutLog  # noqa: E402
 from tiltbot_mj.model.mjcf import Params  # noqa: E402
+from tiltbot_mj.sim.log import RolloutLog  # noqa: E402
 
-MODE_COLORS = {0: "#d9d9d9", 1: "#fdb863", 2: "#b2df8a", 3: "#fb9a99",
-               4: "#fee0b6", 5: "#a6cee3", 6: "#cab2d6", DOUBLE_SUPPORT: "#ffffb3"}
-MODE_LABELS = {0: "0 flight", 1: "1 ref. tilted right", 2: "2 ref. flat", 3: "3 ref. tilted left",
-               4: "4 opp. tilted right", 5: "5 opp. flat", 6: "6 opp. tilted left",
-               DOUBLE_SUPPORT: "both feet"}
+MODE_COLORS = {
+    0: "#d9d9d9",
+    1: "#fdb863",
+    2: "#b2df8a",
+    3: "#fb9a99",
+    4: "#fee0b6",
+    5: "#a6cee3",
+    6: "#cab2d6",
+    DOUBLE_SUPPORT: "#ffffb3",
+}
+MODE_LABELS = {
+    0: "0 flight",
+    1: "1 ref. tilted right",
+    2: "2 ref. flat",
+    3: "3 ref. tilted left",
+    4: "4 opp. tilted right",
+    5: "5 opp. flat",
+    6: "6 opp. tilted left",
+    DOUBLE_SUPPORT: "both feet",
+}
 
 
 def _rot(theta: np.ndarray, x: np.ndarray, zc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,9 +94,11 @@ def pose_points(q: np.ndarray, params: Params | None = None) -> dict[str, np.nda
     dx, dz = _rot(th5, zero, zero + hf)
     ox, oz = px + dx, pz + dz
     joints.append(np.stack([ox, oz], -1))
-    return {"joints": np.stack(joints, axis=1),
-            "ref_foot": foot(xi, eta, alpha),
-            "opp_foot": foot(ox, oz, th5 + np.pi)}
+    return {
+        "joints": np.stack(joints, axis=1),
+        "ref_foot": foot(xi, eta, alpha),
+        "opp_foot": foot(ox, oz, th5 + np.pi),
+    }
 
 
 def _mode_spans(t: np.ndarray, z: np.ndarray):
@@ -110,9 +127,28 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
     """
     t = np.asarray(log.t)
     z = np.asarray(log.z)
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8.5), sharex=True,
-                             gridspec_kw={"height_ratios": [1.1, 1.0, 1.2]})
+    fig, axes = plt.subplots(
+        3, 1, figsize=(9, 8.5), sharex=True, gridspec_kw={"height_ratios": [1.1, 1.0, 1.2]}
+    )
     ax_a, ax_z, ax_b = axes
+    _alpha_panel(ax_a, log, t, z, title)
+    _zmp_panel(ax_z, log, t)
+    _beta_panel(ax_b, log, t, trajectory)
+    ft = log.fall_time if fall_time is None else fall_time
+    for ax in axes:
+        ax.grid(True, lw=0.3, alpha=0.5)
+        if log.fell and np.isfinite(ft):
+            ax.axvline(ft, color="tab:red", lw=1.0)
+    if log.fell and np.isfinite(ft):
+        ax_a.text(ft, ax_a.get_ylim()[0], " fall", color="tab:red", fontsize=8, va="bottom")
+    if len(t) > 1:
+        ax_b.set_xlim(t[0], t[-1])
+    fig.tight_layout()
+    return fig
+
+
+def _alpha_panel(ax_a, log, t, z, title):
+    """Top panel: alpha (and the opposite foot's angle while it touches) over the modes."""
     spans = _mode_spans(t, z)
     used = []
     for a, b, zz in spans:
@@ -130,11 +166,15 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
         on_opp = (z >= 4) | (z == DOUBLE_SUPPORT)
         if on_opp.any():
             ax_a.plot(t, np.where(on_opp, phi, np.nan), color="0.35", lw=1.2, ls="--")
-            line_handles = [Line2D([], [], color="k", lw=1.4, label="α, reference foot"),
-                            Line2D([], [], color="0.35", lw=1.2, ls="--",
-                                   label="opposite foot (in contact)")]
-            ax_a.add_artist(ax_a.legend(handles=line_handles, fontsize=7, loc="lower left",
-                                        frameon=True, framealpha=0.8))
+            line_handles = [
+                Line2D([], [], color="k", lw=1.4, label="α, reference foot"),
+                Line2D([], [], color="0.35", lw=1.2, ls="--", label="opposite foot (in contact)"),
+            ]
+            ax_a.add_artist(
+                ax_a.legend(
+                    handles=line_handles, fontsize=7, loc="lower left", frameon=True, framealpha=0.8
+                )
+            )
     ax_a.axhline(0.0, color="k", lw=0.5, ls=":")
     # Circled mode numbers as in Fig. 4: at the middle of every span wide enough to read.
     if len(t) > 1:
@@ -148,17 +188,36 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
             # after a flicker of a millisecond or two.
             if b - a > 0.025 * width and mid - last_x > 0.03 * width and zz != last_z:
                 label = "ds" if zz == DOUBLE_SUPPORT else str(zz)
-                ax_a.text(mid, ytext, label, ha="center", va="center", fontsize=8,
-                          bbox=dict(boxstyle="circle,pad=0.2", fc="white", ec="0.3", lw=0.6))
+                ax_a.text(
+                    mid,
+                    ytext,
+                    label,
+                    ha="center",
+                    va="center",
+                    fontsize=8,
+                    bbox=dict(boxstyle="circle,pad=0.2", fc="white", ec="0.3", lw=0.6),
+                )
                 last_x, last_z = mid, zz
     ax_a.set_ylabel("foot angle to ground (rad)")
-    handles = [Patch(color=MODE_COLORS.get(zz, "#fff"), alpha=0.6, label=MODE_LABELS.get(zz, str(zz)))
-               for zz in sorted(used)]
+    handles = [
+        Patch(color=MODE_COLORS.get(zz, "#fff"), alpha=0.6, label=MODE_LABELS.get(zz, str(zz)))
+        for zz in sorted(used)
+    ]
     if handles:
-        ax_a.legend(handles=handles, title="contact mode z", fontsize=7, title_fontsize=7,
-                    loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+        ax_a.legend(
+            handles=handles,
+            title="contact mode z",
+            fontsize=7,
+            title_fontsize=7,
+            loc="upper left",
+            bbox_to_anchor=(1.01, 1.0),
+            frameon=False,
+        )
     ax_a.set_title(title or "rollout", fontsize=11)
 
+
+def _zmp_panel(ax_z, log, t):
+    """Middle panel: the measured ZMP, its security bounds and the filter's activity."""
     for a, b in _bool_spans(t, log.filter_active):
         ax_z.axvspan(a, b, color="0.6", alpha=0.35, lw=0)
     bounds = np.asarray(log.zmp_bounds)
@@ -169,13 +228,24 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
         ax_z.plot(t, zmp, color="k", lw=1.2, label="ZMP (measured)")
     handles, labels = ax_z.get_legend_handles_labels()
     handles.append(Patch(color="0.6", alpha=0.35, label="filter active"))
-    ax_z.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
-                frameon=False)
+    ax_z.legend(
+        handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False
+    )
     ax_z.set_ylabel("ZMP, world x (m)")
     if len(t) and not np.any(np.isfinite(zmp)):
-        ax_z.text(0.5, 0.5, "ZMP undefined (no stable contact)", transform=ax_z.transAxes,
-                  ha="center", va="center", color="0.4")
+        ax_z.text(
+            0.5,
+            0.5,
+            "ZMP undefined (no stable contact)",
+            transform=ax_z.transAxes,
+            ha="center",
+            va="center",
+            color="0.4",
+        )
 
+
+def _beta_panel(ax_b, log, t, trajectory):
+    """Bottom panel: the joint angles beta and, given a trajectory, the desired beta_d."""
     beta = np.asarray(log.q)[:, 3:] if len(t) else np.zeros((0, 5))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for i in range(5):
@@ -189,17 +259,6 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
     ax_b.set_ylabel("joint angle β (rad)")
     ax_b.set_xlabel("time t (s)")
     ax_b.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
-    ft = log.fall_time if fall_time is None else fall_time
-    for ax in axes:
-        ax.grid(True, lw=0.3, alpha=0.5)
-        if log.fell and np.isfinite(ft):
-            ax.axvline(ft, color="tab:red", lw=1.0)
-    if log.fell and np.isfinite(ft):
-        ax_a.text(ft, ax_a.get_ylim()[0], " fall", color="tab:red", fontsize=8, va="bottom")
-    if len(t) > 1:
-        ax_b.set_xlim(t[0], t[-1])
-    fig.tight_layout()
-    return fig
 
 
 def snapshot_indices(log: RolloutLog, n: int = 8) -> np.ndarray:
@@ -210,8 +269,13 @@ def snapshot_indices(log: RolloutLog, n: int = 8) -> np.ndarray:
     return np.unique(np.linspace(0, rows - 1, min(n, rows)).round().astype(int))
 
 
-def plot_snapshots(log: RolloutLog, n: int = 8, params: Params | None = None, title: str = "",
-                   spread: float | None = None):
+def plot_snapshots(
+    log: RolloutLog,
+    n: int = 8,
+    params: Params | None = None,
+    title: str = "",
+    spread: float | None = None,
+):
     """Pose series; returns the ``Figure``.
 
     Poses are drawn in their world x-z position, shifted right by ``spread`` (m) per pose so that
@@ -227,8 +291,9 @@ def plot_snapshots(log: RolloutLog, n: int = 8, params: Params | None = None, ti
         if pts is None or travel > 0.5:
             spread = 0.0
         else:  # the widest pose plus a gap, so that neighbours do not overlap
-            allx = np.concatenate([pts["joints"][..., 0], pts["ref_foot"][..., 0],
-                                   pts["opp_foot"][..., 0]], axis=1)
+            allx = np.concatenate(
+                [pts["joints"][..., 0], pts["ref_foot"][..., 0], pts["opp_foot"][..., 0]], axis=1
+            )
             spread = float(np.ptp(allx, axis=1).max()) + 0.08
     fig, ax = plt.subplots(figsize=(min(2.0 + 1.6 * max(len(idx), 1), 16), 4.2))
     ax.axhline(0.0, color="0.3", lw=1.0)
@@ -239,16 +304,30 @@ def plot_snapshots(log: RolloutLog, n: int = 8, params: Params | None = None, ti
         fade = 0.35 + 0.65 * (k + 1) / len(idx)
         j = pts["joints"][k].copy()
         j[:, 0] += shift
-        ax.plot(j[:5, 0], j[:5, 1], "-", color=(0.15, 0.3, 0.7, fade), lw=3, solid_capstyle="round",
-                zorder=2)
+        ax.plot(
+            j[:5, 0],
+            j[:5, 1],
+            "-",
+            color=(0.15, 0.3, 0.7, fade),
+            lw=3,
+            solid_capstyle="round",
+            zorder=2,
+        )
         ax.plot(j[:5, 0], j[:5, 1], "o", ms=4, color=(0.1, 0.1, 0.1, fade), zorder=3)
         for key, face in (("ref_foot", "black"), ("opp_foot", "white")):
             c = pts[key][k].copy()
             c[:, 0] += shift
-            ax.fill(c[:, 0], c[:, 1], facecolor=face, edgecolor="black", lw=1.0, alpha=fade,
-                    zorder=4)
-        ax.text(pts["joints"][k][0, 0] + shift, -0.035, f"{log.t[idx[k]]:.2f} s", ha="center",
-                va="top", fontsize=8)
+            ax.fill(
+                c[:, 0], c[:, 1], facecolor=face, edgecolor="black", lw=1.0, alpha=fade, zorder=4
+            )
+        ax.text(
+            pts["joints"][k][0, 0] + shift,
+            -0.035,
+            f"{log.t[idx[k]]:.2f} s",
+            ha="center",
+            va="top",
+            fontsize=8,
+        )
         xs.append(j[:, 0])
         xs.append(pts["ref_foot"][k][:, 0] + shift)
         xs.append(pts["opp_foot"][k][:, 0] + shift)
@@ -258,7 +337,9 @@ def plot_snapshots(log: RolloutLog, n: int = 8, params: Params | None = None, ti
     top = float(np.nanmax(pts["joints"][:, :, 1])) if pts is not None else 0.9
     ax.set_ylim(-0.07, max(top, 0.2) + 0.06)
     ax.set_aspect("equal")
-    ax.set_xlabel("world x (m)" + (f", pose k drawn shifted by k × {spread:.2f} m" if spread else ""))
+    ax.set_xlabel(
+        "world x (m)" + (f", pose k drawn shifted by k × {spread:.2f} m" if spread else "")
+    )
     ax.set_ylabel("world z (m)")
     ax.set_title(title or "pose series (black: reference foot, white: opposite foot)", fontsize=10)
     fig.tight_layout()

@@ -52,18 +52,25 @@ def check_size(width, height, fps=None) -> None:
 
     H.264 in yuv420p needs even sizes; at most 3840 x 2160.
     """
-    for name, v in (("--width", width), ("--height", height)) + ((("--fps", fps),) if fps is not None else ()):
+    for name, v in (("--width", width), ("--height", height)) + (
+        (("--fps", fps),) if fps is not None else ()
+    ):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise TypeError(f"{name} must be an integer, got {v!r}")
         if v <= 0:
-            raise ValueError(f"{name} must be positive, got {v}; give e.g. {name} "
-                             f"{ {'--width': 640, '--height': 480, '--fps': 30}[name] }")
+            raise ValueError(
+                f"{name} must be positive, got {v}; give e.g. {name} "
+                f"{ {'--width': 640, '--height': 480, '--fps': 30}[name] }"
+            )
     if width > MAX_WIDTH or height > MAX_HEIGHT:
-        raise ValueError(f"frame {width}x{height} is larger than {MAX_WIDTH}x{MAX_HEIGHT}; "
-                         "choose a smaller --width/--height")
+        raise ValueError(
+            f"frame {width}x{height} is larger than {MAX_WIDTH}x{MAX_HEIGHT}; "
+            "choose a smaller --width/--height"
+        )
     if width % 2 or height % 2:
-        raise ValueError(f"frame {width}x{height} has an odd side; H.264 needs even "
-                         "--width and --height")
+        raise ValueError(
+            f"frame {width}x{height} has an odd side; H.264 needs even --width and --height"
+        )
     if fps is not None and fps > 1000:
         raise ValueError(f"--fps {fps} exceeds the 1 kHz log rate; choose --fps <= 1000")
 
@@ -76,6 +83,7 @@ def backend() -> str:
 def user_chose_backend() -> bool:
     """Whether ``MUJOCO_GL`` was set before the package was imported."""
     import tiltbot_mj
+
     return bool(getattr(tiltbot_mj, "_MUJOCO_GL_FROM_USER", True))
 
 
@@ -95,13 +103,15 @@ def probe(model: mujoco.MjModel) -> None:
         msg = msg.split(". ")[0][:160]  # the first sentence says what failed
         raise RenderUnavailable(
             f"offscreen rendering with MUJOCO_GL={backend() or 'default'} failed ({msg}); install "
-            "Mesa EGL or OSMesa (scripts/install-system-deps.sh) or set MUJOCO_GL=osmesa") from None
+            "Mesa EGL or OSMesa (scripts/install-system-deps.sh) or set MUJOCO_GL=osmesa"
+        ) from None
 
 
 def ffmpeg_exe() -> str:
     """Path of the ffmpeg binary of ``imageio-ffmpeg`` (also given to mediapy)."""
     import imageio_ffmpeg
     import mediapy
+
     exe = imageio_ffmpeg.get_ffmpeg_exe()
     mediapy.set_ffmpeg(exe)
     return exe
@@ -133,6 +143,7 @@ def follow_camera(com_x: float = 0.0) -> mujoco.MjvCamera:
 
 def _font(size: int):
     from PIL import ImageFont
+
     try:
         return ImageFont.load_default(size=size)
     except TypeError:  # Pillow < 10.1
@@ -150,8 +161,13 @@ class FrameRenderer:
         ``FOLLOW_*``) or the name of a model camera such as ``"track"``.
     """
 
-    def __init__(self, model: mujoco.MjModel, width: int = DEFAULT_WIDTH,
-                 height: int = DEFAULT_HEIGHT, camera: str = FOLLOW):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        width: int = DEFAULT_WIDTH,
+        height: int = DEFAULT_HEIGHT,
+        camera: str = FOLLOW,
+    ):
         check_size(width, height)
         m = model
         if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
@@ -190,14 +206,19 @@ class FrameRenderer:
         if scn.ngeom >= scn.maxgeom:
             return
         g = scn.geoms[scn.ngeom]
-        mujoco.mjv_initGeom(g, gtype, np.asarray(size, float), np.asarray(pos, float),
-                            self._mat, rgba)
+        mujoco.mjv_initGeom(
+            g, gtype, np.asarray(size, float), np.asarray(pos, float), self._mat, rgba
+        )
         g.category = mujoco.mjtCatBit.mjCAT_DECOR
         scn.ngeom += 1
 
-    def render(self, q: np.ndarray, zmp: float = math.nan,
-               bounds: typing.Sequence[float] = (math.nan, math.nan),
-               text: str | None = None) -> np.ndarray:
+    def render(
+        self,
+        q: np.ndarray,
+        zmp: float = math.nan,
+        bounds: typing.Sequence[float] = (math.nan, math.nan),
+        text: str | None = None,
+    ) -> np.ndarray:
         """One frame of pose ``q`` (8,): uint8 (height, width, 3).
 
         ``zmp`` and ``bounds`` (world x, m; NaN: not drawn) become scene markers, ``text`` the
@@ -205,8 +226,10 @@ class FrameRenderer:
         """
         q = np.asarray(q, dtype=float)
         if q.shape != (8,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"q must be 8 finite numbers (xi, eta, alpha, beta1..5), got shape "
-                             f"{q.shape}; pass one row of the logged q")
+            raise ValueError(
+                f"q must be 8 finite numbers (xi, eta, alpha, beta1..5), got shape "
+                f"{q.shape}; pass one row of the logged q"
+            )
         d = self.data
         d.qpos[:] = q
         mujoco.mj_kinematics(self.model, d)
@@ -217,11 +240,11 @@ class FrameRenderer:
         self.renderer.update_scene(d, self.camera)
         for b in bounds:
             if math.isfinite(b):
-                self._add_geom(mujoco.mjtGeom.mjGEOM_BOX, (0.003, 0.06, 0.025), (b, 0.0, 0.025),
-                               BOUND_RGBA)
+                self._add_geom(
+                    mujoco.mjtGeom.mjGEOM_BOX, (0.003, 0.06, 0.025), (b, 0.0, 0.025), BOUND_RGBA
+                )
         if math.isfinite(zmp):
-            self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, (0.009, 0, 0), (zmp, 0.0, 0.009),
-                           ZMP_RGBA)
+            self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, (0.009, 0, 0), (zmp, 0.0, 0.009), ZMP_RGBA)
         img = self.renderer.render()
         if text:
             img = self._overlay(img, text)
@@ -229,12 +252,15 @@ class FrameRenderer:
 
     def _overlay(self, img: np.ndarray, text: str) -> np.ndarray:
         from PIL import Image, ImageDraw
+
         im = Image.fromarray(img)
         dr = ImageDraw.Draw(im)
         pad = max(4, self.height // 80)
         box = dr.multiline_textbbox((pad, pad), text, font=self._font)
-        dr.rectangle((box[0] - pad // 2, box[1] - pad // 2, box[2] + pad // 2, box[3] + pad // 2),
-                     fill=(255, 255, 255))
+        dr.rectangle(
+            (box[0] - pad // 2, box[1] - pad // 2, box[2] + pad // 2, box[3] + pad // 2),
+            fill=(255, 255, 255),
+        )
         dr.multiline_text((pad, pad), text, fill=(0, 0, 0), font=self._font)
         return np.asarray(im)
 
@@ -245,25 +271,39 @@ def overlay_text(t: float, z: int) -> str:
     return f"t = {t:6.3f} s\n{mode}"
 
 
-def write_video(model: mujoco.MjModel, log: RolloutLog, path, fps: int = DEFAULT_FPS,
-                width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT,
-                progress: typing.Callable[[int, int], None] | None = None) -> int:
+def write_video(
+    model: mujoco.MjModel,
+    log: RolloutLog,
+    path,
+    fps: int = DEFAULT_FPS,
+    width: int = DEFAULT_WIDTH,
+    height: int = DEFAULT_HEIGHT,
+    progress: typing.Callable[[int, int], None] | None = None,
+) -> int:
     """Render the log at ``fps`` and write an H.264 MP4 to ``path``; returns the frame count.
 
     The file at ``path`` is written directly; callers wanting atomicity pass a temporary name
     (``tiltbot_mj.io.atomic_path``).
     """
     import mediapy
+
     check_size(width, height, fps)
     ffmpeg_exe()
     rows = frame_rows(log.t, fps)
     z = np.asarray(log.z)
-    with FrameRenderer(model, width, height) as fr, \
-            mediapy.VideoWriter(str(path), shape=(height, width), fps=fps, codec="h264",
-                                encoded_format="yuv420p") as w:
+    with (
+        FrameRenderer(model, width, height) as fr,
+        mediapy.VideoWriter(
+            str(path), shape=(height, width), fps=fps, codec="h264", encoded_format="yuv420p"
+        ) as w,
+    ):
         for k, r in enumerate(rows):
-            img = fr.render(log.q[r], float(log.zmp[r]), log.zmp_bounds[r],
-                            overlay_text(float(log.t[r]), int(z[r])))
+            img = fr.render(
+                log.q[r],
+                float(log.zmp[r]),
+                log.zmp_bounds[r],
+                overlay_text(float(log.t[r]), int(z[r])),
+            )
             w.add_image(img)
             if progress is not None:
                 progress(k + 1, len(rows))
@@ -273,6 +313,7 @@ def write_video(model: mujoco.MjModel, log: RolloutLog, path, fps: int = DEFAULT
 def read_video(path) -> tuple[np.ndarray, float]:
     """Frames (F, H, W, 3) uint8 and fps of an MP4, read with imageio-ffmpeg's own reader."""
     import imageio_ffmpeg
+
     gen = imageio_ffmpeg.read_frames(str(path))
     meta = next(gen)
     w, h = meta["size"]

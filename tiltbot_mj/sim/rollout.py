@@ -38,14 +38,14 @@ import typing
 import mujoco
 import numpy as np
 
-from tiltbot_mj.sim import _kernels
-from tiltbot_mj.contact.classifier import ContactClassifier
 from tiltbot_mj import hybrid
+from tiltbot_mj.contact.classifier import ContactClassifier
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
-from tiltbot_mj.sim.log import RolloutLog, from_hybrid
-from tiltbot_mj.model.mjcf import EDGE_SITES, check_model
-from tiltbot_mj.sim.scenario import Scenario, resolve_timing
 from tiltbot_mj.contact.zmp import ZmpMeter
+from tiltbot_mj.model.mjcf import EDGE_SITES, check_model
+from tiltbot_mj.sim import _kernels
+from tiltbot_mj.sim.log import RolloutLog, from_hybrid
+from tiltbot_mj.sim.scenario import Scenario, resolve_timing
 
 ENGINES = ("mujoco", "hybrid")
 MAX_SPEED = 1e3  # |qd| in m/s or rad/s above which the run counts as diverged
@@ -54,12 +54,18 @@ MAX_SPEED = 1e3  # |qd| in m/s or rad/s above which the run counts as diverged
 # static penetration of the default contact (6e-6 m measured), so the first row is already in
 # stable contact. An assumption of the MuJoCo engine only; the hybrid engine gets eta = 0.
 STAND_SINK = 1e-5
-_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
-             mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADCTRL)
-_WARNING_TEXT = {mujoco.mjtWarning.mjWARN_BADQACC: "bad qacc (unstable accelerations)",
-                 mujoco.mjtWarning.mjWARN_BADQPOS: "bad qpos",
-                 mujoco.mjtWarning.mjWARN_BADQVEL: "bad qvel",
-                 mujoco.mjtWarning.mjWARN_BADCTRL: "bad ctrl"}
+_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+)
+_WARNING_TEXT = {
+    mujoco.mjtWarning.mjWARN_BADQACC: "bad qacc (unstable accelerations)",
+    mujoco.mjtWarning.mjWARN_BADQPOS: "bad qpos",
+    mujoco.mjtWarning.mjWARN_BADQVEL: "bad qvel",
+    mujoco.mjtWarning.mjWARN_BADCTRL: "bad ctrl",
+}
 
 
 class SimulationDiverged(RuntimeError):
@@ -79,8 +85,9 @@ def prepare_model(model: mujoco.MjModel, scenario: Scenario) -> tuple[mujoco.MjM
     return m, cdt, nstep
 
 
-def initial_state(model: mujoco.MjModel, scenario: Scenario, seed: int = 0
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def initial_state(
+    model: mujoco.MjModel, scenario: Scenario, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
     """Initial ``(q0, qd0)``, each (8,), from ``[initial]`` and the seed.
 
     Noise: ``beta += noise * N(0, 1)`` and ``beta_dot += noise_qd * N(0, 1)`` (five draws each,
@@ -121,13 +128,21 @@ def _lowest_edge(model: mujoco.MjModel, q) -> float:
 
 def make_controller(model: mujoco.MjModel, scenario: Scenario):
     """The scenario's ``tiltbot_mj.control.Controller``."""
-    from tiltbot_mj.control.controller import Controller  # imported late: the module may still be missing
+    from tiltbot_mj.control.controller import (
+        Controller,  # imported late: the module may still be missing
+    )
+
     return Controller(model, scenario.trajectory_obj(), **scenario.controller_kwargs())
 
 
-def run(model: mujoco.MjModel, scenario: Scenario, engine: str = "mujoco", seed: int = 0,
-        progress: typing.Callable[[int, int], None] | None = None,
-        controller=None) -> RolloutLog:
+def run(
+    model: mujoco.MjModel,
+    scenario: Scenario,
+    engine: str = "mujoco",
+    seed: int = 0,
+    progress: typing.Callable[[int, int], None] | None = None,
+    controller=None,
+) -> RolloutLog:
     """Simulate ``scenario`` in closed loop and return the log.
 
     Args:
@@ -193,8 +208,9 @@ def _run_hybrid(m, scenario, seed, controller, **options) -> RolloutLog:
     ctrl = controller if controller is not None else make_controller(m, scenario)
     options.setdefault("mu", hybrid.friction_of(m))
     options.setdefault("slip", scenario.sim.friction == "coulomb")
-    traj = hybrid.simulate(hybrid.analytic_model(m), q0, qd0, ctrl, scenario.sim.duration,
-                           control_dt=cdt, **options)
+    traj = hybrid.simulate(
+        hybrid.analytic_model(m), q0, qd0, ctrl, scenario.sim.duration, control_dt=cdt, **options
+    )
     log = from_hybrid(traj)
     if log.incomplete:
         raise SimulationDiverged(log.error or "hybrid simulation failed", log)
@@ -214,8 +230,7 @@ def _run_mujoco(m, scenario, cdt, nstep, seed, progress, controller) -> RolloutL
     d.qvel[:] = qd0
     ctrl = controller if controller is not None else make_controller(m, scenario)
     n_rows = int(round(scenario.sim.duration / cdt)) + 1
-    log = closed_loop(m, d, ctrl, np.arange(n_rows) * cdt, nstep=nstep,
-                      progress=progress).log
+    log = closed_loop(m, d, ctrl, np.arange(n_rows) * cdt, nstep=nstep, progress=progress).log
     if log.error:
         raise SimulationDiverged(log.error, log)
     return log
@@ -242,10 +257,20 @@ class LoopRun:
     stopped: bool = False
 
 
-def closed_loop(m: mujoco.MjModel, d: mujoco.MjData, ctrl, t: np.ndarray, *, nstep: int = 1,
-                z0=_FROM_STATE, forward_last: bool = True, classifier=None,
-                watch: typing.Callable | None = None, probes: dict | None = None,
-                progress: typing.Callable[[int, int], None] | None = None) -> LoopRun:
+def closed_loop(
+    m: mujoco.MjModel,
+    d: mujoco.MjData,
+    ctrl,
+    t: np.ndarray,
+    *,
+    nstep: int = 1,
+    z0=_FROM_STATE,
+    forward_last: bool = True,
+    classifier=None,
+    watch: typing.Callable | None = None,
+    probes: dict | None = None,
+    progress: typing.Callable[[int, int], None] | None = None,
+) -> LoopRun:
     """The MuJoCo closed loop (module docstring) from the state in ``d`` over the rows ``t``.
 
     Args:
@@ -271,13 +296,24 @@ def closed_loop(m: mujoco.MjModel, d: mujoco.MjData, ctrl, t: np.ndarray, *, nst
       diverged row (``log.incomplete``).
     """
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"), _quiet_mujoco_warnings():
-        return _closed_loop(m, d, ctrl, np.asarray(t, dtype=float), nstep, z0, forward_last,
-                            ContactClassifier(m) if classifier is None else classifier,
-                            watch, probes or {}, progress)
+        return _closed_loop(
+            m,
+            d,
+            ctrl,
+            np.asarray(t, dtype=float),
+            nstep,
+            z0,
+            forward_last,
+            ContactClassifier(m) if classifier is None else classifier,
+            watch,
+            probes or {},
+            progress,
+        )
 
 
-def _closed_loop(m, d, ctrl, t, nstep, z0, forward_last, classifier, watch, probes,
-                 progress) -> LoopRun:
+def _closed_loop(
+    m, d, ctrl, t, nstep, z0, forward_last, classifier, watch, probes, progress
+) -> LoopRun:
     """:func:`closed_loop` with its arguments resolved."""
     measure = ZmpMeter(m, classifier).measure
     nan = np.nan
@@ -291,12 +327,15 @@ def _closed_loop(m, d, ctrl, t, nstep, z0, forward_last, classifier, watch, prob
     z_prev = z0
     for w in _WARNINGS:
         d.warning[w].number = 0
-    step1, step2, step, post = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step, \
-        mujoco.mj_rnePostConstraint
+    step1, step2, step, post = (
+        mujoco.mj_step1,
+        mujoco.mj_step2,
+        mujoco.mj_step,
+        mujoco.mj_rnePostConstraint,
+    )
     forward = mujoco.mj_forward
     classify = classifier.classify
     warn = [d.warning[w] for w in _WARNINGS]
-    isfinite = np.isfinite
     state_ok = _state_check()  # |qd|^2 < max_speed2 and q, tau finite
     max_speed2 = MAX_SPEED**2
     ctrl_step = ctrl.step
@@ -337,22 +376,13 @@ def _closed_loop(m, d, ctrl, t, nstep, z0, forward_last, classifier, watch, prob
         filt[k] = info.filter_active
         bounds[k] = info.bounds
         sat[k] = info.saturated
-        # Divergence: MuJoCo's warnings (it resets the state after them), then the numbers.
-        bad = ""
-        for wi, wst in enumerate(warn):
-            if wst.number:
-                bad = _WARNING_TEXT[_WARNINGS[wi]]
-                break
-        # One cheap test per step (NaN fails every comparison); the reason only on failure.
-        if not bad and not state_ok(qpos, qvel, u, max_speed2):
-            if not (isfinite(u).all() and isfinite(qpos).all() and isfinite(qvel).all()):
-                bad = "non-finite state or torque"
-            else:
-                bad = f"speed above {MAX_SPEED:g} (m or rad)/s"
+        bad = _divergence(warn, qpos, qvel, u, state_ok, max_speed2)
         if bad:
             rows = k  # row k is not trustworthy
-            error = (f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
-                     f"({bad}); lower sim.timestep or the control gains")
+            error = (
+                f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
+                f"({bad}); lower sim.timestep or the control gains"
+            )
             break
         z_prev = zk
         if cs.ground_contact:
@@ -369,21 +399,61 @@ def _closed_loop(m, d, ctrl, t, nstep, z0, forward_last, classifier, watch, prob
     if progress is not None:
         progress(rows, n_rows)
 
+    log = _rows_log(t, rows_out, rows, fell, fall_time, error, steps, wall)
+    return LoopRun(
+        log, {name: arr[:rows] for name, (arr, _) in zip(probes, probe_fns)}, z_prev, stopped
+    )
+
+
+def _divergence(warn, qpos, qvel, u, state_ok, max_speed2) -> str:
+    """Why the step diverged, or ``""``: MuJoCo's warnings first (it resets the state after
+    them), then one cheap test of the numbers (NaN fails every comparison); the reason is only
+    worked out on failure."""
+    for wi, wst in enumerate(warn):
+        if wst.number:
+            return _WARNING_TEXT[_WARNINGS[wi]]
+    if state_ok(qpos, qvel, u, max_speed2):
+        return ""
+    if not (np.isfinite(u).all() and np.isfinite(qpos).all() and np.isfinite(qvel).all()):
+        return "non-finite state or torque"
+    return f"speed above {MAX_SPEED:g} (m or rad)/s"
+
+
+def _rows_log(t, rows_out, rows, fell, fall_time, error, steps, wall) -> RolloutLog:
+    """The :class:`RolloutLog` of the first ``rows`` rows of the loop's buffers."""
     q, qd, tau, z, zmp, filt, bounds, sat = (a[:rows] for a in rows_out)
-    log = RolloutLog(t=t[:rows], q=q, qd=qd, tau=tau, z=z, zmp=zmp, filter_active=filt,
-                     zmp_bounds=bounds, fell=fell, fall_time=fall_time, incomplete=bool(error),
-                     error=error, steps=steps, sim_wall_s=wall, saturated=sat)
-    return LoopRun(log, {name: arr[:rows] for name, (arr, _) in zip(probes, probe_fns)},
-                   z_prev, stopped)
+    return RolloutLog(
+        t=t[:rows],
+        q=q,
+        qd=qd,
+        tau=tau,
+        z=z,
+        zmp=zmp,
+        filter_active=filt,
+        zmp_bounds=bounds,
+        fell=fell,
+        fall_time=fall_time,
+        incomplete=bool(error),
+        error=error,
+        steps=steps,
+        sim_wall_s=wall,
+        saturated=sat,
+    )
 
 
 def _row_buffers(n_rows: int) -> tuple:
     """Empty rows of a log: q, qd (N, 8), tau (N, 5), z (N,) int8, zmp (N,) NaN,
     filter_active (N,), zmp_bounds (N, 2) NaN, saturated (N,)."""
-    return (np.zeros((n_rows, 8)), np.zeros((n_rows, 8)), np.zeros((n_rows, 5)),
-            np.zeros(n_rows, dtype=np.int8), np.full(n_rows, np.nan),
-            np.zeros(n_rows, dtype=bool), np.full((n_rows, 2), np.nan),
-            np.zeros(n_rows, dtype=bool))
+    return (
+        np.zeros((n_rows, 8)),
+        np.zeros((n_rows, 8)),
+        np.zeros((n_rows, 5)),
+        np.zeros(n_rows, dtype=np.int8),
+        np.full(n_rows, np.nan),
+        np.zeros(n_rows, dtype=bool),
+        np.full((n_rows, 2), np.nan),
+        np.zeros(n_rows, dtype=bool),
+    )
 
 
 def _state_check():

@@ -52,8 +52,7 @@ VARIANTS = ("all", "ankle")
 
 def _f(default, *, shape=None, positive=False, nonneg=False, choices=None, doc=""):
     """A schema field: default, allowed shapes (tuples, ``None`` = any length), range."""
-    meta = {"shape": shape, "positive": positive, "nonneg": nonneg, "choices": choices,
-            "doc": doc}
+    meta = {"shape": shape, "positive": positive, "nonneg": nonneg, "choices": choices, "doc": doc}
     if isinstance(default, (list, dict)):
         return dataclasses.field(default_factory=lambda d=default: _copy(d), metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -67,12 +66,16 @@ def _copy(v):
 class SimConfig:
     timestep: float | None = _f(None, positive=True, doc="physics step, s (default: the model's)")
     duration: float = _f(3.0, positive=True, doc="simulated time, s")
-    control_dt: float | None = _f(None, positive=True,
-                                  doc="control period, s: a multiple of timestep, <= 1 ms")
+    control_dt: float | None = _f(
+        None, positive=True, doc="control period, s: a multiple of timestep, <= 1 ms"
+    )
     model: str | None = _f(None, doc="MJCF path (default: the packaged tiltbot.xml)")
-    friction: str = _f("coulomb", choices=("coulomb", "stick"),
-                       doc="hybrid engine: contacts slide by Coulomb's law with the model's mu, "
-                           "or always stick (the paper's assumption)")
+    friction: str = _f(
+        "coulomb",
+        choices=("coulomb", "stick"),
+        doc="hybrid engine: contacts slide by Coulomb's law with the model's mu, "
+        "or always stick (the paper's assumption)",
+    )
 
 
 @dataclasses.dataclass
@@ -93,13 +96,17 @@ class ControlConfig:
     correction: bool = _f(True, doc="ZMP-correcting filter on (paper sec. 3.2)")
     margin: float = _f(0.02, nonneg=True, doc="security margin inside the support, m")
     variant: str = _f("all", choices=VARIANTS, doc="filter corrects all joints or the ankle")
-    error_threshold: float | None = _f(None, positive=True,
-                                       doc="filter off while |e| exceeds this (none: always on)")
-    double_support: str = _f("last", choices=("last", "com"),
-                             doc="foot held in double support: last stance foot or nearer the COM")
-    correction_legs: list | None = _f(None, shape=((None,),),
-                                      doc="key-pose legs in which the filter may act "
-                                          "(none: all)")
+    error_threshold: float | None = _f(
+        None, positive=True, doc="filter off while |e| exceeds this (none: always on)"
+    )
+    double_support: str = _f(
+        "last",
+        choices=("last", "com"),
+        doc="foot held in double support: last stance foot or nearer the COM",
+    )
+    correction_legs: list | None = _f(
+        None, shape=((None,),), doc="key-pose legs in which the filter may act (none: all)"
+    )
 
 
 @dataclasses.dataclass
@@ -112,15 +119,26 @@ class TrajectoryConfig:
     t_end: float = _f(math.inf, doc="end of the motion, s (inf: never)")
     # Key-pose form (optional; when ``poses`` is given it replaces the cosine sums above):
     # a ``CosineBlendTrajectory`` through the poses, starting at t_start.
-    poses: list | None = _f(None, shape=((None, 5),), doc="key poses beta (K+1, 5), rad "
-                            "(replaces offset/amplitude: half-cosine legs between them)")
+    poses: list | None = _f(
+        None,
+        shape=((None, 5),),
+        doc="key poses beta (K+1, 5), rad "
+        "(replaces offset/amplitude: half-cosine legs between them)",
+    )
     durations: list | None = _f(None, shape=((None,),), doc="leg durations (K,), s")
-    time_scale: float = _f(1.0, positive=True, doc="key-pose form: every leg duration "
-                           "multiplied by this (a tempo knob for sweeps)")
+    time_scale: float = _f(
+        1.0,
+        positive=True,
+        doc="key-pose form: every leg duration multiplied by this (a tempo knob for sweeps)",
+    )
     loop_from: int | None = _f(None, doc="periodic: repeat legs from this key pose (none: hold)")
-    amplitude_scale: float = _f(1.0, positive=True, doc="key-pose form: every pose moved to "
-                                "mean + scale (pose - mean), mean over the (repeated) poses "
-                                "(a joint-amplitude knob for sweeps)")
+    amplitude_scale: float = _f(
+        1.0,
+        positive=True,
+        doc="key-pose form: every pose moved to "
+        "mean + scale (pose - mean), mean over the (repeated) poses "
+        "(a joint-amplitude knob for sweeps)",
+    )
 
 
 @dataclasses.dataclass
@@ -131,13 +149,14 @@ class Scenario:
     initial: InitialConfig = dataclasses.field(default_factory=InitialConfig)
     control: ControlConfig = dataclasses.field(default_factory=ControlConfig)
     trajectory: TrajectoryConfig = dataclasses.field(default_factory=TrajectoryConfig)
-    source: str | None = dataclasses.field(default=None, compare=False,
-                                           metadata={"internal": True})
+    source: str | None = dataclasses.field(default=None, compare=False, metadata={"internal": True})
 
     def to_dict(self) -> dict:
         """Plain nested dict that :func:`from_dict` accepts back."""
+
         def conv(v):
             return [conv(x) for x in v] if isinstance(v, list) else v
+
         out = {}
         for f in dataclasses.fields(self):
             if f.metadata.get("internal"):
@@ -152,6 +171,7 @@ class Scenario:
     def trajectory_obj(self):
         """The :class:`~tiltbot_mj.trajectories.CosineTrajectory` of ``[trajectory]``."""
         from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory
+
         tr = self.trajectory
         if tr.poses is not None:
             if tr.durations is None:
@@ -159,24 +179,35 @@ class Scenario:
             poses = np.asarray(tr.poses, float)
             if tr.amplitude_scale != 1.0:
                 # scale the joint excursions about the mean pose of the cycle (or of all poses)
-                cyc = poses[tr.loop_from:-1] if tr.loop_from is not None else poses
+                cyc = poses[tr.loop_from : -1] if tr.loop_from is not None else poses
                 mean = cyc.mean(axis=0)
                 poses = mean + tr.amplitude_scale * (poses - mean)
-            return CosineBlendTrajectory(poses=poses,
-                                         durations=tr.time_scale
-                                         * np.asarray(tr.durations, float),
-                                         t_start=tr.t_start, loop_from=tr.loop_from)
-        return CosineTrajectory(offset=np.asarray(tr.offset, float),
-                                amplitude=np.asarray(tr.amplitude, float),
-                                frequency=np.asarray(tr.frequency, float),
-                                phase=np.asarray(tr.phase, float),
-                                t_start=tr.t_start, t_end=tr.t_end)
+            return CosineBlendTrajectory(
+                poses=poses,
+                durations=tr.time_scale * np.asarray(tr.durations, float),
+                t_start=tr.t_start,
+                loop_from=tr.loop_from,
+            )
+        return CosineTrajectory(
+            offset=np.asarray(tr.offset, float),
+            amplitude=np.asarray(tr.amplitude, float),
+            frequency=np.asarray(tr.frequency, float),
+            phase=np.asarray(tr.phase, float),
+            t_start=tr.t_start,
+            t_end=tr.t_end,
+        )
 
     def controller_kwargs(self) -> dict:
         """Keyword arguments of ``control.Controller`` (unset optional ones left out)."""
         c = self.control
-        kw = dict(kp=c.kp, kd=c.kd, torque_limit=c.torque_limit, correction=c.correction,
-                  margin=c.margin, variant=c.variant)
+        kw = dict(
+            kp=c.kp,
+            kd=c.kd,
+            torque_limit=c.torque_limit,
+            correction=c.correction,
+            margin=c.margin,
+            variant=c.variant,
+        )
         if c.error_threshold is not None:
             kw["error_threshold"] = c.error_threshold
         if c.double_support != "last":
@@ -188,9 +219,15 @@ class Scenario:
 
 # ----------------------------------------------------------------------------- type checking
 
+
 def _type_name(tp) -> str:
-    return {float: "a number", int: "an integer", bool: "true or false", str: "a string",
-            list: "an array"}.get(tp, getattr(tp, "__name__", str(tp)))
+    return {
+        float: "a number",
+        int: "an integer",
+        bool: "true or false",
+        str: "a string",
+        list: "an array",
+    }.get(tp, getattr(tp, "__name__", str(tp)))
 
 
 def _is_number(v) -> bool:
@@ -222,7 +259,13 @@ def _fmt_shapes(allowed) -> str:
     def one(a):
         if a == ():
             return "a number"
-        return "(" + ", ".join("K" if x is None else str(x) for x in a) + ("," if len(a) == 1 else "") + ")"
+        return (
+            "("
+            + ", ".join("K" if x is None else str(x) for x in a)
+            + ("," if len(a) == 1 else "")
+            + ")"
+        )
+
     return " or ".join(one(a) for a in allowed)
 
 
@@ -240,8 +283,9 @@ def _check_value(key: str, f: dataclasses.Field, tp, v):
         allowed = meta["shape"]
         shape = _shape_of(v)
         if shape is None or not _shape_ok(shape, allowed):
-            raise ValueError(f"{key} must be {_fmt_shapes(allowed)} numbers, got {v!r}; "
-                             "fix the array's length")
+            raise ValueError(
+                f"{key} must be {_fmt_shapes(allowed)} numbers, got {v!r}; fix the array's length"
+            )
         arr = np.asarray(v, dtype=float)
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{key} must be finite, got {v!r}; replace nan/inf by numbers")
@@ -278,8 +322,11 @@ def _check_value(key: str, f: dataclasses.Field, tp, v):
 
 def _fields(cls) -> dict:
     hints = typing.get_type_hints(cls)
-    return {f.name: (f, hints[f.name]) for f in dataclasses.fields(cls)
-            if not f.metadata.get("internal")}
+    return {
+        f.name: (f, hints[f.name])
+        for f in dataclasses.fields(cls)
+        if not f.metadata.get("internal")
+    }
 
 
 def _build(cls, data: dict, prefix: str = ""):
@@ -290,8 +337,9 @@ def _build(cls, data: dict, prefix: str = ""):
     for k, v in data.items():
         key = prefix + k
         if k not in fields:
-            raise ValueError(f"unknown key {key}; known keys: "
-                             f"{', '.join(prefix + n for n in fields)}")
+            raise ValueError(
+                f"unknown key {key}; known keys: {', '.join(prefix + n for n in fields)}"
+            )
         f, tp = fields[k]
         if dataclasses.is_dataclass(tp):
             kwargs[k] = _build(tp, v, key + ".")
@@ -325,15 +373,19 @@ def _check_trajectory_form(tr: dict) -> None:
     if tr.get("poses") is not None:
         bad = [k for k in _COSINE_KEYS if k in tr and not _is_default(k, tr[k])]
         if bad:
-            raise ValueError(f"trajectory.{bad[0]} has no effect on a key-pose trajectory "
-                             "(trajectory.poses is set); change trajectory.time_scale, "
-                             "amplitude_scale, durations[i] or poses[i][j] instead")
+            raise ValueError(
+                f"trajectory.{bad[0]} has no effect on a key-pose trajectory "
+                "(trajectory.poses is set); change trajectory.time_scale, "
+                "amplitude_scale, durations[i] or poses[i][j] instead"
+            )
     else:
         bad = [k for k in _POSE_KEYS if k in tr and not _is_default(k, tr[k])]
         if bad:
-            raise ValueError(f"trajectory.{bad[0]} applies only to a key-pose trajectory, and "
-                             "trajectory.poses is not set; change trajectory.offset, "
-                             "amplitude, frequency or phase instead")
+            raise ValueError(
+                f"trajectory.{bad[0]} applies only to a key-pose trajectory, and "
+                "trajectory.poses is not set; change trajectory.offset, "
+                "amplitude, frequency or phase instead"
+            )
 
 
 def from_dict(data: dict, source: str | None = None) -> Scenario:
@@ -355,18 +407,24 @@ def check(sc: Scenario) -> None:
     if s.timestep is not None and s.control_dt is not None:
         _check_dt(s.timestep, s.control_dt)
     elif s.control_dt is not None and s.control_dt > MAX_CONTROL_DT * (1 + 1e-9):
-        raise ValueError(f"sim.control_dt = {s.control_dt} exceeds 1 ms (the log must be "
-                         "sampled at most 1 ms apart); set sim.control_dt <= 0.001")
+        raise ValueError(
+            f"sim.control_dt = {s.control_dt} exceeds 1 ms (the log must be "
+            "sampled at most 1 ms apart); set sim.control_dt <= 0.001"
+        )
 
 
 def _check_dt(timestep: float, control_dt: float) -> int:
     if control_dt > MAX_CONTROL_DT * (1 + 1e-9):
-        raise ValueError(f"sim.control_dt = {control_dt} exceeds 1 ms (the log must be sampled "
-                         "at most 1 ms apart); set sim.control_dt <= 0.001")
+        raise ValueError(
+            f"sim.control_dt = {control_dt} exceeds 1 ms (the log must be sampled "
+            "at most 1 ms apart); set sim.control_dt <= 0.001"
+        )
     n = round(control_dt / timestep)
     if n < 1 or abs(n * timestep - control_dt) > 1e-9 * control_dt:
-        raise ValueError(f"sim.control_dt = {control_dt} is not a multiple of sim.timestep = "
-                         f"{timestep}; set control_dt to k * timestep")
+        raise ValueError(
+            f"sim.control_dt = {control_dt} is not a multiple of sim.timestep = "
+            f"{timestep}; set control_dt to k * timestep"
+        )
     return n
 
 
@@ -379,13 +437,16 @@ def resolve_timing(sc: Scenario, model_timestep: float) -> tuple[float, float, i
     ts = sc.sim.timestep if sc.sim.timestep is not None else float(model_timestep)
     cdt = sc.sim.control_dt if sc.sim.control_dt is not None else ts
     if sc.sim.control_dt is None and ts > MAX_CONTROL_DT * (1 + 1e-9):
-        raise ValueError(f"sim.timestep = {ts} exceeds 1 ms and the control step defaults to "
-                         "it; use sim.timestep <= 0.001")
+        raise ValueError(
+            f"sim.timestep = {ts} exceeds 1 ms and the control step defaults to "
+            "it; use sim.timestep <= 0.001"
+        )
     n = _check_dt(ts, cdt)
     return ts, cdt, n
 
 
 # ----------------------------------------------------------------------------- overrides
+
 
 def parse_value(text: str):
     """A ``--set`` value: TOML syntax (``0.5``, ``true``, ``[1, 2]``, ``"all"``), else a string."""
@@ -421,16 +482,19 @@ def apply_override(data: dict, assignment: str) -> None:
         last = i == len(parts) - 1
         if dataclasses.is_dataclass(tp):
             if last:
-                raise ValueError(f"--set {key} names a section; set one of its keys, e.g. "
-                                 f"{key}.{next(iter(_fields(tp)))}=...")
+                raise ValueError(
+                    f"--set {key} names a section; set one of its keys, e.g. "
+                    f"{key}.{next(iter(_fields(tp)))}=..."
+                )
             node = node.setdefault(p, {})
             if not isinstance(node, dict):
                 raise ValueError(f"{prefix or p} must be a table in the scenario file")
             cls = tp
         else:
             if not last:
-                raise ValueError(f"unknown --set key {key!r}: {'.'.join(parts[:i + 1])} is "
-                                 "not a section")
+                raise ValueError(
+                    f"unknown --set key {key!r}: {'.'.join(parts[: i + 1])} is not a section"
+                )
             value = parse_value(text.strip())
             if not index:
                 node[p] = value
@@ -439,11 +503,15 @@ def apply_override(data: dict, assignment: str) -> None:
             target = node.get(p)
             for depth, j in enumerate(index):
                 if not isinstance(target, list):
-                    raise ValueError(f"--set {full}: {key} holds no list of that depth in this "
-                                     f"scenario; set the whole value, --set {key}=VALUE")
+                    raise ValueError(
+                        f"--set {full}: {key} holds no list of that depth in this "
+                        f"scenario; set the whole value, --set {key}=VALUE"
+                    )
                 if j >= len(target):
-                    raise ValueError(f"--set {full}: index {j} is out of range (the list has "
-                                     f"{len(target)} items)")
+                    raise ValueError(
+                        f"--set {full}: index {j} is out of range (the list has "
+                        f"{len(target)} items)"
+                    )
                 if depth == len(index) - 1:
                     target[j] = value
                 else:
@@ -451,6 +519,7 @@ def apply_override(data: dict, assignment: str) -> None:
 
 
 # ----------------------------------------------------------------------------- files
+
 
 def available() -> list[pathlib.Path]:
     """The scenario files shipped with the package, sorted by name."""
@@ -464,16 +533,19 @@ def find(name_or_path: str) -> pathlib.Path:
     if p.suffix == ".toml" or p.parent != pathlib.Path("."):
         if p.is_file():
             return p
-        raise ValueError(f"scenario file {p} does not exist; give a path to a .toml file or a "
-                         "name from `tiltbot scenarios`")
+        raise ValueError(
+            f"scenario file {p} does not exist; give a path to a .toml file or a "
+            "name from `tiltbot scenarios`"
+        )
     cand = paths.scenarios_dir() / f"{name_or_path}.toml"
     if cand.is_file():
         return cand
     if p.is_file():
         return p
     names = ", ".join(q.stem for q in available()) or "none"
-    raise ValueError(f"unknown scenario {name_or_path!r}; choose one of {names} or give a "
-                     "path to a .toml file")
+    raise ValueError(
+        f"unknown scenario {name_or_path!r}; choose one of {names} or give a path to a .toml file"
+    )
 
 
 def read_toml(path: pathlib.Path) -> dict:
@@ -481,14 +553,18 @@ def read_toml(path: pathlib.Path) -> dict:
     try:
         raw = pathlib.Path(path).read_bytes()
     except OSError as exc:
-        raise ValueError(f"scenario file {path} cannot be read ({exc.strerror}); "
-                         "check the path and its permissions") from None
+        raise ValueError(
+            f"scenario file {path} cannot be read ({exc.strerror}); "
+            "check the path and its permissions"
+        ) from None
     try:
         return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
         raise ValueError(f"scenario file {path} is not UTF-8 text; save it as UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"scenario file {path} is not valid TOML ({exc}); fix the syntax") from None
+        raise ValueError(
+            f"scenario file {path} is not valid TOML ({exc}); fix the syntax"
+        ) from None
 
 
 def load(name_or_path: str, overrides: typing.Sequence[str] = ()) -> Scenario:
@@ -512,8 +588,10 @@ def warnings(sc: Scenario) -> list[str]:
     err = np.abs(beta_d0 - np.asarray(sc.initial.q0[3:], float))
     if err.max() > 0.05:
         j = int(np.argmax(err))
-        out.append(f"trajectory beta_d(0) differs from initial.q0 by up to {err.max():.3f} rad "
-                   f"(beta{j + 1}); the controller pulls the joint onto the trajectory")
+        out.append(
+            f"trajectory beta_d(0) differs from initial.q0 by up to {err.max():.3f} rad "
+            f"(beta{j + 1}); the controller pulls the joint onto the trajectory"
+        )
     return out
 
 

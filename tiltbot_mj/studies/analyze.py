@@ -70,28 +70,54 @@ the section state there, then Newton steps on ``P(x) - x`` with the finite-diffe
 point, whose residual ``|P(x) - x|`` is reported.
 """
 
-
 from __future__ import annotations
 
 import json
 
 from tiltbot_mj.studies import stroboscopic, touchdown
 from tiltbot_mj.studies.floquet import (  # noqa: F401  (the analysis' names, in one place)
-    CONVERGENCE_ATOL, CONVERGENCE_RTOL, MAX_HALVINGS, GaitFell, fd_jacobian,
-    floquet_multipliers, moduli_agree, structured_jacobian)
+    CONVERGENCE_ATOL,
+    CONVERGENCE_RTOL,
+    MAX_HALVINGS,
+    GaitFell,
+    fd_jacobian,
+    floquet_multipliers,
+    moduli_agree,
+    structured_jacobian,
+)
 from tiltbot_mj.studies.stroboscopic import (  # noqa: F401
-    HYBRID_CYCLES, PHASE, STROBE_NAMES, StroboscopicMap, analyze_hybrid, flat_stance_phase,
-    loop_start, with_duration)
+    HYBRID_CYCLES,
+    PHASE,
+    STROBE_NAMES,
+    StroboscopicMap,
+    analyze_hybrid,
+    flat_stance_phase,
+    loop_start,
+    with_duration,
+)
 from tiltbot_mj.studies.touchdown import (  # noqa: F401
-    ARM_HEIGHT, FREE, NAMES, SECTION_HEIGHT, ReturnMap, analyze_mujoco, find_fixed_point)
+    ARM_HEIGHT,
+    FREE,
+    NAMES,
+    SECTION_HEIGHT,
+    ReturnMap,
+    analyze_mujoco,
+    find_fixed_point,
+)
 
 HELP = "Poincare map of a periodic gait: fixed point and Floquet multipliers"
 ENGINES = ("hybrid", "mujoco")
 DEFAULT_EPS = {"hybrid": stroboscopic.EPS, "mujoco": touchdown.EPS}
 
 
-def analyze(model, scenario, engine: str = "hybrid", eps: float | None = None,
-            cycles: int | None = None, **options) -> dict:
+def analyze(
+    model,
+    scenario,
+    engine: str = "hybrid",
+    eps: float | None = None,
+    cycles: int | None = None,
+    **options,
+) -> dict:
     """Fixed point and Floquet multipliers of the scenario's gait (module docstring):
     :func:`analyze_hybrid` (default; stroboscopic section) or :func:`analyze_mujoco`
     (touchdown section). ``eps`` and ``cycles`` default per engine (:data:`DEFAULT_EPS`;
@@ -101,47 +127,85 @@ def analyze(model, scenario, engine: str = "hybrid", eps: float | None = None,
     if eps is None:
         eps = DEFAULT_EPS[engine]
     if engine == "hybrid":
-        return analyze_hybrid(model, scenario, eps=eps,
-                              cycles=HYBRID_CYCLES if cycles is None else cycles,
-                              **options)
-    return analyze_mujoco(model, scenario, eps=eps, cycles=6 if cycles is None else cycles,
-                          **options)
+        return analyze_hybrid(
+            model, scenario, eps=eps, cycles=HYBRID_CYCLES if cycles is None else cycles, **options
+        )
+    return analyze_mujoco(
+        model, scenario, eps=eps, cycles=6 if cycles is None else cycles, **options
+    )
 
 
 # ----------------------------------------------------------------------------- command line
 
+
 def add_arguments(p) -> None:
     """Options of ``tiltbot analyze``."""
-    from tiltbot_mj.studies.cmdline import integer as _int, positive_float as _positive_float
+    from tiltbot_mj.studies.cmdline import integer as _int
+    from tiltbot_mj.studies.cmdline import positive_float as _positive_float
+
     p.add_argument("scenario", metavar="SCENARIO", help="a periodic gait scenario, e.g. walk")
-    p.add_argument("--engine", choices=ENGINES, default="hybrid",
-                   help="hybrid (default: stroboscopic section, converging differences) or "
-                   "mujoco (touchdown section; its differences do not converge)")
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="hybrid",
+        help="hybrid (default: stroboscopic section, converging differences) or "
+        "mujoco (touchdown section; its differences do not converge)",
+    )
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--eps", type=_positive_float("--eps"), default=None, metavar="E",
-                   help="finite-difference step in the section coordinates (default "
-                   + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPS.items()) + ")")
-    p.add_argument("--cycles", type=_int("--cycles", positive=False), default=None, metavar="N",
-                   help="cycles simulated towards the fixed point before refining (default "
-                   f"hybrid {HYBRID_CYCLES}, mujoco 6)")
-    p.add_argument("--newton", type=_int("--newton", positive=False), default=2, metavar="N",
-                   help="Newton steps on P(x) - x, each kept only if it lowers the residual "
-                   "(default 2)")
-    p.add_argument("--phase", type=_positive_float("--phase"), default=PHASE, metavar="S",
-                   help="hybrid: section time after the cycle start, s (default: the middle "
-                   "of the longest flat stance of the reference foot in that cycle)")
-    p.add_argument("--height", type=_positive_float("--height"), default=SECTION_HEIGHT,
-                   metavar="H", help="mujoco: section at the opposite sole centre at this "
-                   f"height, m (default {SECTION_HEIGHT})")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a scenario key (as for `tiltbot run`)")
+    p.add_argument(
+        "--eps",
+        type=_positive_float("--eps"),
+        default=None,
+        metavar="E",
+        help="finite-difference step in the section coordinates (default "
+        + ", ".join(f"{k} {v:g}" for k, v in DEFAULT_EPS.items())
+        + ")",
+    )
+    p.add_argument(
+        "--cycles",
+        type=_int("--cycles", positive=False),
+        default=None,
+        metavar="N",
+        help="cycles simulated towards the fixed point before refining (default "
+        f"hybrid {HYBRID_CYCLES}, mujoco 6)",
+    )
+    p.add_argument(
+        "--newton",
+        type=_int("--newton", positive=False),
+        default=2,
+        metavar="N",
+        help="Newton steps on P(x) - x, each kept only if it lowers the residual (default 2)",
+    )
+    p.add_argument(
+        "--phase",
+        type=_positive_float("--phase"),
+        default=PHASE,
+        metavar="S",
+        help="hybrid: section time after the cycle start, s (default: the middle "
+        "of the longest flat stance of the reference foot in that cycle)",
+    )
+    p.add_argument(
+        "--height",
+        type=_positive_float("--height"),
+        default=SECTION_HEIGHT,
+        metavar="H",
+        help="mujoco: section at the opposite sole centre at this "
+        f"height, m (default {SECTION_HEIGHT})",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario key (as for `tiltbot run`)",
+    )
 
 
 def main(args) -> int:
     """Run ``tiltbot analyze``; bad input is :class:`tiltbot_mj.studies.cmdline.BadInput`."""
-    from tiltbot_mj.studies import cmdline
-    from tiltbot_mj.sim import scenario as scn
     from tiltbot_mj.model.mjcf import load_model
+    from tiltbot_mj.sim import scenario as scn
+    from tiltbot_mj.studies import cmdline
+
     try:
         sc = scn.load(args.scenario, list(args.set or []))
         model = load_model(sc.sim.model)
@@ -156,16 +220,20 @@ def main(args) -> int:
     if args.json:
         print(json.dumps(out))
         return cmdline.EXIT_OK
-    print(f"{sc.name} ({out['engine']}): period {out['period']:.3f} s, section: "
-          f"{out['section']}, residual |P(x*) - x*| = {out['residual']:.2e}")
+    print(
+        f"{sc.name} ({out['engine']}): period {out['period']:.3f} s, section: "
+        f"{out['section']}, residual |P(x*) - x*| = {out['residual']:.2e}"
+    )
     print("fixed point:")
     for k, v in zip(out["coordinates"], out["fixed_point"]):
         print(f"  {k:10s} {v:+.5f}")
     print(f"Floquet multipliers (eps {out['eps']:g}; |lambda| at eps/4 beside):")
-    for (re, im), mod, m4 in zip(out["floquet_multipliers"], out["moduli"],
-                                 out["moduli_eps4"]):
+    for (re, im), mod, m4 in zip(out["floquet_multipliers"], out["moduli"], out["moduli_eps4"]):
         print(f"  {re:+.3e} {im:+.3e}j   |{mod:.3e}|   |{m4:.3e}|")
-    print("converged (eps and eps/4 agree)" if out["converged"] else
-          "NOT converged: the multipliers at eps and eps/4 differ; stability not shown")
+    print(
+        "converged (eps and eps/4 agree)"
+        if out["converged"]
+        else "NOT converged: the multipliers at eps and eps/4 differ; stability not shown"
+    )
     print("stable" if out["stable"] else "not stable (some |lambda| >= 1, or not converged)")
     return cmdline.EXIT_OK

@@ -57,9 +57,14 @@ import time
 
 import numpy as np
 
+from tiltbot_mj.studies.bench_report import finite, format_table, goal
+
 HELP = "measure simulation, control, rendering and sweep costs beside bare baselines"
-GOALS = {"closed_loop_ratio_max": 3.0, "stepover_realtime_factor_min": 20.0,
-         "sweep_speedup_min": 1.8}
+GOALS = {
+    "closed_loop_ratio_max": 3.0,
+    "stepover_realtime_factor_min": 20.0,
+    "sweep_speedup_min": 1.8,
+}
 
 
 def _best_pair(fa, fb, repeats: int) -> tuple[float, float]:
@@ -83,8 +88,10 @@ class _ZeroTorque:
 
     def __init__(self):
         import types
-        self.last = types.SimpleNamespace(filter_active=False, saturated=False,
-                                          bounds=np.full(2, np.nan))
+
+        self.last = types.SimpleNamespace(
+            filter_active=False, saturated=False, bounds=np.full(2, np.nan)
+        )
         self._tau = np.zeros(5)
 
     def step(self, t, data, z):
@@ -95,8 +102,8 @@ def bench_closed_loop(model, quick: bool = False) -> dict:
     """Closed-loop stepover beside a bare ``mj_step`` loop (see the module docstring)."""
     import mujoco
 
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import rollout, scenario
+
     overrides = ["control.correction=true"] + (["sim.duration=0.5"] if quick else [])
     sc = scenario.load("stepover", overrides)
     repeats = 2 if quick else 5
@@ -136,11 +143,17 @@ def bench_closed_loop(model, quick: bool = False) -> dict:
     per_closed = t_loop / max(steps, 1)
     per_bare = t_bare / max(steps, 1)
     return {
-        "scenario": sc.name, "correction": sc.control.correction, "simulated_s": sim_time,
-        "fell": bool(log.fell), "physics_steps": steps, "timestep": float(m.opt.timestep),
+        "scenario": sc.name,
+        "correction": sc.control.correction,
+        "simulated_s": sim_time,
+        "fell": bool(log.fell),
+        "physics_steps": steps,
+        "timestep": float(m.opt.timestep),
         "control_dt": cdt,
-        "closed_us_per_step": per_closed * 1e6, "bare_us_per_step": per_bare * 1e6,
-        "steps_per_s": 1.0 / per_closed, "bare_steps_per_s": 1.0 / per_bare,
+        "closed_us_per_step": per_closed * 1e6,
+        "bare_us_per_step": per_bare * 1e6,
+        "steps_per_s": 1.0 / per_closed,
+        "bare_steps_per_s": 1.0 / per_bare,
         "ratio": per_closed / per_bare,
         "loop_us_per_step": min(zero_runs) * 1e6,
         "loop_ratio": min(zero_runs) / per_bare,
@@ -158,6 +171,7 @@ def bench_analytic(model, quick: bool = False) -> dict:
     import mujoco
 
     from tiltbot_mj.model.analytic import AnalyticModel
+
     am = AnalyticModel.from_mjmodel(model)
     d = mujoco.MjData(model)
     calls = 500 if quick else 5000
@@ -187,8 +201,11 @@ def bench_analytic(model, quick: bool = False) -> dict:
     d.qpos[:], d.qvel[:] = mj_q, mj_qd
     mujoco.mj_forward(model, d)
     mujoco.mj_fullM(model, d, full)
-    agree = bool(np.allclose(am.mass_matrix(mj_q), full, atol=1e-10)
-                 and np.allclose(am.bias(mj_q, mj_qd), d.qfrc_bias, atol=1e-8))
+    agree = bool(
+        np.allclose(am.mass_matrix(mj_q), full, atol=1e-10)
+        and np.allclose(am.bias(mj_q, mj_qd), d.qfrc_bias, atol=1e-8)
+    )
+
     def mj_fwd_pos_vel():
         for q, qd in zip(qs, qds):
             d.qpos[:], d.qvel[:] = q, qd
@@ -204,15 +221,22 @@ def bench_analytic(model, quick: bool = False) -> dict:
 
     t_a, t_m = (t / calls * 1e6 for t in _best_pair(analytic, mj, repeats))
     t_pv, t_fw = (t / calls * 1e6 for t in _best_pair(mj_fwd_pos_vel, mj_forward, repeats))
-    return {"available": True, "analytic_us": t_a, "mujoco_us": t_m, "ratio": t_a / t_m,
-            "mujoco_fwd_pos_vel_us": t_pv, "mujoco_forward_us": t_fw,
-            "calls": calls, "agree": agree}
+    return {
+        "available": True,
+        "analytic_us": t_a,
+        "mujoco_us": t_m,
+        "ratio": t_a / t_m,
+        "mujoco_fwd_pos_vel_us": t_pv,
+        "mujoco_forward_us": t_fw,
+        "calls": calls,
+        "agree": agree,
+    }
 
 
 def bench_hybrid(model, quick: bool = False) -> dict:
     """Real-time factor of the hybrid simulator on the stepover."""
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import rollout, scenario
+
     sc = scenario.load("stepover", ["sim.duration=0.2"] if quick else [])
     t0 = time.perf_counter()
     error = ""
@@ -222,9 +246,15 @@ def bench_hybrid(model, quick: bool = False) -> dict:
         log, error = exc.log, str(exc)
     wall = time.perf_counter() - t0
     sim_time = float(log.t[-1]) if len(log.t) else 0.0
-    return {"available": True, "simulated_s": sim_time, "wall_s": wall,
-            "realtime_factor": sim_time / wall if wall else float("nan"),
-            "fell": bool(log.fell), "events": len(log.events), "error": error}
+    return {
+        "available": True,
+        "simulated_s": sim_time,
+        "wall_s": wall,
+        "realtime_factor": sim_time / wall if wall else float("nan"),
+        "fell": bool(log.fell),
+        "events": len(log.events),
+        "error": error,
+    }
 
 
 SWAY_OFFSET = np.array([0.0, 0.2, -0.4, 0.2, 0.0])  # rad: the standing pose of ``control``
@@ -244,6 +274,7 @@ def bench_control(model, quick: bool = False) -> dict:
     from tiltbot_mj.control.controller import Controller
     from tiltbot_mj.control.trajectories import CosineTrajectory
     from tiltbot_mj.sim import rollout
+
     calls, steps, repeats = (200, 1000, 1) if quick else (5000, 20000, 3)
     d = mujoco.MjData(model)
 
@@ -258,31 +289,50 @@ def bench_control(model, quick: bool = False) -> dict:
     traj = CosineTrajectory(SWAY_OFFSET, SWAY_AMPLITUDE, 2.0, 0.0)
     ctrl, cls = Controller(model, traj), ContactClassifier(model)
     meter, state = ZmpMeter(model, cls), cls.classify(d)
-    items = {"trajectory": lambda: traj(0.3), "controller_step": lambda: ctrl.step(0.3, d, 2),
-             "classify": lambda: cls.classify(d),
-             "rne_post_constraint": lambda: mujoco.mj_rnePostConstraint(model, d),
-             "zmp_measure": lambda: meter.measure(d, state)}
-    parts = {name: _best_pair(lambda fn=fn: [fn() for _ in range(calls)], None, repeats)[0]
-             / calls * 1e6 for name, fn in items.items()}
-    per_bare = _best_pair(lambda: (start(), mujoco.mj_step(model, d, steps)), None,
-                          repeats)[0] / steps
+    items = {
+        "trajectory": lambda: traj(0.3),
+        "controller_step": lambda: ctrl.step(0.3, d, 2),
+        "classify": lambda: cls.classify(d),
+        "rne_post_constraint": lambda: mujoco.mj_rnePostConstraint(model, d),
+        "zmp_measure": lambda: meter.measure(d, state),
+    }
+    parts = {
+        name: _best_pair(lambda fn=fn: [fn() for _ in range(calls)], None, repeats)[0] / calls * 1e6
+        for name, fn in items.items()
+    }
+    per_bare = (
+        _best_pair(lambda: (start(), mujoco.mj_step(model, d, steps)), None, repeats)[0] / steps
+    )
     every = {}
     for n in CONTROL_EVERY:
         runs = []
 
         def closed(n=n):
             start()
-            c = Controller(model, CosineTrajectory(SWAY_OFFSET, SWAY_AMPLITUDE, 2.0, 0.0,
-                                                   t_start=0.1))
-            log = rollout.closed_loop(model, d, c, np.arange(steps // n) * n * model.opt.timestep,
-                                      nstep=n, forward_last=False).log
+            c = Controller(
+                model, CosineTrajectory(SWAY_OFFSET, SWAY_AMPLITUDE, 2.0, 0.0, t_start=0.1)
+            )
+            log = rollout.closed_loop(
+                model,
+                d,
+                c,
+                np.arange(steps // n) * n * model.opt.timestep,
+                nstep=n,
+                forward_last=False,
+            ).log
             runs.append((log.sim_wall_s / max(log.steps, 1), float(log.filter_active.mean())))
+
         _best_pair(closed, None, repeats)
         per, active = min(runs)
-        every[str(n)] = {"us_per_step": per * 1e6, "ratio": per / per_bare,
-                         "filter_active": active}
-    return {"parts_us": parts, "bare_us_per_step": per_bare * 1e6, "every": every,
-            "physics_steps": steps, "timestep": float(model.opt.timestep), "repeats": repeats}
+        every[str(n)] = {"us_per_step": per * 1e6, "ratio": per / per_bare, "filter_active": active}
+    return {
+        "parts_us": parts,
+        "bare_us_per_step": per_bare * 1e6,
+        "every": every,
+        "physics_steps": steps,
+        "timestep": float(model.opt.timestep),
+        "repeats": repeats,
+    }
 
 
 ENGINE_SCENARIOS = ("drop_edge", "tilt_push", "stand", "stepover", "walk")
@@ -293,8 +343,8 @@ def bench_engines(model, quick: bool = False) -> dict:
     """Real-time factor (simulated time / wall time, the rollout's set-up included) of both
     engines on the same scenarios (``ENGINE_SCENARIOS``), with the hybrid's integrator steps
     and events and how each run ended."""
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import rollout, scenario
+
     names = ("drop_edge",) if quick else ENGINE_SCENARIOS
     out = {}
     for name in names:
@@ -309,11 +359,16 @@ def bench_engines(model, quick: bool = False) -> dict:
                 log, error = exc.log, str(exc)
             wall = time.perf_counter() - t0
             sim_time = float(log.t[-1]) if len(log.t) else 0.0
-            row[engine] = {"simulated_s": sim_time, "wall_s": wall,
-                           "realtime_factor": sim_time / wall if wall else float("nan"),
-                           "steps": int(log.steps), "events": len(log.events or []),
-                           "fell": bool(log.fell), "z_end": int(log.z[-1]) if len(log.z) else None,
-                           "error": error}
+            row[engine] = {
+                "simulated_s": sim_time,
+                "wall_s": wall,
+                "realtime_factor": sim_time / wall if wall else float("nan"),
+                "steps": int(log.steps),
+                "events": len(log.events or []),
+                "fell": bool(log.fell),
+                "z_end": int(log.z[-1]) if len(log.z) else None,
+                "error": error,
+            }
         out[name] = row
     return out
 
@@ -322,9 +377,8 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
     """Per-frame cost of FrameRenderer beside a bare mujoco.Renderer on the same poses, ms."""
     import mujoco
 
-    from tiltbot_mj.sim import render
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import render, rollout, scenario
+
     sc = scenario.load("stepover", ["sim.duration=0.5"] if quick else [])
     log = rollout.run(model, sc)
     rows = render.frame_rows(log.t, 30)
@@ -336,8 +390,11 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
         # The model's camera for both, so the ratio is the cost of markers and text alone.
         fr = render.FrameRenderer(model, width, height, camera=render.CAMERA)
     except Exception as exc:  # no OpenGL backend here: report it, do not fail the bench
-        return {"available": False, "error": " ".join(str(exc).split())[:200],
-                "backend": render.backend()}
+        return {
+            "available": False,
+            "error": " ".join(str(exc).split())[:200],
+            "backend": render.backend(),
+        }
     d = mujoco.MjData(model)
 
     def bare():
@@ -351,8 +408,12 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
 
     def full():
         for k in rows:
-            fr.render(log.q[k], float(log.zmp[k]), tuple(log.zmp_bounds[k]),
-                      text=f"t = {log.t[k]:.2f} s  z = {int(log.z[k])}")
+            fr.render(
+                log.q[k],
+                float(log.zmp[k]),
+                tuple(log.zmp_bounds[k]),
+                text=f"t = {log.t[k]:.2f} s  z = {int(log.z[k])}",
+            )
 
     try:
         bare()  # warm-up of both (first frames compile shaders)
@@ -361,9 +422,16 @@ def bench_render(model, quick: bool = False, width: int = 640, height: int = 480
     finally:
         bare_r.close()
         fr.close()
-    out = {"available": True, "backend": render.backend(), "frames": int(len(rows)),
-           "width": width, "height": height, "frame_ms": t_f, "bare_ms": t_b,
-           "ratio": t_f / t_b}
+    out = {
+        "available": True,
+        "backend": render.backend(),
+        "frames": int(len(rows)),
+        "width": width,
+        "height": height,
+        "frame_ms": t_f,
+        "bare_ms": t_b,
+        "ratio": t_f / t_b,
+    }
     out.update(_bench_video(model, log, width, height, repeats, t_b))
     return out
 
@@ -373,12 +441,21 @@ def _bench_video(model, log, width: int, height: int, repeats: int, bare_ms: flo
     and H.264 encoding) of the whole log at 30 fps, and ``video_ratio`` to the bare frame;
     ``video_error`` instead when the video cannot be written here."""
     from tiltbot_mj.sim import render
+
     frames = len(render.frame_rows(log.t, 30))
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            t_v = _best_pair(lambda: render.write_video(model, log, os.path.join(tmp, "v.mp4"),
-                                                        fps=30, width=width, height=height),
-                             None, repeats)[0] / max(frames, 1) * 1e3
+            t_v = (
+                _best_pair(
+                    lambda: render.write_video(
+                        model, log, os.path.join(tmp, "v.mp4"), fps=30, width=width, height=height
+                    ),
+                    None,
+                    repeats,
+                )[0]
+                / max(frames, 1)
+                * 1e3
+            )
         except Exception as exc:  # no ffmpeg or no OpenGL: report it, do not fail the bench
             return {"video_error": " ".join(str(exc).split())[:200]}
     return {"video_frames": frames, "video_ms": t_v, "video_ratio": t_v / bare_ms}
@@ -387,24 +464,37 @@ def _bench_video(model, log, width: int, height: int, repeats: int, bare_ms: flo
 def bench_sweep(quick: bool = False) -> dict:
     """The same sweep of 16 walks of 10 s on 1 and 2 workers: elapsed_s of the jobs phase."""
     from tiltbot_mj.studies import sweep
+
     n = 4 if quick else 16
     params = [sweep.parse_param(f"control.kp=300:600:{n}")]
     # long enough (about 0.2 s of wall time per job) that the jobs, not the process pool's
     # messages, are what is measured
     overrides = ["sim.duration=0.3"] if quick else ["sim.duration=10.0"]
     repeats = 1 if quick else 3
-    out = {"elapsed_s_1": float("inf"), "elapsed_s_2": float("inf"), "all_elapsed_s_1": [],
-           "all_elapsed_s_2": []}
+    out = {
+        "elapsed_s_1": float("inf"),
+        "elapsed_s_2": float("inf"),
+        "all_elapsed_s_1": [],
+        "all_elapsed_s_2": [],
+    }
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(repeats):  # alternately, so that load on the machine hits both alike
             for w in (1, 2):
-                res = sweep.run_sweep("walk", params, os.path.join(tmp, f"w{w}-{rep}"),
-                                      overrides=overrides, workers=w)
+                res = sweep.run_sweep(
+                    "walk", params, os.path.join(tmp, f"w{w}-{rep}"), overrides=overrides, workers=w
+                )
                 out[f"elapsed_s_{w}"] = min(out[f"elapsed_s_{w}"], res.elapsed_s)
                 out[f"all_elapsed_s_{w}"].append(res.elapsed_s)
-    out.update({"jobs": n, "scenario": "walk", "overrides": overrides, "repeats": repeats,
-                "speedup": out["elapsed_s_1"] / out["elapsed_s_2"],
-                "cpus": os.cpu_count()})
+    out.update(
+        {
+            "jobs": n,
+            "scenario": "walk",
+            "overrides": overrides,
+            "repeats": repeats,
+            "speedup": out["elapsed_s_1"] / out["elapsed_s_2"],
+            "cpus": os.cpu_count(),
+        }
+    )
     return out
 
 
@@ -413,17 +503,26 @@ def run_all(quick: bool = False) -> dict:
     import mujoco
 
     from tiltbot_mj.model.mjcf import load_model
+
     model = load_model()
-    result = {"machine": {"python": platform.python_version(), "mujoco": mujoco.__version__,
-                          "cpus": os.cpu_count(), "platform": platform.platform(),
-                          "quick": quick}}
-    sections = (("closed_loop", lambda: bench_closed_loop(model, quick)),
-                ("analytic", lambda: bench_analytic(model, quick)),
-                ("hybrid", lambda: bench_hybrid(model, quick)),
-                ("control", lambda: bench_control(model, quick)),
-                ("engines", lambda: bench_engines(model, quick)),
-                ("render", lambda: bench_render(model, quick)),
-                ("sweep", lambda: bench_sweep(quick)))
+    result = {
+        "machine": {
+            "python": platform.python_version(),
+            "mujoco": mujoco.__version__,
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "quick": quick,
+        }
+    }
+    sections = (
+        ("closed_loop", lambda: bench_closed_loop(model, quick)),
+        ("analytic", lambda: bench_analytic(model, quick)),
+        ("hybrid", lambda: bench_hybrid(model, quick)),
+        ("control", lambda: bench_control(model, quick)),
+        ("engines", lambda: bench_engines(model, quick)),
+        ("render", lambda: bench_render(model, quick)),
+        ("sweep", lambda: bench_sweep(quick)),
+    )
     for name, fn in sections:
         try:
             result[name] = fn()
@@ -431,105 +530,34 @@ def run_all(quick: bool = False) -> dict:
             result[name] = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
     cl, sw = result["closed_loop"], result["sweep"]
     result["goals"] = {
-        "closed_loop_ratio": _goal(cl.get("ratio"), GOALS["closed_loop_ratio_max"], "max"),
-        "stepover_realtime_factor": _goal(cl.get("realtime_factor"),
-                                          GOALS["stepover_realtime_factor_min"], "min"),
-        "sweep_speedup": _goal(sw.get("speedup"), GOALS["sweep_speedup_min"], "min"),
+        "closed_loop_ratio": goal(cl.get("ratio"), GOALS["closed_loop_ratio_max"], "max"),
+        "stepover_realtime_factor": goal(
+            cl.get("realtime_factor"), GOALS["stepover_realtime_factor_min"], "min"
+        ),
+        "sweep_speedup": goal(sw.get("speedup"), GOALS["sweep_speedup_min"], "min"),
     }
     return result
 
 
-def _finite(v):
-    """``v`` with NaN/inf floats replaced by ``None`` (strict JSON)."""
-    if isinstance(v, dict):
-        return {k: _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    if isinstance(v, (float, np.floating)):
-        return float(v) if np.isfinite(v) else None
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _goal(value, bound, kind) -> dict:
-    if value is None or not np.isfinite(value):
-        return {"value": None, "goal": bound, "met": None}
-    met = value <= bound if kind == "max" else value >= bound
-    return {"value": float(value), "goal": f"{'<=' if kind == 'max' else '>='} {bound}",
-            "met": bool(met)}
-
-
-def format_table(r: dict) -> str:
-    """The results as a short human-readable report."""
-    lines = [f"tiltbot bench ({'quick' if r['machine']['quick'] else 'full'}; "
-             f"{r['machine']['cpus']} CPUs, mujoco {r['machine']['mujoco']}, "
-             f"Python {r['machine']['python']})"]
-
-    def sec(name, fmt):
-        s = r.get(name, {})
-        if "error" in s and len(s) == 1:
-            lines.append(f"  {name}: failed: {s['error']}")
-            return
-        if s.get("available") is False:
-            lines.append(f"  {name}: not available" + (f" ({s['error']})" if s.get("error")
-                                                       else ""))
-        else:
-            lines.append(fmt(s))
-
-    sec("closed_loop", lambda s: (
-        f"  closed loop ({s['scenario']}, correction {'on' if s['correction'] else 'off'}, "
-        f"{s['physics_steps']} steps): {s['closed_us_per_step']:.1f} us/step vs bare mj_step "
-        f"{s['bare_us_per_step']:.1f} us/step = {s['ratio']:.2f}x (zero-torque loop "
-        f"{s['loop_us_per_step']:.1f} us/step); "
-        f"{s['steps_per_s']:.0f} steps/s, {s['realtime_factor']:.1f}x real time "
-        f"({s['realtime_factor_end_to_end']:.1f}x end to end)"))
-    sec("analytic", lambda s: (
-        f"  M + N + G: analytic {s['analytic_us']:.2f} us vs MuJoCo {s['mujoco_us']:.2f} us "
-        f"per call = {s['ratio']:.2f}x"))
-    sec("hybrid", lambda s: (
-        f"  hybrid simulator: {s['simulated_s']:.2f} s simulated in {s['wall_s']:.2f} s = "
-        f"{s['realtime_factor']:.2f}x real time" + (f" (stopped: {s['error']})" if s["error"]
-                                                      else "")))
-    sec("control", lambda s: (
-        "  control step parts: " + ", ".join(f"{k} {v:.2f} us" for k, v in s["parts_us"].items())
-        + "\n  control every N physics steps, loop cost per physics step: " + ", ".join(
-            f"N = {k}: {v['us_per_step']:.1f} us ({v['ratio']:.2f}x bare)"
-            for k, v in s["every"].items())))
-    sec("engines", lambda s: "\n".join(
-        f"  engines on {k}: {v['duration_s']:.2f} s, hybrid {v['hybrid']['realtime_factor']:.2f}x, "
-        f"mujoco {v['mujoco']['realtime_factor']:.2f}x real time" for k, v in s.items()))
-    sec("render", lambda s: (
-        f"  render {s['width']}x{s['height']} ({s['backend']}): {s['frame_ms']:.2f} ms/frame vs "
-        f"bare Renderer {s['bare_ms']:.2f} ms = {s['ratio']:.2f}x"
-        + (f"; video {s['video_ms']:.2f} ms/frame" if "video_ms" in s else "")))
-    sec("sweep", lambda s: (
-        f"  sweep of {s['jobs']} walks: {s['elapsed_s_1']:.2f} s on 1 worker, "
-        f"{s['elapsed_s_2']:.2f} s on 2 = {s['speedup']:.2f}x"))
-    for k, g in r["goals"].items():
-        state = {True: "met", False: "NOT met", None: "not measured"}[g["met"]]
-        v = "-" if g["value"] is None else f"{g['value']:.2f}"
-        lines.append(f"  goal {k} {g['goal']}: {v} ({state})")
-    return "\n".join(lines)
-
-
 # ----------------------------------------------------------------------------- command line
+
 
 def add_arguments(p) -> None:
     """Options of ``tiltbot bench``."""
     p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    p.add_argument("--quick", action="store_true",
-                   help="short runs, few repeats (seconds; for smoke tests, numbers are noisy)")
-
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="short runs, few repeats (seconds; for smoke tests, numbers are noisy)",
+    )
 
 
 def main(args) -> int:
     """Run ``tiltbot bench``; prints the table or the JSON object; returns 0."""
     r = run_all(quick=args.quick)
     if args.json:
-        print(json.dumps(_finite(r), indent=2, allow_nan=False))
+        print(json.dumps(finite(r), indent=2, allow_nan=False))
     else:
         print(format_table(r))
     sys.stdout.flush()
     return 0
-

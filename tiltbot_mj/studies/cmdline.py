@@ -51,11 +51,13 @@ class Progress:
         self.bar = None
         if not quiet and is_tty():
             from tqdm import tqdm
+
             # A terminal that reports a 0 x 0 size (a fresh pseudo-terminal) makes tqdm hide
             # its bar; shutil falls back to 80 x 24 then.
             size = shutil.get_terminal_size((80, 24))
-            self.bar = tqdm(total=1, desc=desc, unit=unit, leave=False, ncols=size.columns,
-                            nrows=size.lines)
+            self.bar = tqdm(
+                total=1, desc=desc, unit=unit, leave=False, ncols=size.columns, nrows=size.lines
+            )
 
     def __call__(self, done: int, total: int) -> None:
         if self.bar is not None:
@@ -79,6 +81,7 @@ def positive_float(name):
         if v <= 0:
             raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
         return v
+
     return conv
 
 
@@ -91,6 +94,7 @@ def integer(name, positive=True):
         if positive and v <= 0:
             raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
         return v
+
     return conv
 
 
@@ -104,8 +108,10 @@ class Parser(argparse.ArgumentParser):
 @contextlib.contextmanager
 def signals_raise():
     """SIGTERM raises :class:`Interrupted` (SIGINT raises KeyboardInterrupt already)."""
+
     def handler(signum, frame):
         raise Interrupted(signum)
+
     old = signal.signal(signal.SIGTERM, handler)
     try:
         yield

@@ -33,6 +33,7 @@ def four_runs(d: dict, model=None):
     engine, each with and without correction (``d`` is left with correction on)."""
     from tiltbot_mj.model.mjcf import load_model
     from tiltbot_mj.sim import rollout, scenario
+
     m = load_model() if model is None else model
     try:
         for engine in ENGINES:
@@ -49,23 +50,32 @@ def stepover_outcomes(d: dict, model=None) -> dict:
     ``segments`` (the filtered mode sequence) and ``alpha`` (N,) of the four runs."""
     from tiltbot_mj.motions import stepover as motions
     from tiltbot_mj.studies import validate
+
     out = {}
     for key, log in four_runs(d, model):
         tl = motions.landing_time(log.t, log.z)
         alt = motions.tilt_alternations(log.z[log.t > tl]) if math.isfinite(tl) else 0
         seg = validate.segments(log.t, log.z)
         out[key] = dict(
-            fell=bool(log.fell), fall_time=float(log.fall_time) if log.fell else None,
-            alternations=alt, stands=bool(seg[-1][1] == 5 and seg[-1][0] <= log.t[-1] - STAND_S),
-            segments=seg, alpha=log.q[:, 2].copy())
+            fell=bool(log.fell),
+            fall_time=float(log.fall_time) if log.fell else None,
+            alternations=alt,
+            stands=bool(seg[-1][1] == 5 and seg[-1][0] <= log.t[-1] - STAND_S),
+            segments=seg,
+            alpha=log.q[:, 2].copy(),
+        )
     return out
 
 
 def stepover_paper_result(out: dict) -> bool:
     """The stepover outcomes ``out`` (:func:`stepover_outcomes`) show the paper's result."""
-    return all(not out[(e, True)]["fell"] and out[(e, True)]["stands"]
-               and out[(e, False)]["fell"] and out[(e, False)]["alternations"] >= 2
-               for e in ENGINES)
+    return all(
+        not out[(e, True)]["fell"]
+        and out[(e, True)]["stands"]
+        and out[(e, False)]["fell"]
+        and out[(e, False)]["alternations"] >= 2
+        for e in ENGINES
+    )
 
 
 def stepover_agreement(out: dict) -> dict:
@@ -80,9 +90,14 @@ def stepover_agreement(out: dict) -> dict:
         n += 1
     gap = max((abs(x[0] - y[0]) for x, y in zip(sa[1:n], sb[1:n])), default=0.0)
     k = min(len(a["alpha"]), len(b["alpha"]))
-    return {"same_modes": ma == mb, "common_prefix": n, "modes_mujoco": ma, "modes_hybrid": mb,
-            "prefix_gap_s": round(gap, 4),
-            "alpha_rms": float(np.sqrt(np.mean((a["alpha"][:k] - b["alpha"][:k]) ** 2)))}
+    return {
+        "same_modes": ma == mb,
+        "common_prefix": n,
+        "modes_mujoco": ma,
+        "modes_hybrid": mb,
+        "prefix_gap_s": round(gap, 4),
+        "alpha_rms": float(np.sqrt(np.mean((a["alpha"][:k] - b["alpha"][:k]) ** 2))),
+    }
 
 
 def walk_outcomes(d: dict, model=None) -> dict:
@@ -90,16 +105,25 @@ def walk_outcomes(d: dict, model=None) -> dict:
     walk ``d`` (steps: :func:`tiltbot_mj.motions.gait.real_steps`; distance: ``xi`` travelled,
     m)."""
     from tiltbot_mj.motions import gait
-    return {key: (bool(log.fell), float(log.fall_time) if log.fell else None,
-                  gait.real_steps(log.t, log.z), round(float(log.q[-1, 0] - log.q[0, 0]), 3))
-            for key, log in four_runs(d, model)}
+
+    return {
+        key: (
+            bool(log.fell),
+            float(log.fall_time) if log.fell else None,
+            gait.real_steps(log.t, log.z),
+            round(float(log.q[-1, 0] - log.q[0, 0]), 3),
+        )
+        for key, log in four_runs(d, model)
+    }
 
 
 def walk_paper_result(out: dict) -> bool:
     """Walks with correction and falls without it (within :data:`MAX_FALL_S`), in both
     engines (``out`` from :func:`walk_outcomes`)."""
-    return all(not out[(e, True)][0] and out[(e, False)][0] and out[(e, False)][1] < MAX_FALL_S
-               for e in ENGINES)
+    return all(
+        not out[(e, True)][0] and out[(e, False)][0] and out[(e, False)][1] < MAX_FALL_S
+        for e in ENGINES
+    )
 
 
 def perturbed(params: dict, rng, rel: float = 0.02, fixed=(), digits: int | None = 4) -> dict:

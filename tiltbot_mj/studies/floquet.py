@@ -41,25 +41,27 @@ class GaitFell(ValueError):
     """The robot fell (or never reached the section) while the return map was evaluated."""
 
 
-def fd_jacobian(f: typing.Callable[[np.ndarray], np.ndarray], x, eps: float = 1e-5
-                ) -> np.ndarray:
+def fd_jacobian(f: typing.Callable[[np.ndarray], np.ndarray], x, eps: float = 1e-5) -> np.ndarray:
     """Jacobian ``(m, n)`` of ``f: (n,) -> (m,)`` at ``x`` (n,) by central differences
     ``(f(x + eps_i e_i) - f(x - eps_i e_i)) / (2 eps_i)``; exact for affine ``f``, error
     O(eps^2). ``eps``: a positive scalar or (n,) per-coordinate steps."""
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or not np.all(np.isfinite(x)):
         raise ValueError(f"x must be a finite 1-d array, got shape {x.shape}; pass the state")
-    e_arr = np.broadcast_to(np.asarray(eps, dtype=float), x.shape) if not isinstance(
-        eps, (str, bytes)) else None
+    e_arr = (
+        np.broadcast_to(np.asarray(eps, dtype=float), x.shape)
+        if not isinstance(eps, (str, bytes))
+        else None
+    )
     if e_arr is None or not (np.all(np.isfinite(e_arr)) and np.all(e_arr > 0)):
-        raise ValueError(f"eps must be a positive finite number (or one per coordinate), "
-                         f"got {eps!r}")
+        raise ValueError(
+            f"eps must be a positive finite number (or one per coordinate), got {eps!r}"
+        )
     cols = []
     for i in range(x.size):
         e = np.zeros_like(x)
         e[i] = e_arr[i]
-        cols.append((np.asarray(f(x + e), float) - np.asarray(f(x - e), float))
-                    / (2 * e_arr[i]))
+        cols.append((np.asarray(f(x + e), float) - np.asarray(f(x - e), float)) / (2 * e_arr[i]))
     return np.stack(cols, axis=1)
 
 
@@ -86,6 +88,7 @@ def _pool_call(x):
 def _worker_signals() -> None:
     """Workers take the default signal handling (the parent handles Ctrl-C and SIGTERM)."""
     import signal
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
@@ -97,8 +100,9 @@ def _map(fn, xs, workers: int):
     _POOL_FN = fn
     try:
         if workers > 1 and len(xs) > 1 and "fork" in multiprocessing.get_all_start_methods():
-            pool = multiprocessing.get_context("fork").Pool(min(workers, len(xs)),
-                                                            initializer=_worker_signals)
+            pool = multiprocessing.get_context("fork").Pool(
+                min(workers, len(xs)), initializer=_worker_signals
+            )
             try:
                 return pool.map(_pool_call, list(xs))
             finally:
@@ -109,8 +113,9 @@ def _map(fn, xs, workers: int):
         _POOL_FN = None
 
 
-def structured_jacobian(evaluate, x, eps: float, base_structure, workers: int = 1, f0=None
-                        ) -> tuple[np.ndarray, list[str]]:
+def structured_jacobian(
+    evaluate, x, eps: float, base_structure, workers: int = 1, f0=None
+) -> tuple[np.ndarray, list[str]]:
     """Jacobian ``(m, n)`` of a piecewise smooth map at ``x`` (n,) by differences that stay in
     the base point's smooth piece (module docstring).
 
@@ -141,7 +146,7 @@ def structured_jacobian(evaluate, x, eps: float, base_structure, workers: int = 
             p, m_ = out[2 * j], out[2 * j + 1]
             ok_p = not isinstance(p, Exception) and p[1] == base_structure
             ok_m = not isinstance(m_, Exception) and m_[1] == base_structure
-            suffix = "" if level == 0 else "/" + str(4 ** level)
+            suffix = "" if level == 0 else "/" + str(4**level)
             if ok_p and ok_m:
                 J[i], kinds[i] = (p[0] - m_[0]) / (2 * h), "central" + suffix
             elif ok_p or ok_m:

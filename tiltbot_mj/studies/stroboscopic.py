@@ -84,14 +84,16 @@ class StroboscopicMap:
     def __init__(self, model: mujoco.MjModel, scenario, phase: float = PHASE, cycle: int = 0):
         from tiltbot_mj.hybrid import simulator as hybrid
         from tiltbot_mj.sim import rollout
+
         self.scenario = scenario
         self.model = model
         self.m, self.dt, _ = rollout.prepare_model(model, scenario)
         self.traj = scenario.trajectory_obj()
         period = self.traj.period() if hasattr(self.traj, "period") else math.inf
         if not math.isfinite(period):
-            raise ValueError("the scenario's trajectory is not periodic; set "
-                             "trajectory.loop_from for a gait")
+            raise ValueError(
+                "the scenario's trajectory is not periodic; set trajectory.loop_from for a gait"
+            )
         self.period = float(period)
         self.t_loop = loop_start(self.traj)
         self.approach = None
@@ -101,15 +103,18 @@ class StroboscopicMap:
             raise ValueError(f"phase must be in [0, {period:g}) s (the period), got {phase!r}")
         n_per = self.period / self.dt
         if abs(n_per - round(n_per)) > 1e-6:
-            raise ValueError(f"the period {self.period} s is not a whole number of control "
-                             f"steps ({self.dt} s); the stroboscopic map needs one")
+            raise ValueError(
+                f"the period {self.period} s is not a whole number of control "
+                f"steps ({self.dt} s); the stroboscopic map needs one"
+            )
         self.n_period = int(round(n_per))
         k0 = round((self.t_loop + phase) / self.dt)
         self.phase = k0 * self.dt - self.t_loop
         self.cycle = int(cycle)
         self.t_s = (k0 + self.cycle * self.n_period) * self.dt
-        self.sim = hybrid.HybridSimulator(hybrid.analytic_model(self.m),
-                                          mu=hybrid.friction_of(self.m))
+        self.sim = hybrid.HybridSimulator(
+            hybrid.analytic_model(self.m), mu=hybrid.friction_of(self.m)
+        )
         self.base_structure = None
 
     @staticmethod
@@ -125,11 +130,13 @@ class StroboscopicMap:
     def run(self, x, periods: int = 1):
         """The hybrid run from ``x`` at ``t_s`` over ``periods`` periods (z0 = 2)."""
         from tiltbot_mj.sim import rollout
+
         q, qd = self.state(x)
         ctrl = rollout.make_controller(self.m, self.scenario)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            return self.sim.simulate(q, qd, periods * self.period, _ShiftedClock(ctrl, self.t_s),
-                                     self.dt, 2)
+            return self.sim.simulate(
+                q, qd, periods * self.period, _ShiftedClock(ctrl, self.t_s), self.dt, 2
+            )
 
     def evaluate(self, x) -> tuple[np.ndarray, tuple]:
         """``(P(x), structure)``; raises :class:`GaitFell` if the run fails, falls or does not
@@ -138,11 +145,15 @@ class StroboscopicMap:
         if tr.error:
             raise GaitFell(f"hybrid simulation failed: {tr.error}")
         if tr.fell or len(tr.t) != self.n_period + 1:
-            raise GaitFell(f"the robot fell at t = {self.t_s + tr.fall_time:.3f} s within one "
-                           "period of the section; no periodic orbit here (try a smaller --eps)")
+            raise GaitFell(
+                f"the robot fell at t = {self.t_s + tr.fall_time:.3f} s within one "
+                "period of the section; no periodic orbit here (try a smaller --eps)"
+            )
         if tr.z[-1] != 2:
-            raise GaitFell(f"the reference foot is in mode z = {int(tr.z[-1])} at the next "
-                           "section, not standing flat (z = 2); choose another --phase")
+            raise GaitFell(
+                f"the reference foot is in mode z = {int(tr.z[-1])} at the next "
+                "section, not standing flat (z = 2); choose another --phase"
+            )
         return np.concatenate([tr.q[-1, 3:], tr.qd[-1, 3:]]), _structure(tr)
 
     def __call__(self, x) -> np.ndarray:
@@ -159,22 +170,27 @@ def loop_start(traj) -> float:
 
 
 def with_duration(scenario, duration):
-    return dataclasses.replace(scenario, sim=dataclasses.replace(scenario.sim,
-                                                                 duration=float(duration)))
+    return dataclasses.replace(
+        scenario, sim=dataclasses.replace(scenario.sim, duration=float(duration))
+    )
 
 
 def _approach_run(model, scenario, duration: float):
     """The scenario's hybrid rollout over ``duration`` s; :class:`GaitFell` if it stops or
     falls (no periodic orbit to cut then)."""
     from tiltbot_mj.sim import rollout
+
     try:
         log = rollout.run(model, with_duration(scenario, duration), engine="hybrid")
     except rollout.SimulationDiverged as exc:
-        raise GaitFell(f"the hybrid approach run stopped before the section ({exc}); choose "
-                       "fewer --cycles") from None
+        raise GaitFell(
+            f"the hybrid approach run stopped before the section ({exc}); choose fewer --cycles"
+        ) from None
     if log.fell:
-        raise GaitFell(f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
-                       "the section; it has no periodic orbit with these settings")
+        raise GaitFell(
+            f"the gait fell at t = {log.fall_time:.3f} s in the hybrid engine before "
+            "the section; it has no periodic orbit with these settings"
+        )
     return log
 
 
@@ -190,8 +206,10 @@ def flat_stance_phase(model, scenario, cycle: int):
     log = _approach_run(model, scenario, t0 + 2 * period)
     idx = np.flatnonzero((log.t >= t0 - 1e-9) & (log.t < t0 + period - 1e-9) & (log.z == 2))
     if idx.size == 0:
-        raise ValueError(f"the reference foot never stands flat (z = 2) in cycle {cycle}; the "
-                         "stroboscopic section is cut in a flat stance, so this gait has none")
+        raise ValueError(
+            f"the reference foot never stands flat (z = 2) in cycle {cycle}; the "
+            "stroboscopic section is cut in a flat stance, so this gait has none"
+        )
     runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
     best = max(runs, key=len)
     dt = float(log.t[1] - log.t[0])
@@ -199,8 +217,15 @@ def flat_stance_phase(model, scenario, cycle: int):
     return round(round((float(log.t[k]) - t0) / dt) * dt, 9), log
 
 
-def analyze_hybrid(model, scenario, eps: float = EPS, cycles: int = HYBRID_CYCLES,
-                   newton: int = 2, phase: float | None = PHASE, workers=None) -> dict:
+def analyze_hybrid(
+    model,
+    scenario,
+    eps: float = EPS,
+    cycles: int = HYBRID_CYCLES,
+    newton: int = 2,
+    phase: float | None = PHASE,
+    workers=None,
+) -> dict:
     """Fixed point and Floquet multipliers of the stroboscopic map in the hybrid engine.
 
     ``cycles``: periods simulated from the scenario's start (``tiltbot run --engine hybrid``)
@@ -230,26 +255,27 @@ def analyze_hybrid(model, scenario, eps: float = EPS, cycles: int = HYBRID_CYCLE
         if not np.array_equal(x0, base["x"]):
             f, s0 = sm.evaluate(x0)
             base.update(x=x0, f=f, s=s0)
-        return floquet.structured_jacobian(sm.evaluate, x0, h, base["s"], workers,
-                                           f0=base["f"])
+        return floquet.structured_jacobian(sm.evaluate, x0, h, base["s"], workers, f0=base["f"])
 
     x, fx, res, (J, kinds), newton_log = floquet.newton(
-        lambda v: sm.evaluate(v)[0], lambda v: jac(v, eps), x, fx, jac(x, eps), newton)
+        lambda v: sm.evaluate(v)[0], lambda v: jac(v, eps), x, fx, jac(x, eps), newton
+    )
     J4, kinds4 = jac(x, eps / 4)
     if not np.all(np.isfinite(J)):
-        raise GaitFell("no column of the Jacobian kept the event structure even at eps / "
-                       f"{4 ** floquet.MAX_HALVINGS}; try a smaller --eps")
+        raise GaitFell(
+            "no column of the Jacobian kept the event structure even at eps / "
+            f"{4**floquet.MAX_HALVINGS}; try a smaller --eps"
+        )
     lam, vecs = np.linalg.eig(J)
     order = np.argsort(-np.abs(lam), kind="stable")
     lam, vecs = lam[order], vecs[:, order]
-    lam4 = (floquet.floquet_multipliers(J4) if np.all(np.isfinite(J4))
-            else np.full(x.size, np.nan))
+    lam4 = floquet.floquet_multipliers(J4) if np.all(np.isfinite(J4)) else np.full(x.size, np.nan)
     converged = floquet.moduli_agree(lam, lam4)
     return {
         "scenario": scenario.name,
         "engine": "hybrid",
         "section": f"stroboscopic: t = t_loop + {sm.phase:.3f} s + k T (reference foot flat, "
-                   "z = 2)",
+        "z = 2)",
         "coordinates": list(STROBE_NAMES),
         "fixed_point": [float(v) for v in x],
         "floquet_multipliers": [[float(v.real), float(v.imag)] for v in lam],
@@ -282,9 +308,11 @@ def _section_start(model, scenario, sm: StroboscopicMap, cycles: int):
     ks = [int(round((sm.t_s - c * sm.period) / sm.dt)) for c in range(min(cycles, 3), -2, -1)]
     ks = [k for k in ks if 0 <= k < len(log.t)]
     if log.z[ks[-2]] != 2:
-        raise ValueError(f"the reference foot is in mode z = {int(log.z[ks[-2]])} at the "
-                         f"section (phase {sm.phase:.3f} s), not flat (z = 2); choose --phase "
-                         "in a flat stance of the reference foot")
+        raise ValueError(
+            f"the reference foot is in mode z = {int(log.z[ks[-2]])} at the "
+            f"section (phase {sm.phase:.3f} s), not flat (z = 2); choose --phase "
+            "in a flat stance of the reference foot"
+        )
     X = np.hstack([log.q[ks, 3:], log.qd[ks, 3:]])
     approach = [float(np.linalg.norm(b - a)) for a, b in zip(X[:-1], X[1:])]
     return X[-2], approach

@@ -68,19 +68,34 @@ import typing
 
 import numpy as np
 
+from tiltbot_mj.studies.sweep_outputs import plot_summary, write_outputs  # noqa: F401
 from tiltbot_mj.studies.sweep_plan import Param, job_overrides, parse_param, plan  # noqa: F401
 
-METRICS = ("fell", "fall_time", "stance_changes", "distance", "zmp_margin",
-           "filter_active_fraction", "incomplete", "wall_s")
+METRICS = (
+    "fell",
+    "fall_time",
+    "stance_changes",
+    "distance",
+    "zmp_margin",
+    "filter_active_fraction",
+    "incomplete",
+    "wall_s",
+)
 JOURNAL = "journal.jsonl"
 OUTPUTS = ("results.csv", "results.parquet", "sweep.json", "summary.png")
+
 
 def _digest(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=repr).encode()).hexdigest()[:16]
 
 
-def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str, float]],
-              overrides: typing.Sequence[str] = (), engine: str = "mujoco") -> list[dict]:
+def make_jobs(
+    scenario: str,
+    params: typing.Sequence[Param],
+    sets: list[dict[str, float]],
+    overrides: typing.Sequence[str] = (),
+    engine: str = "mujoco",
+) -> list[dict]:
     """One job dict per parameter set, each checked by building its scenario.
 
     A job carries its scenario as the TOML data with all overrides applied (``data``), so a
@@ -88,6 +103,7 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
     """
     from tiltbot_mj.sim import rollout
     from tiltbot_mj.sim import scenario as scn
+
     path = scn.find(scenario)
     base = scn.load(str(path), list(overrides))
     model = base.sim.model
@@ -109,8 +125,9 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
             # exists (a worker would only find them at its first job).
             rollout.prepare_model(_model(sc.sim.model), sc)
         except ValueError as exc:
-            raise ValueError(f"job {i} ({', '.join(f'{k}={v:g}' for k, v in values.items())}): "
-                             f"{exc}") from None
+            raise ValueError(
+                f"job {i} ({', '.join(f'{k}={v:g}' for k, v in values.items())}): {exc}"
+            ) from None
         job = {"index": i, "values": values, "data": data, "engine": engine, "seed": 0}
         job["hash"] = _digest({k: job[k] for k in ("values", "data", "engine", "seed")})
         jobs.append(job)
@@ -120,14 +137,15 @@ def make_jobs(scenario: str, params: typing.Sequence[Param], sets: list[dict[str
 @functools.lru_cache(maxsize=4)
 def _model(path: str | None):
     from tiltbot_mj.model.mjcf import load_model
+
     return load_model(path)
 
 
 def _init_worker() -> None:
     """Import the simulation stack, compile the default model and load the compiled control
     kernels once per worker process (a two-step rollout), so that no job pays for it."""
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.sim import rollout, scenario
+
     rollout.run(_model(None), scenario.load("stand", ["sim.duration=0.002"]))
 
 
@@ -139,6 +157,7 @@ def _ping(_: int) -> int:
 def metrics(model, log) -> dict:
     """The sweep metrics of one rollout log (see the module docstring); pure."""
     import mujoco
+
     n = len(log.t)
     distance = 0.0
     if n:
@@ -153,8 +172,9 @@ def metrics(model, log) -> dict:
     zmp = np.asarray(log.zmp, float)
     b = np.asarray(log.zmp_bounds, float).reshape(-1, 2)
     ok = np.isfinite(zmp) & np.all(np.isfinite(b), axis=1) if n else np.zeros(0, bool)
-    margin = float(np.min(np.minimum(zmp[ok] - b[ok, 0], b[ok, 1] - zmp[ok]))) if ok.any() \
-        else math.nan
+    margin = (
+        float(np.min(np.minimum(zmp[ok] - b[ok, 0], b[ok, 1] - zmp[ok]))) if ok.any() else math.nan
+    )
     return {
         "fell": bool(log.fell),
         "fall_time": float(log.fall_time) if log.fell else math.nan,
@@ -170,6 +190,7 @@ def run_job(job: dict) -> dict:
     """Run one job (a dict from :func:`make_jobs`) and return its result row."""
     from tiltbot_mj.sim import rollout
     from tiltbot_mj.sim import scenario as scn
+
     t0 = time.perf_counter()
     sc = scn.from_dict(job["data"])
     model = _model(sc.sim.model)
@@ -184,6 +205,7 @@ def run_job(job: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- journal
+
 
 class Journal:
     """Append-only JSON-lines record of finished jobs of one sweep (``sweep_id``)."""
@@ -209,8 +231,12 @@ class Journal:
 
     def append(self, job_hash: str, row: dict) -> None:
         """Append one finished row as a single line (one ``write``, then ``fsync``)."""
-        line = json.dumps({"sweep": self.sweep_id, "hash": job_hash, "row": _json_row(row)},
-                          allow_nan=False) + "\n"
+        line = (
+            json.dumps(
+                {"sweep": self.sweep_id, "hash": job_hash, "row": _json_row(row)}, allow_nan=False
+            )
+            + "\n"
+        )
         fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
         try:
             size = os.fstat(fd).st_size
@@ -223,8 +249,9 @@ class Journal:
 
 
 def _json_row(row: dict) -> dict:
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-            for k, v in row.items()}
+    return {
+        k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in row.items()
+    }
 
 
 def _from_json_row(row: dict) -> dict:
@@ -232,6 +259,7 @@ def _from_json_row(row: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- execution
+
 
 @dataclasses.dataclass
 class SweepResult:
@@ -246,8 +274,9 @@ class SweepResult:
 
 def _execute_local(todo, workers, on_row):
     ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                                initializer=_init_worker) as pool:
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_init_worker
+    ) as pool:
         list(pool.map(_ping, range(workers)))
         t0 = time.perf_counter()
         futures = {pool.submit(run_job, job): job for job in todo}
@@ -263,20 +292,25 @@ def _execute_local(todo, workers, on_row):
 
 def _execute_dask(todo, address, on_row):
     from distributed import Client, as_completed
+
     try:
         client = Client(address, timeout="10s")
     except ValueError as exc:  # not an address dask can parse
-        raise ValueError(f"--dask-scheduler {address!r}: {exc}; give e.g. "
-                         "tcp://HOST:8786") from None
+        raise ValueError(
+            f"--dask-scheduler {address!r}: {exc}; give e.g. tcp://HOST:8786"
+        ) from None
     with client:
         workers = sum(client.nthreads().values())
         if workers == 0:
-            raise ValueError(f"the dask cluster at {address} has no workers; start some with "
-                             "`dask worker ADDRESS`")
+            raise ValueError(
+                f"the dask cluster at {address} has no workers; start some with "
+                "`dask worker ADDRESS`"
+            )
         client.run(_init_worker)
         t0 = time.perf_counter()
-        futures = [client.submit(run_job, job, pure=False, key=f"tiltbot-{job['hash']}")
-                   for job in todo]
+        futures = [
+            client.submit(run_job, job, pure=False, key=f"tiltbot-{job['hash']}") for job in todo
+        ]
         by_key = {f.key: job for f, job in zip(futures, todo)}
         try:
             for fut in as_completed(futures):
@@ -287,11 +321,20 @@ def _execute_dask(todo, address, on_row):
         return workers, time.perf_counter() - t0
 
 
-def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathLike, *,
-              overrides: typing.Sequence[str] = (), random: int | None = None, seed: int = 0,
-              workers: int = 1, dask_scheduler: str | None = None, engine: str = "mujoco",
-              force: bool = False, progress: typing.Callable[[int, int], None] | None = None
-              ) -> SweepResult:
+def run_sweep(
+    scenario: str,
+    params: typing.Sequence[Param],
+    out: str | os.PathLike,
+    *,
+    overrides: typing.Sequence[str] = (),
+    random: int | None = None,
+    seed: int = 0,
+    workers: int = 1,
+    dask_scheduler: str | None = None,
+    engine: str = "mujoco",
+    force: bool = False,
+    progress: typing.Callable[[int, int], None] | None = None,
+) -> SweepResult:
     """Run (or resume) a sweep and write its outputs into ``out``; see the module docstring.
 
     Raises ``ValueError`` for bad parameters, a bad scenario, or a directory that holds a
@@ -302,8 +345,9 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
     try:
         import pyarrow  # noqa: F401  (results.parquet; checked before any job runs)
     except ImportError:
-        raise ValueError("results.parquet needs pyarrow; install the extra: "
-                         "pip install 'tiltbot_mj[cluster]'") from None
+        raise ValueError(
+            "results.parquet needs pyarrow; install the extra: pip install 'tiltbot_mj[cluster]'"
+        ) from None
     sets = plan(params, random, seed)
     jobs = make_jobs(scenario, params, sets, overrides, engine)
     sweep_id = _digest([j["hash"] for j in jobs])
@@ -311,10 +355,26 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
     created = [d for d in (out, *out.parents) if not d.exists()]  # innermost first
     out.mkdir(parents=True, exist_ok=True)
     try:
-        return _run_jobs(out, jobs, sweep_id, params, workers, dask_scheduler, force, progress,
-                         {"scenario": scenario, "overrides": list(overrides), "random": random,
-                          "seed": seed, "engine": engine, "dask_scheduler": dask_scheduler,
-                          "sweep_id": sweep_id, "base": jobs[0]["data"] if jobs else None})
+        return _run_jobs(
+            out,
+            jobs,
+            sweep_id,
+            params,
+            workers,
+            dask_scheduler,
+            force,
+            progress,
+            {
+                "scenario": scenario,
+                "overrides": list(overrides),
+                "random": random,
+                "seed": seed,
+                "engine": engine,
+                "dask_scheduler": dask_scheduler,
+                "sweep_id": sweep_id,
+                "base": jobs[0]["data"] if jobs else None,
+            },
+        )
     except BaseException:
         for d in created:  # nothing written (e.g. no scheduler there): leave no directory
             with contextlib.suppress(OSError):
@@ -322,15 +382,18 @@ def run_sweep(scenario: str, params: typing.Sequence[Param], out: str | os.PathL
         raise
 
 
-def _run_jobs(out, jobs, sweep_id, params, workers, dask_scheduler, force, progress, meta
-              ) -> SweepResult:
+def _run_jobs(
+    out, jobs, sweep_id, params, workers, dask_scheduler, force, progress, meta
+) -> SweepResult:
     """The jobs phase of :func:`run_sweep` in the existing directory ``out``."""
     journal = Journal(out / JOURNAL, sweep_id)
     done, ids = journal.read()
     if ids - {sweep_id}:
         if not force:
-            raise ValueError(f"{out} holds the journal of a different sweep; choose another "
-                             "--out or pass --force to discard it")
+            raise ValueError(
+                f"{out} holds the journal of a different sweep; choose another "
+                "--out or pass --force to discard it"
+            )
         journal.path.unlink()
         done = {}
     rows = {j["index"]: _from_json_row(done[j["hash"]]) for j in jobs if j["hash"] in done}
@@ -355,125 +418,64 @@ def _run_jobs(out, jobs, sweep_id, params, workers, dask_scheduler, force, progr
             elapsed = _execute_local(todo, workers, on_row)
     columns = ["job"] + [p.key for p in params] + list(METRICS)
     ordered = [rows[i] for i in sorted(rows)]
-    result = SweepResult(rows=ordered, columns=columns, workers=n_workers, elapsed_s=elapsed,
-                         resumed=resumed)
+    result = SweepResult(
+        rows=ordered, columns=columns, workers=n_workers, elapsed_s=elapsed, resumed=resumed
+    )
     write_outputs(out, result, params, meta)
     return result
 
 
-# ----------------------------------------------------------------------------- outputs
-
-def write_outputs(out: pathlib.Path, result: SweepResult, params: typing.Sequence[Param],
-                  meta: dict) -> None:
-    """``results.csv``, ``results.parquet``, ``sweep.json`` and ``summary.png``, atomically."""
-    from tiltbot_mj.sim import io
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    cols = result.columns
-    with io.atomic_path(out / "results.csv") as tmp:
-        with open(tmp, "w", newline="") as f:
-            f.write(",".join(cols) + "\n")
-            for r in result.rows:
-                f.write(",".join(_csv_cell(r[c]) for c in cols) + "\n")
-    types = {"job": pa.int64(), "fell": pa.bool_(), "incomplete": pa.bool_(),
-             "stance_changes": pa.int64()}
-    table = pa.table({c: pa.array([r[c] for r in result.rows], type=types.get(c, pa.float64()))
-                      for c in cols})
-    with io.atomic_path(out / "results.parquet") as tmp:
-        pq.write_table(table, tmp)
-    io.write_json(out / "sweep.json", {
-        "jobs": len(result.rows), "workers": result.workers, "elapsed_s": result.elapsed_s,
-        "resumed": result.resumed,
-        "params": [dataclasses.asdict(p) for p in params], **meta})
-    from tiltbot_mj.sim import plots
-    with io.atomic_path(out / "summary.png") as tmp:
-        plots.save(plot_summary(result.rows, params, meta.get("scenario", "")), tmp)
-
-
-def _csv_cell(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "" if math.isnan(v) else repr(v)
-    return str(v)
-
-
-def plot_summary(rows: list[dict], params: typing.Sequence[Param], title: str = ""):
-    """Figure: where the robot stays up. Two or more parameters: the first two as axes, each
-    job a marker coloured by ``distance`` (filled: did not fall; x: fell). One parameter:
-    ``distance`` and ``fall_time`` against it."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fell = np.array([bool(r["fell"]) for r in rows], bool)
-    dist = np.array([r["distance"] for r in rows], float)
-    if len(params) >= 2:
-        fig, ax = plt.subplots(figsize=(6.4, 5.0), layout="constrained")
-        x = np.array([r[params[0].key] for r in rows], float)
-        y = np.array([r[params[1].key] for r in rows], float)
-        lim = max(float(np.nanmax(np.abs(dist))) if len(dist) else 0.0, 1e-6)
-        sc = ax.scatter(x[~fell], y[~fell], c=dist[~fell], cmap="coolwarm", vmin=-lim, vmax=lim,
-                        s=80, marker="o", edgecolors="k", label="stays up")
-        ax.scatter(x[fell], y[fell], c=dist[fell], cmap="coolwarm", vmin=-lim, vmax=lim, s=60,
-                   marker="X", label="falls")
-        fig.colorbar(sc, ax=ax, label="distance of the hip, m")
-        ax.set_xlabel(params[0].key)
-        ax.set_ylabel(params[1].key)
-        ax.legend(loc="best", fontsize="small")
-        ups = int(np.count_nonzero(~fell))
-        stances = np.array([r["stance_changes"] for r in rows], int)
-        walks = int(np.count_nonzero(~fell & (stances >= 2)))
-        for xi, yi, k in zip(x, y, stances):  # how often the stance foot changed
-            if k:
-                ax.annotate(str(k), (xi, yi), textcoords="offset points", xytext=(6, 6),
-                            fontsize="x-small")
-        ax.set_title(f"{title}: {ups} of {len(rows)} stay up, {walks} walk\n(walk: no fall and "
-                     ">= 2 stance changes; labels: stance changes)" + (
-            f" (other parameters: {', '.join(p.key for p in params[2:])})" if len(params) > 2
-            else ""), fontsize="medium")
-    else:
-        fig, ax = plt.subplots(figsize=(6.4, 4.2), layout="constrained")
-        x = np.array([r[params[0].key] for r in rows], float)
-        order = np.argsort(x, kind="stable")
-        ax.plot(x[order], dist[order], "-", color="0.6")
-        ax.scatter(x[~fell], dist[~fell], marker="o", color="tab:blue", label="stays up")
-        ax.scatter(x[fell], dist[fell], marker="X", color="tab:red", label="falls")
-        ax.set_xlabel(params[0].key)
-        ax.set_ylabel("distance of the hip, m")
-        ax.legend(loc="best", fontsize="small")
-        ax.set_title(f"{title}: {int(np.count_nonzero(~fell))} of {len(rows)} stay up",
-                     fontsize="medium")
-    return fig
-
-
-# ----------------------------------------------------------------------------- command line
-
 def add_arguments(p) -> None:
     """Options of ``tiltbot sweep``."""
     p.add_argument("scenario", metavar="SCENARIO", help="scenario name or path to a .toml file")
-    p.add_argument("--param", action="append", required=True, metavar="KEY=LO:HI:N",
-                   help="a swept scenario key: N values from LO to HI (grid), or LO:HI with "
-                        "--random; KEY[i] sweeps one array element (repeatable)")
-    p.add_argument("--random", type=int, metavar="K",
-                   help="K random parameter sets instead of the grid")
-    p.add_argument("--seed", type=int, default=0, metavar="S",
-                   help="seed of the random parameter sets (default 0)")
-    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
-                   help="local worker processes (default: the number of CPUs)")
-    p.add_argument("--dask-scheduler", metavar="ADDRESS",
-                   help="run the jobs on the dask.distributed cluster at ADDRESS instead "
-                        "(e.g. tcp://10.0.0.5:8786; needs the extra 'cluster')")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a key of the base scenario of every job (repeatable)")
-    p.add_argument("--engine", default="mujoco", choices=("mujoco", "hybrid"),
-                   help="simulator (default mujoco)")
+    p.add_argument(
+        "--param",
+        action="append",
+        required=True,
+        metavar="KEY=LO:HI:N",
+        help="a swept scenario key: N values from LO to HI (grid), or LO:HI with "
+        "--random; KEY[i] sweeps one array element (repeatable)",
+    )
+    p.add_argument(
+        "--random", type=int, metavar="K", help="K random parameter sets instead of the grid"
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="S",
+        help="seed of the random parameter sets (default 0)",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        metavar="N",
+        help="local worker processes (default: the number of CPUs)",
+    )
+    p.add_argument(
+        "--dask-scheduler",
+        metavar="ADDRESS",
+        help="run the jobs on the dask.distributed cluster at ADDRESS instead "
+        "(e.g. tcp://10.0.0.5:8786; needs the extra 'cluster')",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a key of the base scenario of every job (repeatable)",
+    )
+    p.add_argument(
+        "--engine",
+        default="mujoco",
+        choices=("mujoco", "hybrid"),
+        help="simulator (default mujoco)",
+    )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/sweep-SCENARIO)")
-    p.add_argument("--force", action="store_true",
-                   help="discard the journal of a different sweep in DIR")
+    p.add_argument(
+        "--force", action="store_true", help="discard the journal of a different sweep in DIR"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
-
 
 
 HELP = "run one rollout per parameter set (grid or random), locally or on a dask cluster"
@@ -485,20 +487,25 @@ def main(args) -> int:
     import sys
 
     from tiltbot_mj.studies import cmdline
+
     try:
         params = [parse_param(t) for t in args.param]
         if args.dask_scheduler:
             try:
                 import distributed  # noqa: F401
             except ImportError:
-                raise ValueError("--dask-scheduler needs dask.distributed; install the extra: "
-                                 "pip install 'tiltbot_mj[cluster]'") from None
+                raise ValueError(
+                    "--dask-scheduler needs dask.distributed; install the extra: "
+                    "pip install 'tiltbot_mj[cluster]'"
+                ) from None
         out = pathlib.Path(args.out or f"runs/sweep-{pathlib.Path(args.scenario).stem}")
         from tiltbot_mj.sim import io
+
         io.check_writable_dir(out, force=True)  # an existing directory is resumed, not refused
         bar = None
         if not args.quiet and sys.stderr.isatty():
             from tqdm import tqdm
+
             bar = tqdm(total=1, desc=f"sweep {args.scenario}", unit="job", leave=False)
 
         def progress(done, total):
@@ -506,28 +513,42 @@ def main(args) -> int:
                 bar.total = total
                 bar.n = done
                 bar.refresh()
+
         try:
-            res = run_sweep(args.scenario, params, out, overrides=args.set or [],
-                            random=args.random, seed=args.seed, workers=args.workers,
-                            dask_scheduler=args.dask_scheduler, engine=args.engine,
-                            force=args.force, progress=progress)
+            res = run_sweep(
+                args.scenario,
+                params,
+                out,
+                overrides=args.set or [],
+                random=args.random,
+                seed=args.seed,
+                workers=args.workers,
+                dask_scheduler=args.dask_scheduler,
+                engine=args.engine,
+                force=args.force,
+                progress=progress,
+            )
         finally:
             if bar is not None:
                 bar.close()
     except (ValueError, TypeError) as exc:
         raise cmdline.BadInput(str(exc)) from None
     except OSError as exc:
-        raise cmdline.BadInput(f"cannot connect or write ({exc}); check --dask-scheduler and "
-                           "--out") from None
+        raise cmdline.BadInput(
+            f"cannot connect or write ({exc}); check --dask-scheduler and --out"
+        ) from None
     if not args.quiet:
         ups = sum(not r["fell"] for r in res.rows)
-        print(f"sweep {args.scenario}: {len(res.rows)} jobs ({res.resumed} from the journal), "
-              f"{ups} stayed up; {res.workers} workers, {res.elapsed_s:.2f} s; outputs in {out}")
+        print(
+            f"sweep {args.scenario}: {len(res.rows)} jobs ({res.resumed} from the journal), "
+            f"{ups} stayed up; {res.workers} workers, {res.elapsed_s:.2f} s; outputs in {out}"
+        )
     diverged = [r["job"] for r in res.rows if r["incomplete"]]
     if diverged:
-        cmdline.err(f"{len(diverged)} of {len(res.rows)} jobs diverged (job "
-                    f"{', '.join(map(str, diverged))}; incomplete = true in results.csv); "
-                    f"outputs in {out}")
+        cmdline.err(
+            f"{len(diverged)} of {len(res.rows)} jobs diverged (job "
+            f"{', '.join(map(str, diverged))}; incomplete = true in results.csv); "
+            f"outputs in {out}"
+        )
         return cmdline.EXIT_DIVERGED
     return cmdline.EXIT_OK
-

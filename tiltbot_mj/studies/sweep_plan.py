@@ -15,11 +15,14 @@ import typing
 
 import numpy as np
 
-_PARAM_RE = re.compile(r"^(?P<key>[A-Za-z_][\w.]*)(?:\[(?P<idx>\s*\d+\s*(?:,\s*\d+\s*)?)\])?"
-                       r"=(?P<lo>[^:]+):(?P<hi>[^:]+)(?::(?P<n>[^:]+))?$")
+_PARAM_RE = re.compile(
+    r"^(?P<key>[A-Za-z_][\w.]*)(?:\[(?P<idx>\s*\d+\s*(?:,\s*\d+\s*)?)\])?"
+    r"=(?P<lo>[^:]+):(?P<hi>[^:]+)(?::(?P<n>[^:]+))?$"
+)
 
 
 # ----------------------------------------------------------------------------- parameters
+
 
 @dataclasses.dataclass(frozen=True)
 class Param:
@@ -43,8 +46,10 @@ class Param:
     def grid(self) -> np.ndarray:
         """The N grid values, shape (N,)."""
         if self.n is None:
-            raise ValueError(f"--param {self.key} has no N; write {self.key}=LO:HI:N for a grid "
-                             "or use --random K")
+            raise ValueError(
+                f"--param {self.key} has no N; write {self.key}=LO:HI:N for a grid "
+                "or use --random K"
+            )
         return np.linspace(self.lo, self.hi, self.n)
 
 
@@ -52,8 +57,10 @@ def parse_param(text: str) -> Param:
     """Parse ``KEY=LO:HI:N``, ``KEY=LO:HI`` or ``KEY[i]=LO:HI:N``; ``ValueError`` if malformed."""
     m = _PARAM_RE.match(text.strip())
     if not m:
-        raise ValueError(f"--param {text!r} is not KEY=LO:HI:N; write e.g. "
-                         "--param trajectory.time_scale=0.9:1.1:5")
+        raise ValueError(
+            f"--param {text!r} is not KEY=LO:HI:N; write e.g. "
+            "--param trajectory.time_scale=0.9:1.1:5"
+        )
     try:
         lo, hi = float(m["lo"]), float(m["hi"])
     except ValueError:
@@ -77,8 +84,9 @@ def parse_param(text: str) -> Param:
     return Param(key=key, path=m["key"], index=idx, lo=lo, hi=hi, n=n)
 
 
-def plan(params: typing.Sequence[Param], random: int | None = None, seed: int = 0
-         ) -> list[dict[str, float]]:
+def plan(
+    params: typing.Sequence[Param], random: int | None = None, seed: int = 0
+) -> list[dict[str, float]]:
     """The parameter sets, one dict ``{key: value}`` per job, in job order.
 
     Grid (``random`` is None): the Cartesian product of each parameter's grid, the first
@@ -104,13 +112,17 @@ def plan(params: typing.Sequence[Param], random: int | None = None, seed: int = 
 
 # ----------------------------------------------------------------------------- jobs
 
+
 def _get_path(obj, path: str):
     """The value of the dotted scenario key ``path``; ``ValueError`` for an unknown key."""
     for part in path.split("."):
         if not dataclasses.is_dataclass(obj) or part not in {
-                f.name for f in dataclasses.fields(obj)}:
-            raise ValueError(f"unknown scenario key {path!r} in --param; `tiltbot run --help` "
-                             "lists the settable keys")
+            f.name for f in dataclasses.fields(obj)
+        }:
+            raise ValueError(
+                f"unknown scenario key {path!r} in --param; `tiltbot run --help` "
+                "lists the settable keys"
+            )
         obj = getattr(obj, part)
     if dataclasses.is_dataclass(obj):
         raise ValueError(f"--param {path} names a section; sweep one of its keys")
@@ -138,27 +150,33 @@ def job_overrides(base, values: dict[str, float], params: typing.Sequence[Param]
         if not p.index:
             current = _get_path(base, p.path)
             if isinstance(current, list):
-                raise ValueError(f"--param {p.key}: the key holds an array; sweep one element, "
-                                 f"e.g. {p.path}[0]")
+                raise ValueError(
+                    f"--param {p.key}: the key holds an array; sweep one element, e.g. {p.path}[0]"
+                )
             out.append(f"{p.path}={_toml(v)}")
             continue
         arr = by_path.get(p.path)
         if arr is None:
             current = _get_path(base, p.path)
             if not isinstance(current, list):
-                raise ValueError(f"--param {p.key}: {p.path} is a number in the scenario, not "
-                                 f"an array; drop the index")
+                raise ValueError(
+                    f"--param {p.key}: {p.path} is a number in the scenario, not "
+                    f"an array; drop the index"
+                )
             arr = json.loads(json.dumps(current))  # a deep copy of the nested list
             by_path[p.path] = arr
         node = arr
         for depth, i in enumerate(p.index):
             if not isinstance(node, list) or i >= len(node):
-                raise ValueError(f"--param {p.key}: index out of range for {p.path} of shape "
-                                 f"{np.shape(_get_path(base, p.path))}")
+                raise ValueError(
+                    f"--param {p.key}: index out of range for {p.path} of shape "
+                    f"{np.shape(_get_path(base, p.path))}"
+                )
             if depth == len(p.index) - 1:
                 if isinstance(node[i], list):
-                    raise ValueError(f"--param {p.key}: {p.path} is 2-D; give both indices, "
-                                     f"e.g. {p.path}[{i},0]")
+                    raise ValueError(
+                        f"--param {p.key}: {p.path} is 2-D; give both indices, e.g. {p.path}[{i},0]"
+                    )
                 node[i] = v
             else:
                 node = node[i]

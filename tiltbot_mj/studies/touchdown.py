@@ -40,8 +40,11 @@ SECTION_HEIGHT = 0.005  # m: height of the opposite sole centre that defines the
 # m: both edges of the opposite sole must have been this high (the foot swinging, not tilted
 # on an edge as a stance foot) since the last crossing before a downward crossing counts
 ARM_HEIGHT = 0.02
-NAMES = (["phase", "alpha", "alpha_dot"] + [f"e{i}" for i in range(1, 6)]
-         + [f"e{i}_dot" for i in range(1, 6)])
+NAMES = (
+    ["phase", "alpha", "alpha_dot"]
+    + [f"e{i}" for i in range(1, 6)]
+    + [f"e{i}_dot" for i in range(1, 6)]
+)
 FREE = np.array([0, 2] + list(range(3, 13)))  # the 12 perturbed coordinates (alpha left out)
 HALF_FOOT = 0.1  # l_f / 2, m
 
@@ -61,15 +64,17 @@ class ReturnMap:
     """
 
     def __init__(self, model: mujoco.MjModel, scenario, height: float = SECTION_HEIGHT):
-        from tiltbot_mj.sim import rollout
         from tiltbot_mj.contact.classifier import ContactClassifier
+        from tiltbot_mj.sim import rollout
+
         self.scenario = scenario
         self.m, self.dt, self.nstep = rollout.prepare_model(model, scenario)
         self.traj = scenario.trajectory_obj()
         period = self.traj.period() if hasattr(self.traj, "period") else math.inf
         if not math.isfinite(period):
-            raise ValueError("the scenario's trajectory is not periodic; set "
-                             "trajectory.loop_from for a gait")
+            raise ValueError(
+                "the scenario's trajectory is not periodic; set trajectory.loop_from for a gait"
+            )
         if not (isinstance(height, (int, float)) and 0 < height < 0.05):
             raise ValueError(f"height must be in (0, 0.05) m, got {height!r}")
         self.height = float(height)
@@ -93,6 +98,7 @@ class ReturnMap:
         called on every row (after ``mj_step1``, state at ``t``) and stops the loop by
         returning True. Returns ``(d, t, fell)`` (a divergence counts as a fall)."""
         from tiltbot_mj.sim import rollout
+
         m = self.m
         d = mujoco.MjData(m)
         d.qpos[:] = q
@@ -103,18 +109,35 @@ class ReturnMap:
         z_prev = self.cls.classify(d).z
         t = float(t_begin)
         g = math.ceil(t / self.dt - 1e-9) * self.dt
-        if g - t > 1e-12:                      # fractional step to the control grid
+        if g - t > 1e-12:  # fractional step to the control grid
             self._frac.opt.timestep = g - t
-            run = rollout.closed_loop(self._frac, d, ctrl, np.array([t]), z0=z_prev,
-                                      forward_last=False, classifier=self.cls, watch=watch)
+            run = rollout.closed_loop(
+                self._frac,
+                d,
+                ctrl,
+                np.array([t]),
+                z0=z_prev,
+                forward_last=False,
+                classifier=self.cls,
+                watch=watch,
+            )
             if run.stopped or run.log.fell or run.log.incomplete:
                 return d, t, not run.stopped
             z_prev = run.z
             t = g
         k0 = int(round(t / self.dt))  # t is on the grid: t = k0 dt
         times = (k0 + np.arange(n_steps)) * self.dt  # as rollout.py's (no accumulated rounding)
-        run = rollout.closed_loop(m, d, ctrl, times, nstep=self.nstep, z0=z_prev,
-                                  forward_last=False, classifier=self.cls, watch=watch)
+        run = rollout.closed_loop(
+            m,
+            d,
+            ctrl,
+            times,
+            nstep=self.nstep,
+            z0=z_prev,
+            forward_last=False,
+            classifier=self.cls,
+            watch=watch,
+        )
         rows = len(run.log.t)
         if run.stopped or run.log.incomplete:
             return d, float(times[rows]), run.log.incomplete
@@ -159,11 +182,15 @@ class ReturnMap:
         n = int(math.ceil((t_max - t_begin) / self.dt)) + 2
         d, t, fell = self._loop(q, qd, t_begin, n, watch)
         if fell:
-            raise GaitFell(f"the robot fell at t = {t:.3f} s before the next touchdown; the "
-                           "gait has no periodic orbit here (try a smaller --eps)")
+            raise GaitFell(
+                f"the robot fell at t = {t:.3f} s before the next touchdown; the "
+                "gait has no periodic orbit here (try a smaller --eps)"
+            )
         if st["hit"] is None:
-            raise GaitFell(f"no touchdown of the opposite foot between t = {t_min:.3f} and "
-                           f"{t_max:.3f} s; the scenario is not a walk with alternating feet")
+            raise GaitFell(
+                f"no touchdown of the opposite foot between t = {t_min:.3f} and "
+                f"{t_max:.3f} s; the scenario is not a walk with alternating feet"
+            )
         (t0, q0, qd0, h0), (t1, q1, qd1, h1) = st["hit"]
         s = (h0 - H) / (h0 - h1)
         dd = mujoco.MjData(self.m)
@@ -179,8 +206,11 @@ class ReturnMap:
         ``(q, qd)`` (8,), (8,) at time ``t`` (module docstring); ``phase`` relative to the
         cycle start nearest below ``t`` (or to ``t_ref`` once set)."""
         bd, bdd, _ = self.traj(t)
-        ref = self.t_ref if self.t_ref is not None else self.t_loop + self.period * math.floor(
-            (t - self.t_loop) / self.period)
+        ref = (
+            self.t_ref
+            if self.t_ref is not None
+            else self.t_loop + self.period * math.floor((t - self.t_loop) / self.period)
+        )
         return np.concatenate([[t - ref, q[2], qd[2]], q[3:] - bd, qd[3:] - bdd])
 
     def _toe_point(self, q):
@@ -201,10 +231,13 @@ class ReturnMap:
         e_dot)``: ``alpha`` solved from the section condition with the toe edge at the fixed
         point's place (module docstring)."""
         from scipy.optimize import brentq
+
         x = np.asarray(x, float)
         if x.shape != (FREE.size,) or not np.all(np.isfinite(x)):
-            raise ValueError(f"x must be {FREE.size} finite numbers (phase, alpha_dot, e, "
-                             f"e_dot), got shape {x.shape}")
+            raise ValueError(
+                f"x must be {FREE.size} finite numbers (phase, alpha_dot, e, "
+                f"e_dot), got shape {x.shape}"
+            )
         if self.base is None:
             raise ValueError("ReturnMap.set_base must be called first (a fixed-point guess)")
         t = self.t_ref + x[0]
@@ -214,8 +247,9 @@ class ReturnMap:
         d = mujoco.MjData(self.m)
 
         def q_of(a):
-            return np.concatenate([[toe[0] - HALF_FOOT * math.cos(a),
-                                    toe[1] - HALF_FOOT * math.sin(a), a], beta])
+            return np.concatenate(
+                [[toe[0] - HALF_FOOT * math.cos(a), toe[1] - HALF_FOOT * math.sin(a), a], beta]
+            )
 
         def h(a):
             d.qpos[:] = q_of(a)
@@ -225,13 +259,19 @@ class ReturnMap:
         a0 = self.base["alpha"]
         lo, hi = a0 - 0.2, a0 + 0.2
         if h(lo) * h(hi) > 0:
-            raise GaitFell("the section condition has no tilt alpha near the fixed point's "
-                           "for this state (perturbation too large; try a smaller --eps)")
+            raise GaitFell(
+                "the section condition has no tilt alpha near the fixed point's "
+                "for this state (perturbation too large; try a smaller --eps)"
+            )
         a = brentq(h, lo, hi, xtol=1e-14, rtol=1e-14)
         ad = x[1]
         v = self.base["toe_vel"]
-        qd = np.concatenate([[v[0] + HALF_FOOT * math.sin(a) * ad,
-                              v[1] - HALF_FOOT * math.cos(a) * ad, ad], beta_dot])
+        qd = np.concatenate(
+            [
+                [v[0] + HALF_FOOT * math.sin(a) * ad, v[1] - HALF_FOOT * math.cos(a) * ad, ad],
+                beta_dot,
+            ]
+        )
         return t, q_of(a), qd
 
     def __call__(self, x) -> np.ndarray:
@@ -239,8 +279,7 @@ class ReturnMap:
         foot, one cycle after the section state ``x`` (12,); the phase is taken relative to
         the next cycle's start (so a fixed point has ``P(x) = x``)."""
         t, q, qd = self.lift(x)
-        tc, qc, qdc, _ = self.next_crossing(q, qd, t, t + 0.5 * self.period,
-                                            t + 1.5 * self.period)
+        tc, qc, qdc, _ = self.next_crossing(q, qd, t, t + 0.5 * self.period, t + 1.5 * self.period)
         full = self.section_state(tc, qc, qdc)
         full[0] -= self.period
         return full[FREE]
@@ -252,6 +291,7 @@ def find_fixed_point(rm: ReturnMap, cycles: int = 6, seed: int = 0):
     last crossing (time, state (8,), (8,)) and the section coordinates (cycles, 13) of every
     crossing (phase relative to its own cycle)."""
     from tiltbot_mj.sim import rollout
+
     q, qd = rollout.initial_state(rm.m, rm.scenario, seed)
     if rm.scenario.initial.place == "ref_flat" and rm.scenario.initial.clearance == 0.0:
         q[1] -= rollout.STAND_SINK
@@ -268,8 +308,13 @@ def find_fixed_point(rm: ReturnMap, cycles: int = 6, seed: int = 0):
             st["armed"] = True
         if st["armed"] and prev is not None and prev[3] > H >= h:
             s = (prev[3] - H) / (prev[3] - h)
-            st["hits"].append((prev[0] + s * (t - prev[0]), prev[1] + s * (row[1] - prev[1]),
-                               prev[2] + s * (row[2] - prev[2])))
+            st["hits"].append(
+                (
+                    prev[0] + s * (t - prev[0]),
+                    prev[1] + s * (row[1] - prev[1]),
+                    prev[2] + s * (row[2] - prev[2]),
+                )
+            )
             st["armed"] = False
             st["t_min"] = st["hits"][-1][0] + 0.5 * rm.period  # the first touchdown a cycle
             return len(st["hits"]) >= cycles
@@ -278,16 +323,24 @@ def find_fixed_point(rm: ReturnMap, cycles: int = 6, seed: int = 0):
     n = int(math.ceil((rm.t_loop + (cycles + 1.5) * rm.period) / rm.dt))
     d, t_end, fell = rm._loop(q, qd, 0.0, n, watch)
     if fell or len(st["hits"]) < cycles:
-        raise GaitFell(f"the gait {'fell' if fell else 'stopped landing'} at t = {t_end:.3f} s "
-                       f"after {len(st['hits'])} touchdowns; it has no stable periodic orbit "
-                       "with these settings")
+        raise GaitFell(
+            f"the gait {'fell' if fell else 'stopped landing'} at t = {t_end:.3f} s "
+            f"after {len(st['hits'])} touchdowns; it has no stable periodic orbit "
+            "with these settings"
+        )
     hist = np.array([rm.section_state(*h) for h in st["hits"]])
     t, q, qd = st["hits"][-1]
     return t, q, qd, hist
 
 
-def analyze_mujoco(model, scenario, eps: float = EPS, cycles: int = 6,
-                   newton: int = 2, height: float = SECTION_HEIGHT) -> dict:
+def analyze_mujoco(
+    model,
+    scenario,
+    eps: float = EPS,
+    cycles: int = 6,
+    newton: int = 2,
+    height: float = SECTION_HEIGHT,
+) -> dict:
     """Fixed point and Floquet multipliers of the touchdown map in MuJoCo (module docstring).
 
     ``eps`` is the finite-difference step in the joint errors (rad, rad/s); the phase (s)
@@ -308,9 +361,15 @@ def analyze_mujoco(model, scenario, eps: float = EPS, cycles: int = 6,
     full = rm.section_state(t, q, qd)
     x = full[FREE]
     fx = rm(x)
-    x, fx, res, (J, _), _ = floquet.newton(rm, lambda v: (fd_jacobian(rm, v, eps), None), x, fx,
-                                           (fd_jacobian(rm, x, eps), None), newton,
-                                           fractions=(1.0,))
+    x, fx, res, (J, _), _ = floquet.newton(
+        rm,
+        lambda v: (fd_jacobian(rm, v, eps), None),
+        x,
+        fx,
+        (fd_jacobian(rm, x, eps), None),
+        newton,
+        fractions=(1.0,),
+    )
     lam = floquet_multipliers(J)
     try:
         lam4 = floquet_multipliers(fd_jacobian(rm, x, eps / 4))
@@ -336,6 +395,7 @@ def analyze_mujoco(model, scenario, eps: float = EPS, cycles: int = 6,
         "section_height": rm.height,
         "eps": eps,
         "cycles": cycles,
-        "convergence": [float(np.linalg.norm(h1[FREE] - h0[FREE]))
-                        for h0, h1 in zip(hist[:-1], hist[1:])],
+        "convergence": [
+            float(np.linalg.norm(h1[FREE] - h0[FREE])) for h0, h1 in zip(hist[:-1], hist[1:])
+        ],
     }

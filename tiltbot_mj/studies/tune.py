@@ -50,19 +50,20 @@ import numpy as np
 HELP = "tune a scenario's trajectory parameters by CMA-ES and write the result as a scenario"
 GOALS = ("stepover", "stand")
 DIVERGED_COST = 30.0
-SETTLE_TIME = 0.5       # s after the landing before the final stable mode is required
-TAU_REF = 1.0           # N m, torque scale of the effort term
+SETTLE_TIME = 0.5  # s after the landing before the final stable mode is required
+TAU_REF = 1.0  # N m, torque scale of the effort term
 _KEY = re.compile(r"^([A-Za-z_][\w]*(?:\.[A-Za-z_][\w]*)*)((?:\[\d+\])*)$")
 
 
 # ----------------------------------------------------------------------------- parameters
 
+
 @dataclasses.dataclass(frozen=True)
 class Param:
     """One tuned scalar: a dotted scenario key with indices and its search interval."""
 
-    key: str            # e.g. "trajectory.durations[2]"
-    path: tuple         # e.g. ("trajectory", "durations", 2)
+    key: str  # e.g. "trajectory.durations[2]"
+    path: tuple  # e.g. ("trajectory", "durations", 2)
     lo: float
     hi: float
 
@@ -70,8 +71,10 @@ class Param:
 def _parse_key(key: str) -> tuple:
     m = _KEY.match(key.strip())
     if not m:
-        raise ValueError(f"--param key {key!r} is not of the form section.field[i][j]; write "
-                         "e.g. trajectory.durations[2]")
+        raise ValueError(
+            f"--param key {key!r} is not of the form section.field[i][j]; write "
+            "e.g. trajectory.durations[2]"
+        )
     parts = tuple(m.group(1).split("."))
     idx = tuple(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
     return parts + idx
@@ -83,12 +86,16 @@ def _get(data: dict, path: tuple, key: str):
         try:
             node = node[p]
         except (KeyError, IndexError, TypeError):
-            raise ValueError(f"--param {key}: the scenario has no value there; use a key of "
-                             "the scenario file with valid indices, e.g. "
-                             "trajectory.durations[0]") from None
+            raise ValueError(
+                f"--param {key}: the scenario has no value there; use a key of "
+                "the scenario file with valid indices, e.g. "
+                "trajectory.durations[0]"
+            ) from None
     if isinstance(node, bool) or not isinstance(node, (int, float)):
-        raise ValueError(f"--param {key} is not a single number in the scenario; index it "
-                         "down to one number, e.g. trajectory.poses[2][0]")
+        raise ValueError(
+            f"--param {key} is not a single number in the scenario; index it "
+            "down to one number, e.g. trajectory.poses[2][0]"
+        )
     return float(node)
 
 
@@ -101,18 +108,21 @@ def _set(data: dict, path: tuple, value: float) -> None:
 
 def _check_schema(path: tuple, key: str) -> None:
     from tiltbot_mj.sim import scenario as scn
+
     names = [p for p in path if isinstance(p, str)]
     cls = scn.Scenario
     for i, n in enumerate(names):
         fields = scn._fields(cls)
         if n not in fields:
-            raise ValueError(f"--param {key}: unknown key {'.'.join(names[:i + 1])}; known "
-                             f"here: {', '.join(fields)}")
+            raise ValueError(
+                f"--param {key}: unknown key {'.'.join(names[: i + 1])}; known "
+                f"here: {', '.join(fields)}"
+            )
         tp = fields[n][1]
         if dataclasses.is_dataclass(tp):
             cls = tp
         elif i != len(names) - 1:
-            raise ValueError(f"--param {key}: {'.'.join(names[:i + 1])} is not a section")
+            raise ValueError(f"--param {key}: {'.'.join(names[: i + 1])} is not a section")
 
 
 def parse_param(text: str, data: dict) -> Param:
@@ -127,8 +137,9 @@ def parse_param(text: str, data: dict) -> Param:
             lo_s, hi_s = rng.split(":")
             lo, hi = float(lo_s), float(hi_s)
         except ValueError:
-            raise ValueError(f"--param {text!r}: the range must be LO:HI with two numbers, e.g. "
-                             f"{key}=0.1:0.5") from None
+            raise ValueError(
+                f"--param {text!r}: the range must be LO:HI with two numbers, e.g. {key}=0.1:0.5"
+            ) from None
     elif v == 0.0:
         lo, hi = -0.1, 0.1
     else:
@@ -136,8 +147,10 @@ def parse_param(text: str, data: dict) -> Param:
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"--param {text!r}: need finite LO < HI, got {lo}:{hi}")
     if not lo <= v <= hi:
-        raise ValueError(f"--param {text!r}: the scenario's value {v:g} is outside "
-                         f"[{lo:g}, {hi:g}]; widen the range to contain the start")
+        raise ValueError(
+            f"--param {text!r}: the scenario's value {v:g} is outside "
+            f"[{lo:g}, {hi:g}]; widen the range to contain the start"
+        )
     return Param(key, path, lo, hi)
 
 
@@ -153,18 +166,23 @@ def default_params(data: dict) -> list[str]:
         if amp[idx] != 0:
             keys.append("trajectory.amplitude" + "".join(f"[{i}]" for i in idx))
     f = tr.get("frequency", 1.0)
-    keys += (["trajectory.frequency"] if not isinstance(f, list)
-             else [f"trajectory.frequency[{i}]" for i in range(len(f))])
+    keys += (
+        ["trajectory.frequency"]
+        if not isinstance(f, list)
+        else [f"trajectory.frequency[{i}]" for i in range(len(f))]
+    )
     return keys
 
 
 # ----------------------------------------------------------------------------- objective
+
 
 def landed_other_side(log) -> bool:
     """The opposite foot stood (z = 5) with its sole centre on the far side of where the
     reference foot stood at the start: the sign of (x_opp - xi_0) at its first stable row is
     opposite to the sign at t = 0. ``log``: a :class:`~tiltbot_mj.log.RolloutLog`."""
     from tiltbot_mj.motions.stepover import pose
+
     z = np.asarray(log.z)
     idx = np.flatnonzero(z == 5)
     if idx.size == 0 or len(z) == 0:
@@ -175,8 +193,9 @@ def landed_other_side(log) -> bool:
     return bool(s0 * s1 < 0)
 
 
-def objective(log, goal: str = "stepover", half_foot: float = 0.1,
-              duration: float | None = None) -> tuple[float, dict]:
+def objective(
+    log, goal: str = "stepover", half_foot: float = 0.1, duration: float | None = None
+) -> tuple[float, dict]:
     """Cost ``J`` of a rollout log and its terms (module docstring); lower is better.
 
     Args:
@@ -187,6 +206,7 @@ def objective(log, goal: str = "stepover", half_foot: float = 0.1,
       duration: the planned simulated time, s; rows a fall cut off count as off the mode.
     """
     from tiltbot_mj.motions.stepover import landing_time
+
     if goal not in GOALS:
         raise ValueError(f"goal must be one of {', '.join(GOALS)}, got {goal!r}")
     if log.incomplete or len(log.t) == 0:
@@ -209,8 +229,9 @@ def objective(log, goal: str = "stepover", half_foot: float = 0.1,
     if log.fell and len(t) > 1 and duration is not None:
         n_missing = max(0, int(round((duration - t[-1]) / (t[1] - t[0]))))
     n_sel = int(sel.sum()) + n_missing
-    terms["off_mode"] = (float((np.count_nonzero(z[sel] != target) + n_missing) / n_sel)
-                         if n_sel else 1.0)
+    terms["off_mode"] = (
+        float((np.count_nonzero(z[sel] != target) + n_missing) / n_sel) if n_sel else 1.0
+    )
     stable = (z == 2) | (z == 5)
     zmp = np.asarray(log.zmp)
     b = np.asarray(log.zmp_bounds)
@@ -223,13 +244,19 @@ def objective(log, goal: str = "stepover", half_foot: float = 0.1,
     else:
         terms["zmp_margin"] = 0.0
     terms["effort"] = float(np.mean(np.sum(np.asarray(log.tau) ** 2, axis=1)) / TAU_REF**2)
-    J = (10.0 * terms["fell"] + 4.0 * terms["not_landed"] + 4.0 * terms["final_unstable"]
-         + 4.0 * terms["off_mode"] + 1.0 * (1.0 - terms["zmp_margin"])
-         + 0.1 * terms["effort"])
+    J = (
+        10.0 * terms["fell"]
+        + 4.0 * terms["not_landed"]
+        + 4.0 * terms["final_unstable"]
+        + 4.0 * terms["off_mode"]
+        + 1.0 * (1.0 - terms["zmp_margin"])
+        + 0.1 * terms["effort"]
+    )
     return float(J), terms
 
 
 # ----------------------------------------------------------------------------- search
+
 
 def _evaluate(job) -> float:
     """One candidate: ``(data, [(path, value), ...], goal)`` -> J (module-level: picklable)."""
@@ -238,6 +265,7 @@ def _evaluate(job) -> float:
 
     from tiltbot_mj.sim import rollout
     from tiltbot_mj.sim import scenario as scn
+
     d = copy.deepcopy(data)
     for path, v in values:
         _set(d, path, v)
@@ -258,6 +286,7 @@ _MODELS: dict = {}
 
 def _model_cache(path):
     from tiltbot_mj.model.mjcf import load_model
+
     if path not in _MODELS:
         _MODELS[path] = load_model(path)
     return _MODELS[path]
@@ -276,9 +305,16 @@ class TuneResult:
     data: dict
 
 
-def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str = "stepover",
-         workers: int = 1, sigma0: float = 0.25,
-         progress: typing.Callable[[int, int], None] | None = None) -> TuneResult:
+def tune(
+    data: dict,
+    params: list[Param],
+    budget: int,
+    seed: int = 0,
+    goal: str = "stepover",
+    workers: int = 1,
+    sigma0: float = 0.25,
+    progress: typing.Callable[[int, int], None] | None = None,
+) -> TuneResult:
     """CMA-ES over ``params`` of the scenario dict ``data``; at most ``budget`` rollouts.
 
     The start (the scenario's own values) is evaluated first and counts against the budget;
@@ -287,6 +323,7 @@ def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str 
     import copy
 
     import cma
+
     if budget < 1:
         raise ValueError(f"budget must be a positive number of rollouts, got {budget}")
     if not params:
@@ -299,6 +336,7 @@ def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str 
     pool = None
     if workers > 1:
         import multiprocessing
+
         pool = multiprocessing.get_context("spawn").Pool(workers)
     mapper = pool.map if pool is not None else map
 
@@ -316,8 +354,14 @@ def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str 
         best_x, best_f = x0.copy(), f0
         n = len(params)
         popsize = 4 + int(3 * math.log(n))
-        opts = {"seed": int(seed) + 1, "bounds": [0.0, 1.0], "verbose": -9,
-                "popsize": popsize, "tolfun": 1e-9, "tolx": 1e-6}
+        opts = {
+            "seed": int(seed) + 1,
+            "bounds": [0.0, 1.0],
+            "verbose": -9,
+            "popsize": popsize,
+            "tolfun": 1e-9,
+            "tolx": 1e-6,
+        }
         if n == 1:  # cma needs two dimensions; a dummy coordinate that nothing reads
             u0_c = np.r_[u0, 0.5]
         else:
@@ -325,7 +369,7 @@ def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str 
         es = cma.CMAEvolutionStrategy(u0_c.tolist(), sigma0, opts)
         while done < budget and not es.stop():
             U = es.ask()
-            U = U[:budget - done]
+            U = U[: budget - done]
             X, F = evaluate([u[:n] for u in U])
             done += len(U)
             if len(U) == popsize:  # a cut last generation is scored but not told
@@ -348,39 +392,78 @@ def tune(data: dict, params: list[Param], budget: int, seed: int = 0, goal: str 
 
 # ----------------------------------------------------------------------------- command line
 
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``tiltbot tune``."""
     from tiltbot_mj.studies.cmdline import integer as _int
-    p.add_argument("scenario", metavar="SCENARIO",
-                   help="scenario name (see `tiltbot scenarios`) or path to a .toml file")
-    p.add_argument("--budget", type=int, default=60, metavar="N",
-                   help="number of rollouts, the start included (default 60)")
-    p.add_argument("--seed", type=_int("--seed", positive=False), default=0, metavar="S",
-                   help="seed of CMA-ES (default 0); the same seed gives the same result")
-    p.add_argument("--out", metavar="FILE",
-                   help="scenario file to write (default tuned_SCENARIO.toml)")
+
+    p.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        help="scenario name (see `tiltbot scenarios`) or path to a .toml file",
+    )
+    p.add_argument(
+        "--budget",
+        type=int,
+        default=60,
+        metavar="N",
+        help="number of rollouts, the start included (default 60)",
+    )
+    p.add_argument(
+        "--seed",
+        type=_int("--seed", positive=False),
+        default=0,
+        metavar="S",
+        help="seed of CMA-ES (default 0); the same seed gives the same result",
+    )
+    p.add_argument(
+        "--out", metavar="FILE", help="scenario file to write (default tuned_SCENARIO.toml)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing --out file")
-    p.add_argument("--param", action="append", metavar="KEY[=LO:HI]",
-                   help="a tuned number, e.g. trajectory.durations[2]=0.1:0.4 (repeatable; "
-                        "default range [v/2, 3v/2]; default keys: the key-pose durations)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a scenario key before tuning (as in `tiltbot run`)")
-    p.add_argument("--goal", choices=GOALS, default=None,
-                   help="intended mode sequence (default: stepover for a scenario named "
-                        "stepover*, else stand)")
-    p.add_argument("--sigma", type=float, default=0.25, metavar="F",
-                   help="initial CMA-ES step, a fraction of each range (default 0.25)")
-    p.add_argument("--workers", type=_int("--workers"), default=1, metavar="N",
-                   help="parallel rollout processes (default 1)")
+    p.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY[=LO:HI]",
+        help="a tuned number, e.g. trajectory.durations[2]=0.1:0.4 (repeatable; "
+        "default range [v/2, 3v/2]; default keys: the key-pose durations)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a scenario key before tuning (as in `tiltbot run`)",
+    )
+    p.add_argument(
+        "--goal",
+        choices=GOALS,
+        default=None,
+        help="intended mode sequence (default: stepover for a scenario named "
+        "stepover*, else stand)",
+    )
+    p.add_argument(
+        "--sigma",
+        type=float,
+        default=0.25,
+        metavar="F",
+        help="initial CMA-ES step, a fraction of each range (default 0.25)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_int("--workers"),
+        default=1,
+        metavar="N",
+        help="parallel rollout processes (default 1)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
 
 
 def main(args) -> int:
     """Run ``tiltbot tune``; returns the exit status."""
-    from tiltbot_mj.studies import cmdline
-    from tiltbot_mj.sim import io
     from tiltbot_mj.motions import stepover as motions
+    from tiltbot_mj.sim import io
     from tiltbot_mj.sim import scenario as scn
+    from tiltbot_mj.studies import cmdline
+
     if args.budget <= 0:
         raise cmdline.BadInput(f"--budget must be a positive number of rollouts, got {args.budget}")
     if not (math.isfinite(args.sigma) and 0 < args.sigma <= 1):
@@ -402,31 +485,47 @@ def main(args) -> int:
     goal = args.goal or ("stepover" if sc.name.startswith("stepover") else "stand")
     out = pathlib.Path(args.out) if args.out else pathlib.Path(f"tuned_{sc.name}.toml")
     if out.exists() and not args.force:
-        raise cmdline.BadInput(f"{out} exists; pass --force to overwrite it or choose another --out")
+        raise cmdline.BadInput(
+            f"{out} exists; pass --force to overwrite it or choose another --out"
+        )
     if not out.parent.is_dir():
-        raise cmdline.BadInput(f"directory {out.parent} does not exist; create it or choose another "
-                           "--out")
+        raise cmdline.BadInput(
+            f"directory {out.parent} does not exist; create it or choose another --out"
+        )
 
     bar = cmdline.Progress(f"tune {sc.name}", args.quiet, "rollout")
     try:
-        res = tune(data, params, args.budget, seed=args.seed, goal=goal, workers=args.workers,
-                   sigma0=args.sigma, progress=bar)
+        res = tune(
+            data,
+            params,
+            args.budget,
+            seed=args.seed,
+            goal=goal,
+            workers=args.workers,
+            sigma0=args.sigma,
+            progress=bar,
+        )
     finally:
         bar.close()
     if res.f_best >= DIVERGED_COST:
-        cmdline.err(f"no rollout of the {res.evaluations} completed (each diverged or was "
-                    f"infeasible, cost {DIVERGED_COST:g}); nothing written to {out}")
+        cmdline.err(
+            f"no rollout of the {res.evaluations} completed (each diverged or was "
+            f"infeasible, cost {DIVERGED_COST:g}); nothing written to {out}"
+        )
         return cmdline.EXIT_DIVERGED
     values = ", ".join(f"{p.key} = {v:.6g}" for p, v in zip(res.params, res.x_best))
-    comment = (f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}, seed {args.seed}, "
-               f"{res.evaluations} rollouts)\nfrom {path.name}: objective {res.f_start:.6g} -> "
-               f"{res.f_best:.6g}\n{values}")
+    comment = (
+        f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}, seed {args.seed}, "
+        f"{res.evaluations} rollouts)\nfrom {path.name}: objective {res.f_start:.6g} -> "
+        f"{res.f_best:.6g}\n{values}"
+    )
     text = motions.to_toml(res.data, comment=comment)
     scn.from_dict(scn.tomllib.loads(text))  # what is written must load back
     io.write_bytes(out, text.encode())
     if not args.quiet:
-        print(f"tune {sc.name}: objective {res.f_start:.4f} -> {res.f_best:.4f} after "
-              f"{res.evaluations} rollouts (goal {goal}, seed {args.seed}); wrote {out}")
+        print(
+            f"tune {sc.name}: objective {res.f_start:.4f} -> {res.f_best:.4f} after "
+            f"{res.evaluations} rollouts (goal {goal}, seed {args.seed}); wrote {out}"
+        )
     sys.stdout.flush()
     return 0
-

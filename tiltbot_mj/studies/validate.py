@@ -59,10 +59,10 @@ import mujoco
 import numpy as np
 
 from tiltbot_mj import hybrid
-from tiltbot_mj.sim.io import json_safe
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
+from tiltbot_mj.sim.io import json_safe
 
-FLICKER_S = 0.003         # MuJoCo modes shorter than this are contact flicker
+FLICKER_S = 0.003  # MuJoCo modes shorter than this are contact flicker
 DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchange of stance
 
 
@@ -81,7 +81,7 @@ ALL_CASES = CASE_NAMES + MOTION_CASES
 CASE_DURATIONS = {"tilt_push": 0.69}
 
 # Tolerances of the agreement (issue 5), also used for MuJoCo against itself.
-ALPHA_TOL = 0.01          # rad, |alpha_mujoco - alpha_other|
+ALPHA_TOL = 0.01  # rad, |alpha_mujoco - alpha_other|
 TRANSITION_TOL_S = 0.005  # s, matched transition times
 
 # MuJoCo's own reproducibility. A case is compared up to its *horizon*: the first time at
@@ -116,19 +116,25 @@ def load_case(model: mujoco.MjModel, name, duration: float | None = None) -> Cas
     """The case of scenario ``name`` (``scenarios/NAME.toml``, or a ``scenario.Scenario``):
     its resolved initial state (placement applied, seed 0) and a fresh ``control.Controller``
     per call of ``make_torque`` (the same law drives both engines)."""
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
     from tiltbot_mj.control.controller import Controller
+    from tiltbot_mj.sim import rollout, scenario
+
     sc = scenario.load(name) if isinstance(name, str) else name
     q0, qd0 = rollout.initial_state(model, sc, seed=0)
     traj = sc.trajectory_obj()
     kw = sc.controller_kwargs()
-    return Case(name if isinstance(name, str) else sc.name, sc.description, q0, qd0,
-                float(sc.sim.duration if duration is None else duration),
-                lambda: Controller(model, traj, **kw))
+    return Case(
+        name if isinstance(name, str) else sc.name,
+        sc.description,
+        q0,
+        qd0,
+        float(sc.sim.duration if duration is None else duration),
+        lambda: Controller(model, traj, **kw),
+    )
 
 
 # ============================================================================ MuJoCo side
+
 
 def set_contact(model: mujoco.MjModel, timestep=None, timeconst=None):
     """A copy of ``model`` with another timestep and/or contact solref time constant."""
@@ -145,16 +151,18 @@ class _TorqueLaw:
     :func:`tiltbot_mj.sim.rollout.closed_loop` (``step(t, data, z)``, ``last``); ``z`` is
     passed as -1 in double support."""
 
-    _NO_INFO = types.SimpleNamespace(filter_active=False, bounds=(math.nan, math.nan),
-                                     saturated=False)
+    _NO_INFO = types.SimpleNamespace(
+        filter_active=False, bounds=(math.nan, math.nan), saturated=False
+    )
 
     def __init__(self, torque):
         self.torque = torque
         self.last = self._NO_INFO
 
     def step(self, t, data, z):
-        return self.torque(t, data.qpos.copy(), data.qvel.copy(),
-                           DOUBLE_SUPPORT if z is None else z)
+        return self.torque(
+            t, data.qpos.copy(), data.qvel.copy(), DOUBLE_SUPPORT if z is None else z
+        )
 
 
 def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> dict:
@@ -167,6 +175,7 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
     ``fell``. A divergence ends the rows before it.
     """
     from tiltbot_mj.sim import rollout
+
     m = model
     d = mujoco.MjData(m)
     nstep = max(1, int(round(control_dt / m.opt.timestep)))
@@ -181,16 +190,32 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
     def energy(d):
         mujoco.mj_fullM(m, d, M)
         return 0.5 * d.qvel @ M @ d.qvel + float(
-            np.sum(m.body_mass * d.xipos[:, 2]) * -m.opt.gravity[2])
+            np.sum(m.body_mass * d.xipos[:, 2]) * -m.opt.gravity[2]
+        )
 
-    run = rollout.closed_loop(m, d, ctrl, np.arange(n) * control_dt, nstep=nstep, probes={
-        "energy": ((), energy), "edge_z": ((4,), lambda d: d.site_xpos[edge_sites, 2])})
+    run = rollout.closed_loop(
+        m,
+        d,
+        ctrl,
+        np.arange(n) * control_dt,
+        nstep=nstep,
+        probes={"energy": ((), energy), "edge_z": ((4,), lambda d: d.site_xpos[edge_sites, 2])},
+    )
     log = run.log
-    return dict(t=log.t, q=log.q, qd=log.qd, tau=log.tau, z=log.z.astype(int), zmp=log.zmp,
-                **run.probes, fell=log.fell)
+    return dict(
+        t=log.t,
+        q=log.q,
+        qd=log.qd,
+        tau=log.tau,
+        z=log.z.astype(int),
+        zmp=log.zmp,
+        **run.probes,
+        fell=log.fell,
+    )
 
 
 # ============================================================================ comparison
+
 
 def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, edge_z=None):
     """Mode sequence ``[(t_start, z), ...]`` of a sampled run with short runs removed.
@@ -215,8 +240,9 @@ def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, edge_z
     starts = np.concatenate([[0], change])
     ends = np.concatenate([change, [len(z)]])
     ez = None if edge_z is None else np.asarray(edge_z, float)
-    runs = [(_touchdown_time(t, ez, s), int(z[s]), float((e - s) * dt))
-            for s, e in zip(starts, ends)]
+    runs = [
+        (_touchdown_time(t, ez, s), int(z[s]), float((e - s) * dt)) for s, e in zip(starts, ends)
+    ]
     return _filter_runs(runs, flicker, double_support)
 
 
@@ -260,8 +286,10 @@ def hybrid_segments(traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S)
     ``double_support``, merged into the mode that follows)."""
     seq = [(float(a), int(b)) for a, b in traj.modes()]
     end = float(traj.t[-1]) if len(traj.t) else 0.0
-    runs = [(ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
-            for i, (ts, zz) in enumerate(seq)]
+    runs = [
+        (ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
+        for i, (ts, zz) in enumerate(seq)
+    ]
     return _filter_runs(runs, flicker, double_support)
 
 
@@ -279,8 +307,9 @@ def _matched(s_a, s_b, window):
     return s_a[:n], s_b[:n]
 
 
-def divergence_time(a: dict, b: dict, *, alpha_tol=ALPHA_TOL,
-                    transition_tol=TRANSITION_TOL_S) -> float:
+def divergence_time(
+    a: dict, b: dict, *, alpha_tol=ALPHA_TOL, transition_tol=TRANSITION_TOL_S
+) -> float:
     """First time (s) at which two sampled runs on the same grid disagree, ``inf`` if never.
 
     ``a``, ``b``: dicts with ``t`` (N,), ``q`` (N, 8), ``z`` (N,) and optionally ``edge_z``
@@ -293,11 +322,12 @@ def divergence_time(a: dict, b: dict, *, alpha_tol=ALPHA_TOL,
     """
     n = min(len(a["t"]), len(b["t"]))
     t = np.asarray(a["t"][:n], float)
-    bad = np.flatnonzero(np.abs(np.asarray(a["q"][:n, 2]) - np.asarray(b["q"][:n, 2]))
-                         > alpha_tol)
+    bad = np.flatnonzero(np.abs(np.asarray(a["q"][:n, 2]) - np.asarray(b["q"][:n, 2])) > alpha_tol)
     t_alpha = float(t[bad[0]]) if bad.size else math.inf
-    s_a, s_b = (segments(t, r["z"][:n], edge_z=None if "edge_z" not in r else r["edge_z"][:n])
-                for r in (a, b))
+    s_a, s_b = (
+        segments(t, r["z"][:n], edge_z=None if "edge_z" not in r else r["edge_z"][:n])
+        for r in (a, b)
+    )
     t_mode = math.inf
     for k in range(1, max(len(s_a), len(s_b))):
         if k >= len(s_a) or k >= len(s_b):
@@ -310,8 +340,13 @@ def divergence_time(a: dict, b: dict, *, alpha_tol=ALPHA_TOL,
     return min(t_alpha, t_mode)
 
 
-def horizon(model: mujoco.MjModel, case: Case, base: dict, control_dt: float = 0.001,
-            variants=HORIZON_VARIANTS) -> tuple:
+def horizon(
+    model: mujoco.MjModel,
+    case: Case,
+    base: dict,
+    control_dt: float = 0.001,
+    variants=HORIZON_VARIANTS,
+) -> tuple:
     """``(t, variant)``: MuJoCo's reproducibility horizon of ``case`` (``HORIZON_VARIANTS``).
 
     ``base`` is the run of ``case`` in ``model`` (:func:`run_mujoco`); each variant reruns it
@@ -344,13 +379,17 @@ def compare(mj: dict, traj, window: float | None = None) -> dict:
     rows with t <= window, and ``fell`` means a fall within the window. ``agrees``: the
     same modes, transitions within ``TRANSITION_TOL_S`` and alpha within ``ALPHA_TOL`` RMS.
     """
-    s_mj, s_hy = _matched(segments(mj["t"], mj["z"], edge_z=mj.get("edge_z")),
-                          hybrid_segments(traj), window)
+    s_mj, s_hy = _matched(
+        segments(mj["t"], mj["z"], edge_z=mj.get("edge_z")), hybrid_segments(traj), window
+    )
     modes_mj = [z for _, z in s_mj]
     modes_hy = [z for _, z in s_hy]
     same = modes_mj == modes_hy
-    gap = max((abs(a[0] - b[0]) for a, b in zip(s_mj[1:], s_hy[1:])), default=0.0) \
-        if same else math.nan
+    gap = (
+        max((abs(a[0] - b[0]) for a, b in zip(s_mj[1:], s_hy[1:])), default=0.0)
+        if same
+        else math.nan
+    )
     n = min(len(mj["t"]), len(traj.t))
     if window is not None:
         n = min(n, int(np.searchsorted(np.asarray(mj["t"]), window + 1e-9)))
@@ -358,11 +397,15 @@ def compare(mj: dict, traj, window: float | None = None) -> dict:
     both = np.isfinite(mj["zmp"][:n]) & np.isfinite(traj.zmp[:n])
     t_w = math.inf if window is None else window + 1e-9
     return dict(
-        modes_mujoco=modes_mj, modes_hybrid=modes_hy, same_modes=same,
+        modes_mujoco=modes_mj,
+        modes_hybrid=modes_hy,
+        same_modes=same,
         transitions_mujoco=[round(t, 6) for t, _ in s_mj[1:]],
         transitions_hybrid=[round(t, 6) for t, _ in s_hy[1:]],
         max_transition_gap_s=gap,
-        alpha_rms=_rms(dq[:, 2]), q_rms=_rms(dq), q_rms_per_coordinate=[_rms(c) for c in dq.T],
+        alpha_rms=_rms(dq[:, 2]),
+        q_rms=_rms(dq),
+        q_rms_per_coordinate=[_rms(c) for c in dq.T],
         zmp_rms=_rms(mj["zmp"][:n][both] - traj.zmp[:n][both]),
         energy_mujoco_final=float(mj["energy"][n - 1]),
         energy_hybrid_final=float(traj.energy[n - 1]),
@@ -379,11 +422,22 @@ def dynamics_model(model):
         return hybrid.analytic_model(model), "analytic"
     except ImportError:
         from tiltbot_mj.model.mjdynamics import MujocoDynamics
+
         return MujocoDynamics(model), "mujoco-crb"
 
 
-def validate(model=None, names=None, *, timestep=None, timeconst=None, control_dt=0.001,
-             am=None, hybrid_options=None, durations=None, use_horizon=True) -> dict:
+def validate(
+    model=None,
+    names=None,
+    *,
+    timestep=None,
+    timeconst=None,
+    control_dt=0.001,
+    am=None,
+    hybrid_options=None,
+    durations=None,
+    use_horizon=True,
+) -> dict:
     """Run the cases ``names`` (default: ``ALL_CASES``) in both engines and compare them.
 
     Args:
@@ -407,6 +461,7 @@ def validate(model=None, names=None, *, timestep=None, timeconst=None, control_d
     names = list(ALL_CASES) if names is None else list(names)
     check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, control_dt)
     from tiltbot_mj.model.mjcf import load_model
+
     model = load_model() if model is None else model
     dyn = "given"
     if am is None:
@@ -422,20 +477,32 @@ def validate(model=None, names=None, *, timestep=None, timeconst=None, control_d
         w1 = time.perf_counter()
         t_h, variant = horizon(m, c, mj, control_dt) if use_horizon else (math.inf, None)
         window = t_h if t_h < c.duration else None
-        t_run = c.duration if window is None else min(
-            c.duration, window + 2 * TRANSITION_TOL_S + control_dt)
+        t_run = (
+            c.duration
+            if window is None
+            else min(c.duration, window + 2 * TRANSITION_TOL_S + control_dt)
+        )
         w2 = time.perf_counter()
-        traj = hybrid.simulate(am, c.q0, c.qd0, c.make_torque(), t_run,
-                               control_dt=control_dt, **opts)
+        traj = hybrid.simulate(
+            am, c.q0, c.qd0, c.make_torque(), t_run, control_dt=control_dt, **opts
+        )
         w3 = time.perf_counter()
         row = dict(name=c.name, description=c.description, **compare(mj, traj, window))
-        row.update(duration_s=c.duration, window_s=c.duration if window is None else window,
-                   horizon_s=t_h, horizon_variant=variant,
-                   hybrid_error=traj.error, hybrid_events=len(traj.events),
-                   hybrid_warnings=[w["kind"] for w in traj.warnings],
-                   wall_mujoco_s=w1 - w0, wall_horizon_s=w2 - w1, wall_hybrid_s=w3 - w2,
-                   dynamics=dyn, mujoco_timestep=float(m.opt.timestep),
-                   mujoco_timeconst=float(m.geom_solref[0, 0]))
+        row.update(
+            duration_s=c.duration,
+            window_s=c.duration if window is None else window,
+            horizon_s=t_h,
+            horizon_variant=variant,
+            hybrid_error=traj.error,
+            hybrid_events=len(traj.events),
+            hybrid_warnings=[w["kind"] for w in traj.warnings],
+            wall_mujoco_s=w1 - w0,
+            wall_horizon_s=w2 - w1,
+            wall_hybrid_s=w3 - w2,
+            dynamics=dyn,
+            mujoco_timestep=float(m.opt.timestep),
+            mujoco_timeconst=float(m.geom_solref[0, 0]),
+        )
         out.append(row)
     return {"scenarios": out}
 
@@ -446,26 +513,34 @@ def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None
     for n in names:
         if n not in ALL_CASES:
             raise ValueError(f"unknown case {n!r}; choose from {', '.join(ALL_CASES)}")
-    for label, v in (("--timestep", timestep), ("--timeconst", timeconst),
-                     ("control_dt", control_dt)):
+    for label, v in (
+        ("--timestep", timestep),
+        ("--timeconst", timeconst),
+        ("control_dt", control_dt),
+    ):
         if v is None and label != "control_dt":
             continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                or v <= 0:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise ValueError(f"{label} must be a positive number of seconds, got {v!r}")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Options of ``tiltbot validate``."""
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--case", action="append", metavar="NAME",
-                   help=f"run only this case (repeatable; one of {', '.join(ALL_CASES)})")
+    p.add_argument(
+        "--case",
+        action="append",
+        metavar="NAME",
+        help=f"run only this case (repeatable; one of {', '.join(ALL_CASES)})",
+    )
     p.add_argument("--timestep", type=float, help="MuJoCo timestep, s (> 0)")
-    p.add_argument("--timeconst", type=float,
-                   help="MuJoCo contact solref time constant, s (> 0)")
-    p.add_argument("--whole-run", action="store_true",
-                   help="compare each case over its whole duration, also past MuJoCo's "
-                   "reproducibility horizon")
+    p.add_argument("--timeconst", type=float, help="MuJoCo contact solref time constant, s (> 0)")
+    p.add_argument(
+        "--whole-run",
+        action="store_true",
+        help="compare each case over its whole duration, also past MuJoCo's "
+        "reproducibility horizon",
+    )
 
 
 def _fmt(v, scale=1.0, spec=".2e", unit=""):
@@ -480,23 +555,36 @@ def run(args) -> int:
     """
     names = list(ALL_CASES) if args.case is None else list(args.case)
     check_inputs(names, args.timestep, args.timeconst)
-    res = validate(names=names, timestep=args.timestep, timeconst=args.timeconst,
-                   use_horizon=not args.whole_run)
+    res = validate(
+        names=names,
+        timestep=args.timestep,
+        timeconst=args.timeconst,
+        use_horizon=not args.whole_run,
+    )
     if args.json:
         print(json.dumps(json_safe(res), indent=1))
         return 0
     for r in res["scenarios"]:
-        ok = ("agrees" if r["agrees"] and not r["hybrid_error"] else
-              "DIFFERS" if r["same_modes"] else "MODES DIFFER")
-        print(f"{r['name']:10s} {ok:12s} mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']} "
-              f"gap {_fmt(r['max_transition_gap_s'], 1e3, '.2f', ' ms')}  alpha rms "
-              f"{_fmt(r['alpha_rms'])} rad  q rms {_fmt(r['q_rms'])}  zmp rms "
-              f"{_fmt(r['zmp_rms'], 1e3, '.2f', ' mm')}  E {r['energy_mujoco_final']:.4f} / "
-              f"{r['energy_hybrid_final']:.4f} J" +
-              (f"  hybrid stopped: {r['hybrid_error']}" if r["hybrid_error"] else ""))
+        ok = (
+            "agrees"
+            if r["agrees"] and not r["hybrid_error"]
+            else "DIFFERS"
+            if r["same_modes"]
+            else "MODES DIFFER"
+        )
+        print(
+            f"{r['name']:10s} {ok:12s} mujoco {r['modes_mujoco']} hybrid {r['modes_hybrid']} "
+            f"gap {_fmt(r['max_transition_gap_s'], 1e3, '.2f', ' ms')}  alpha rms "
+            f"{_fmt(r['alpha_rms'])} rad  q rms {_fmt(r['q_rms'])}  zmp rms "
+            f"{_fmt(r['zmp_rms'], 1e3, '.2f', ' mm')}  E {r['energy_mujoco_final']:.4f} / "
+            f"{r['energy_hybrid_final']:.4f} J"
+            + (f"  hybrid stopped: {r['hybrid_error']}" if r["hybrid_error"] else "")
+        )
         if r["window_s"] < r["duration_s"]:
-            print(f"{'':10s} compared over {r['window_s']:.3f} s of {r['duration_s']:.3f} s: "
-                  f"from there MuJoCo with its {r['horizon_variant']} disagrees with itself")
+            print(
+                f"{'':10s} compared over {r['window_s']:.3f} s of {r['duration_s']:.3f} s: "
+                f"from there MuJoCo with its {r['horizon_variant']} disagrees with itself"
+            )
     return 0
 
 
@@ -506,11 +594,10 @@ HELP = "compare the hybrid simulator with MuJoCo on the validation cases"
 def main(args) -> int:
     """``tiltbot validate``: check the input, then :func:`run`."""
     from tiltbot_mj.studies import cmdline
+
     try:
         names = list(ALL_CASES) if args.case is None else list(args.case)
         check_inputs(names, args.timestep, args.timeconst)
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
     return run(args)
-
-
