@@ -8,7 +8,7 @@ the paper reports (Figs. 3-4): without the ZMP filter the robot lands, rocks bet
 right and tilted left and falls; with it the new stance foot stays flat. The last search,
 ``python research/search_stepover.py --n 400 --seed 3 --scale 0.06 --all``, ran every
 candidate in MuJoCo and in the hybrid engine and kept those with that behaviour in both
-(README, "Both engines"). The landing was then made vertical: the swing ends with the foot
+(docs/motions.md). The landing was then made vertical: the swing ends with the foot
 flat ``hover`` m above its landing spot and comes down in ``descent_time`` (a foot arriving
 sliding on its heel grazes the ground, and the rigid and the soft contact part there; README,
 "Agreement with MuJoCo"). --check prints the mode summary of both MuJoCo runs.

@@ -2,7 +2,7 @@
 
 ``ContactClassifier.classify`` decides by one numba kernel (tiltbot_mj/contact/_kernels.py);
 :func:`classify` below writes the rules of tiltbot_mj.contact.classifier plainly, for any
-friction cone, so that the tests can hold the kernel to them (tests/test_kernels.py).
+friction cone, so that the tests can hold the kernel to them (tests/control/test_kernels.py).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import numpy as np
 
 
 def _foot_edge(classifier, data, k, i, pos):
-    """"top" for a contact on the foot's top face, else "neg" / "pos": the local -x / +x half
+    """ "top" for a contact on the foot's top face, else "neg" / "pos": the local -x / +x half
     of the sole contact ``i`` of foot ``k`` is on."""
     body = classifier.foot_bodies[k]
     d = pos[i] - data.xpos[body]

@@ -3,7 +3,7 @@
 The package has one implementation of the law, the numba kernel ``controller_step`` and its
 parts (tiltbot_mj/control/_kernels.py). This module writes the same law plainly, with general
 linear solves where the kernel uses the structure of its constraint rows, so that the tests can
-hold the kernel to it (tests/test_kernels.py, tests/test_control.py). It is test code: it does
+hold the kernel to it (tests/control/test_kernels.py, tests/control/test_control.py). It is test code: it does
 not validate its arguments.
 
 Frames and names as in tiltbot_mj.control.controller: q = (xi, eta, alpha, beta1..beta5) (8,),
@@ -31,8 +31,10 @@ MODE_CONSTRAINTS = {
     6: (1, "edge_left"),
 }
 N_HINGES = (1, 6)  # hinges between the base and the ref / opp foot
-ANGLE_ROWS = (np.array([0, 0, 1, 0, 0, 0, 0, 0], dtype=float),   # ref foot: alpha
-              np.array([0, 0, 1, 1, 1, 1, 1, 1], dtype=float))   # opp: alpha + sum(beta) + pi
+ANGLE_ROWS = (
+    np.array([0, 0, 1, 0, 0, 0, 0, 0], dtype=float),  # ref foot: alpha
+    np.array([0, 0, 1, 1, 1, 1, 1, 1], dtype=float),
+)  # opp: alpha + sum(beta) + pi
 
 
 def point_jacobian(anchors, point, qd, n_hinges):
@@ -47,11 +49,11 @@ def point_jacobian(anchors, point, qd, n_hinges):
     J = np.zeros((2, NQ))
     J[0, 0] = J[1, 1] = 1.0
     r = point - anchors[:n]
-    J[0, 2:2 + n] = -r[:, 1]
-    J[1, 2:2 + n] = r[:, 0]
-    omega = np.cumsum(qd[2:2 + n])
+    J[0, 2 : 2 + n] = -r[:, 1]
+    J[1, 2 : 2 + n] = r[:, 0]
+    omega = np.cumsum(qd[2 : 2 + n])
     seg = np.empty((n, 2))
-    seg[:-1] = anchors[1:n] - anchors[:n - 1]
+    seg[:-1] = anchors[1:n] - anchors[: n - 1]
     seg[-1] = point - anchors[n - 1]
     return J, -(omega * omega) @ seg
 
@@ -98,8 +100,12 @@ def zmp_coefficients(M, bias, Jc, jd, sole):
     Y = np.linalg.solve(Ja.T, np.column_stack((M[:3, 3:], bias[:3])) - M[:3, :3] @ X)
     L, l0 = Y[:, :5], Y[:, 5]
     s_x, s_z = sole
-    return ZmpCoefficients(float(l0[1]), L[1].copy(), float(l0[2] + s_x * l0[1] - s_z * l0[0]),
-                           L[2] + s_x * L[1] - s_z * L[0])
+    return ZmpCoefficients(
+        float(l0[1]),
+        L[1].copy(),
+        float(l0[2] + s_x * l0[1] - s_z * l0[0]),
+        L[2] + s_x * L[1] - s_z * L[0],
+    )
 
 
 def correct_zmp(coef, bn, b_lower, b_upper, free_joints=None):
@@ -141,8 +147,9 @@ class ReferenceController(Controller):
             if self.double_support == "com":
                 sole = self.filter.sites.sole
                 cx = data.subtree_com[self.model.body("foot_ref").id, 0]
-                self._held_foot = int(abs(data.site_xpos[sole[1], 0] - cx)
-                                      < abs(data.site_xpos[sole[0], 0] - cx))
+                self._held_foot = int(
+                    abs(data.site_xpos[sole[1], 0] - cx) < abs(data.site_xpos[sole[0], 0] - cx)
+                )
             return self._held_foot, "flat"
         if z == 0:
             return None, "flight"
@@ -155,8 +162,9 @@ class ReferenceController(Controller):
         coef = zmp_coefficients(M, data.qfrc_bias, Jc, jd, sole)
         x = data.site_xpos[list(self.filter.sites.edges[foot]), 0]
         bounds = np.array((x.min() + self.filter.margin, x.max() - self.filter.margin))
-        legs_ok = (self.correction_legs is None
-                   or self.trajectory.leg_at(t)[0] in self.correction_legs)
+        legs_ok = (
+            self.correction_legs is None or self.trajectory.leg_at(t)[0] in self.correction_legs
+        )
         if self.correction and error_norm <= self.error_threshold and legs_ok:
             free = None if self.filter.variant == "all" else [(0, 4)[foot]]
             c = correct_zmp(coef, v_n, bounds[0], bounds[1], free)
@@ -169,7 +177,7 @@ class ReferenceController(Controller):
         foot, kind = self._held(data, z)
         beta_d, beta_d_dot, beta_d_ddot = self.trajectory(t)
         e = self.kp * (beta_d - data.qpos[3:]) + self.kd * (beta_d_dot - data.qvel[3:])
-        v_n = beta_d_ddot + e                                   # eq. (6)
+        v_n = beta_d_ddot + e  # eq. (6)
         error_norm = math.sqrt(e @ e)
         M = np.zeros((NQ, NQ))
         mujoco.mj_fullM(self.model, data, M)
@@ -180,12 +188,13 @@ class ReferenceController(Controller):
         elif kind == "flat":
             Jc, jd, sole = flat_rows(data, self.filter.sites, foot)
             if z in (2, 5):
-                v, active, zmp, bounds = self._filtered(t, data, M, foot, Jc, jd, sole, v_n,
-                                                        error_norm)
+                v, active, zmp, bounds = self._filtered(
+                    t, data, M, foot, Jc, jd, sole, v_n, error_norm
+                )
         else:
             Jc, jd = edge_rows(data, self.filter.sites, foot, kind)
         if foot == 0 and kind == "flat":
-            tau = M[3:, 3:] @ v + bias[3:]                    # the paper's (5)-(6)
+            tau = M[3:, 3:] @ v + bias[3:]  # the paper's (5)-(6)
         else:
             tau = inverse_dynamics(M, bias, Jc, jd, v)[0]
         saturated = False
@@ -194,6 +203,5 @@ class ReferenceController(Controller):
             self.saturation_count += 1
             tau = np.clip(tau, -self.torque_limit, self.torque_limit)
         label = "flight" if kind == "flight" else ("ref_", "opp_")[foot] + kind
-        self.last = ControlStep(t, tau, v, v_n, active, saturated, zmp, bounds, error_norm,
-                                label)
+        self.last = ControlStep(t, tau, v, v_n, active, saturated, zmp, bounds, error_norm, label)
         return tau

@@ -22,12 +22,26 @@ import pytest
 
 PKG = pathlib.Path(__file__).resolve().parents[1] / "tiltbot_mj"
 # rank of each layer; equal ranks (control, hybrid) must not import each other
-LAYERS = {"_compile": 0, "model": 1, "contact": 2, "control": 3, "hybrid": 3, "motions": 4,
-          "sim": 5, "studies": 6, "apps": 7}
+LAYERS = {
+    "_compile": 0,
+    "model": 1,
+    "contact": 2,
+    "control": 3,
+    "hybrid": 3,
+    "motions": 4,
+    "sim": 5,
+    "studies": 6,
+    "apps": 7,
+}
 # the package's faces: __init__ (lazy names) and the public-name aliases of deeper modules
 FACES = {"__init__", "__main__", "analytic", "zmp", "env", "gym"}
-FACE_TARGET = {"analytic": "model", "zmp": "contact", "env": "apps", "gym": "apps",
-               "load_model": "model"}
+FACE_TARGET = {
+    "analytic": "model",
+    "zmp": "contact",
+    "env": "apps",
+    "gym": "apps",
+    "load_model": "model",
+}
 # "about 600 lines" a module (the formatter's one-argument-per-line layout may add a few)
 MAX_MODULE_LINES, MAX_CLASS_LINES, MAX_FUNCTION_LINES = 620, 300, 100
 
@@ -117,8 +131,11 @@ def test_modules_classes_and_functions_stay_readable():
             length = getattr(node, "end_lineno", 0) - getattr(node, "lineno", 0) + 1
             if isinstance(node, ast.ClassDef) and length > MAX_CLASS_LINES:
                 too_long.append(f"{rel}: class {node.name} {length} lines")
-            if (isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
-                    and length > MAX_FUNCTION_LINES and not _is_kernel(node)):
+            if (
+                isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef))
+                and length > MAX_FUNCTION_LINES
+                and not _is_kernel(node)
+            ):
                 too_long.append(f"{rel}: function {node.name} {length} lines")
     assert not too_long, "\n".join(too_long)
 
@@ -145,8 +162,13 @@ out = dict(heavy=heavy,
            env=callable(tiltbot_mj.env.load))
 print(json.dumps(out))
 """
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                       timeout=300, cwd=PKG.parent.parent)
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=PKG.parent.parent,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["heavy"] == [], f"import tiltbot_mj loads {out['heavy']}"
@@ -168,8 +190,13 @@ def test_public_signatures():
     zf = inspect.signature(tiltbot_mj.control.ZmpFilter).parameters
     assert {"margin", "variant"} <= set(zf)
     for name, nargs in (("bounds", 1), ("predict", 2), ("correct", 2)):  # (data[, beta_dd])
-        required = [p for p in inspect.signature(getattr(tiltbot_mj.control.ZmpFilter, name))
-                    .parameters.values() if p.default is p.empty]
+        required = [
+            p
+            for p in inspect.signature(
+                getattr(tiltbot_mj.control.ZmpFilter, name)
+            ).parameters.values()
+            if p.default is p.empty
+        ]
         assert len(required) == 1 + nargs, name
     sim = tiltbot_mj.hybrid.HybridSimulator
     assert params(sim.impact)[1:4] == ["q", "qd_minus", "z_plus"]

@@ -23,8 +23,8 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from tiltbot_mj import hybrid
-from tiltbot_mj.sim import scenario
 from tiltbot_mj.model.analytic import AnalyticModel
+from tiltbot_mj.sim import scenario
 
 AM = AnalyticModel()
 SIM = hybrid.HybridSimulator(AM)
@@ -37,6 +37,7 @@ velocities = st.lists(speed, min_size=8, max_size=8).map(np.array)
 
 
 # ----------------------------------------------------------------------------- analytic model
+
 
 @settings(max_examples=200, deadline=None)
 @given(q=configurations, shift=st.tuples(position, position))
@@ -51,18 +52,23 @@ def test_mass_matrix_spd_and_translation_invariant(q, shift):
 
 
 @settings(max_examples=25, deadline=None)
-@given(q=configurations, qd=velocities,
-       tau=st.lists(st.floats(-0.5, 0.5, allow_nan=False), min_size=5, max_size=5).map(np.array))
+@given(
+    q=configurations,
+    qd=velocities,
+    tau=st.lists(st.floats(-0.5, 0.5, allow_nan=False), min_size=5, max_size=5).map(np.array),
+)
 def test_work_energy_balance_in_flight(q, qd, tau):
     """Flight with constant joint torques over 50 ms: the change of U + V equals the work
     tau . (beta(T) - beta(0)) of the motors (integrated as an extra state, independent of the
     energies); with tau = 0 this is the conservation of energy."""
+
     def rhs(_, y):
         qdd = AM.dynamics(y[:8], y[8:16], tau)
         return np.concatenate([y[8:16], qdd, [tau @ y[11:16]]])
 
-    sol = solve_ivp(rhs, (0.0, 0.05), np.concatenate([q, qd, [0.0]]), method="DOP853",
-                    rtol=1e-11, atol=1e-12)
+    sol = solve_ivp(
+        rhs, (0.0, 0.05), np.concatenate([q, qd, [0.0]]), method="DOP853", rtol=1e-11, atol=1e-12
+    )
     assert sol.success
     y0, y1 = sol.y[:, 0], sol.y[:, -1]
 
@@ -76,6 +82,7 @@ def test_work_energy_balance_in_flight(q, qd, tau):
 
 
 # ----------------------------------------------------------------------------- impact map
+
 
 def _held_edges(q, z):
     """Edge indices (0..3, EDGE_SITES order) whose velocity mode z sets to zero: both edges
@@ -110,6 +117,7 @@ def test_public_impact_removes_constraint_velocity_and_never_adds_energy(q, qd, 
 
 
 # ----------------------------------------------------------------------------- config parser
+
 
 def _schema(cls=scenario.Scenario, prefix=""):
     """``{dotted key: (field, type)}`` of every settable scalar/array key."""
@@ -179,8 +187,10 @@ def test_random_bad_value_for_random_key_is_rejected_naming_it(case):
 
 
 @settings(max_examples=60, deadline=None)
-@given(key=st.sampled_from(sorted(SCHEMA)),
-       junk=st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=8))
+@given(
+    key=st.sampled_from(sorted(SCHEMA)),
+    junk=st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=8),
+)
 def test_unknown_keys_rejected_with_the_known_ones(key, junk):
     """A misspelt last component of any key (or a key inside a non-section) is refused."""
     parts = key.split(".")

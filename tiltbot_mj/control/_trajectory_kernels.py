@@ -5,7 +5,7 @@
 :class:`~tiltbot_mj.control.trajectories.CosineTrajectory` out as one float64 array;
 :func:`eval_blend` and :func:`eval_cosine` evaluate it at a time ``t`` into ``bd, bdd, bddd``
 (5,) each (position, velocity, acceleration: rad, rad/s, rad/s^2), with the formulas of the
-classes' ``__call__`` (tests/test_kernels.py compares the two).
+classes' ``__call__`` (tests/control/test_kernels.py compares the two).
 """
 
 from __future__ import annotations

@@ -93,7 +93,7 @@ DOUBLE_SUPPORT_RULES = ("last", "com")  # which foot the controller holds in dou
 # Default threshold of the control error norm ||e||, e = K_P (beta_d - beta) + K_D (beta_d' -
 # beta'), rad/s^2, above which the filter is kept off (after a collision). 50 rad/s^2 is e.g. a
 # joint-velocity jump of 1.25 rad/s at K_D = 40: above what the filter's own corrections leave
-# behind in smooth motion (tests/test_control.py measures it), below a landing's velocity jumps.
+# behind in smooth motion (tests/control/test_control.py measures it), below a landing's velocity jumps.
 DEFAULT_ERROR_THRESHOLD = 50.0
 
 _LABELS = ("ref_", "opp_")

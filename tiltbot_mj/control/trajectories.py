@@ -30,7 +30,7 @@ NJ = 5
 
 def _evaluate(kernel, packed: np.ndarray, t: float):
     """``(beta, beta_dot, beta_ddot)``, (5,) each, of a packed trajectory at time ``t`` by its
-    compiled evaluation (the formulas above; tests/test_trajectories.py checks them against
+    compiled evaluation (the formulas above; tests/control/test_trajectories.py checks them against
     finite differences and closed forms)."""
     _check_time(t)
     bd, bdd, bddd = np.empty(NJ), np.empty(NJ), np.empty(NJ)

@@ -9,12 +9,11 @@ parameters were found by seeded random searches over them (``research/search_ste
 both engines in the loop), scored by the behaviour the paper reports (Figs. 3-4): without the
 ZMP filter the robot lands, rocks between tilted right and tilted left and falls; with it the
 new stance foot stays flat. The landing is vertical: the swing ends with the foot flat
-``hover`` m above its landing spot and comes down in ``descent_time`` (README, "Agreement with
-MuJoCo").
+``hover`` m above its landing spot and comes down in ``descent_time`` (docs/validation.md).
 
 Walk (:func:`walk_dict`): :func:`tiltbot_mj.motions.gait.scenario_dict` of
 :class:`tiltbot_mj.motions.gait.WalkParams` with :data:`WALK` (found by
-``research/search_walk.py``, knee-forward branch; README, "Both engines"): with correction it
+``research/search_walk.py``, knee-forward branch; docs/motions.md): with correction it
 walks in MuJoCo and in the hybrid engine, without it it falls in both, and the corrected walk
 is a stable period-1 orbit (``tiltbot analyze walk``). Legs are whole milliseconds
 (:data:`LEG_RESOLUTION`), so that a period is a whole number of control steps.

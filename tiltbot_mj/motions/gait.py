@@ -149,7 +149,7 @@ class WalkParams:
         picks the branch of the inverse kinematics that every other pose continues on:
         ``KNEE_FORWARD`` keeps the swing knee bent forward through the swing (with the
         default the swing knee passes through the stretched leg in the leg mid -> reach,
-        and the swing heel dips 20 mm below the ground; README, "Both engines").
+        and the swing heel dips 20 mm below the ground; docs/motions.md).
     """
 
     step: float = 0.22

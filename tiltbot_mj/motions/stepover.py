@@ -226,7 +226,7 @@ def dynamic_stepover_poses(
     ``hover`` m above its landing spot, the COM over the stance foot, the pose before the
     landing, so that the swing foot comes down nearly vertically and lands flat (a foot that
     arrives sliding on one edge makes a grazing touch: the rigid contact holds it, MuJoCo's
-    soft contact sends it back up, README "Agreement with MuJoCo"). Then, on the new stance
+    soft contact sends it back up, docs/validation.md). Then, on the new stance
     foot: ``end`` lifts the
     old foot by ``lift`` (COM over the new foot); ``tall`` rises towards the stretched pose
     (:func:`balanced_scaling` of that pose by ``lam_tall``, seen from the new foot: 1 keeps

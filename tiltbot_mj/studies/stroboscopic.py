@@ -35,7 +35,7 @@ EPS = 1e-6  # default finite-difference step, rad and rad/s
 # (:func:`flat_stance_phase`).
 PHASE = None
 # cycles simulated from the standing start before the hybrid section (walk.toml: the section
-# state settles to ~1e-6 by the fifth cycle, measured; README)
+# state settles to ~1e-6 by the fifth cycle, measured; docs/motions.md)
 HYBRID_CYCLES = 6
 STROBE_NAMES = [f"beta{i}" for i in range(1, 6)] + [f"beta{i}_dot" for i in range(1, 6)]
 

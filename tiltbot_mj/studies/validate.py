@@ -32,7 +32,7 @@ or doubled, or its timestep halved, disagrees with itself by the agreement toler
 the motion is decided by the soft contact's parameters, not by the rigid-body physics both
 engines share. The basic cases reproduce over their whole run; MuJoCo's motions stop
 reproducing themselves early, at a foot landing nearly flat after the stepover's hop and after
-the walk's first roll-down (README, "Agreement with MuJoCo"). ``use_horizon=False``
+the walk's first roll-down (docs/validation.md). ``use_horizon=False``
 (``--whole-run``) compares the whole run.
 
 Transition times: the hybrid's are exact event times; MuJoCo's are row times, except that a

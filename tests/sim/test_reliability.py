@@ -16,13 +16,13 @@ import time
 
 import numpy as np
 import pytest
-
 from test_cli import run_cli
+
 from tiltbot_mj import hybrid
 from tiltbot_mj.sim import io
 from tiltbot_mj.studies import sweep
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
 def _diverged(out: pathlib.Path, err: str, rows_max: int) -> dict:
@@ -47,10 +47,29 @@ def test_non_finite_torque_exit_3_one_line(engine, tmp_path):
     ctrl), the hybrid integrator's step size collapses. A real process, so that anything
     MuJoCo prints or numpy warns would show on stderr; its log file must not appear."""
     out = tmp_path / "o"
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "run", "stand", "--engine", engine,
-                        "--duration", "0.2", "--set", "control.kp=1e308", "--out", str(out),
-                        "--quiet"], cwd=tmp_path, capture_output=True, text=True, timeout=120,
-                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tiltbot_mj",
+            "run",
+            "stand",
+            "--engine",
+            engine,
+            "--duration",
+            "0.2",
+            "--set",
+            "control.kp=1e308",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )
     assert p.returncode == 3, p.stderr
     summary = _diverged(out, p.stderr, 201)
     assert summary["engine"] == engine
@@ -65,8 +84,10 @@ def test_hybrid_too_many_events_exit_3(tmp_path, capsys, monkeypatch):
     simulate = hybrid.simulate
     monkeypatch.setattr(hybrid, "simulate", lambda *a, **k: simulate(*a, **k, max_events=0))
     out = tmp_path / "o"
-    rc, _, err = run_cli(["run", "drop_flat", "--engine", "hybrid", "--duration", "0.15",
-                          "--out", out, "--quiet"], capsys)
+    rc, _, err = run_cli(
+        ["run", "drop_flat", "--engine", "hybrid", "--duration", "0.15", "--out", out, "--quiet"],
+        capsys,
+    )
     assert rc == 3, err
     summary = _diverged(out, err, 151)
     assert "more than 0 events" in summary["error"]
@@ -82,8 +103,7 @@ def test_hybrid_too_many_events_exit_3(tmp_path, capsys, monkeypatch):
 # machine): once the first job's journal line is there, the next one is far from done.
 SWEEP_PARAM = "control.kp=300:600:4"
 SWEEP_SETS = ["sim.duration=8.0"]
-SWEEP_ARGS = ["stand", "--param", SWEEP_PARAM, "--workers", "1", "--set", *SWEEP_SETS,
-              "--quiet"]
+SWEEP_ARGS = ["stand", "--param", SWEEP_PARAM, "--workers", "1", "--set", *SWEEP_SETS, "--quiet"]
 
 
 @pytest.mark.slow  # a sweep process and its resume
@@ -91,9 +111,13 @@ SWEEP_ARGS = ["stand", "--param", SWEEP_PARAM, "--workers", "1", "--set", *SWEEP
 def test_interrupted_sweep_keeps_rows_and_resumes(sig, tmp_path):
     out = tmp_path / "s"
     journal = out / sweep.JOURNAL
-    p = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", "sweep", *SWEEP_ARGS, "--out",
-                          str(out)], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                         text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "tiltbot_mj", "sweep", *SWEEP_ARGS, "--out", str(out)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 300
     # ready: one job finished (the pool runs), the other three to go
     while not (journal.exists() and journal.read_text().count("\n") >= 1):
@@ -110,8 +134,9 @@ def test_interrupted_sweep_keeps_rows_and_resumes(sig, tmp_path):
     assert not any(n.startswith(io.TMP_PREFIX) for n in names)
     assert "results.csv" not in names  # written only when all jobs are done
     # Resume: the journal's jobs are not rerun (same wall_s), the rest are, 4 rows in all.
-    res = sweep.run_sweep("stand", [sweep.parse_param(SWEEP_PARAM)], out,
-                          overrides=SWEEP_SETS, workers=1)
+    res = sweep.run_sweep(
+        "stand", [sweep.parse_param(SWEEP_PARAM)], out, overrides=SWEEP_SETS, workers=1
+    )
     assert res.resumed == len(kept)
     assert [r["job"] for r in res.rows] == list(range(4))
     for r in res.rows:
@@ -122,6 +147,7 @@ def test_interrupted_sweep_keeps_rows_and_resumes(sig, tmp_path):
 
 
 # ----------------------------------------------------------------------------- reproducibility
+
 
 def _arrays(path):
     return io.read_npz(path / "log.npz")

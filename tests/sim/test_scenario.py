@@ -1,17 +1,11 @@
 """Scenario schema: TOML files, --set overrides, checks, initial placement, seeded noise."""
 
-import math
-
-import mujoco
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tiltbot_mj.sim import plots
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
-from tiltbot_mj.model.mjcf import Params
+from tiltbot_mj.sim import plots, rollout, scenario
 
 SHIPPED = ("stand", "drop_flat", "drop_edge", "flight", "tilt_push", "stepover", "walk")
 
@@ -29,27 +23,38 @@ def test_shipped_scenarios_load_with_one_line_description():
 
 
 def test_overrides_are_typed():
-    sc = scenario.load("stand", ["control.kp=500", "control.correction=false",
-                                 "trajectory.amplitude=[0.1, 0, 0, 0, 0.2]",
-                                 "control.variant=ankle", 'control.variant="all"',
-                                 "sim.duration=1"])
+    sc = scenario.load(
+        "stand",
+        [
+            "control.kp=500",
+            "control.correction=false",
+            "trajectory.amplitude=[0.1, 0, 0, 0, 0.2]",
+            "control.variant=ankle",
+            'control.variant="all"',
+            "sim.duration=1",
+        ],
+    )
     assert sc.control.kp == 500.0 and isinstance(sc.control.kp, float)
     assert sc.control.correction is False
     assert sc.trajectory.amplitude == [0.1, 0.0, 0.0, 0.0, 0.2]
     assert sc.control.variant == "all"  # the last assignment wins
     assert sc.sim.duration == 1.0
     # (5, K) harmonics and scalar frequency are accepted and reach the trajectory.
-    sc = scenario.load("stand", ["trajectory.amplitude=[[0.1,0.05],[0,0],[0,0],[0,0],[0,0]]",
-                        "trajectory.frequency=[[0.5,1.0],[0.5,1.0],[0.5,1.0],[0.5,1.0],[0.5,1.0]]",
-                        "trajectory.offset=[0,0,0,0,0]"])
+    sc = scenario.load(
+        "stand",
+        [
+            "trajectory.amplitude=[[0.1,0.05],[0,0],[0,0],[0,0],[0,0]]",
+            "trajectory.frequency=[[0.5,1.0],[0.5,1.0],[0.5,1.0],[0.5,1.0],[0.5,1.0]]",
+            "trajectory.offset=[0,0,0,0,0]",
+        ],
+    )
     beta, _, _ = sc.trajectory_obj()(0.0)
     assert beta[0] == pytest.approx(0.15)
 
 
 def test_indexed_overrides_replace_one_element():
     base = scenario.load("stepover")
-    sc = scenario.load("stepover", ["trajectory.durations[7]=0.08",
-                                    "trajectory.poses[2][0]=0.1"])
+    sc = scenario.load("stepover", ["trajectory.durations[7]=0.08", "trajectory.poses[2][0]=0.1"])
     want = list(base.trajectory.durations)
     want[7] = 0.08
     assert sc.trajectory.durations == want
@@ -118,7 +123,7 @@ def test_unknown_scenario_and_malformed_toml(tmp_path):
     with pytest.raises(ValueError, match="unknown scenario 'nosuch'; choose one of"):
         scenario.load("nosuch")
     bad = tmp_path / "bad.toml"
-    bad.write_text("name = \"x\"\n[sim\nduration = 1\n")
+    bad.write_text('name = "x"\n[sim\nduration = 1\n')
     with pytest.raises(ValueError, match="not valid TOML") as exc:
         scenario.load(str(bad))
     assert "\n" not in str(exc.value)
@@ -130,17 +135,30 @@ def test_unknown_scenario_and_malformed_toml(tmp_path):
         scenario.load(str(tmp_path / "missing.toml"))
 
 
-_FLOAT_KEYS = ["sim.duration", "sim.timestep", "control.kp", "control.kd", "control.margin",
-               "initial.clearance", "control.torque_limit"]
+_FLOAT_KEYS = [
+    "sim.duration",
+    "sim.timestep",
+    "control.kp",
+    "control.kd",
+    "control.margin",
+    "initial.clearance",
+    "control.torque_limit",
+]
 
 
 @settings(max_examples=60, deadline=None)
-@given(key=st.sampled_from(_FLOAT_KEYS),
-       value=st.one_of(st.just("nan"), st.just("inf"), st.just("-inf"),
-                       st.floats(max_value=-1e-9, allow_nan=False, allow_infinity=False)
-                       .map(repr),
-                       st.text(alphabet="abcxyz", min_size=1, max_size=5),
-                       st.just("[1, 2]"), st.just("true")))
+@given(
+    key=st.sampled_from(_FLOAT_KEYS),
+    value=st.one_of(
+        st.just("nan"),
+        st.just("inf"),
+        st.just("-inf"),
+        st.floats(max_value=-1e-9, allow_nan=False, allow_infinity=False).map(repr),
+        st.text(alphabet="abcxyz", min_size=1, max_size=5),
+        st.just("[1, 2]"),
+        st.just("true"),
+    ),
+)
 def test_random_bad_values_rejected(key, value):
     """Property: a NaN, infinite, negative, non-numeric or array value for a number key is
     rejected with a one-line message naming the key (kd and margin may be zero, not negative)."""

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from tiltbot_mj.contact.classifier import ContactClassifier, Z_FEET, classify, mode_from_feet
+from tiltbot_mj.contact.classifier import Z_FEET, ContactClassifier, classify, mode_from_feet
 
 LF = 0.2
 HF = 0.00706
@@ -30,7 +30,7 @@ def _place(model, data, beta, foot, angle, pivot, depth=PEN):
     return data
 
 
-BETA_REF = np.array([0.1, -0.3, 0.4, 0.2, -0.1])      # opposite foot well clear of the ground
+BETA_REF = np.array([0.1, -0.3, 0.4, 0.2, -0.1])  # opposite foot well clear of the ground
 BETA_OPP = np.array([0.2, 0.3, -0.4, -0.2, 0.1])
 
 
@@ -39,7 +39,7 @@ BETA_OPP = np.array([0.2, 0.3, -0.4, -0.2, 0.1])
     "foot,angle,pivot,expect",
     [
         ("ref", 0.0, "centre", ("flat", "none", 2)),
-        ("ref", 0.15, "neg", ("left", "none", 3)),      # alpha > 0: about the left edge
+        ("ref", 0.15, "neg", ("left", "none", 3)),  # alpha > 0: about the left edge
         ("ref", -0.15, "pos", ("right", "none", 1)),
         ("opp", 0.0, "centre", ("none", "flat", 5)),
         ("opp", 0.15, "neg", ("none", "left", 6)),
@@ -112,7 +112,7 @@ def test_link_on_floor_is_a_fall(model, data):
     # link4 raised so that the opposite foot is in the air
     beta = np.array([np.pi / 2 + 0.04, -0.04, 0.0, -0.5, 0.0])
     _place(model, data, beta, "ref", 0.0, "centre")
-    touching = {model.geom(g).name for pair in data.contact.geom[:data.ncon] for g in pair}
+    touching = {model.geom(g).name for pair in data.contact.geom[: data.ncon] for g in pair}
     assert "foot_opp" not in touching and {"link2", "link3"} <= touching
     s = classify(model, data)
     assert s.ground_contact and s.ref == "flat" and s.opp == "none"

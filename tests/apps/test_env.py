@@ -102,7 +102,8 @@ def test_foot_angle_is_alpha_and_opposite_foot_angle_matches_its_body_frame(phys
         _set(physics, q)
         assert physics.foot_angle("ref") == pytest.approx(env._wrap(q[2]), abs=1e-12)
         assert physics.foot_angle("ref") == pytest.approx(
-            math.atan2(math.sin(physics.data.qpos[2]), math.cos(physics.data.qpos[2])), abs=1e-12)
+            math.atan2(math.sin(physics.data.qpos[2]), math.cos(physics.data.qpos[2])), abs=1e-12
+        )
         # Angle of the opposite foot's local x axis in the world x-z plane, read from MuJoCo.
         xmat = physics.named.data.xmat["foot_opp"].reshape(3, 3)
         phi = math.atan2(xmat[2, 0], xmat[0, 0])
@@ -113,20 +114,39 @@ def _standing_q(beta=(0, 0, 0, 0, 0), xi=0.0, sink=-env._INIT_ETA):
     return np.array([xi, -sink, 0.0, *beta])
 
 
-@pytest.mark.parametrize("name, q, z, feet", [
-    ("flat on ref", _standing_q(), 2, ("flat", "none")),
-    # alpha > 0 lowers the -x edge: tilted about the left edge, z = 3; the mirror is z = 1.
-    ("left edge", np.array([0, 0.1 * math.sin(0.2) - 2e-5, 0.2, -0.2, 0, 0, 0, 0]), 3,
-     ("left", "none")),
-    ("right edge", np.array([0, 0.1 * math.sin(0.2) - 2e-5, -0.2, 0.2, 0, 0, 0, 0]), 1,
-     ("right", "none")),
-    # Upside down: alpha = pi hangs the chain below the reference foot, the opposite foot flat.
-    ("flat on opp", np.array([0, 2 * HF + 4 * L - 2e-5, math.pi, 0, 0, 0, 0, 0]), 5,
-     ("none", "flat")),
-    # An arch: up, across 2 l, down; both soles flat on the floor (double support).
-    ("arch", np.array([0, -2e-5, 0, 0, -math.pi / 2, 0, -math.pi / 2, 0]), None,
-     ("flat", "flat")),
-])
+@pytest.mark.parametrize(
+    "name, q, z, feet",
+    [
+        ("flat on ref", _standing_q(), 2, ("flat", "none")),
+        # alpha > 0 lowers the -x edge: tilted about the left edge, z = 3; the mirror is z = 1.
+        (
+            "left edge",
+            np.array([0, 0.1 * math.sin(0.2) - 2e-5, 0.2, -0.2, 0, 0, 0, 0]),
+            3,
+            ("left", "none"),
+        ),
+        (
+            "right edge",
+            np.array([0, 0.1 * math.sin(0.2) - 2e-5, -0.2, 0.2, 0, 0, 0, 0]),
+            1,
+            ("right", "none"),
+        ),
+        # Upside down: alpha = pi hangs the chain below the reference foot, the opposite foot flat.
+        (
+            "flat on opp",
+            np.array([0, 2 * HF + 4 * L - 2e-5, math.pi, 0, 0, 0, 0, 0]),
+            5,
+            ("none", "flat"),
+        ),
+        # An arch: up, across 2 l, down; both soles flat on the floor (double support).
+        (
+            "arch",
+            np.array([0, -2e-5, 0, 0, -math.pi / 2, 0, -math.pi / 2, 0]),
+            None,
+            ("flat", "flat"),
+        ),
+    ],
+)
 def test_contact_mode_in_known_configurations(physics, name, q, z, feet):
     _set(physics, q)
     state = physics.contact_state()
@@ -137,9 +157,15 @@ def test_contact_mode_in_known_configurations(physics, name, q, z, feet):
 
 
 # The conventions' table of modes, by the two foot states (both feet touching: no z).
-_Z_OF_FEET = {("none", "none"): 0, ("right", "none"): 1, ("flat", "none"): 2,
-              ("left", "none"): 3, ("none", "right"): 4, ("none", "flat"): 5,
-              ("none", "left"): 6}
+_Z_OF_FEET = {
+    ("none", "none"): 0,
+    ("right", "none"): 1,
+    ("flat", "none"): 2,
+    ("left", "none"): 3,
+    ("none", "right"): 4,
+    ("none", "flat"): 5,
+    ("none", "left"): 6,
+}
 _NEAR_EDGE = 2e-3  # m: a contact point this close (x-z) to a sole edge site is on that edge
 
 
@@ -209,8 +235,9 @@ def test_contact_mode_agrees_with_edge_forces_along_an_episode(ankle):
 def test_support_and_security_bounds_of_a_flat_foot(physics):
     _set(physics, _standing_q(xi=0.3))
     np.testing.assert_allclose(physics.support(), [0.3 - LF / 2, 0.3 + LF / 2], atol=1e-12)
-    np.testing.assert_allclose(physics.security_bounds(0.02), [0.3 - LF / 2 + 0.02,
-                                                                0.3 + LF / 2 - 0.02], atol=1e-12)
+    np.testing.assert_allclose(
+        physics.security_bounds(0.02), [0.3 - LF / 2 + 0.02, 0.3 + LF / 2 - 0.02], atol=1e-12
+    )
     with pytest.raises(ValueError, match="margin"):
         physics.security_bounds(0.2)
     _set(physics, np.array([0, 0.5, 0, 0, 0, 0, 0, 0]))  # in the air

@@ -1,6 +1,10 @@
 """The walking gait: key-pose design checked against the kinematics, and the walk's behaviour
 read from its logs (the paper's Figs. 5-6: without correction unwanted tilting in the stable
-phases makes the robot fall within a few steps; with correction it walks periodically)."""
+phases makes the robot fall within a few steps; with correction it walks periodically).
+
+Pins: the walk's thresholds (20 steps, progress per cycle within 25 %, 0.1 s flat stance per
+foot and cycle) are regression bounds around the shipped design's runs, with margin.
+"""
 
 import math
 
@@ -10,8 +14,7 @@ import pytest
 from tiltbot_mj import load_model
 from tiltbot_mj.motions import gait
 from tiltbot_mj.motions import stepover as motions
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
+from tiltbot_mj.sim import rollout, scenario
 
 
 @pytest.fixture(scope="module")
@@ -31,13 +34,15 @@ def walk_log(model, walk):
 
 @pytest.fixture(scope="module", params=["mujoco", "hybrid"])
 def open_loop_log(model, request):
-    # the paper's result in both engines (README, "Both engines")
-    return rollout.run(model, scenario.load("walk", ["control.correction=false"]),
-                       engine=request.param)
+    # the paper's result in both engines (docs/motions.md)
+    return rollout.run(
+        model, scenario.load("walk", ["control.correction=false"]), engine=request.param
+    )
 
 
 def _hip_x(model, q):
     import mujoco
+
     d = mujoco.MjData(model)
     d.qpos[:] = q
     mujoco.mj_kinematics(model, d)
@@ -73,16 +78,23 @@ def test_cycle_is_closed_and_its_second_step_is_the_swapped_first():
     np.testing.assert_allclose(poses[-1], poses[0])
     for k in range(n):
         d = poses[n + k] - motions.swap(poses[k])
-        np.testing.assert_allclose(np.remainder(d + math.pi, 2 * math.pi) - math.pi, 0,
-                                   atol=1e-9)
+        np.testing.assert_allclose(np.remainder(d + math.pi, 2 * math.pi) - math.pi, 0, atol=1e-9)
     assert np.abs(np.diff(poses, axis=0)).max() < math.pi  # no joint turns a revolution
 
 
 def test_real_steps_ignores_short_rocks():
     dt = 1e-3
     # ref stance 0.5 s, a 20 ms rock onto opp, ref again, then opp 0.5 s, ref 0.5 s
-    z = np.concatenate([np.full(500, 2), np.full(20, 5), np.full(300, 2), np.full(50, -1),
-                        np.full(500, 5), np.full(500, 1)])
+    z = np.concatenate(
+        [
+            np.full(500, 2),
+            np.full(20, 5),
+            np.full(300, 2),
+            np.full(50, -1),
+            np.full(500, 5),
+            np.full(500, 1),
+        ]
+    )
     t = np.arange(z.size) * dt
     assert gait.real_steps(t, z) == 2
     np.testing.assert_allclose(gait.touchdown_times(t, z), [0.0, 0.87, 1.37], atol=1e-9)
@@ -90,8 +102,10 @@ def test_real_steps_ignores_short_rocks():
         gait.real_steps(t[:-1], z)
 
 
+@pytest.mark.slow
 def test_without_correction_unwanted_tilting_makes_it_fall_within_a_few_steps(
-        model, walk, open_loop_log):
+    model, walk, open_loop_log
+):
     log = open_loop_log
     assert log.fell
     steps = gait.real_steps(log.t, log.z)
@@ -113,6 +127,7 @@ def test_without_correction_unwanted_tilting_makes_it_fall_within_a_few_steps(
     assert np.any(outside[flat & stable])
 
 
+@pytest.mark.slow
 def test_walk_with_correction_walks_twenty_regular_steps(model, walk, walk_log):
     log = walk_log
     assert not log.fell
@@ -125,6 +140,7 @@ def test_walk_with_correction_walks_twenty_regular_steps(model, walk, walk_log):
     assert _hip_x(model, log.q[-1]) - _hip_x(model, log.q[0]) > 20 * 0.03
 
 
+@pytest.mark.slow
 def test_walk_with_correction_is_periodic(model, walk, walk_log):
     """After a transient the hip advances by the same amount each cycle (two steps) and the
     stance foot alternates; each foot has flat stance phases and the intended toe tilt."""
@@ -134,8 +150,10 @@ def test_walk_with_correction_is_periodic(model, walk, walk_log):
     n = int(round(T / dt))
     t0 = walk.trajectory.t_start
     k0 = int(round((t0 + 3 * T) / dt))  # skip three cycles of transient
-    adv = [_hip_x(model, log.q[k0 + (j + 1) * n]) - _hip_x(model, log.q[k0 + j * n])
-           for j in range((len(log.t) - 1 - k0) // n)]
+    adv = [
+        _hip_x(model, log.q[k0 + (j + 1) * n]) - _hip_x(model, log.q[k0 + j * n])
+        for j in range((len(log.t) - 1 - k0) // n)
+    ]
     adv = np.array(adv)
     assert adv.size >= 5
     assert np.all(adv > 0)
@@ -145,13 +163,14 @@ def test_walk_with_correction_is_periodic(model, walk, walk_log):
     # z = 4: opposite foot, right edge; walking towards +x the right edge is the toe)
     z = log.z
     for j in range(adv.size):
-        seg = z[k0 + j * n:k0 + (j + 1) * n]
+        seg = z[k0 + j * n : k0 + (j + 1) * n]
         for mode in (2, 5):
             assert np.count_nonzero(seg == mode) * dt >= 0.1, (j, mode)
         for mode in (1, 4):
             assert np.any(seg == mode), (j, mode)
 
 
+@pytest.mark.slow
 def test_walk_with_correction_walks_in_the_hybrid_engine_too(model, walk, walk_log):
     # The same scenario and controller on the rigid-contact hybrid model (Coulomb friction):
     # the first seven steps walk there as well, without a fall or an error, and the stance
@@ -178,6 +197,7 @@ def test_knee_forward_branch_keeps_the_swing_foot_above_the_ground():
         beta = np.array([traj(t)[0] for t in ts])
         low = min(motions.pose(np.r_[0.0, 0.0, 0.0, b]).opp_edges[:, 1].min() for b in beta)
         return low, beta[:, 3]
+
     low, knee = lowest(gait.WalkParams(time_scale=1.4))
     assert low < -0.01 and knee.min() < 0 < knee.max()
     low, knee = lowest(gait.WalkParams(time_scale=1.4, start_guess=gait.KNEE_FORWARD))
@@ -187,9 +207,11 @@ def test_knee_forward_branch_keeps_the_swing_foot_above_the_ground():
 def test_walk_designs_have_whole_millisecond_legs_and_are_judged_in_both_engines():
     from tiltbot_mj.motions import designs
     from tiltbot_mj.studies import designs as evaluation
+
     # the shipped design moved by 5 % (not rounded): its legs are still whole milliseconds
-    params = evaluation.perturbed({k: v for k, v in designs.WALK.items() if k != "start_guess"},
-                                  0, 0.05, digits=None)
+    params = evaluation.perturbed(
+        {k: v for k, v in designs.WALK.items() if k != "start_guess"}, 0, 0.05, digits=None
+    )
     assert all(abs(v / designs.WALK[k] - 1) > 1e-6 for k, v in params.items())
     d = designs.walk_dict(dict(params, start_guess=gait.KNEE_FORWARD))
     legs = np.array(d["trajectory"]["durations"])
@@ -198,8 +220,12 @@ def test_walk_designs_have_whole_millisecond_legs_and_are_judged_in_both_engines
     assert abs(T * 1000 - round(T * 1000)) < 1e-6  # whole control steps per period
     with pytest.raises(ValueError, match="leg_resolution must be a positive"):
         gait.scenario_dict(gait.WalkParams(time_scale=1.4), leg_resolution=0.0)
-    ok = {("mujoco", True): (False, None, 8, 1.0), ("hybrid", True): (False, None, 8, 1.0),
-          ("mujoco", False): (True, 3.0, 2, 0.3), ("hybrid", False): (True, 4.0, 2, 0.3)}
+    ok = {
+        ("mujoco", True): (False, None, 8, 1.0),
+        ("hybrid", True): (False, None, 8, 1.0),
+        ("mujoco", False): (True, 3.0, 2, 0.3),
+        ("hybrid", False): (True, 4.0, 2, 0.3),
+    }
     paper = evaluation.walk_paper_result
     assert paper(ok)
     assert not paper({**ok, ("hybrid", False): (False, None, 8, 1.0)})

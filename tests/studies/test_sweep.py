@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 
 from tiltbot_mj.apps import cli
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
-from tiltbot_mj.studies import sweep
+from tiltbot_mj.sim import rollout, scenario
 from tiltbot_mj.sim.log import RolloutLog
+from tiltbot_mj.studies import sweep
 
 L, HF = 0.205, 0.00706
 
@@ -64,10 +63,17 @@ def test_random_sets_are_seeded_uniform_draws():
     assert sweep.plan(ps, random=5, seed=12) != got
 
 
-@pytest.mark.parametrize("text, match", [
-    ("control.kp", "KEY=LO:HI:N"), ("control.kp=1:x:3", "numbers"), ("control.kp=3:1:2", "LO > HI"),
-    ("control.kp=1:2:0", "positive"), ("control.kp=1:2:1", "N = 1"), ("control.kp=1:inf:2", "finite"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("control.kp", "KEY=LO:HI:N"),
+        ("control.kp=1:x:3", "numbers"),
+        ("control.kp=3:1:2", "LO > HI"),
+        ("control.kp=1:2:0", "positive"),
+        ("control.kp=1:2:1", "N = 1"),
+        ("control.kp=1:inf:2", "finite"),
+    ],
+)
 def test_bad_params_are_rejected(text, match):
     with pytest.raises(ValueError, match=match):
         sweep.parse_param(text)
@@ -76,8 +82,9 @@ def test_bad_params_are_rejected(text, match):
 def test_element_override_keeps_the_other_elements():
     base = scenario.load("stand", BASE)
     ps = _params(["trajectory.amplitude[1]=0:1:2", "trajectory.offset[4]=0:1:2"])
-    sets = sweep.job_overrides(base, {"trajectory.amplitude[1]": 0.25,
-                                      "trajectory.offset[4]": -0.5}, ps)
+    sets = sweep.job_overrides(
+        base, {"trajectory.amplitude[1]": 0.25, "trajectory.offset[4]": -0.5}, ps
+    )
     sc = scenario.load("stand", BASE + sets)
     want_amp = list(base.trajectory.amplitude)
     want_amp[1] = 0.25
@@ -85,8 +92,9 @@ def test_element_override_keeps_the_other_elements():
     want_off[4] = -0.5
     assert sc.trajectory.amplitude == want_amp and sc.trajectory.offset == want_off
     with pytest.raises(ValueError, match="out of range"):
-        sweep.job_overrides(base, {"trajectory.amplitude[7]": 0.0},
-                            _params(["trajectory.amplitude[7]=0:1:2"]))
+        sweep.job_overrides(
+            base, {"trajectory.amplitude[7]": 0.0}, _params(["trajectory.amplitude[7]=0:1:2"])
+        )
 
 
 # ------------------------------------------------------------------ metrics
@@ -105,10 +113,18 @@ def test_metrics_of_a_synthetic_log(model):
     zmp = np.array([0.0, 0.05, np.nan, -0.07, 0.01])
     bounds = np.array([[-0.08, 0.08]] * 2 + [[np.nan, np.nan]] + [[-0.08, 0.08]] * 2)
     # rows 0.1 s apart: each stance lasts 0.2 s, long enough to count as a step
-    log = RolloutLog(t=np.arange(n) * 0.1, q=np.array([q0, q0, q0, q0, q1]), qd=np.zeros((n, 8)),
-                     tau=np.zeros((n, 5)), z=np.array([2, 2, 0, 5, 5]), zmp=zmp,
-                     filter_active=np.array([1, 0, 0, 1, 1], bool), zmp_bounds=bounds,
-                     fell=True, fall_time=0.4)
+    log = RolloutLog(
+        t=np.arange(n) * 0.1,
+        q=np.array([q0, q0, q0, q0, q1]),
+        qd=np.zeros((n, 8)),
+        tau=np.zeros((n, 5)),
+        z=np.array([2, 2, 0, 5, 5]),
+        zmp=zmp,
+        filter_active=np.array([1, 0, 0, 1, 1], bool),
+        zmp_bounds=bounds,
+        fell=True,
+        fall_time=0.4,
+    )
     m = sweep.metrics(model, log)
     assert m["distance"] == pytest.approx(_hip_x(q1) - _hip_x(q0), abs=1e-12)
     assert m["zmp_margin"] == pytest.approx(0.01)  # row 3: -0.07 is 0.01 inside b_lower
@@ -130,8 +146,14 @@ def test_rows_match_direct_rollouts_and_files_agree(one_worker, model):
     assert [r["job"] for r in res.rows] == [0, 1, 2, 3]
     # Job 2 is kp = 600, amplitude[2] = 0.05: run it here, directly.
     base = scenario.load("stand", BASE)
-    sc = scenario.load("stand", BASE + ["control.kp=600.0"] + sweep.job_overrides(
-        base, {"control.kp": 600.0, "trajectory.amplitude[2]": 0.05}, _params()))
+    sc = scenario.load(
+        "stand",
+        BASE
+        + ["control.kp=600.0"]
+        + sweep.job_overrides(
+            base, {"control.kp": 600.0, "trajectory.amplitude[2]": 0.05}, _params()
+        ),
+    )
     direct = sweep.metrics(model, rollout.run(model, sc))
     row = res.rows[2]
     assert (row["control.kp"], row["trajectory.amplitude[2]"]) == (600.0, 0.05)
@@ -141,11 +163,22 @@ def test_rows_match_direct_rollouts_and_files_agree(one_worker, model):
 
     with open(out / "results.csv") as f:
         lines = list(csv.DictReader(f))
-    assert list(lines[0]) == ["job", "control.kp", "trajectory.amplitude[2]", "fell",
-                              "fall_time", "stance_changes", "distance", "zmp_margin",
-                              "filter_active_fraction", "incomplete", "wall_s"]
+    assert list(lines[0]) == [
+        "job",
+        "control.kp",
+        "trajectory.amplitude[2]",
+        "fell",
+        "fall_time",
+        "stance_changes",
+        "distance",
+        "zmp_margin",
+        "filter_active_fraction",
+        "incomplete",
+        "wall_s",
+    ]
     assert [float(x["distance"]) for x in lines] == [r["distance"] for r in res.rows]
     import pyarrow.parquet as pq
+
     table = pq.read_table(out / "results.parquet").to_pylist()
     _same(table, res.rows)
     meta = json.loads((out / "sweep.json").read_text())
@@ -164,12 +197,18 @@ def test_dask_local_cluster_gives_the_same_table(one_worker, tmp_path):
     distributed = pytest.importorskip("distributed")
     _, res1 = one_worker
     # In-process workers (light), but a real TCP scheduler on loopback, as a remote one would be.
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=2,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
-        res = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE,
-                              dask_scheduler=cluster.scheduler_address)
+        res = sweep.run_sweep(
+            "stand", _params(), tmp_path, overrides=BASE, dask_scheduler=cluster.scheduler_address
+        )
     assert res.workers == 2
     _same(_table(res.rows), _table(res1.rows))
 
@@ -182,8 +221,9 @@ def test_interrupted_sweep_resumes_and_keeps_finished_rows(one_worker, tmp_path)
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=1,
-                        progress=stop_after_two)
+        sweep.run_sweep(
+            "stand", _params(), tmp_path, overrides=BASE, workers=1, progress=stop_after_two
+        )
     lines = (tmp_path / sweep.JOURNAL).read_text().splitlines()
     assert len(lines) >= 2 and not (tmp_path / "results.csv").exists()
     kept = {json.loads(x)["row"]["job"]: json.loads(x)["row"]["wall_s"] for x in lines}
@@ -210,11 +250,22 @@ def test_a_different_sweep_in_the_same_directory_needs_force(one_worker):
 
 def test_command_line(tmp_path, capsys):
     out = tmp_path / "s"
-    argv = ["sweep", "walk", "--param", "control.kp=300:500:2", "--workers", "1",
-            "--out", str(out), "--quiet"] + [a for s in BASE for a in ("--set", s)]
+    argv = [
+        "sweep",
+        "walk",
+        "--param",
+        "control.kp=300:500:2",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--quiet",
+    ] + [a for s in BASE for a in ("--set", s)]
     assert cli.main(argv) == 0
     assert {p.name for p in out.iterdir()} >= set(sweep.OUTPUTS) | {sweep.JOURNAL}
     assert cli.main(["sweep", "walk", "--param", "control.kp=3:1:2", "--out", str(out)]) == 2
     assert "LO > HI" in capsys.readouterr().err
-    assert cli.main(["sweep", "walk", "--param", "control.nope=1:2:2", "--out",
-                     str(tmp_path / "t")]) == 2
+    assert (
+        cli.main(["sweep", "walk", "--param", "control.nope=1:2:2", "--out", str(tmp_path / "t")])
+        == 2
+    )

@@ -8,9 +8,16 @@ from tiltbot_mj.sim.log import RolloutLog, stance_runs
 def _log(z, dt=1e-3):
     z = np.asarray(z)
     n = z.size
-    return RolloutLog(t=np.arange(n) * dt, q=np.zeros((n, 8)), qd=np.zeros((n, 8)),
-                      tau=np.zeros((n, 5)), z=z, zmp=np.full(n, np.nan),
-                      filter_active=np.zeros(n, bool), zmp_bounds=np.full((n, 2), np.nan))
+    return RolloutLog(
+        t=np.arange(n) * dt,
+        q=np.zeros((n, 8)),
+        qd=np.zeros((n, 8)),
+        tau=np.zeros((n, 5)),
+        z=z,
+        zmp=np.full(n, np.nan),
+        filter_active=np.zeros(n, bool),
+        zmp_bounds=np.full((n, 2), np.nan),
+    )
 
 
 def test_modes_list_each_change_with_its_start_time():

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from tiltbot_mj import load_model
-from tiltbot_mj.studies import analyze, floquet, stroboscopic
 from tiltbot_mj.apps import cli
 from tiltbot_mj.sim import scenario
+from tiltbot_mj.studies import analyze, floquet, stroboscopic
 
 
 def test_fd_jacobian_of_a_linear_map_is_exact():
@@ -28,11 +28,17 @@ def test_fd_jacobian_of_the_pendulum_flow_map_matches_the_closed_form():
 
     def flow(x):
         th, om = x
-        return np.array([th * math.cos(w * T) + om * math.sin(w * T) / w,
-                         -th * w * math.sin(w * T) + om * math.cos(w * T)])
+        return np.array(
+            [
+                th * math.cos(w * T) + om * math.sin(w * T) / w,
+                -th * w * math.sin(w * T) + om * math.cos(w * T),
+            ]
+        )
+
     J = analyze.fd_jacobian(flow, np.zeros(2), eps=1e-4)
-    exact = np.array([[math.cos(w * T), math.sin(w * T) / w],
-                      [-w * math.sin(w * T), math.cos(w * T)]])
+    exact = np.array(
+        [[math.cos(w * T), math.sin(w * T) / w], [-w * math.sin(w * T), math.cos(w * T)]]
+    )
     np.testing.assert_allclose(J, exact, atol=1e-8)
     lam = analyze.floquet_multipliers(J)
     np.testing.assert_allclose(np.abs(lam), 1.0, atol=1e-8)
@@ -41,7 +47,7 @@ def test_fd_jacobian_of_the_pendulum_flow_map_matches_the_closed_form():
 def test_fd_jacobian_of_a_nonlinear_map_has_second_order_error():
     f = lambda x: np.array([math.sin(x[0]) * x[1], x[0] ** 3])  # noqa: E731
     x0 = np.array([0.4, -1.3])
-    exact = np.array([[math.cos(0.4) * -1.3, math.sin(0.4)], [3 * 0.4 ** 2, 0.0]])
+    exact = np.array([[math.cos(0.4) * -1.3, math.sin(0.4)], [3 * 0.4**2, 0.0]])
     e1 = np.abs(analyze.fd_jacobian(f, x0, 1e-2) - exact).max()
     e2 = np.abs(analyze.fd_jacobian(f, x0, 5e-3) - exact).max()
     assert e2 < e1 / 3  # halving eps cuts the error by about 4
@@ -58,6 +64,7 @@ def test_bad_input_raises():
 
 def test_return_map_simulation_reproduces_the_rollout():
     from tiltbot_mj.sim import rollout
+
     m = load_model()
     sc = scenario.load("walk", ["sim.duration=1.5"])
     rm = analyze.ReturnMap(m, sc)
@@ -73,6 +80,7 @@ def test_lift_puts_the_state_on_the_section():
     # the lifted state has the opposite sole at the section height, the toe edge where the
     # fixed point had it and at rest, and its section coordinates are the ones lifted
     import mujoco
+
     m = load_model()
     sc = scenario.load("walk")
     rm = analyze.ReturnMap(m, sc)
@@ -88,8 +96,7 @@ def test_lift_puts_the_state_on_the_section():
     assert abs(d.site("opp_sole").xpos[2] - rm.height) < 1e-9
     np.testing.assert_allclose(d.site("ref_edge_pos").xpos[[0, 2]], rm.base["toe"], atol=1e-9)
     v = np.zeros(6)
-    mujoco.mj_objectVelocity(rm.m, d, mujoco.mjtObj.mjOBJ_SITE, d.site("ref_edge_pos").id,
-                             v, 0)
+    mujoco.mj_objectVelocity(rm.m, d, mujoco.mjtObj.mjOBJ_SITE, d.site("ref_edge_pos").id, v, 0)
     np.testing.assert_allclose(v[3:][[0, 2]], rm.base["toe_vel"], atol=1e-9)
 
 
@@ -106,6 +113,7 @@ def test_structured_jacobian_steps_around_a_jump():
     def evaluate(x):
         side = bool(x[0] > c)
         return A @ x + jump * side, side
+
     x0 = np.array([c - 2e-4, 0.1, -0.2])
     J_plain = analyze.fd_jacobian(lambda x: evaluate(x)[0], x0, 1e-3)
     assert np.abs(J_plain - A).max() > 100  # the jump / (2 eps)
@@ -118,7 +126,7 @@ def test_structured_jacobian_converges_on_a_smooth_map():
     # smooth map with a known Jacobian: the error falls like eps^2 and the moduli agree
     f = lambda x: np.array([math.sin(x[0]) * x[1], x[0] ** 3 + x[1]])  # noqa: E731
     x0 = np.array([0.4, -1.3])
-    exact = np.array([[math.cos(0.4) * -1.3, math.sin(0.4)], [3 * 0.4 ** 2, 1.0]])
+    exact = np.array([[math.cos(0.4) * -1.3, math.sin(0.4)], [3 * 0.4**2, 1.0]])
     ev = lambda x: (f(x), 0)  # noqa: E731
     e1 = np.abs(analyze.structured_jacobian(ev, x0, 1e-2, 0)[0] - exact).max()
     J4 = analyze.structured_jacobian(ev, x0, 2.5e-3, 0)[0]
@@ -128,11 +136,13 @@ def test_structured_jacobian_converges_on_a_smooth_map():
     assert not floquet.moduli_agree([2.0, 0.0], [2.5, 0.0])
 
 
+@pytest.mark.slow
 def test_stroboscopic_map_reproduces_the_hybrid_rollout():
     # restarting the hybrid engine at the section (z = 2, clock shifted) gives the rollout's
     # state one period later: the section state (beta, beta_dot) is the whole state there
     # (a cycle after the approach from the standing start, so that the next section is flat too)
     from tiltbot_mj.sim import rollout
+
     m = load_model()
     sc = scenario.load("walk")
     sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES - 1)
@@ -140,13 +150,14 @@ def test_stroboscopic_map_reproduces_the_hybrid_rollout():
     log = rollout.run(m, stroboscopic.with_duration(sc, sm.t_s + sm.period), engine="hybrid")
     k = int(round(sm.t_s / sm.dt))
     assert log.z[k] == 2 and log.z[-1] == 2
-    np.testing.assert_allclose(log.q[k, 1:3], 0, atol=1e-12)    # eta, alpha of a flat foot
-    np.testing.assert_allclose(log.qd[k, :3], 0, atol=1e-12)    # the foot at rest
+    np.testing.assert_allclose(log.q[k, 1:3], 0, atol=1e-12)  # eta, alpha of a flat foot
+    np.testing.assert_allclose(log.qd[k, :3], 0, atol=1e-12)  # the foot at rest
     x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
     y, _ = sm.evaluate(x)
     np.testing.assert_allclose(y, np.concatenate([log.q[-1, 3:], log.qd[-1, 3:]]), atol=1e-9)
 
 
+@pytest.mark.slow
 def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_two_eps():
     # Hybrid engine, stroboscopic section after the approach from the standing start
     # (analyze.HYBRID_CYCLES cycles): the section state is a fixed point of the return map,
@@ -174,8 +185,7 @@ def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_tw
     lam = np.linalg.eigvals(J)
     tol = analyze.CONVERGENCE_ATOL * max(1.0, np.abs(lam).max())
     Jr = (fp - fm) / (2 * h)
-    np.testing.assert_allclose(Jr, J @ r, atol=tol + analyze.CONVERGENCE_RTOL
-                               * np.abs(J @ r).max())
+    np.testing.assert_allclose(Jr, J @ r, atol=tol + analyze.CONVERGENCE_RTOL * np.abs(J @ r).max())
     # stable: all multipliers inside the unit circle (the joints contract through the PD
     # gains, and the flat stance at the section leaves no free tilt; README)
     assert np.abs(lam).max() < 1.0
@@ -192,8 +202,10 @@ def test_a_periodic_cosine_scenario_has_a_section_too():
     m = load_model()
     sc = scenario.load("stand", ["sim.duration=1"])
     assert stroboscopic.loop_start(sc.trajectory_obj()) == sc.trajectory.t_start
-    assert stroboscopic.loop_start(scenario.load("walk").trajectory_obj()) == \
-        scenario.load("walk").trajectory.t_start  # loop_from = 0
+    assert (
+        stroboscopic.loop_start(scenario.load("walk").trajectory_obj())
+        == scenario.load("walk").trajectory.t_start
+    )  # loop_from = 0
     sm = analyze.StroboscopicMap(m, sc, phase=None, cycle=0)
     assert sm.period == pytest.approx(sc.trajectory_obj().period()) and math.isfinite(sm.period)
     assert sm.approach.z[int(round(sm.t_s / sm.dt))] == 2

@@ -5,8 +5,9 @@ import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
-import tiltbot_mj.gym as tgym  # noqa: E402  (registers the ids)
 from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import tiltbot_mj.gym as tgym  # noqa: E402  (registers the ids)
 
 IDS = sorted(tgym.ENV_IDS)
 
@@ -79,12 +80,19 @@ def test_a_new_users_script_renders_headless():
     """gymnasium imported first, as a user would; rendering must not reach for GLFW."""
     import subprocess
     import sys
-    code = ("import gymnasium\nimport tiltbot_mj.gym\n"
-            "e = gymnasium.make('tiltbot_mj/Walk-v0')\ne.reset(seed=0)\n"
-            "f = e.render()\nprint(f.shape, f.std() > 0)\n")
-    env = {k: v for k, v in __import__("os").environ.items()
-           if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         timeout=60)
+
+    code = (
+        "import gymnasium\nimport tiltbot_mj.gym\n"
+        "e = gymnasium.make('tiltbot_mj/Walk-v0')\ne.reset(seed=0)\n"
+        "f = e.render()\nprint(f.shape, f.std() > 0)\n"
+    )
+    env = {
+        k: v
+        for k, v in __import__("os").environ.items()
+        if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")
+    }
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split("\n")[-2] == "(360, 480, 3) True"

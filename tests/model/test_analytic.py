@@ -19,7 +19,7 @@ import tiltbot_mj
 from tiltbot_mj.model.analytic import AnalyticModel
 from tiltbot_mj.model.mjcf import EDGE_SITES, Params
 
-ROOT = pathlib.Path(__file__).resolve().parent.parent
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 N_STATES = 1000
 
 
@@ -80,16 +80,19 @@ def test_kinematics_match_mujoco(model, data, am):
     qs, qds = random_states(N_STATES, 3)
     for q, qd in zip(qs, qds):
         set_state(model, data, q, qd)
-        np.testing.assert_allclose(am.edge_positions(q), data.site_xpos[site_ids][:, [0, 2]],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            am.edge_positions(q), data.site_xpos[site_ids][:, [0, 2]], rtol=0, atol=1e-12
+        )
         jac = am.edge_jacobians(q)
         for k, sid in enumerate(site_ids):
             mujoco.mj_jacSite(model, data, jacp, None, sid)
             np.testing.assert_allclose(jac[k], jacp[[0, 2]], rtol=0, atol=1e-10)
-        np.testing.assert_allclose(am.sole_centres(q), data.site_xpos[sole_ids][:, [0, 2]],
-                                   rtol=0, atol=1e-12)
-        np.testing.assert_allclose(am.joint_positions(q), data.xanchor[joint_ids][:, [0, 2]],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            am.sole_centres(q), data.site_xpos[sole_ids][:, [0, 2]], rtol=0, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            am.joint_positions(q), data.xanchor[joint_ids][:, [0, 2]], rtol=0, atol=1e-12
+        )
         np.testing.assert_allclose(am.com(q), data.subtree_com[0, [0, 2]], rtol=0, atol=1e-12)
         mujoco.mj_jacSubtreeCom(model, data, jacp, 0)
         np.testing.assert_allclose(am.com_jacobian(q), jacp[[0, 2]], rtol=0, atol=1e-10)
@@ -97,8 +100,9 @@ def test_kinematics_match_mujoco(model, data, am):
         angles = am.foot_angles(q)
         for k, bid in enumerate(foot_ids):
             xmat = data.xmat[bid].reshape(3, 3)
-            np.testing.assert_allclose([np.cos(angles[k]), np.sin(angles[k])],
-                                       xmat[[0, 2], 0], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(
+                [np.cos(angles[k]), np.sin(angles[k])], xmat[[0, 2], 0], rtol=0, atol=1e-12
+            )
             mujoco.mj_jacBody(model, data, None, jacr, bid)
             np.testing.assert_array_equal(am.foot_angle_jacobians()[k], -jacr[1])
     assert am.foot_angles(qs[0])[1] == pytest.approx(qs[0][2:].sum() + np.pi, abs=1e-12)
@@ -113,8 +117,7 @@ def test_edge_bias_matches_mj_jacdot_and_finite_differences(model, data, am):
         set_state(model, data, q, qd)
         jqd = am.edge_bias(q, qd)
         for k, sid in enumerate(site_ids):
-            mujoco.mj_jacDot(model, data, jdot, None, data.site_xpos[sid],
-                             model.site_bodyid[sid])
+            mujoco.mj_jacDot(model, data, jdot, None, data.site_xpos[sid], model.site_bodyid[sid])
             ref = (jdot @ qd)[[0, 2]]
             assert np.max(np.abs(jqd[k] - ref)) <= 1e-10 * max(1.0, np.max(np.abs(ref)))
         # d/dt J along the motion, by a central difference of the analytic Jacobian
@@ -132,8 +135,9 @@ def test_energies_match_mujoco():
         assert am.potential_energy(q) == pytest.approx(data.energy[0], rel=1e-12, abs=1e-12)
         assert am.kinetic_energy(q, qd) == pytest.approx(data.energy[1], rel=1e-12)
         # U from the body velocities equals 1/2 qd^T M qd from the (separately generated) M
-        assert am.kinetic_energy(q, qd) == pytest.approx(0.5 * qd @ am.mass_matrix(q) @ qd,
-                                                         rel=1e-12)
+        assert am.kinetic_energy(q, qd) == pytest.approx(
+            0.5 * qd @ am.mass_matrix(q) @ qd, rel=1e-12
+        )
 
 
 def test_dynamics_match_mujoco_in_flight():
@@ -160,7 +164,7 @@ def perturbed_model():
         model.body_mass[b] = 0.151
         model.body_ipos[b] = [0, 0, 0.087]
         model.body_inertia[b] = [6.1e-4] * 3
-    for i, b in enumerate(links[1:]):
+    for b in links[1:]:
         model.body_pos[b] = [0, 0, link_length]
     model.body_pos[links[0]] = [0, 0, foot_height]
     model.body_pos[feet[1]] = [0, 0, link_length + foot_height]
@@ -191,8 +195,9 @@ def test_parameters_enter_symbolically():
         mujoco.mj_fullM(model, data, full)
         assert rel_err(am.mass_matrix(q), full) < 1e-10
         assert rel_err(am.bias(q, qd), data.qfrc_bias) < 1e-10
-        np.testing.assert_allclose(am.edge_positions(q), data.site_xpos[site_ids][:, [0, 2]],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            am.edge_positions(q), data.site_xpos[site_ids][:, [0, 2]], rtol=0, atol=1e-12
+        )
         np.testing.assert_allclose(am.com(q), data.subtree_com[0, [0, 2]], rtol=0, atol=1e-12)
 
 
@@ -213,8 +218,7 @@ def coriolis_matrix(am, q, qd):
     and is the Christoffel-symbol C (Gamma symmetric in its two velocity slots)."""
     g = am.gravity(q)
     eye = np.eye(8)
-    return np.column_stack([((am.bias(q, qd + e) - g) - (am.bias(q, qd - e) - g)) / 4
-                            for e in eye])
+    return np.column_stack([((am.bias(q, qd + e) - g) - (am.bias(q, qd - e) - g)) / 4 for e in eye])
 
 
 def test_mdot_minus_2c_is_skew_symmetric():
@@ -236,8 +240,10 @@ def test_gravity_is_gradient_of_potential():
     am = AnalyticModel()
     h = 1e-6
     for q in random_states(50, 10)[0]:
-        grad = [(am.potential_energy(q + h * e) - am.potential_energy(q - h * e)) / (2 * h)
-                for e in np.eye(8)]
+        grad = [
+            (am.potential_energy(q + h * e) - am.potential_energy(q - h * e)) / (2 * h)
+            for e in np.eye(8)
+        ]
         assert rel_err(am.gravity(q), grad) < 1e-7
 
 
@@ -252,8 +258,15 @@ def test_energy_conserved_and_com_ballistic_in_free_flight(seed):
         return np.concatenate([y[8:], am.dynamics(y[:8], y[8:], np.zeros(5))])
 
     ts = np.linspace(0.0, 1.0, 21)
-    sol = solve_ivp(rhs, (0.0, 1.0), np.concatenate([q0, qd0]), method="DOP853",
-                    rtol=1e-12, atol=1e-12, t_eval=ts)
+    sol = solve_ivp(
+        rhs,
+        (0.0, 1.0),
+        np.concatenate([q0, qd0]),
+        method="DOP853",
+        rtol=1e-12,
+        atol=1e-12,
+        t_eval=ts,
+    )
     assert sol.success
     energy = [am.kinetic_energy(y[:8], y[8:]) + am.potential_energy(y[:8]) for y in sol.y.T]
     u0 = am.kinetic_energy(q0, qd0)
@@ -270,8 +283,12 @@ def test_energy_conserved_and_com_ballistic_in_free_flight(seed):
 # --- code and interface -----------------------------------------------------------------------
 @pytest.mark.slow  # a full symbolic derivation: about a minute, several on a busy machine
 def test_generated_code_equals_a_fresh_derivation():
-    res = subprocess.run([sys.executable, str(ROOT / "scripts" / "derive_analytic.py"), "--check"],
-                         capture_output=True, text=True, timeout=900)
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "derive_analytic.py"), "--check"],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
     assert res.returncode == 0, res.stdout + res.stderr
 
 
@@ -288,10 +305,12 @@ def _mujoco_uses(source: str) -> list[str]:
         elif isinstance(node, ast.ImportFrom):
             if (node.module or "").split(".")[0] == "mujoco":
                 uses.append(f"from {node.module}")
-            uses += [a.name for a in node.names if a.name == "mujoco"
-                     or a.name.startswith(_MJ_PREFIXES)]
-        elif isinstance(node, ast.Name) and (node.id == "mujoco" or
-                                             node.id.startswith(_MJ_PREFIXES)):
+            uses += [
+                a.name for a in node.names if a.name == "mujoco" or a.name.startswith(_MJ_PREFIXES)
+            ]
+        elif isinstance(node, ast.Name) and (
+            node.id == "mujoco" or node.id.startswith(_MJ_PREFIXES)
+        ):
             uses.append(node.id)
         elif isinstance(node, ast.Attribute) and node.attr.startswith(_MJ_PREFIXES):
             uses.append(node.attr)
@@ -301,16 +320,26 @@ def _mujoco_uses(source: str) -> list[str]:
 def _analytic_modules():
     from tiltbot_mj.model import analytic
     from tiltbot_mj.model._generated import analytic_code
+
     return analytic, analytic_code
 
 
 def test_the_scan_for_mujoco_finds_every_form_of_use():
-    for src in ("import mujoco", "import mujoco.viewer as v", "from mujoco import MjData",
-                "from mujoco import mj_forward as f", "from x import mujoco",
-                "d = MjData(m)", "mj_step(m, d)", "x = lib.mj_fullM", "y = mujoco.rollout"):
+    for src in (
+        "import mujoco",
+        "import mujoco.viewer as v",
+        "from mujoco import MjData",
+        "from mujoco import mj_forward as f",
+        "from x import mujoco",
+        "d = MjData(m)",
+        "mj_step(m, d)",
+        "x = lib.mj_fullM",
+        "y = mujoco.rollout",
+    ):
         assert _mujoco_uses(src), src
-    assert _mujoco_uses("from tiltbot_mj.model.mjcf import NU, Params\nParams.from_mjmodel(m)"
-                        ) == []
+    assert (
+        _mujoco_uses("from tiltbot_mj.model.mjcf import NU, Params\nParams.from_mjmodel(m)") == []
+    )
 
 
 def test_analytic_modules_do_not_refer_to_mujoco():
@@ -320,8 +349,11 @@ def test_analytic_modules_do_not_refer_to_mujoco():
     for mod in _analytic_modules():
         assert _mujoco_uses(inspect.getsource(mod)) == [], mod.__name__
         for name, value in vars(mod).items():
-            owner = value.__name__ if inspect.ismodule(value) else \
-                getattr(value, "__module__", None) or ""
+            owner = (
+                value.__name__
+                if inspect.ismodule(value)
+                else getattr(value, "__module__", None) or ""
+            )
             assert not str(owner).startswith("mujoco"), (mod.__name__, name, owner)
 
 
@@ -360,11 +392,14 @@ def test_no_mujoco_calls_at_evaluation_time(model):
 
 
 def test_no_sympy_at_evaluation_time():
-    code = ("import sys, numpy as np; from tiltbot_mj.analytic import AnalyticModel; "
-            "am = AnalyticModel(); am.bias(np.zeros(8), np.ones(8)); "
-            "assert 'sympy' not in sys.modules, 'sympy imported'")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         cwd=ROOT, timeout=60)
+    code = (
+        "import sys, numpy as np; from tiltbot_mj.analytic import AnalyticModel; "
+        "am = AnalyticModel(); am.bias(np.zeros(8), np.ones(8)); "
+        "assert 'sympy' not in sys.modules, 'sympy imported'"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert res.returncode == 0, res.stderr
 
 
@@ -372,11 +407,18 @@ def test_shapes_and_types():
     am = AnalyticModel()
     q, qd = (a[0] for a in random_states(1, 13))
     for arr, shape in [
-        (am.mass_matrix(q), (8, 8)), (am.bias(q, qd), (8,)), (am.gravity(q), (8,)),
-        (am.edge_positions(q), (4, 2)), (am.edge_jacobians(q), (4, 2, 8)),
-        (am.edge_bias(q, qd), (4, 2)), (am.sole_centres(q), (2, 2)),
-        (am.foot_angles(q), (2,)), (am.foot_angle_jacobians(), (2, 8)),
-        (am.joint_positions(q), (5, 2)), (am.com(q), (2,)), (am.com_jacobian(q), (2, 8)),
+        (am.mass_matrix(q), (8, 8)),
+        (am.bias(q, qd), (8,)),
+        (am.gravity(q), (8,)),
+        (am.edge_positions(q), (4, 2)),
+        (am.edge_jacobians(q), (4, 2, 8)),
+        (am.edge_bias(q, qd), (4, 2)),
+        (am.sole_centres(q), (2, 2)),
+        (am.foot_angles(q), (2,)),
+        (am.foot_angle_jacobians(), (2, 8)),
+        (am.joint_positions(q), (5, 2)),
+        (am.com(q), (2,)),
+        (am.com_jacobian(q), (2, 8)),
         (am.dynamics(q, qd, np.zeros(5)), (8,)),
     ]:
         assert arr.shape == shape and arr.dtype == np.float64
@@ -387,19 +429,25 @@ def test_shapes_and_types():
     np.testing.assert_array_equal(am.gravity(np.zeros(8, dtype=int)), am.gravity(np.zeros(8)))
 
 
-@pytest.mark.parametrize("bad, exc, text", [
-    (np.zeros(7), ValueError, "shape (8,)"),
-    (np.zeros((8, 1)), ValueError, "shape (8,)"),
-    (np.array([0, 0, np.nan, 0, 0, 0, 0, 0]), ValueError, "finite"),
-    (np.array([np.inf] + [0] * 7), ValueError, "finite"),
-    ("abcdefgh", TypeError, "real numbers"),
-    (np.zeros(8, dtype=complex), TypeError, "real numbers"),
-    ([None] * 8, ValueError, "finite"),
-])
+@pytest.mark.parametrize(
+    "bad, exc, text",
+    [
+        (np.zeros(7), ValueError, "shape (8,)"),
+        (np.zeros((8, 1)), ValueError, "shape (8,)"),
+        (np.array([0, 0, np.nan, 0, 0, 0, 0, 0]), ValueError, "finite"),
+        (np.array([np.inf] + [0] * 7), ValueError, "finite"),
+        ("abcdefgh", TypeError, "real numbers"),
+        (np.zeros(8, dtype=complex), TypeError, "real numbers"),
+        ([None] * 8, ValueError, "finite"),
+    ],
+)
 def test_bad_input_raises_one_line_error(bad, exc, text):
     am = AnalyticModel()
-    for call in (lambda: am.mass_matrix(bad), lambda: am.bias(np.zeros(8), bad),
-                 lambda: am.edge_bias(bad, np.zeros(8))):
+    for call in (
+        lambda: am.mass_matrix(bad),
+        lambda: am.bias(np.zeros(8), bad),
+        lambda: am.edge_bias(bad, np.zeros(8)),
+    ):
         with pytest.raises(exc) as info:
             call()
         assert text in str(info.value) and "\n" not in str(info.value)

@@ -40,9 +40,11 @@ class TableTrajectory:
         filter's threshold, sometimes above), accelerations from small to large enough to
         unload the foot."""
         spread = rng.choice([0.01, 0.03, 0.2])
-        self.values[float(t)] = (data.qpos[3:] + spread * rng.standard_normal(5),
-                                 data.qvel[3:] + 10 * spread * rng.standard_normal(5),
-                                 rng.choice([3.0, 30.0, 300.0]) * rng.standard_normal(5))
+        self.values[float(t)] = (
+            data.qpos[3:] + spread * rng.standard_normal(5),
+            data.qvel[3:] + 10 * spread * rng.standard_normal(5),
+            rng.choice([3.0, 30.0, 300.0]) * rng.standard_normal(5),
+        )
         self.legs[float(t)] = int(rng.integers(0, 3))
 
     def __call__(self, t):
@@ -53,8 +55,11 @@ class TableTrajectory:
 
 
 def random_state(model, data, rng):
-    data.qpos[:3] = (0.3 * rng.standard_normal(), 0.05 * rng.standard_normal(),
-                     0.3 * rng.standard_normal())
+    data.qpos[:3] = (
+        0.3 * rng.standard_normal(),
+        0.05 * rng.standard_normal(),
+        0.3 * rng.standard_normal(),
+    )
     data.qpos[3:] = BETA_A + 0.4 * rng.standard_normal(5)
     data.qvel[:] = 2.0 * rng.standard_normal(8)
     mujoco.mj_fwdPosition(model, data)
@@ -63,13 +68,17 @@ def random_state(model, data, rng):
 
 def assert_same_step(a, b):
     """Two ControlSteps agree: flags and labels exactly, numbers to RTOL."""
-    assert (a.filter_active, a.saturated, a.constraints) == (b.filter_active, b.saturated,
-                                                              b.constraints)
+    assert (a.filter_active, a.saturated, a.constraints) == (
+        b.filter_active,
+        b.saturated,
+        b.constraints,
+    )
     for name in ("tau", "beta_dd", "beta_dd_nominal", "bounds"):
         x, y = getattr(a, name), getattr(b, name)
         assert np.array_equal(np.isnan(x), np.isnan(y)), name
-        np.testing.assert_allclose(x, y, rtol=RTOL, atol=RTOL * (1.0 + np.max(np.abs(np.nan_to_num(y)))),
-                                   err_msg=name)
+        np.testing.assert_allclose(
+            x, y, rtol=RTOL, atol=RTOL * (1.0 + np.max(np.abs(np.nan_to_num(y)))), err_msg=name
+        )
     for name in ("zmp_predicted", "error_norm"):
         x, y = getattr(a, name), getattr(b, name)
         assert math.isnan(x) == math.isnan(y), name
@@ -110,12 +119,18 @@ def test_step_matches_reference_in_every_mode(model, kw):
             assert_same_step(fast.last, ref.last)
             np.testing.assert_allclose(tau, tau_ref, rtol=RTOL, atol=RTOL)
             if z in (2, 5):
-                seen.add(("active" if ref.last.filter_active else
-                          "unloaded" if math.isnan(ref.last.zmp_predicted) else "passed"))
+                seen.add(
+                    "active"
+                    if ref.last.filter_active
+                    else "unloaded"
+                    if math.isnan(ref.last.zmp_predicted)
+                    else "passed"
+                )
     assert fast.saturation_count == ref.saturation_count
     # every branch of the filter was compared
-    expected = {"active", "unloaded", "passed"} if kw.get("correction", True) else \
-        {"unloaded", "passed"}
+    expected = (
+        {"active", "unloaded", "passed"} if kw.get("correction", True) else {"unloaded", "passed"}
+    )
     assert seen == expected, seen
     if "torque_limit" in kw:
         assert ref.saturation_count > 0
@@ -128,20 +143,30 @@ def test_known_trajectories_in_the_kernel_match_their_call(model, kind):
         poses = BETA_A + 0.2 * rng.standard_normal((4, 5))
         if kind == "blend_loop":
             poses[3] = poses[1]
-        traj = CosineBlendTrajectory(poses, rng.uniform(0.2, 0.6, 3), t_start=0.3,
-                                     loop_from=1 if kind == "blend_loop" else None)
+        traj = CosineBlendTrajectory(
+            poses,
+            rng.uniform(0.2, 0.6, 3),
+            t_start=0.3,
+            loop_from=1 if kind == "blend_loop" else None,
+        )
         legs = dict(correction_legs=[0, 2])
     else:
         k = 1 if kind == "cosine1" else 3
-        traj = CosineTrajectory(BETA_A, 0.1 * rng.standard_normal((5, k)),
-                                rng.uniform(0.2, 2.0, (5, k)), rng.uniform(0, 6, (5, k)),
-                                t_start=0.4, t_end=2.2)
+        traj = CosineTrajectory(
+            BETA_A,
+            0.1 * rng.standard_normal((5, k)),
+            rng.uniform(0.2, 2.0, (5, k)),
+            rng.uniform(0, 6, (5, k)),
+            t_start=0.4,
+            t_end=2.2,
+        )
         legs = {}
     fast, ref = make_pair(model, traj, margin=0.05, **legs)
     d = mujoco.MjData(model)
     # before the start, inside, at the key poses, after the end / many cycles
-    times = np.concatenate((rng.uniform(-1.0, 4.0, 150), traj.t_start + np.array([0.0, 1e-12]),
-                            [5.0, 17.3]))
+    times = np.concatenate(
+        (rng.uniform(-1.0, 4.0, 150), traj.t_start + np.array([0.0, 1e-12]), [5.0, 17.3])
+    )
     if kind.startswith("blend"):
         times = np.concatenate((times, traj._times))
     active = 0
@@ -166,9 +191,15 @@ def test_settings_changed_after_construction_are_used(model, data):
     traj = CosineTrajectory(BETA_A, 0.1, 0.5, 0.0)
     fast, ref = make_pair(model, traj)
     random_state(model, data, rng)
-    for name, value in (("kp", 123.0), ("kd", np.full(5, 7.0)), ("margin", 0.06),
-                        ("variant", "ankle"), ("correction", False),
-                        ("torque_limit", np.full(5, 0.5)), ("error_threshold", 1e-3)):
+    for name, value in (
+        ("kp", 123.0),
+        ("kd", np.full(5, 7.0)),
+        ("margin", 0.06),
+        ("variant", "ankle"),
+        ("correction", False),
+        ("torque_limit", np.full(5, 0.5)),
+        ("error_threshold", 1e-3),
+    ):
         setattr(fast, name, value)
         setattr(ref, name, value)
         for z in (2, 5, 1):
@@ -240,7 +271,7 @@ def test_state_ok_is_the_numpy_test():
             qd2[2] = 2e3
         elif case == 4:
             qd2[0] = math.nan
-        expected = (np.dot(qd2, qd2) < 1e6 and math.isfinite(np.dot(u2, u2) + q2.sum()))
+        expected = np.dot(qd2, qd2) < 1e6 and math.isfinite(np.dot(u2, u2) + q2.sum())
         assert sim_kernels.state_ok(q2, qd2, u2, 1e6) == expected
         assert expected == (case in (0, 5))
 
@@ -267,9 +298,14 @@ cl = ContactClassifier(m)
 assert cl.classify(d) is reference_contact.classify(cl, d)
 print("ok", cl.classify(d).z)
 """
-    tests = str(pathlib.Path(__file__).resolve().parent)
-    r = subprocess.run([sys.executable, "-c", code, tests], capture_output=True, text=True,
-                       timeout=300, cwd=tmp_path)
+    tests = str(pathlib.Path(__file__).resolve().parents[1])
+    r = subprocess.run(
+        [sys.executable, "-c", code, tests],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split()[0] == "ok"
 

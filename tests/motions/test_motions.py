@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from tiltbot_mj import load_model
+from tiltbot_mj.control.trajectories import CosineBlendTrajectory
 from tiltbot_mj.motions import stepover as motions
 from tiltbot_mj.sim import scenario as S
 from tiltbot_mj.sim.rollout import run
-from tiltbot_mj.control.trajectories import CosineBlendTrajectory
 
 ZMP_TOL = 1e-3  # m: soft contact lets the measured ZMP sit this far past the bound it is held at
 
@@ -33,11 +33,11 @@ def test_pose_matches_mujoco_kinematics(model):
         d.qpos[:] = q
         mujoco.mj_fwdPosition(model, d)
         p = motions.pose(q)
-        np.testing.assert_allclose(p.com, d.subtree_com[model.body("foot_ref").id][[0, 2]],
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            p.com, d.subtree_com[model.body("foot_ref").id][[0, 2]], atol=1e-12
+        )
         np.testing.assert_allclose(p.opp_sole, d.site("opp_sole").xpos[[0, 2]], atol=1e-12)
-        np.testing.assert_allclose(p.opp_edges[1], d.site("opp_edge_pos").xpos[[0, 2]],
-                                   atol=1e-12)
+        np.testing.assert_allclose(p.opp_edges[1], d.site("opp_edge_pos").xpos[[0, 2]], atol=1e-12)
 
 
 def test_swap_describes_the_same_shape_from_the_other_foot():
@@ -58,9 +58,9 @@ def test_stepover_poses_meet_their_constraints():
     s = motions.pose(np.r_[0.0, 0.0, 0.0, P["start"]])
     assert s.opp_sole == pytest.approx([-0.09, 0.04], abs=1e-4)
     assert abs(s.com[0]) < 1e-4 and abs(s.opp_angle) < 1e-3
-    assert np.all(P["swing"][len(P["swing"]) // 2] == 0.0)     # through the stretched pose
+    assert np.all(P["swing"][len(P["swing"]) // 2] == 0.0)  # through the stretched pose
     sh = motions.pose(np.r_[0.0, 0.0, 0.0, P["shift"][-1]])
-    assert sh.com[0] == pytest.approx(0.09, abs=1e-4)          # COM over the new stance foot
+    assert sh.com[0] == pytest.approx(0.09, abs=1e-4)  # COM over the new stance foot
     assert sh.opp_sole == pytest.approx([0.09, -0.002], abs=1e-4)
 
 
@@ -100,7 +100,7 @@ def test_dynamic_stepover_poses_meet_their_constraints():
     assert e.opp_sole == pytest.approx([-0.12, 0.013], abs=1e-4)
     assert abs(e.com[0]) < 1e-4
     tall = motions.pose(np.r_[0.0, 0.0, 0.0, motions.swap(P["tall"])])
-    assert abs(tall.com[0]) < 1e-9 and tall.com[1] > e.com[1]      # balanced and taller
+    assert abs(tall.com[0]) < 1e-9 and tall.com[1] > e.com[1]  # balanced and taller
     np.testing.assert_allclose(P["osc"][0] + P["osc"][1], 2 * P["tall"], atol=1e-12)
     # before the landing the swing foot hovers flat above its landing spot, the COM over the
     # stance foot, so the descent onto the landing pose is nearly vertical
@@ -117,6 +117,10 @@ def test_dynamic_stepover_poses_meet_their_constraints():
 ZMP_SOFT_TOL = 0.006  # m
 # Soft contact: an edge contact can drop for a single step while the foot stands (z flickers
 # 5 -> 4/6 -> 5); an excursion of at most this many rows (1 ms each) is not a tilt.
+# Pins: the thresholds of the stepover tests below (flicker rows, shares of rows on the new
+# foot and with the filter active, ZMP percentiles) are regression bounds around the shipped
+# design's measured runs, with margin; the paper's result itself (lands, stays flat with the
+# filter, rocks and falls without) is what they protect.
 FLICKER_ROWS = 3
 
 
@@ -125,7 +129,7 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     t, z = log.t, log.z
     t_land = motions.landing_time(t, z)
     assert math.isfinite(t_land) and not log.fell and not log.incomplete
-    assert t[-1] - t_land >= 1.5                              # at least 1.5 s past the landing
+    assert t[-1] - t_land >= 1.5  # at least 1.5 s past the landing
     # the swing foot starts left of the stance foot and stands right of it: the other side
     i5 = np.flatnonzero(z == 5)[0]
     assert motions.pose(log.q[0]).opp_sole[0] < log.q[0, 0]
@@ -154,17 +158,18 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
 
 @pytest.mark.parametrize("engine", ["mujoco", "hybrid"])
 def test_stepover_without_correction_rocks_and_falls(model, engine):
-    # the paper's result in both engines (README, "Both engines")
+    # the paper's result in both engines (docs/motions.md)
     sc, log = _stepover(model, False, engine)
     t_land = motions.landing_time(log.t, log.z)
     assert math.isfinite(t_land)
-    assert not np.isin(log.z[log.t < t_land], (0, 1, 3)).any()   # the swing itself is clean
+    assert not np.isin(log.z[log.t < t_land], (0, 1, 3)).any()  # the swing itself is clean
     after = log.t > t_land
-    assert motions.tilt_alternations(log.z[after]) >= 2   # tilted right <-> left on the new foot
+    assert motions.tilt_alternations(log.z[after]) >= 2  # tilted right <-> left on the new foot
     assert log.fell and log.fall_time > t_land
     assert not log.filter_active.any()
 
 
+@pytest.mark.slow
 def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(model):
     # The hybrid engine (rigid contact, Coulomb friction) runs the same scenario and controller:
     # it lands on the other side and ends flat on the new foot as MuJoCo does, and the two
@@ -185,18 +190,21 @@ def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(
 def test_stepover_design_and_its_evaluation():
     from tiltbot_mj.motions import designs
     from tiltbot_mj.studies import designs as evaluation
+
     poses, times = designs.STEPOVER_POSES, designs.STEPOVER_TIMES
     before = dict(poses), dict(times)
     # the unmoved design is the shipped scenario; a moved one differs and leaves the
     # design's parameters as they were
     shipped = S.load("stepover")
-    assert designs.stepover_dict()["trajectory"]["durations"] == \
-        pytest.approx(shipped.trajectory.durations, abs=1e-6)
+    assert designs.stepover_dict()["trajectory"]["durations"] == pytest.approx(
+        shipped.trajectory.durations, abs=1e-6
+    )
     fixed = {"n_shift", "t_start"}
 
     def moved_by(j):
         r = np.random.default_rng(j)
         return tuple(evaluation.perturbed(d, r, 0.02, fixed) for d in (poses, times))
+
     moved = moved_by(0)
     assert moved[0]["n_shift"] == poses["n_shift"] and moved[1]["t_start"] == 0.2
     assert moved != (poses, times) and moved == moved_by(0) and moved != moved_by(1)
@@ -206,8 +214,12 @@ def test_stepover_design_and_its_evaluation():
     assert (dict(poses), dict(times)) == before
     ok = {"fell": False, "stands": True, "alternations": 2}
     fall = {"fell": True, "stands": False, "alternations": 3}
-    out = {("mujoco", True): ok, ("hybrid", True): ok,
-           ("mujoco", False): fall, ("hybrid", False): fall}
+    out = {
+        ("mujoco", True): ok,
+        ("hybrid", True): ok,
+        ("mujoco", False): fall,
+        ("hybrid", False): fall,
+    }
     paper = evaluation.stepover_paper_result
     assert paper(out)
     assert not paper({**out, ("hybrid", False): {**fall, "fell": False}})

@@ -66,8 +66,9 @@ def test_straight_configuration(model, data):
     top = HF + 4 * L + HF
     np.testing.assert_allclose(data.site("opp_sole").xpos, [0, 0, top], atol=1e-14)
     # the opposite foot's local +z (sole -> ankle) points down: sole up
-    np.testing.assert_allclose(data.xmat[model.body("foot_opp").id].reshape(3, 3)[:, 2], [0, 0, -1],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        data.xmat[model.body("foot_opp").id].reshape(3, 3)[:, 2], [0, 0, -1], atol=1e-15
+    )
     np.testing.assert_allclose(data.site("ref_edge_neg").xpos, [-LF / 2, 0, 0], atol=1e-15)
     np.testing.assert_allclose(data.site("ref_edge_pos").xpos, [LF / 2, 0, 0], atol=1e-15)
 
@@ -97,11 +98,11 @@ def test_drop_lands_plastically(model, data):
     t = model.opt.timestep * np.arange(1, eta.size + 1)
     touch = t[np.argmax(eta <= 0)]
     assert touch == pytest.approx(np.sqrt(2 * h / 9.81), abs=2 * model.opt.timestep)
-    after = eta[np.argmax(eta <= 0):]
+    after = eta[np.argmax(eta <= 0) :]
     # plastic: once down it never lifts off again (no bounce above the resting penetration)
     assert after.max() < 1e-4
-    assert -after.min() < 3e-3          # peak penetration during the impact
-    assert -eta[-1] < 2e-4              # resting penetration
+    assert -after.min() < 3e-3  # peak penetration during the impact
+    assert -eta[-1] < 2e-4  # resting penetration
     assert abs(data.qvel[1]) < 1e-6
 
 
@@ -130,8 +131,10 @@ def test_load_model_errors(tmp_path):
     p.write_text("<mujoco><worldbody><geom type='nonsense'/></worldbody></mujoco>")
     with pytest.raises(ValueError, match="MuJoCo rejected"):
         tiltbot_mj.load_model(p)
-    p.write_text("<mujoco><worldbody><body><joint type='hinge'/><geom size='.1'/></body>"
-                 "</worldbody></mujoco>")
+    p.write_text(
+        "<mujoco><worldbody><body><joint type='hinge'/><geom size='.1'/></body>"
+        "</worldbody></mujoco>"
+    )
     with pytest.raises(ValueError, match="not a tiltbot"):
         tiltbot_mj.load_model(p)
 
@@ -142,8 +145,22 @@ def test_wheel_ships_model_and_scenarios(tmp_path):
     root = pathlib.Path(tiltbot_mj.__file__).resolve().parent.parent
     if not (root / "pyproject.toml").is_file():
         pytest.skip("not a source checkout")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation",
-                    "-q", "-w", str(tmp_path), str(root)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(root),
+        ],
+        check=True,
+        capture_output=True,
+    )
     wheel = next(tmp_path.glob("tiltbot_mj-*.whl"))
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()
@@ -155,9 +172,16 @@ def test_wheel_ships_model_and_scenarios(tmp_path):
     target = tmp_path / "site"
     with zipfile.ZipFile(wheel) as zf:
         zf.extractall(target)
-    code = ("import tiltbot_mj, tiltbot_mj.paths as p; m = tiltbot_mj.load_model(); "
-            "print(p.default_model_path()); assert m.nq == 8")
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True,
-                         text=True, env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"})
+    code = (
+        "import tiltbot_mj, tiltbot_mj.paths as p; m = tiltbot_mj.load_model(); "
+        "print(p.default_model_path()); assert m.nq == 8"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(target), "PATH": "/usr/bin:/bin"},
+    )
     assert out.returncode == 0, out.stderr
     assert str(target) in out.stdout

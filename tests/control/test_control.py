@@ -1,7 +1,7 @@
 """Computed torque, ZMP prediction and the ZMP filter: against forward dynamics, MuJoCo and
 closed-form projections. The compiled law (tiltbot_mj.control._kernels) is tested directly where
 it has a meaning of its own, and through Controller / ZmpFilter; the numpy reference of
-reference_control.py is tested here against MuJoCo (tests/test_kernels.py then holds the kernel
+reference_control.py is tested here against MuJoCo (tests/control/test_kernels.py then holds the kernel
 to it)."""
 
 import math
@@ -129,21 +129,37 @@ def closed_loop(model, ctrl, data, t_end, z_override=None):
     t = data.time + dt * np.arange(int(round((t_end - data.time) / dt)))
     rec = _Recording(ctrl, z_override)
     run = rollout.closed_loop(model, data, rec, t, nstep=1, forward_last=False)
-    log, last = run.log, rec.steps[:len(run.log.t)]
+    log, last = run.log, rec.steps[: len(run.log.t)]
     beta_d = np.array([ctrl.trajectory(float(tk))[0] for tk in log.t]).reshape(-1, 5)
-    return {"t": log.t, "z": log.z, "alpha": log.q[:, 2], "zmp": log.zmp,
-            "bounds": log.zmp_bounds, "active": log.filter_active,
-            "error_norm": np.array([s.error_norm for s in last]), "beta": log.q[:, 3:],
-            "beta_d": beta_d, "err": np.abs(log.q[:, 3:] - beta_d).max(axis=1),
-            "diverged": log.incomplete}
+    return {
+        "t": log.t,
+        "z": log.z,
+        "alpha": log.q[:, 2],
+        "zmp": log.zmp,
+        "bounds": log.zmp_bounds,
+        "active": log.filter_active,
+        "error_norm": np.array([s.error_norm for s in last]),
+        "beta": log.q[:, 3:],
+        "beta_d": beta_d,
+        "err": np.abs(log.q[:, 3:] - beta_d).max(axis=1),
+        "diverged": log.incomplete,
+    }
 
 
 # ------------------------------------------------------------ pure core: computed torque
 
 
-@pytest.mark.parametrize("foot,kind", [(None, "flight"), ("ref", "edge_left"),
-                                       ("ref", "edge_right"), ("ref", "flat"),
-                                       ("opp", "edge_left"), ("opp", "flat")])
+@pytest.mark.parametrize(
+    "foot,kind",
+    [
+        (None, "flight"),
+        ("ref", "edge_left"),
+        ("ref", "edge_right"),
+        ("ref", "flat"),
+        ("opp", "edge_left"),
+        ("opp", "flat"),
+    ],
+)
 def test_inverse_dynamics_gives_beta_dd_equal_v_under_constraints(model, data, foot, kind):
     rng = np.random.default_rng(7)
     for _ in range(5):
@@ -165,8 +181,9 @@ def test_reference_foot_flat_is_the_paper_form(model, data):
     v = rng.normal(size=5)
     Jc = np.hstack((np.eye(3), np.zeros((3, 5))))
     paper = M[3:, 3:] @ v + bias[3:]
-    np.testing.assert_allclose(R.inverse_dynamics(M, bias, Jc, np.zeros(3), v)[0], paper,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        R.inverse_dynamics(M, bias, Jc, np.zeros(3), v)[0], paper, atol=1e-12
+    )
     rows, jd = K.new_rows()
     rows[2, 2] = 1.0
     tau = np.empty(5)
@@ -180,8 +197,7 @@ def test_point_jacobian_matches_mujoco(model, data):
     for _ in range(5):
         random_state(model, data, rng)
         anchors = data.xanchor[hinges][:, ::2]
-        for site, n in (("ref_edge_neg", 1), ("ref_sole", 1), ("opp_edge_pos", 6),
-                        ("opp_sole", 6)):
+        for site, n in (("ref_edge_neg", 1), ("ref_sole", 1), ("opp_edge_pos", 6), ("opp_sole", 6)):
             sid = model.site(site).id
             jacp = np.zeros((3, 8))
             mujoco.mj_jacSite(model, data, jacp, None, sid)
@@ -203,8 +219,7 @@ def test_controller_torque_tracks_v_in_every_mode(model, data, z):
     """ctrl.step's structured solves vs constrained forward dynamics with MuJoCo's Jacobians."""
     rng = np.random.default_rng(5)
     random_state(model, data, rng)
-    traj = CosineTrajectory(rng.normal(scale=0.3, size=5), rng.normal(scale=0.2, size=5), 1.3,
-                            0.4)
+    traj = CosineTrajectory(rng.normal(scale=0.3, size=5), rng.normal(scale=0.2, size=5), 1.3, 0.4)
     ctrl = C.Controller(model, traj, correction=False)
     tau = ctrl.step(0.2, data, z)
     foot, kind = {0: (None, "flight"), None: ("ref", "flat")}.get(z, (None, None))
@@ -228,8 +243,9 @@ def test_state_call_equals_step_and_double_support_holds_last_stance(model, data
     a = C.Controller(model, traj)
     b = C.Controller(model, traj)
     for z in (3, None, 5, None, 0):
-        np.testing.assert_allclose(a(0.3, data.qpos, data.qvel, z), b.step(0.3, data, z),
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            a(0.3, data.qpos, data.qvel, z), b.step(0.3, data, z), atol=1e-10
+        )
     # double support: the last single-support stance foot is held flat
     c = C.Controller(model, traj)
     c.step(0.1, data, None)
@@ -281,15 +297,20 @@ def test_tilted_mode_explanation_predicts_the_divergence(model, data):
 
     def spectral_radius(gain):
         # e'' = -gain (kp e + kd e'), semi-implicit Euler as MuJoCo integrates the velocity
-        A = np.array([[1 - h * gain * kd, -h * gain * kp],
-                      [h * (1 - h * gain * kd), 1 - h * h * gain * kp]])
+        A = np.array(
+            [[1 - h * gain * kd, -h * gain * kp], [h * (1 - h * gain * kd), 1 - h * h * gain * kp]]
+        )
         return np.abs(np.linalg.eigvals(A)).max()
 
-    assert spectral_radius(1.0) < 1.0          # mode-aware: gain 1
-    assert spectral_radius(g) > 1.0            # fixed-base in this tilted pose: unstable
-    h_small = 2e-4                             # a 0.2 ms step hides it
-    A = np.array([[1 - h_small * g * kd, -h_small * g * kp],
-                  [h_small * (1 - h_small * g * kd), 1 - h_small**2 * g * kp]])
+    assert spectral_radius(1.0) < 1.0  # mode-aware: gain 1
+    assert spectral_radius(g) > 1.0  # fixed-base in this tilted pose: unstable
+    h_small = 2e-4  # a 0.2 ms step hides it
+    A = np.array(
+        [
+            [1 - h_small * g * kd, -h_small * g * kp],
+            [h_small * (1 - h_small * g * kd), 1 - h_small**2 * g * kp],
+        ]
+    )
     assert np.abs(np.linalg.eigvals(A)).max() < 1.0
 
     # ... and the simulation does what the explanation says
@@ -300,7 +321,7 @@ def test_tilted_mode_explanation_predicts_the_divergence(model, data):
         out = closed_loop(model, ctrl, data, 0.03, z_override=override)
         outcomes[label] = out
     aware, fixed = outcomes["aware"], outcomes["fixed"]
-    assert np.all(aware["z"] == 3)              # still tilting on the left edge
+    assert np.all(aware["z"] == 3)  # still tilting on the left edge
     assert aware["err"].max() < 1e-3 and not aware["diverged"]
     # the fixed-base form diverges within 30 ms (the rollout's divergence test stops it; the
     # error has grown a hundredfold by its last row)
@@ -315,8 +336,9 @@ def test_opposite_foot_tilted_mode_aware_tracks(model, data):
     assert np.all(out["z"] == 6)
     assert out["err"].max() < 1e-3
     place(model, data, "opp", BETA_B, tilt=0.05)
-    out = closed_loop(model, C.Controller(model, hold(BETA_B), correction=False), data, 0.03,
-                      z_override=2)
+    out = closed_loop(
+        model, C.Controller(model, hold(BETA_B), correction=False), data, 0.03, z_override=2
+    )
     assert out["diverged"] or out["err"].max() > 0.1
 
 
@@ -338,7 +360,7 @@ def test_zmp_coefficients_match_constrained_forward_dynamics(model, data, foot):
         _, lam = forward_constrained(M, bias, Jc, jd, tau)
         s = data.site_xpos[model.site(f"{foot}_sole").id]
         f_y = lam[1]
-        mu_z = lam[2] + s[0] * lam[1] - s[2] * lam[0]   # moment about the world origin
+        mu_z = lam[2] + s[0] * lam[1] - s[2] * lam[0]  # moment about the world origin
         assert coef.normal_force(bdd) == pytest.approx(f_y, rel=1e-9, abs=1e-9)
         assert coef.f_y0 + coef.f_yi @ bdd == pytest.approx(f_y, rel=1e-9, abs=1e-9)
         assert coef.mu_z0 + coef.mu_zi @ bdd == pytest.approx(mu_z, rel=1e-9, abs=1e-9)
@@ -401,8 +423,9 @@ def _kkt_projection(A, rhs, bn, free):
 def kernel_correct(coef, bn, b_lower, b_upper, sel):
     """The compiled filter (8)-(10) as a Correction."""
     v = np.empty(5)
-    active, bound, p_n, unloading = K.correct(coef.f_y0, coef.f_yi, coef.mu_z0, coef.mu_zi, bn,
-                                              b_lower, b_upper, sel, v)
+    active, bound, p_n, unloading = K.correct(
+        coef.f_y0, coef.f_yi, coef.mu_z0, coef.mu_zi, bn, b_lower, b_upper, sel, v
+    )
     return C.Correction(v if active else bn, active, bound, p_n, unloading)
 
 
@@ -410,8 +433,12 @@ def kernel_correct(coef, bn, b_lower, b_upper, sel):
 @given(st.integers(0, 2**32 - 1), st.sampled_from(["all", "ref_ankle", "opp_ankle"]))
 def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant):
     rng = np.random.default_rng(seed)
-    coef = C.ZmpCoefficients(f_y0=float(rng.uniform(5, 15)), f_yi=rng.normal(size=5),
-                             mu_z0=float(rng.normal(scale=0.5)), mu_zi=rng.normal(size=5))
+    coef = C.ZmpCoefficients(
+        f_y0=float(rng.uniform(5, 15)),
+        f_yi=rng.normal(size=5),
+        mu_z0=float(rng.normal(scale=0.5)),
+        mu_zi=rng.normal(size=5),
+    )
     bn = rng.normal(scale=3.0, size=5)
     b_lower, b_upper = -0.08 + rng.normal(scale=0.01), 0.08 + rng.normal(scale=0.01)
     free = {"all": None, "ref_ankle": [0], "opp_ankle": [4]}[variant]
@@ -487,9 +514,13 @@ def test_filter_on_mujoco_state(model, data, foot, variant):
             A = coef.mu_zi - bound * coef.f_yi
             rhs = bound * coef.f_y0 - coef.mu_z0
             res = scipy.optimize.minimize(
-                lambda x: np.sum((x - bn) ** 2), bn, jac=lambda x: 2 * (x - bn),
+                lambda x: np.sum((x - bn) ** 2),
+                bn,
+                jac=lambda x: 2 * (x - bn),
                 constraints=[{"type": "eq", "fun": lambda x: A @ x - rhs, "jac": lambda x: A}],
-                method="SLSQP", options={"ftol": 1e-14, "maxiter": 200})
+                method="SLSQP",
+                options={"ftol": 1e-14, "maxiter": 200},
+            )
             assert res.success
             np.testing.assert_allclose(out, res.x, atol=1e-6 * (1 + np.abs(bn).max()))
 
@@ -501,7 +532,7 @@ def test_filter_passes_unloading_nominal_unchanged(model, data):
     f = C.ZmpFilter(model)
     coef = f.coefficients(data, stance="ref")
     g = coef.f_yi / (coef.f_yi @ coef.f_yi)
-    bn = -(coef.f_y0 + 2.0) * g          # f_y = -2 N
+    bn = -(coef.f_y0 + 2.0) * g  # f_y = -2 N
     assert coef.normal_force(bn) == pytest.approx(-2.0)
     assert math.isnan(f.predict(data, bn, stance="ref"))
     out, active = f.correct(data, bn, stance="ref")
@@ -551,8 +582,9 @@ def test_margin_and_variant_changed_after_construction_are_used(model, data):
     def check(margin, ankle_only):
         ctrl.step(0.0, data, 2)
         last = ctrl.last
-        np.testing.assert_allclose(last.bounds, (edges.min() + margin, edges.max() - margin),
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            last.bounds, (edges.min() + margin, edges.max() - margin), atol=1e-12
+        )
         assert last.filter_active and last.zmp_predicted == pytest.approx(last.bounds[1])
         assert coef.zmp(last.beta_dd) == pytest.approx(last.bounds[1], abs=1e-9)
         changed = np.flatnonzero(last.beta_dd != push)
@@ -566,7 +598,7 @@ def test_margin_and_variant_changed_after_construction_are_used(model, data):
     check(0.05, False)
     ctrl.filter.variant = "ankle"
     check(0.05, True)
-    ctrl.margin, ctrl.variant = 0.03, "all"   # the controller's own names for the same
+    ctrl.margin, ctrl.variant = 0.03, "all"  # the controller's own names for the same
     assert (ctrl.filter.margin, ctrl.filter.variant) == (0.03, "all")
     check(0.03, False)
     ctrl.filter = C.ZmpFilter(model, margin=0.01, variant="ankle")
@@ -576,8 +608,9 @@ def test_margin_and_variant_changed_after_construction_are_used(model, data):
     out, active = f.correct(data, push, stance="ref")
     assert active and list(np.flatnonzero(out != push)) == [0]
     f.margin = 0.05
-    assert f.bounds(data, stance="ref") == pytest.approx((edges.min() + 0.05,
-                                                          edges.max() - 0.05), abs=1e-12)
+    assert f.bounds(data, stance="ref") == pytest.approx(
+        (edges.min() + 0.05, edges.max() - 0.05), abs=1e-12
+    )
     with pytest.raises(ValueError, match="margin"):
         f.margin = 0.1
     with pytest.raises(TypeError, match="margin"):

@@ -4,21 +4,43 @@ import json
 import subprocess
 import sys
 
-SECTIONS = ("machine", "closed_loop", "analytic", "hybrid", "control", "engines", "render",
-            "sweep", "goals")
+import pytest
+
+SECTIONS = (
+    "machine",
+    "closed_loop",
+    "analytic",
+    "hybrid",
+    "control",
+    "engines",
+    "render",
+    "sweep",
+    "goals",
+)
 
 
+@pytest.mark.slow
 def test_bench_quick_json_runs_and_prints_every_section():
-    out = subprocess.run([sys.executable, "-m", "tiltbot_mj", "bench", "--json", "--quick"],
-                         capture_output=True, text=True, timeout=300)
+    out = subprocess.run(
+        [sys.executable, "-m", "tiltbot_mj", "bench", "--json", "--quick"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     r = json.loads(out.stdout)
     assert set(SECTIONS) <= set(r)
     for name in SECTIONS[1:-1]:
         assert not (set(r[name]) == {"error"}), (name, r[name])
     cl = r["closed_loop"]
-    for key in ("ratio", "steps_per_s", "bare_steps_per_s", "realtime_factor",
-                "closed_us_per_step", "bare_us_per_step"):
+    for key in (
+        "ratio",
+        "steps_per_s",
+        "bare_steps_per_s",
+        "realtime_factor",
+        "closed_us_per_step",
+        "bare_us_per_step",
+    ):
         assert cl[key] > 0, key
     # The bare loop ran as many physics steps as the closed loop: one step per timestep.
     assert cl["physics_steps"] == round(cl["simulated_s"] / cl["timestep"])
@@ -29,8 +51,13 @@ def test_bench_quick_json_runs_and_prints_every_section():
         assert r["analytic"]["agree"] is True  # both sides computed the same M and N + G
         assert r["analytic"]["mujoco_forward_us"] > 0 and r["analytic"]["mujoco_fwd_pos_vel_us"] > 0
     ctl = r["control"]
-    assert set(ctl["parts_us"]) == {"trajectory", "controller_step", "classify",
-                                    "rne_post_constraint", "zmp_measure"}
+    assert set(ctl["parts_us"]) == {
+        "trajectory",
+        "controller_step",
+        "classify",
+        "rne_post_constraint",
+        "zmp_measure",
+    }
     assert set(ctl["every"]) == {"1", "2", "5", "10"}
     for v in ctl["every"].values():
         assert abs(v["ratio"] - v["us_per_step"] / ctl["bare_us_per_step"]) < 1e-9 * v["ratio"]

@@ -24,12 +24,11 @@ import sys
 
 import numpy as np
 import pytest
-
 from test_cli import REPO, error_lines, interrupt_mid_run, run_cli, run_proc, snapshot
+
 from tiltbot_mj.model import paths
-from tiltbot_mj.model.mjcf import load_model
 from tiltbot_mj.sim import io, rollout, scenario
-from tiltbot_mj.studies import sweep, tune
+from tiltbot_mj.studies import sweep
 
 
 def _one_error_line(err: str) -> str:
@@ -41,6 +40,7 @@ def _one_error_line(err: str) -> str:
 
 # ----------------------------------------------------------------------------- --version
 
+
 def test_version_prints_the_installed_version():
     p = run_proc(["--version"])
     assert p.returncode == 0 and p.stderr == ""
@@ -48,6 +48,7 @@ def test_version_prints_the_installed_version():
 
 
 # ----------------------------------------------------------------------------- run
+
 
 def test_no_correction_leaves_the_filter_inactive(tmp_path, capsys):
     """The walk's first second needs the ZMP filter (it acts in some control steps); with
@@ -103,6 +104,7 @@ QUICK = ["--set", "sim.duration=0.05", "--workers", "1", "--quiet"]
 
 def _results(out: pathlib.Path) -> list[dict]:
     import csv
+
     with open(out / "results.csv") as f:
         return list(csv.DictReader(f))
 
@@ -114,8 +116,17 @@ def _num(cell: str) -> float:
 def test_sweep_random_sets_are_k_draws_repeated_by_their_seed(tmp_path, capsys):
     """--random K --seed S: K rows, each value inside [LO, HI]; the same seed again is the
     same sweep (every job found in the journal, none rerun); another seed other values."""
-    argv = ["sweep", "stand", "--param", "control.kp=200:600", "--param",
-            "trajectory.amplitude[2]=0.05:0.15", "--random", "3", *QUICK]
+    argv = [
+        "sweep",
+        "stand",
+        "--param",
+        "control.kp=200:600",
+        "--param",
+        "trajectory.amplitude[2]=0.05:0.15",
+        "--random",
+        "3",
+        *QUICK,
+    ]
     a, b = tmp_path / "a", tmp_path / "b"
     assert run_cli([*argv, "--seed", "1", "--out", a], capsys)[0] == 0
     rows = _results(a)
@@ -138,8 +149,21 @@ def test_sweep_engine_hybrid_runs_the_hybrid_engine(tmp_path, capsys, model):
     """--engine hybrid: each row holds the metrics of that job's hybrid rollout (run here
     directly), which differ from the MuJoCo rollout's."""
     out = tmp_path / "h"
-    argv = ["sweep", "drop_edge", "--param", "control.kp=300:500:2", "--engine", "hybrid",
-            "--set", "sim.duration=0.1", "--workers", "1", "--quiet", "--out", out]
+    argv = [
+        "sweep",
+        "drop_edge",
+        "--param",
+        "control.kp=300:500:2",
+        "--engine",
+        "hybrid",
+        "--set",
+        "sim.duration=0.1",
+        "--workers",
+        "1",
+        "--quiet",
+        "--out",
+        out,
+    ]
     assert run_cli(argv, capsys)[0] == 0
     assert json.loads((out / "sweep.json").read_text())["engine"] == "hybrid"
     for row in _results(out):
@@ -147,28 +171,42 @@ def test_sweep_engine_hybrid_runs_the_hybrid_engine(tmp_path, capsys, model):
         hyb = sweep.metrics(model, rollout.run(model, sc, engine="hybrid"))
         mj = sweep.metrics(model, rollout.run(model, sc, engine="mujoco"))
         assert float(row["distance"]) == pytest.approx(hyb["distance"], rel=1e-12, abs=1e-15)
-        assert _num(row["zmp_margin"]) == pytest.approx(hyb["zmp_margin"], rel=1e-12,
-                                                        nan_ok=True)
+        assert _num(row["zmp_margin"]) == pytest.approx(hyb["zmp_margin"], rel=1e-12, nan_ok=True)
         assert hyb["distance"] != mj["distance"]
 
 
 def test_sweep_on_a_dask_cluster_from_the_command_line(tmp_path, capsys, model):
     distributed = pytest.importorskip("distributed")
     out = tmp_path / "d"
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  protocol="tcp", host="127.0.0.1",
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1,
+        threads_per_worker=2,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as cluster:
         addr = cluster.scheduler_address
-        argv = ["sweep", "stand", "--param", "control.kp=300:500:2", "--set",
-                "sim.duration=0.05", "--dask-scheduler", addr, "--quiet", "--out", out]
+        argv = [
+            "sweep",
+            "stand",
+            "--param",
+            "control.kp=300:500:2",
+            "--set",
+            "sim.duration=0.05",
+            "--dask-scheduler",
+            addr,
+            "--quiet",
+            "--out",
+            out,
+        ]
         assert run_cli(argv, capsys)[0] == 0
     meta = json.loads((out / "sweep.json").read_text())
     assert meta["dask_scheduler"] == addr and meta["workers"] == 2  # the cluster's threads
     for row in _results(out):
         sc = scenario.load("stand", ["sim.duration=0.05", f"control.kp={row['control.kp']}"])
         direct = sweep.metrics(model, rollout.run(model, sc))
-        assert float(row["distance"]) == pytest.approx(direct["distance"], rel=1e-12,
-                                                       abs=1e-15)
+        assert float(row["distance"]) == pytest.approx(direct["distance"], rel=1e-12, abs=1e-15)
 
 
 def _free_port() -> int:
@@ -184,10 +222,27 @@ def test_sweep_to_an_address_where_nothing_listens_is_bad_input(tmp_path):
     pytest.importorskip("distributed")
     addr = f"tcp://127.0.0.1:{_free_port()}"
     before = snapshot(tmp_path)
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "sweep", "stand", "--param",
-                        "control.kp=300:400:2", "--set", "sim.duration=0.05",
-                        "--dask-scheduler", addr, "--out", str(tmp_path / "s")],
-                       capture_output=True, text=True, cwd=REPO, timeout=300)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tiltbot_mj",
+            "sweep",
+            "stand",
+            "--param",
+            "control.kp=300:400:2",
+            "--set",
+            "sim.duration=0.05",
+            "--dask-scheduler",
+            addr,
+            "--out",
+            str(tmp_path / "s"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=300,
+    )
     assert p.returncode == 2, p.stderr
     line = _one_error_line(p.stderr)
     assert addr in line and "--dask-scheduler" in line
@@ -216,9 +271,22 @@ def test_sweep_with_a_diverging_job_exits_3_and_writes_every_output(tmp_path, ca
     """control.kp = 1e9 makes the stand diverge (as `tiltbot run` shows with exit 3): that
     job's row is incomplete, the other is not, every output is written, exit 3, one line."""
     out = tmp_path / "s"
-    rc, _, err = run_cli(["sweep", "stand", "--param", "control.kp=400:1e9:2", "--set",
-                          "sim.duration=0.2", "--workers", "1", "--quiet", "--out", out],
-                         capsys)
+    rc, _, err = run_cli(
+        [
+            "sweep",
+            "stand",
+            "--param",
+            "control.kp=400:1e9:2",
+            "--set",
+            "sim.duration=0.2",
+            "--workers",
+            "1",
+            "--quiet",
+            "--out",
+            out,
+        ],
+        capsys,
+    )
     assert rc == 3, err
     line = _one_error_line(err)
     assert "1 of 2 jobs diverged" in line
@@ -226,8 +294,20 @@ def test_sweep_with_a_diverging_job_exits_3_and_writes_every_output(tmp_path, ca
     rows = _results(out)
     assert [r["incomplete"] for r in rows] == ["false", "true"]
     # the same rollout through `tiltbot run` diverges too
-    rc, _, _ = run_cli(["run", "stand", "--set", "control.kp=1e9", "--duration", "0.2",
-                        "--quiet", "--out", tmp_path / "r"], capsys)
+    rc, _, _ = run_cli(
+        [
+            "run",
+            "stand",
+            "--set",
+            "control.kp=1e9",
+            "--duration",
+            "0.2",
+            "--quiet",
+            "--out",
+            tmp_path / "r",
+        ],
+        capsys,
+    )
     assert rc == 3
 
 
@@ -264,8 +344,9 @@ def test_signal_while_the_video_is_written_keeps_the_finished_files(tmp_path, si
     short of the 601 of 20 s at 30 fps): the log, CSV and plots written before it are
     complete, the video and the summary (written after it) are absent, no temporary file."""
     out = tmp_path / "o"
-    rc, text, m = interrupt_mid_run(["run", "stand", "--duration", "20", "--render", "--out",
-                                     out], sig, pattern=VIDEO_MID_RUN)
+    rc, text, m = interrupt_mid_run(
+        ["run", "stand", "--duration", "20", "--render", "--out", out], sig, pattern=VIDEO_MID_RUN
+    )
     assert int(m["total"]) == 601
     assert rc == 128 + sig, text
     lines = error_lines(text)
@@ -277,15 +358,22 @@ def test_signal_while_the_video_is_written_keeps_the_finished_files(tmp_path, si
     with open(out / "log.csv") as f:
         assert sum(1 for _ in f) == 20002
     from PIL import Image
+
     for png in ("plot.png", "snapshots.png"):
         Image.open(out / png).load()
 
 
 # ----------------------------------------------------------------------------- analyze
 
+
 def _analyze_json(*args) -> dict:
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "analyze", *args, "--json"],
-                       capture_output=True, text=True, cwd=REPO, timeout=3600)
+    p = subprocess.run(
+        [sys.executable, "-m", "tiltbot_mj", "analyze", *args, "--json"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=3600,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     return json.loads(p.stdout)
 
@@ -301,6 +389,7 @@ def test_analyze_walk_finds_a_converged_stable_fixed_point(walk_analysis, model)
     a small one, and the fixed point is checked by evaluating the return map there afresh;
     the verdict follows from the multipliers it reports."""
     from tiltbot_mj.studies import stroboscopic
+
     r = walk_analysis
     assert r["engine"] == "hybrid" and r["converged"] is True and r["stable"] is True
     assert r["residual"] < 1e-9
@@ -324,6 +413,7 @@ def test_analyze_walk_finds_a_converged_stable_fixed_point(walk_analysis, model)
 def test_analyze_text_shows_the_result(walk_analysis, monkeypatch, capsys):
     """Without --json: the same result as lines (the computation replaced by its result)."""
     from tiltbot_mj.studies import analyze
+
     monkeypatch.setattr(analyze, "analyze", lambda *a, **k: walk_analysis)
     rc, out, err = run_cli(["analyze", "walk"], capsys)
     assert rc == 0 and err == ""
@@ -335,6 +425,7 @@ def test_analyze_text_shows_the_result(walk_analysis, monkeypatch, capsys):
 def test_analyze_flags_reach_the_analysis(monkeypatch, capsys):
     """Each flag is handed to the analysis (which is replaced by a recorder here)."""
     from tiltbot_mj.studies import analyze
+
     seen = {}
 
     def record(model, sc, engine, eps, cycles, **opts):
@@ -342,14 +433,35 @@ def test_analyze_flags_reach_the_analysis(monkeypatch, capsys):
         raise ValueError("recorded")
 
     monkeypatch.setattr(analyze, "analyze", record)
-    rc, _, err = run_cli(["analyze", "walk", "--eps", "1e-5", "--cycles", "3", "--newton", "1",
-                          "--phase", "0.25", "--set", "control.kp=350"], capsys)
+    rc, _, err = run_cli(
+        [
+            "analyze",
+            "walk",
+            "--eps",
+            "1e-5",
+            "--cycles",
+            "3",
+            "--newton",
+            "1",
+            "--phase",
+            "0.25",
+            "--set",
+            "control.kp=350",
+        ],
+        capsys,
+    )
     assert rc == 2 and "recorded" in err
     assert seen == dict(engine="hybrid", eps=1e-5, cycles=3, newton=1, phase=0.25, kp=350.0)
     seen.clear()
     run_cli(["analyze", "walk", "--engine", "mujoco", "--height", "0.01"], capsys)
-    assert seen == dict(engine="mujoco", eps=None, cycles=None, newton=2, height=0.01,
-                        kp=scenario.load("walk").control.kp)
+    assert seen == dict(
+        engine="mujoco",
+        eps=None,
+        cycles=None,
+        newton=2,
+        height=0.01,
+        kp=scenario.load("walk").control.kp,
+    )
 
 
 @pytest.mark.slow
@@ -364,19 +476,22 @@ def test_analyze_mujoco_engine_runs_to_a_result():
     assert (not r["stable"]) or r["converged"]
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["nosuch"], "unknown scenario"),
-    (["drop_flat"], "not periodic"),
-    (["walk", "--eps", "0"], "--eps must be positive"),
-    (["walk", "--eps", "nan"], "--eps must be finite"),
-    (["walk", "--cycles", "x"], "--cycles must be an integer"),
-    (["walk", "--cycles", "-1"], "cycles must be a non-negative integer"),
-    (["walk", "--newton", "1.5"], "--newton must be an integer"),
-    (["walk", "--phase", "0"], "--phase must be positive"),
-    (["walk", "--height", "-0.01"], "--height must be positive"),
-    (["walk", "--set", "control.nosuch=1"], "unknown --set key"),
-    (["walk", "--engine", "bullet"], "invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["nosuch"], "unknown scenario"),
+        (["drop_flat"], "not periodic"),
+        (["walk", "--eps", "0"], "--eps must be positive"),
+        (["walk", "--eps", "nan"], "--eps must be finite"),
+        (["walk", "--cycles", "x"], "--cycles must be an integer"),
+        (["walk", "--cycles", "-1"], "cycles must be a non-negative integer"),
+        (["walk", "--newton", "1.5"], "--newton must be an integer"),
+        (["walk", "--phase", "0"], "--phase must be positive"),
+        (["walk", "--height", "-0.01"], "--height must be positive"),
+        (["walk", "--set", "control.nosuch=1"], "unknown --set key"),
+        (["walk", "--engine", "bullet"], "invalid choice"),
+    ],
+)
 def test_analyze_bad_input(argv, words, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
     rc, out, err = run_cli(["analyze", *argv], capsys)
@@ -387,9 +502,15 @@ def test_analyze_bad_input(argv, words, tmp_path, monkeypatch, capsys):
 
 # ----------------------------------------------------------------------------- validate
 
+
 def _validate(*args) -> dict:
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "validate", *args, "--json"],
-                       capture_output=True, text=True, cwd=REPO, timeout=1800)
+    p = subprocess.run(
+        [sys.executable, "-m", "tiltbot_mj", "validate", *args, "--json"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=1800,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     (row,) = json.loads(p.stdout)["scenarios"]
     return row
@@ -414,6 +535,7 @@ def test_validate_text_table_shows_each_case(monkeypatch, capsys, model):
     """The table (no --json): one line per case with the verdict, both mode sequences and
     the numbers of the result (a real validation, then printed)."""
     from tiltbot_mj.studies import validate
+
     res = validate.validate(model, ["drop_flat"])
     monkeypatch.setattr(validate, "validate", lambda *a, **k: res)
     rc, out, err = run_cli(["validate", "--case", "drop_flat"], capsys)
@@ -434,10 +556,16 @@ def test_validate_whole_run_compares_the_whole_motion():
 
 # ----------------------------------------------------------------------------- bench
 
+
 @pytest.mark.slow  # a quick bench still runs every section
 def test_bench_prints_its_table():
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "bench", "--quick"],
-                       capture_output=True, text=True, cwd=REPO, timeout=1800)
+    p = subprocess.run(
+        [sys.executable, "-m", "tiltbot_mj", "bench", "--quick"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=1800,
+    )
     assert p.returncode == 0, p.stderr[-2000:]
     lines = p.stdout.strip().splitlines()
     assert lines[0].startswith("tiltbot bench (quick;")
@@ -445,29 +573,43 @@ def test_bench_prints_its_table():
         (line,) = [ln for ln in lines if ln.strip().startswith(words.split()[0])]
         assert words in line or "failed" in line or "not available" in line, line
     goals = [ln for ln in lines if ln.strip().startswith("goal ")]
-    assert len(goals) == 3 and all(re.search(r"\((met|NOT met|not measured)\)", g)
-                                   for g in goals)
+    assert len(goals) == 3 and all(re.search(r"\((met|NOT met|not measured)\)", g) for g in goals)
 
 
 # ----------------------------------------------------------------------------- bad input
 
-@pytest.mark.parametrize("argv, words", [
-    (["scenarios", "--nosuch"], "unrecognized arguments"),
-    (["run", "stand", "--engine", "bullet"], "unknown engine"),
-    (["validate", "--case", "nosuch"], "unknown case"),
-    (["validate", "--timeconst", "0"], "--timeconst must be a positive"),
-    (["analyze", "walk", "--eps", "-1"], "--eps must be positive"),
-    (["tune", "stand", "--sigma", "0"], "--sigma must be in (0, 1]"),
-    (["tune", "stand", "--sigma", "nan"], "--sigma must be in (0, 1]"),
-    (["tune", "stand", "--workers", "0"], "--workers must be positive"),
-    (["tune", "stand", "--goal", "fly"], "invalid choice"),
-    (["tune", "stand", "--set", "control.kp=abc"], "control.kp must be a number"),
-    (["tune", "stand", "--out", "nodir/t.toml"], "does not exist"),
-    (["sweep", "stand", "--param", "control.kp=1:2", "--workers", "1"], "has no N"),
-    (["sweep", "stand", "--param", "control.kp=1:2:2", "--dask-scheduler", "nonsense://x",
-      "--workers", "1"], "--dask-scheduler"),
-    (["bench", "--quick", "--nosuch"], "unrecognized arguments"),
-])
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["scenarios", "--nosuch"], "unrecognized arguments"),
+        (["run", "stand", "--engine", "bullet"], "unknown engine"),
+        (["validate", "--case", "nosuch"], "unknown case"),
+        (["validate", "--timeconst", "0"], "--timeconst must be a positive"),
+        (["analyze", "walk", "--eps", "-1"], "--eps must be positive"),
+        (["tune", "stand", "--sigma", "0"], "--sigma must be in (0, 1]"),
+        (["tune", "stand", "--sigma", "nan"], "--sigma must be in (0, 1]"),
+        (["tune", "stand", "--workers", "0"], "--workers must be positive"),
+        (["tune", "stand", "--goal", "fly"], "invalid choice"),
+        (["tune", "stand", "--set", "control.kp=abc"], "control.kp must be a number"),
+        (["tune", "stand", "--out", "nodir/t.toml"], "does not exist"),
+        (["sweep", "stand", "--param", "control.kp=1:2", "--workers", "1"], "has no N"),
+        (
+            [
+                "sweep",
+                "stand",
+                "--param",
+                "control.kp=1:2:2",
+                "--dask-scheduler",
+                "nonsense://x",
+                "--workers",
+                "1",
+            ],
+            "--dask-scheduler",
+        ),
+        (["bench", "--quick", "--nosuch"], "unrecognized arguments"),
+    ],
+)
 def test_every_command_rejects_bad_input(argv, words, tmp_path, monkeypatch, capsys):
     """Exit 2, one line naming the problem, nothing on stdout, nothing written."""
     monkeypatch.chdir(tmp_path)

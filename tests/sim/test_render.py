@@ -1,15 +1,12 @@
 """Offscreen rendering and the MP4: size, frame count, motion, markers, overlay, big frames."""
 
 import json
-import math
 
 import numpy as np
 import pytest
 
 from tiltbot_mj.apps import cli
-from tiltbot_mj.sim import render
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
+from tiltbot_mj.sim import render, rollout, scenario
 
 
 @pytest.fixture(scope="module")
@@ -25,14 +22,17 @@ def test_frame_grid():
     assert np.array_equal(rows, [0, 50, 100, 150, 200, 250])
 
 
-@pytest.mark.parametrize("w,h,fps,words", [
-    (0, 480, 30, "--width must be positive"),
-    (640, -2, 30, "--height must be positive"),
-    (640, 480, 0, "--fps must be positive"),
-    (3842, 480, 30, "larger than 3840x2160"),
-    (640, 2162, 30, "larger than 3840x2160"),
-    (641, 480, 30, "odd side"),
-])
+@pytest.mark.parametrize(
+    "w,h,fps,words",
+    [
+        (0, 480, 30, "--width must be positive"),
+        (640, -2, 30, "--height must be positive"),
+        (640, 480, 0, "--fps must be positive"),
+        (3842, 480, 30, "larger than 3840x2160"),
+        (640, 2162, 30, "larger than 3840x2160"),
+        (641, 480, 30, "odd side"),
+    ],
+)
 def test_check_size(w, h, fps, words):
     with pytest.raises(ValueError, match=words):
         render.check_size(w, h, fps)
@@ -89,8 +89,24 @@ def test_frames_bigger_than_the_offscreen_buffer(model):
 
 def test_cli_render_writes_video(tmp_path, capsys):
     out = tmp_path / "r"
-    rc = cli.main(["run", "flight", "--render", "--fps", "10", "--width", "128", "--height", "96",
-                   "--duration", "0.2", "--out", str(out), "--quiet"])
+    rc = cli.main(
+        [
+            "run",
+            "flight",
+            "--render",
+            "--fps",
+            "10",
+            "--width",
+            "128",
+            "--height",
+            "96",
+            "--duration",
+            "0.2",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     frames, fps = render.read_video(out / "video.mp4")
     assert frames.shape == (3, 96, 128, 3) and fps == 10
@@ -101,6 +117,7 @@ def test_probe_reports_a_missing_backend(model, monkeypatch):
     class Broken:
         def __init__(self, *a, **k):
             raise RuntimeError("no EGL device")
+
     monkeypatch.setattr(render.mujoco, "Renderer", Broken)
     with pytest.raises(render.RenderUnavailable) as exc:
         render.probe(model)
@@ -114,22 +131,58 @@ def test_falls_back_to_osmesa_when_egl_fails(tmp_path):
     import os
     import subprocess
     import sys
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "TILTBOT_GL_FALLBACK")}
+
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "TILTBOT_GL_FALLBACK")
+    }
     env["__EGL_VENDOR_LIBRARY_FILENAMES"] = str(tmp_path / "none.json")
     out = tmp_path / "o"
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "run", "flight", "--render",
-                        "--duration", "0.1", "--width", "64", "--height", "48", "--out", str(out)],
-                       env=env, capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tiltbot_mj",
+            "run",
+            "flight",
+            "--render",
+            "--duration",
+            "0.1",
+            "--width",
+            "64",
+            "--height",
+            "48",
+            "--out",
+            str(out),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 0, p.stderr
     assert "using OSMesa" in p.stderr
     frames, _ = render.read_video(out / "video.mp4")
     assert frames.shape == (4, 48, 64, 3)
     # A backend the user chose is respected: no fallback, a one-line error, nothing written.
     env["MUJOCO_GL"] = "egl"
-    p = subprocess.run([sys.executable, "-m", "tiltbot_mj", "run", "flight", "--render",
-                        "--out", str(tmp_path / "p")], env=env, capture_output=True, text=True,
-                       timeout=120)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tiltbot_mj",
+            "run",
+            "flight",
+            "--render",
+            "--out",
+            str(tmp_path / "p"),
+        ],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == 2 and "MUJOCO_GL=egl failed" in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "p").exists()

@@ -17,10 +17,10 @@ import pytest
 from tiltbot_mj import load_model
 from tiltbot_mj.apps import cli
 from tiltbot_mj.motions import stepover as motions
-from tiltbot_mj.studies import tune
 from tiltbot_mj.sim import scenario as S
 from tiltbot_mj.sim.log import RolloutLog
 from tiltbot_mj.sim.rollout import run
+from tiltbot_mj.studies import tune
 
 # the rise onto the taller pose after the lift (make_motions): the leg from poses[loop_from - 2]
 # (the old foot lifted) to poses[loop_from - 1] (the taller pose)
@@ -36,24 +36,31 @@ RECOVERY_SEEDS = (1, 2, 3)
 def _log(z, zmp=None, fell=False, tau=0.0):
     n = len(z)
     zmp = np.zeros(n) if zmp is None else np.asarray(zmp, float)
-    return RolloutLog(t=np.arange(n) * 0.1, q=np.zeros((n, 8)), qd=np.zeros((n, 8)),
-                      tau=np.full((n, 5), tau), z=np.asarray(z), zmp=zmp,
-                      filter_active=np.zeros(n, bool),
-                      zmp_bounds=np.tile([-0.08, 0.08], (n, 1)), fell=fell)
+    return RolloutLog(
+        t=np.arange(n) * 0.1,
+        q=np.zeros((n, 8)),
+        qd=np.zeros((n, 8)),
+        tau=np.full((n, 5), tau),
+        z=np.asarray(z),
+        zmp=zmp,
+        filter_active=np.zeros(n, bool),
+        zmp_bounds=np.tile([-0.08, 0.08], (n, 1)),
+        fell=fell,
+    )
 
 
 def test_objective_terms_follow_their_definitions():
     J, terms = tune.objective(_log([2, 2, 2, 2, 2, 2]), "stand")
-    assert terms["zmp_margin"] == pytest.approx(1.0)   # ZMP at the centre of the foot
+    assert terms["zmp_margin"] == pytest.approx(1.0)  # ZMP at the centre of the foot
     assert J == pytest.approx(0.0)
-    zmp = np.full(6, 0.05)                             # half way to the edge
+    zmp = np.full(6, 0.05)  # half way to the edge
     J, terms = tune.objective(_log([2] * 6, zmp, tau=1.0), "stand")
     assert terms["zmp_margin"] == pytest.approx(0.5)
-    assert terms["effort"] == pytest.approx(5.0)       # 5 joints at 1 N m
+    assert terms["effort"] == pytest.approx(5.0)  # 5 joints at 1 N m
     assert J == pytest.approx(0.5 + 0.1 * 5.0)
     J, terms = tune.objective(_log([2, 2, 3, 3, 3, 3], fell=True), "stand", duration=1.0)
     assert terms["fell"] == 1.0 and terms["final_unstable"] == 1.0
-    assert terms["off_mode"] == pytest.approx(1.0)    # every row after the settle time, missing too
+    assert terms["off_mode"] == pytest.approx(1.0)  # every row after the settle time, missing too
     # a stepover that never lands
     J, terms = tune.objective(_log([2] * 6), "stepover")
     assert terms["not_landed"] == 1.0
@@ -61,9 +68,14 @@ def test_objective_terms_follow_their_definitions():
 
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     out = str(tmp_path / "t.toml")
-    for args in (["--budget", "0"], ["--param", "trajectory.nope[0]"],
-                 ["--param", "trajectory.durations[99]"], ["--param", f"{RISE}=0.5:0.1"],
-                 ["--param", f"{RISE}=a:b"], ["--param", f"{RISE}=0.3:0.5"]):
+    for args in (
+        ["--budget", "0"],
+        ["--param", "trajectory.nope[0]"],
+        ["--param", "trajectory.durations[99]"],
+        ["--param", f"{RISE}=0.5:0.1"],
+        ["--param", f"{RISE}=a:b"],
+        ["--param", f"{RISE}=0.3:0.5"],
+    ):
         assert cli.main(["tune", "stepover", "--out", out, "--quiet", *args]) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("tiltbot: error:") and "\n" not in err
@@ -85,15 +97,23 @@ def perturbed(tmp_path_factory):
 def test_tune_recovers_a_perturbed_stepover(perturbed, tmp_path, capsys, seed):
     model = load_model()
     start = run(model, S.load(str(perturbed)))
-    assert start.fell                                    # it falls, even with the filter
+    assert start.fell  # it falls, even with the filter
     out = tmp_path / "a.toml"
-    args = ["tune", str(perturbed), "--param", f"{RISE}=0.05:0.5", "--budget",
-            str(RECOVERY_BUDGET), "--seed", str(seed)]
+    args = [
+        "tune",
+        str(perturbed),
+        "--param",
+        f"{RISE}=0.05:0.5",
+        "--budget",
+        str(RECOVERY_BUDGET),
+        "--seed",
+        str(seed),
+    ]
     assert cli.main([*args, "--out", str(out)]) == 0
     line = capsys.readouterr().out
     assert "objective" in line and str(out) in line
-    sc = S.load(str(out))                                # the written file loads ...
-    log = run(model, sc)                                 # ... and runs: a working stepover
+    sc = S.load(str(out))  # the written file loads ...
+    log = run(model, sc)  # ... and runs: a working stepover
     t_land = motions.landing_time(log.t, log.z)
     assert not log.fell and log.z[-1] == 5 and math.isfinite(t_land)
     assert tune.landed_other_side(log)
@@ -114,6 +134,7 @@ SHORT_STAND = ["--set", "sim.duration=0.3"]
 def _objectives(path) -> tuple[float, float]:
     """The start's and the best objective that the written file's header reports."""
     import re
+
     m = re.search(r"objective ([-+.\deE]+) -> ([-+.\deE]+)", path.read_text())
     return float(m[1]), float(m[2])
 
@@ -169,13 +190,24 @@ def test_sigma_is_the_first_generations_spread(monkeypatch, tmp_path):
 
         monkeypatch.setattr(tune, "_evaluate", fake)
         out = tmp_path / f"s{sigma}.toml"
-        argv = ["tune", "stand", "--budget", "41", "--seed", "3", "--sigma", str(sigma),
-                "--out", str(out), "--quiet"]
+        argv = [
+            "tune",
+            "stand",
+            "--budget",
+            "41",
+            "--seed",
+            "3",
+            "--sigma",
+            str(sigma),
+            "--out",
+            str(out),
+            "--quiet",
+        ]
         for k in keys:
             argv += ["--param", k]
         assert cli.main(argv) == 0
         assert len(seen) == 41
-        u = np.array(seen[1:1 + popsize]) / [1.0, 0.1]  # the first generation, unit cube
+        u = np.array(seen[1 : 1 + popsize]) / [1.0, 0.1]  # the first generation, unit cube
         spread[sigma] = float(np.sqrt(np.mean((u - u0) ** 2)))
     # 12 draws of a normal with std sigma: their RMS is within a factor 2 of sigma but for a
     # probability of 0.4 % (chi-square, 12 degrees of freedom); the seed fixes the draws
@@ -197,12 +229,30 @@ def test_a_diverging_candidate_is_penalised_and_never_chosen(monkeypatch, tmp_pa
 
     monkeypatch.setattr(tune, "_evaluate", recording)
     out = tmp_path / "kp.toml"
-    assert cli.main(["tune", "stand", *SHORT_STAND, "--param", "control.kp=100:1e9",
-                     "--budget", "9", "--seed", "1", "--out", str(out), "--quiet"]) == 0
+    assert (
+        cli.main(
+            [
+                "tune",
+                "stand",
+                *SHORT_STAND,
+                "--param",
+                "control.kp=100:1e9",
+                "--budget",
+                "9",
+                "--seed",
+                "1",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     model = load_model()
     diverged = [kp for kp, f in scored if f == tune.DIVERGED_COST]
     assert diverged, scored
     from tiltbot_mj.sim.rollout import SimulationDiverged
+
     for kp in diverged[:2]:
         with pytest.raises(SimulationDiverged):
             run(model, S.load("stand", ["sim.duration=0.3", f"control.kp={kp!r}"]))
@@ -213,8 +263,20 @@ def test_a_diverging_candidate_is_penalised_and_never_chosen(monkeypatch, tmp_pa
 
 def test_no_completed_rollout_exits_3_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "t.toml"
-    rc = cli.main(["tune", "stand", "--set", "control.kp=1e9", *SHORT_STAND, "--budget", "3",
-                   "--out", str(out), "--quiet"])
+    rc = cli.main(
+        [
+            "tune",
+            "stand",
+            "--set",
+            "control.kp=1e9",
+            *SHORT_STAND,
+            "--budget",
+            "3",
+            "--out",
+            str(out),
+            "--quiet",
+        ]
+    )
     err = capsys.readouterr().err.strip()
     assert rc == 3, err
     assert err.startswith("tiltbot: error:") and "\n" not in err and "diverged" in err

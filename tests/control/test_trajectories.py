@@ -9,8 +9,13 @@ from tiltbot_mj.control.trajectories import CosineTrajectory
 def _random(k, seed=0, **kw):
     rng = np.random.default_rng(seed)
     shape = (5, k) if k > 1 else (5,)
-    return CosineTrajectory(rng.normal(size=5), rng.normal(size=shape), rng.uniform(0.3, 2, shape),
-                            rng.normal(size=shape), **kw)
+    return CosineTrajectory(
+        rng.normal(size=5),
+        rng.normal(size=shape),
+        rng.uniform(0.3, 2, shape),
+        rng.normal(size=shape),
+        **kw,
+    )
 
 
 @pytest.mark.parametrize("k", [1, 3])
@@ -55,14 +60,17 @@ def test_period():
     assert CosineTrajectory(np.zeros(5), np.zeros(5), 1.0, 0.0).period() == np.inf
 
 
-@pytest.mark.parametrize("kw,match", [
-    ({"offset": np.zeros(4)}, "offset"),
-    ({"offset": [0, 0, np.nan, 0, 0]}, "offset"),
-    ({"amplitude": np.zeros((4, 1))}, "amplitude"),
-    ({"frequency": np.zeros((5, 2))}, "harmonics"),
-    ({"phase": [0, 0, 0, np.inf, 0]}, "phase"),
-    ({"t_start": 2.0, "t_end": 1.0}, "t_start"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        ({"offset": np.zeros(4)}, "offset"),
+        ({"offset": [0, 0, np.nan, 0, 0]}, "offset"),
+        ({"amplitude": np.zeros((4, 1))}, "amplitude"),
+        ({"frequency": np.zeros((5, 2))}, "harmonics"),
+        ({"phase": [0, 0, 0, np.inf, 0]}, "phase"),
+        ({"t_start": 2.0, "t_end": 1.0}, "t_start"),
+    ],
+)
 def test_bad_input(kw, match):
     args = {"offset": np.zeros(5), "amplitude": np.ones(5), "frequency": 1.0, "phase": 0.0}
     args.update(kw)

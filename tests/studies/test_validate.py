@@ -1,4 +1,4 @@
-"""MuJoCo vs hybrid agreement on the validation scenarios (issue 5's acceptance criteria).
+"""MuJoCo vs hybrid agreement on the validation scenarios (the agreement criteria of docs/validation.md).
 
 Tolerances: the mode sequences must be identical after removing MuJoCo's contact flicker
 (< 3 ms) and short double support (< 20 ms); transitions within 5 ms (MuJoCo's soft contact,
@@ -20,23 +20,28 @@ from tiltbot_mj.studies import validate
 @pytest.fixture(scope="module")
 def results():
     # The contact-transition cases (the motions have their own test below).
-    return {r["name"]: r for r in validate.validate(tiltbot_mj.load_model(),
-                                                    validate.CASE_NAMES)["scenarios"]}
+    return {
+        r["name"]: r
+        for r in validate.validate(tiltbot_mj.load_model(), validate.CASE_NAMES)["scenarios"]
+    }
 
 
 @pytest.mark.parametrize("name", validate.CASE_NAMES)
 def test_engines_agree(results, name):
     r = results[name]
     assert r["hybrid_error"] == ""
-    assert r["modes_mujoco"] == r["modes_hybrid"], (r["transitions_mujoco"],
-                                                    r["transitions_hybrid"])
+    assert r["modes_mujoco"] == r["modes_hybrid"], (
+        r["transitions_mujoco"],
+        r["transitions_hybrid"],
+    )
     assert r["max_transition_gap_s"] <= 0.005
     assert r["alpha_rms"] <= 0.01
     assert r["fell_mujoco"] == r["fell_hybrid"]
 
 
 def test_cases_contain_their_transitions(results):
-    # Each case exercises what it is for (so an agreement cannot come from doing nothing).
+    # Each case exercises what it is for (so an agreement cannot come from doing nothing); a
+    # pin of the cases' designed transitions (the first modes each case is built to reach).
     assert results["flight"]["modes_hybrid"] == [0]
     assert results["drop_flat"]["modes_hybrid"][:2] == [0, 2]
     assert results["drop_edge"]["modes_hybrid"][:2] == [0, 3]
@@ -50,8 +55,13 @@ def test_segments_filters_flicker_and_short_double_support():
     # The 3 ms flight after the flicker is kept but merges with the flight before it.
     seg = validate.segments(t, z)
     assert [zz for _, zz in seg] == [0, 5] and seg[1][0] == pytest.approx(0.015)
-    assert [zz for _, zz in validate.segments(t, z, flicker=0, double_support=0)] == \
-        [0, 3, 0, -1, 5]
+    assert [zz for _, zz in validate.segments(t, z, flicker=0, double_support=0)] == [
+        0,
+        3,
+        0,
+        -1,
+        5,
+    ]
 
 
 def test_segments_locate_a_touchdown_between_rows():
@@ -76,14 +86,25 @@ def test_segments_locate_a_touchdown_between_rows():
 
 def test_main_json(capsys):
     import argparse
+
     parser = argparse.ArgumentParser()
     validate.add_arguments(parser)
     assert validate.main(parser.parse_args(["--json", "--case", "flight"])) == 0
     out = capsys.readouterr().out
     import json
+
     row = json.loads(out)["scenarios"][0]
-    for key in ("name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s", "alpha_rms",
-                "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final"):
+    for key in (
+        "name",
+        "modes_mujoco",
+        "modes_hybrid",
+        "max_transition_gap_s",
+        "alpha_rms",
+        "q_rms",
+        "zmp_rms",
+        "energy_mujoco_final",
+        "energy_hybrid_final",
+    ):
         assert key in row
 
 
@@ -126,11 +147,11 @@ def test_divergence_time_finds_the_first_disagreement():
     assert validate.divergence_time(a, _run(t, ramp, z)) == pytest.approx(0.701)
     # the tilt 4 ms later is within the tolerance, 8 ms later it is not
     assert validate.divergence_time(a, _run(t, 0.0, np.where(t < 0.404, 2, 3))) == math.inf
-    assert validate.divergence_time(a, _run(t, 0.0, np.where(t < 0.408, 2, 3))) == \
-        pytest.approx(0.4)
+    assert validate.divergence_time(a, _run(t, 0.0, np.where(t < 0.408, 2, 3))) == pytest.approx(
+        0.4
+    )
     # another mode, or a transition the other run does not have
-    assert validate.divergence_time(a, _run(t, 0.0, np.where(t < 0.4, 2, 1))) == \
-        pytest.approx(0.4)
+    assert validate.divergence_time(a, _run(t, 0.0, np.where(t < 0.4, 2, 1))) == pytest.approx(0.4)
     assert validate.divergence_time(a, _run(t, 0.0, np.full(len(t), 2))) == pytest.approx(0.4)
     # a 2 ms flicker is not a disagreement
     zf = z.copy()
@@ -150,8 +171,14 @@ def test_compare_matches_transitions_across_the_window_end():
             return [[0.0, 2], [0.198, 3]]
 
     t = Traj.t
-    mj = dict(t=t, q=np.zeros((301, 8)), z=np.where(t < 0.201, 2, 3), zmp=Traj.zmp,
-              energy=Traj.energy, fell=False)
+    mj = dict(
+        t=t,
+        q=np.zeros((301, 8)),
+        z=np.where(t < 0.201, 2, 3),
+        zmp=Traj.zmp,
+        energy=Traj.energy,
+        fell=False,
+    )
     # the hybrid's tilt 2 ms before the window's end, MuJoCo's 1 ms after it: matched
     r = validate.compare(mj, Traj(), window=0.2)
     assert r["modes_mujoco"] == r["modes_hybrid"] == [2, 3] and r["agrees"]
@@ -165,10 +192,12 @@ def test_compare_matches_transitions_across_the_window_end():
 @pytest.fixture(scope="module")
 def motions():
     model = tiltbot_mj.load_model()
-    return model, {r["name"]: r for r in validate.validate(model, list(validate.MOTION_CASES))[
-        "scenarios"]}
+    return model, {
+        r["name"]: r for r in validate.validate(model, list(validate.MOTION_CASES))["scenarios"]
+    }
 
 
+@pytest.mark.slow
 def test_motion_windows_end_where_mujoco_disagrees_with_itself(motions):
     # Each motion is compared up to MuJoCo's reproducibility horizon. Check the claim on the
     # raw runs: up to the window MuJoCo and its named variant have the same filtered modes
@@ -180,8 +209,10 @@ def test_motion_windows_end_where_mujoco_disagrees_with_itself(motions):
         what, factor = r["horizon_variant"].split(" x")
         case = validate.load_case(model, name, w + 0.015)
         base = validate.run_mujoco(model, case)
-        ref = {"timeconst": dict(timeconst=model.geom_solref[0, 0] * float(factor)),
-               "timestep": dict(timestep=model.opt.timestep * float(factor))}[what]
+        ref = {
+            "timeconst": dict(timeconst=model.geom_solref[0, 0] * float(factor)),
+            "timestep": dict(timestep=model.opt.timestep * float(factor)),
+        }[what]
         other = validate.run_mujoco(validate.set_contact(model, **ref), case)
         k = int(round(w / 0.001))
         assert np.max(np.abs(base["q"][:k, 2] - other["q"][:k, 2])) <= 0.01
@@ -190,12 +221,15 @@ def test_motion_windows_end_where_mujoco_disagrees_with_itself(motions):
         before = [[s for s in seq if s[0] < w - 0.005] for seq in (sa, sb)]
         assert [z for _, z in before[0]] == [z for _, z in before[1]]
         assert all(abs(x[0] - y[0]) <= 0.005 for x, y in zip(*before))
-        apart = [z for _, z in sa] != [z for _, z in sb] or any(
-            abs(x[0] - y[0]) > 0.005 for x, y in zip(sa, sb)) or np.max(
-            np.abs(base["q"][:, 2] - other["q"][:, 2])) > 0.01
+        apart = (
+            [z for _, z in sa] != [z for _, z in sb]
+            or any(abs(x[0] - y[0]) > 0.005 for x, y in zip(sa, sb))
+            or np.max(np.abs(base["q"][:, 2] - other["q"][:, 2])) > 0.01
+        )
         assert apart, name
 
 
+@pytest.mark.slow
 def test_motions_in_both_engines_over_their_windows(motions):
     # Both engines run the stepover and the walk; within the windows they agree by the same
     # criteria as the basic cases: the same filtered modes, transitions within 5 ms, alpha
@@ -203,14 +237,22 @@ def test_motions_in_both_engines_over_their_windows(motions):
     _, rows = motions
     for name, r in rows.items():
         assert r["hybrid_error"] == "", r["hybrid_error"]
-        assert r["modes_mujoco"] == r["modes_hybrid"], (name, r["transitions_mujoco"],
-                                                        r["transitions_hybrid"])
-        assert r["max_transition_gap_s"] <= 0.005, (name, r["transitions_mujoco"],
-                                                    r["transitions_hybrid"])
+        assert r["modes_mujoco"] == r["modes_hybrid"], (
+            name,
+            r["transitions_mujoco"],
+            r["transitions_hybrid"],
+        )
+        assert r["max_transition_gap_s"] <= 0.005, (
+            name,
+            r["transitions_mujoco"],
+            r["transitions_hybrid"],
+        )
         assert r["alpha_rms"] <= 0.01
         assert not r["fell_mujoco"] and not r["fell_hybrid"]
         assert r["agrees"]
-    # the stepover's window covers the swing foot's vertical landing (double support, -1),
+    # Pins (regression, not physics): the exact mode sequences of the shipped designs inside
+    # their windows, so that a design or contact-setting change that moves them is noticed and
+    # re-judged. The stepover's window covers the swing foot's vertical landing (double support, -1),
     # the swing foot lifting back off (2), the stance foot's tilt (3) and the hop (0); the
     # walk's the exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5)
     # and the toe tilt (4)
@@ -221,14 +263,20 @@ def test_motions_in_both_engines_over_their_windows(motions):
 def _cli(*args):
     import subprocess
     import sys
-    return subprocess.run([sys.executable, "-m", "tiltbot_mj", "validate", *args],
-                          capture_output=True, text=True, timeout=120)
+
+    return subprocess.run(
+        [sys.executable, "-m", "tiltbot_mj", "validate", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_command_line_json():
     p = _cli("--json", "--case", "drop_flat")
     assert p.returncode == 0, p.stderr
     import json
+
     rows = json.loads(p.stdout)["scenarios"]
     assert [r["name"] for r in rows] == ["drop_flat"]
     r = rows[0]
@@ -238,11 +286,16 @@ def test_command_line_json():
     assert r["modes_mujoco"] == r["modes_hybrid"] == [0, 2]
 
 
-@pytest.mark.parametrize("args, word", [(("--case", "nope"), "unknown case"),
-                                        (("--timestep", "0"), "--timestep"),
-                                        (("--timestep", "-0.001"), "--timestep"),
-                                        (("--timeconst", "nan"), "--timeconst"),
-                                        (("--timestep", "abc"), "--timestep")])
+@pytest.mark.parametrize(
+    "args, word",
+    [
+        (("--case", "nope"), "unknown case"),
+        (("--timestep", "0"), "--timestep"),
+        (("--timestep", "-0.001"), "--timestep"),
+        (("--timeconst", "nan"), "--timeconst"),
+        (("--timestep", "abc"), "--timestep"),
+    ],
+)
 def test_command_line_bad_input(args, word):
     p = _cli(*args)
     assert p.returncode == 2

@@ -5,16 +5,17 @@ import math
 import numpy as np
 import pytest
 
-from tiltbot_mj.sim import plots
-from tiltbot_mj.sim import rollout
-from tiltbot_mj.sim import scenario
-from tiltbot_mj.sim.log import ARRAY_FIELDS
 from tiltbot_mj.model.mjcf import Params
+from tiltbot_mj.sim import plots, rollout, scenario
+from tiltbot_mj.sim.log import ARRAY_FIELDS
 
 G = 9.81
 
 
-def _com_xz(q, p=Params()):
+PAPER = Params()
+
+
+def _com_xz(q, p=PAPER):
     """(N, 2) centre of mass from the paper's geometry (plots.pose_points), not from MuJoCo."""
     pts = plots.pose_points(q, p)
     j = pts["joints"]
@@ -32,8 +33,16 @@ def test_stand_log_grid_and_modes(model):
     n = 501
     assert len(log.t) == n and log.steps == n - 1
     assert np.allclose(np.diff(log.t), 1e-3, rtol=0, atol=1e-12)
-    shapes = {"t": (n,), "q": (n, 8), "qd": (n, 8), "tau": (n, 5), "z": (n,), "zmp": (n,),
-              "filter_active": (n,), "zmp_bounds": (n, 2)}
+    shapes = {
+        "t": (n,),
+        "q": (n, 8),
+        "qd": (n, 8),
+        "tau": (n, 5),
+        "z": (n,),
+        "zmp": (n,),
+        "filter_active": (n,),
+        "zmp_bounds": (n, 2),
+    }
     for k in ARRAY_FIELDS:
         assert getattr(log, k).shape == shapes[k], k
     assert not log.fell and not log.incomplete
@@ -95,8 +104,9 @@ def test_fall_ends_the_run(model):
     lowest_top = min(pts["ref_foot"][0, 2:, 1].min(), pts["opp_foot"][0, 2:, 1].min())
     assert min(lowest_link - 0.006, lowest_top) < 2e-3
     # ... and not before: the row before, the feet's top faces were still off the floor.
-    assert rollout.run(model, scenario.load("tilt_push", [f"sim.duration={log.t[-2]}"])).fell \
-        is False
+    assert (
+        rollout.run(model, scenario.load("tilt_push", [f"sim.duration={log.t[-2]}"])).fell is False
+    )
 
 
 def test_divergence_is_reported_not_logged_as_success(model):

@@ -66,8 +66,9 @@ def test_flight_with_joint_torques_is_ballistic_with_constant_angular_momentum()
         t = tr.t[k]
         expect = c0 + v0 * t + np.array([0.0, -0.5 * G * t * t])
         assert np.allclose(AM.com(tr.q[k]), expect, atol=1e-9)
-        assert abs(ang_momentum_about_com(tr.q[k], tr.qd[k])
-                   - ang_momentum_about_com(q0, qd0)) < 1e-9
+        assert (
+            abs(ang_momentum_about_com(tr.q[k], tr.qd[k]) - ang_momentum_about_com(q0, qd0)) < 1e-9
+        )
 
 
 def test_drop_lands_at_closed_form_time_and_loses_the_kinetic_energy():
@@ -87,12 +88,15 @@ def test_drop_lands_at_closed_form_time_and_loses_the_kinetic_energy():
 def _modes_at(q):
     e = AM.edge_positions(q)
     return [modes.make_tilted(k, e) for k in range(4)] + [
-        modes.make_flat(f, e, float(AM.foot_angles(q)[f])) for f in (0, 1)]
+        modes.make_flat(f, e, float(AM.foot_angles(q)[f])) for f in (0, 1)
+    ]
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.floats(-1.5, 1.5), min_size=8, max_size=8),
-       st.lists(st.floats(-3, 3), min_size=8, max_size=8))
+@given(
+    st.lists(st.floats(-1.5, 1.5), min_size=8, max_size=8),
+    st.lists(st.floats(-3, 3), min_size=8, max_size=8),
+)
 def test_impact_map_is_the_plastic_projection(qv, qdv):
     sim = hybrid.HybridSimulator(AM)
     q, qd = np.array(qv), np.array(qdv)
@@ -140,8 +144,9 @@ def test_static_standing_forces_and_zmp():
 
 def test_tilt_onset_located_where_the_zmp_reaches_the_edge():
     # Straight robot, constant ankle torque: the ZMP drifts to an edge during an interval.
-    tr = hybrid.simulate(AM, np.zeros(8), np.zeros(8),
-                         lambda t, q, qd, z: np.array([0.2, 0, 0, 0, 0]), 0.25)
+    tr = hybrid.simulate(
+        AM, np.zeros(8), np.zeros(8), lambda t, q, qd, z: np.array([0.2, 0, 0, 0, 0]), 0.25
+    )
     tilt = [e for e in tr.events if e["kind"] == "tilt"]
     assert tilt and abs(tilt[0]["t"] / 1e-3 - round(tilt[0]["t"] / 1e-3)) > 1e-6  # mid-interval
     edge_x = 0.5 * P.foot_length  # the foot is at xi = 0 when it starts to tilt
@@ -165,8 +170,9 @@ def test_tilted_zero_torque_conserves_energy_and_holds_the_edge():
 
 
 def test_drift_bounded_while_standing_and_moving():
-    law = lambda t, q, qd, z: AM.gravity(q)[3:] + 0.05 * np.sin(10 * t) * np.array(
-        [1, -1, 1, -1, 1]) - 0.5 * qd[3:]
+    law = lambda t, q, qd, z: (
+        AM.gravity(q)[3:] + 0.05 * np.sin(10 * t) * np.array([1, -1, 1, -1, 1]) - 0.5 * qd[3:]
+    )
     tr = hybrid.simulate(AM, stand_q(), np.zeros(8), law, 0.4)
     assert np.all(tr.z == 2)
     h = np.array([AM.edge_positions(q)[:2] for q in tr.q])
@@ -192,9 +198,15 @@ def test_zeno_settles_and_terminates():
 
 
 def test_max_events_gives_an_error_not_a_hang():
-    tr = hybrid.simulate(AM, np.zeros(8), np.zeros(8),
-                         lambda t, q, qd, z: np.array([0.5, 0, 0, 0, 0]), 0.3,
-                         zeno_dt=0.0, max_events=50)
+    tr = hybrid.simulate(
+        AM,
+        np.zeros(8),
+        np.zeros(8),
+        lambda t, q, qd, z: np.array([0.5, 0, 0, 0, 0]),
+        0.3,
+        zeno_dt=0.0,
+        max_events=50,
+    )
     assert "more than 50 events" in tr.error and "mode" in tr.error
 
 
@@ -269,6 +281,7 @@ def test_options_are_typed_and_read_only():
 # ============================================================================ double support
 # (an extension of the paper's seven modes: both feet in contact, z = -1)
 
+
 def aframe(a, b, c, lift=0.0):
     """Both feet flat, reference foot at the origin: link angles theta = (-a, -b, -(pi - c),
     -(pi - d)) with d such that sum(l cos theta) = -lift, i.e. the opposite ankle is ``lift``
@@ -342,8 +355,10 @@ def test_double_support_impact_is_the_plastic_projection_onto_both_feet():
     e = AM.edge_positions(q)
     ej, ja = AM.edge_jacobians(q), AM.foot_angle_jacobians()
     flat0 = modes.make_flat(0, e, 0.0)
-    for opp, J in ((modes.make_flat(1, e, 0.0), np.vstack([ej[0], ja[0], ej[2], ja[1]])),
-                   (modes.make_tilted(3, e), np.vstack([ej[0], ja[0], ej[3]]))):
+    for opp, J in (
+        (modes.make_flat(1, e, 0.0), np.vstack([ej[0], ja[0], ej[2], ja[1]])),
+        (modes.make_tilted(3, e), np.vstack([ej[0], ja[0], ej[3]])),
+    ):
         mode = modes.make_double(opp, flat0)  # any order: the reference foot first
         assert mode.z == -1 and mode.ncon == J.shape[0] and mode.parts[0] is not opp
         for _ in range(5):
@@ -387,9 +402,11 @@ def lifted(q, dz):
 def ref_flat_law(q_target, kp=100.0, kd=20.0):
     """Computed torque for the reference foot held flat (the paper's (5)-(6)): tau = M_s v + N_s
     + G_s with M_s = M[3:, 3:], v = kp (beta* - beta) - kd beta_dot (kept in double support)."""
+
     def law(t, q, qd, z):
         v = kp * (q_target[3:] - q[3:]) - kd * qd[3:]
         return AM.mass_matrix(q)[3:, 3:] @ v + AM.bias(q, qd)[3:]
+
     return law
 
 
@@ -404,8 +421,9 @@ def test_swing_foot_landing_on_loaded_stance_ends_in_double_support():
     assert tr.error == "" and not tr.fell
     assert tr.z[0] == 2 and tr.z[-1] == -1
     contact = [e for e in tr.events if e["kind"] not in ("slip", "stick")]  # no friction
-    assert 1 <= len(contact) <= 8, [(e["t"], e["z_from"], e["z_to"], e["kind"])
-                                    for e in tr.events]
+    # Pins (regression bounds, not physics): a landing settles in a handful of events; many
+    # more would be chatter, which the Zeno rule must prevent.
+    assert 1 <= len(contact) <= 8, [(e["t"], e["z_from"], e["z_to"], e["kind"]) for e in tr.events]
     assert len(tr.events) - len(contact) <= 8  # a few stick/slip switches while it settles
     td = [e for e in tr.events if e["kind"] in ("touchdown", "zeno_settle")]
     assert all(e["energy_lost"] >= -1e-12 for e in td)
@@ -419,6 +437,7 @@ def test_swing_foot_landing_on_loaded_stance_ends_in_double_support():
     d.qpos[:] = q0
     d.qpos[1] -= 1e-5  # soft contact: sink the stance sole to its static penetration
     from tiltbot_mj.contact.classifier import ContactClassifier
+
     cls = ContactClassifier(model)
     for _ in range(500):
         d.ctrl[:] = law(d.time, d.qpos.copy(), d.qvel.copy(), None)
@@ -432,6 +451,7 @@ def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
     # event limit. Duration: up to half a second after MuJoCo's first double support (found
     # from the scenario as it is, so a re-tuned motion is still covered).
     from tiltbot_mj.sim import rollout, scenario
+
     model = tiltbot_mj.load_model()
     sc = scenario.load("stepover")
     mj = rollout.run(model, sc, engine="mujoco")
@@ -442,7 +462,7 @@ def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
     log = rollout.run(model, sc, engine="hybrid")  # raises SimulationDiverged on an error
     assert not log.incomplete and log.t[-1] == pytest.approx(t_end)
     assert np.any(log.z == -1)
-    assert len(log.events) < 300
+    assert len(log.events) < 300  # pin: chatter would show as thousands of events
     impacts = [e for e in log.events if "energy_lost" in e]
     assert impacts and all(e["energy_lost"] >= -1e-12 for e in impacts)
 
@@ -468,7 +488,7 @@ def test_sliding_sole_obeys_coulomb_and_sticks_at_rest(v0):
     m = AM.params.total_mass
     vc = np.array([AM.com_jacobian(q)[0] @ qd for q, qd in zip(tr.q, tr.qd)])
     k = slide[-1]
-    impulse = np.sum(0.5 * (f[1:k + 1, 0] + f[:k, 0]) * np.diff(tr.t[:k + 1]))  # trapezoid
+    impulse = np.sum(0.5 * (f[1 : k + 1, 0] + f[:k, 0]) * np.diff(tr.t[: k + 1]))  # trapezoid
     assert m * (vc[k] - vc[0]) == pytest.approx(impulse, rel=1e-3)
     # Stopping time near |v0| / (mu g) (the held joints sway a little, so not exactly)
     assert t_stick == pytest.approx(abs(v0) / (mu * AM.params.gravity), rel=0.1)
@@ -485,15 +505,22 @@ def test_sliding_sole_obeys_coulomb_and_sticks_at_rest(v0):
     assert np.ptp(xs) < 1e-9
 
 
+@pytest.mark.slow
 def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
     # sim.friction = "coulomb" (default): the stepover's landing on the new foot after its
     # hop (3.06 s) has stick/slip switches; "stick" (the paper's assumption): none, the cone
     # exits are only reported.
     from tiltbot_mj.sim import rollout, scenario
+
     model = tiltbot_mj.load_model()
-    logs = {f: rollout.run(model, scenario.load("stepover", ["sim.duration=3.5",
-                                                              f'sim.friction="{f}"']),
-                           engine="hybrid") for f in ("coulomb", "stick")}
+    logs = {
+        f: rollout.run(
+            model,
+            scenario.load("stepover", ["sim.duration=3.5", f'sim.friction="{f}"']),
+            engine="hybrid",
+        )
+        for f in ("coulomb", "stick")
+    }
     kinds = {f: {e["kind"] for e in log.events} for f, log in logs.items()}
     assert {"slip", "stick"} <= kinds["coulomb"]
     assert not {"slip", "stick"} & kinds["stick"]

@@ -17,7 +17,7 @@ import pytest
 from tiltbot_mj.apps import cli
 from tiltbot_mj.sim import io
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 SHORT = ["--duration", "0.2", "--quiet"]
 
 
@@ -29,16 +29,24 @@ def run_cli(args, capsys):
 
 
 def run_proc(args, **kw):
-    return subprocess.run([sys.executable, "-m", "tiltbot_mj", *map(str, args)],
-                          capture_output=True, text=True, cwd=REPO, timeout=120, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "tiltbot_mj", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+        **kw,
+    )
 
 
 def snapshot(path: pathlib.Path):
     """Names and bytes of every file below ``path`` (None if it does not exist)."""
     if not path.exists():
         return None
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*"))
-            if p.is_file()}
+    return {
+        str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()
+    }
+
 
 class TtyProcess:
     """``python -m tiltbot_mj ARGS`` on a pseudo-terminal (so it shows its progress bars), its
@@ -47,9 +55,15 @@ class TtyProcess:
     def __init__(self, args, cwd=REPO):
         import pty
         import threading
+
         master, slave = pty.openpty()
-        self.proc = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", *map(str, args)],
-                                     cwd=cwd, stdin=slave, stdout=slave, stderr=slave)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tiltbot_mj", *map(str, args)],
+            cwd=cwd,
+            stdin=slave,
+            stdout=slave,
+            stderr=slave,
+        )
         os.close(slave)
         self._master = master
         self._chunks = []
@@ -109,9 +123,11 @@ def interrupt_mid_run(args, sig, pattern=BAR_MID_RUN, cwd=REPO):
 
 def error_lines(text: str) -> list[str]:
     """The ``tiltbot: error:`` lines of a terminal's output (bars and notes aside)."""
-    return [ln.strip() for ln in text.replace("\r", "\n").splitlines()
-            if ln.strip().startswith("tiltbot: error:")]
-
+    return [
+        ln.strip()
+        for ln in text.replace("\r", "\n").splitlines()
+        if ln.strip().startswith("tiltbot: error:")
+    ]
 
 
 def test_run_stand_end_to_end(tmp_path, capsys):
@@ -123,15 +139,39 @@ def test_run_stand_end_to_end(tmp_path, capsys):
     assert files == {"log.npz", "log.csv", "summary.json", "plot.png", "snapshots.png"}
     log = io.read_npz(out / "log.npz")
     n = 301
-    expect = {"t": (n,), "q": (n, 8), "qd": (n, 8), "tau": (n, 5), "z": (n,), "zmp": (n,),
-              "filter_active": (n,), "zmp_bounds": (n, 2)}
+    expect = {
+        "t": (n,),
+        "q": (n, 8),
+        "qd": (n, 8),
+        "tau": (n, 5),
+        "z": (n,),
+        "zmp": (n,),
+        "filter_active": (n,),
+        "zmp_bounds": (n, 2),
+    }
     for k, shape in expect.items():
         assert log[k].shape == shape, k
     assert np.all(np.diff(log["t"]) <= 1e-3 + 1e-12)
     summary = json.loads((out / "summary.json").read_text())
-    for key in ("scenario", "engine", "correction", "duration", "timestep", "control_dt", "steps",
-                "sim_wall_s", "fell", "fall_time", "modes", "stance_changes", "final_z",
-                "distance", "seed", "incomplete", "error"):
+    for key in (
+        "scenario",
+        "engine",
+        "correction",
+        "duration",
+        "timestep",
+        "control_dt",
+        "steps",
+        "sim_wall_s",
+        "fell",
+        "fall_time",
+        "modes",
+        "stance_changes",
+        "final_z",
+        "distance",
+        "seed",
+        "incomplete",
+        "error",
+    ):
         assert key in summary, key
     assert summary["scenario"] == "stand" and summary["engine"] == "mujoco"
     assert summary["steps"] == n - 1 and summary["duration"] == 0.3
@@ -161,8 +201,21 @@ def test_scenarios_lists_every_file(capsys):
 def test_help_explains_every_option():
     p = run_proc(["run", "--help"])
     assert p.returncode == 0
-    for opt in ("--engine", "--no-correction", "--duration", "--set", "--seed", "--out", "--force",
-                "--render", "--fps", "--width", "--height", "--model", "--quiet"):
+    for opt in (
+        "--engine",
+        "--no-correction",
+        "--duration",
+        "--set",
+        "--seed",
+        "--out",
+        "--force",
+        "--render",
+        "--fps",
+        "--width",
+        "--height",
+        "--model",
+        "--quiet",
+    ):
         assert opt in p.stdout
 
 
@@ -178,10 +231,17 @@ def _write(tmp_path, name, data, mode="w"):
 def _bad_cases(tmp_path):
     bad_toml = _write(tmp_path, "bad.toml", "[sim\nduration = 1\n")
     not_xml = _write(tmp_path, "model.txt", "this is not xml\n")
-    rejected = _write(tmp_path, "rejected.xml", "<mujoco><worldbody><body><geom type='nosuch'/>"
-                                                "</body></worldbody></mujoco>")
-    other = _write(tmp_path, "other.xml", "<mujoco><worldbody><body><joint type='hinge'/>"
-                                          "<geom size='0.1'/></body></worldbody></mujoco>")
+    rejected = _write(
+        tmp_path,
+        "rejected.xml",
+        "<mujoco><worldbody><body><geom type='nosuch'/></body></worldbody></mujoco>",
+    )
+    other = _write(
+        tmp_path,
+        "other.xml",
+        "<mujoco><worldbody><body><joint type='hinge'/>"
+        "<geom size='0.1'/></body></worldbody></mujoco>",
+    )
     binary = _write(tmp_path, "binary.xml", b"\xff\xfe\x00<mujoco>\x80\x81")
     a_file = _write(tmp_path, "plainfile", "x")
     return [
@@ -233,8 +293,11 @@ def test_bad_input_exit_2_one_line_nothing_written(tmp_path, capsys):
 @pytest.mark.slow  # three fresh interpreters
 def test_bad_input_from_the_real_command_line(tmp_path):
     """The same contract through the console entry point (no traceback, exit 2)."""
-    for extra in (["nosuch"], ["stand", "--set", "control.kp=nan"],
-                  ["stand", "--model", tmp_path / "missing.xml"]):
+    for extra in (
+        ["nosuch"],
+        ["stand", "--set", "control.kp=nan"],
+        ["stand", "--model", tmp_path / "missing.xml"],
+    ):
         p = run_proc(["run", *extra, "--out", tmp_path / "o"])
         assert p.returncode == 2
         assert len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
@@ -251,8 +314,9 @@ def test_existing_output_not_overwritten_without_force(tmp_path, capsys):
     assert snapshot(out) == first
     # With --force the files are replaced (a shorter run: fewer rows).
     (out / "video.mp4").write_bytes(b"stale")  # an output of an earlier run not remade now
-    rc, _, _ = run_cli(["run", "stand", "--out", out, "--duration", "0.1", "--quiet", "--force"],
-                       capsys)
+    rc, _, _ = run_cli(
+        ["run", "stand", "--out", out, "--duration", "0.1", "--quiet", "--force"], capsys
+    )
     assert rc == 0
     assert io.read_npz(out / "log.npz")["t"].shape == (101,)
     assert not (out / "video.mp4").exists()
@@ -263,8 +327,17 @@ def test_existing_output_not_overwritten_without_force(tmp_path, capsys):
 
 
 def test_same_command_twice_bit_identical(tmp_path, capsys):
-    args = ["run", "drop_edge", "--duration", "0.2", "--quiet", "--seed", "7",
-            "--set", "initial.noise=0.02"]
+    args = [
+        "run",
+        "drop_edge",
+        "--duration",
+        "0.2",
+        "--quiet",
+        "--seed",
+        "7",
+        "--set",
+        "initial.noise=0.02",
+    ]
     assert run_cli(args + ["--out", tmp_path / "a"], capsys)[0] == 0
     assert run_cli(args + ["--out", tmp_path / "b"], capsys)[0] == 0
     a, b = io.read_npz(tmp_path / "a" / "log.npz"), io.read_npz(tmp_path / "b" / "log.npz")
@@ -273,8 +346,13 @@ def test_same_command_twice_bit_identical(tmp_path, capsys):
         assert a[k].tobytes() == b[k].tobytes(), k
         assert a[k].dtype == b[k].dtype
     assert (tmp_path / "a" / "log.csv").read_bytes() == (tmp_path / "b" / "log.csv").read_bytes()
-    assert run_cli(args[:-4] + ["--seed", "8", "--set", "initial.noise=0.02", "--out",
-                                tmp_path / "c"], capsys)[0] == 0
+    assert (
+        run_cli(
+            args[:-4] + ["--seed", "8", "--set", "initial.noise=0.02", "--out", tmp_path / "c"],
+            capsys,
+        )[0]
+        == 0
+    )
     c = io.read_npz(tmp_path / "c" / "log.npz")
     assert a["q"].tobytes() != c["q"].tobytes()
 
@@ -305,6 +383,7 @@ def _check_complete_or_none(out: pathlib.Path):
     for png in ("plot.png", "snapshots.png"):
         if png in names:
             from PIL import Image
+
             Image.open(out / png).load()
     return names
 
@@ -327,8 +406,10 @@ def test_signal_during_simulation_leaves_nothing(tmp_path, sig):
 @pytest.mark.parametrize("exc", [KeyboardInterrupt, cli.Interrupted(signal.SIGTERM)])
 def test_interrupt_while_writing_keeps_finished_files(tmp_path, capsys, monkeypatch, exc):
     """Interrupted between two files: finished files complete, the unfinished one absent."""
+
     def boom(*a, **k):
         raise exc
+
     monkeypatch.setattr(io, "write_csv", boom)
     out = tmp_path / "o"
     rc, _, err = run_cli(["run", "stand", "--out", out, *SHORT], capsys)
@@ -350,15 +431,31 @@ def test_interrupt_inside_a_file_write_leaves_no_partial_file(tmp_path):
 def test_progress_bar_only_on_a_terminal(tmp_path):
     """Pipes: no bar, no notes (stderr empty). A pseudo-terminal: tqdm's bar; --quiet: none."""
     import pty
+
     p = run_proc(["run", "stand", "--duration", "0.2", "--out", tmp_path / "a"])
     assert p.returncode == 0 and p.stderr == ""
     assert len(p.stdout.strip().splitlines()) == 1
 
     def on_tty(extra, out):
         master, slave = pty.openpty()
-        proc = subprocess.Popen([sys.executable, "-m", "tiltbot_mj", "run", "stand", "--duration",
-                                 "2", "--out", str(out), *extra], cwd=REPO, stdin=slave,
-                                stdout=slave, stderr=slave)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "tiltbot_mj",
+                "run",
+                "stand",
+                "--duration",
+                "2",
+                "--out",
+                str(out),
+                *extra,
+            ],
+            cwd=REPO,
+            stdin=slave,
+            stdout=slave,
+            stderr=slave,
+        )
         os.close(slave)
         chunks = []
         while True:
@@ -383,10 +480,9 @@ def test_ref_flat_placement_never_starts_a_foot_below_the_ground():
     # Noise on beta can put the other foot below the ground when the reference foot is placed
     # flat; the placement then raises the whole robot so that its lowest edge is on the ground,
     # and both engines start from it (the hybrid engine refuses a penetrating start).
-    from tiltbot_mj import load_model
-    from tiltbot_mj import hybrid
-    from tiltbot_mj.sim import rollout
-    from tiltbot_mj.sim import scenario
+    from tiltbot_mj import hybrid, load_model
+    from tiltbot_mj.sim import rollout, scenario
+
     model = load_model()
     am = hybrid.analytic_model(model)
     raised = 0

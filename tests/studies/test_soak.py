@@ -18,16 +18,18 @@ def _draw(i: int) -> tuple[str, str, int, list[str]]:
     rng = np.random.default_rng([3, i])
     engine = "hybrid" if rng.random() < 0.4 else "mujoco"
     duration = rng.uniform(0.05, 0.3) if engine == "hybrid" else rng.uniform(0.1, 1.5)
-    sets = [f"sim.duration={duration!r}",
-            f"sim.timestep={[0.00025, 0.0005, 0.001][rng.integers(3)]!r}",
-            "sim.control_dt=0.001",
-            f"control.kp={float(np.exp(rng.uniform(np.log(50.0), np.log(2e5))))!r}",
-            f"control.kd={float(rng.uniform(0.0, 120.0))!r}",
-            f"control.margin={float(rng.uniform(0.0, 0.06))!r}",
-            f"control.correction={'true' if rng.random() < 0.8 else 'false'}",
-            f'control.variant="{["all", "ankle"][rng.integers(2)]}"',
-            f"initial.noise={float(rng.uniform(0.0, 0.05))!r}",
-            f"initial.noise_qd={float(rng.uniform(0.0, 0.5))!r}"]
+    sets = [
+        f"sim.duration={duration!r}",
+        f"sim.timestep={[0.00025, 0.0005, 0.001][rng.integers(3)]!r}",
+        "sim.control_dt=0.001",
+        f"control.kp={float(np.exp(rng.uniform(np.log(50.0), np.log(2e5))))!r}",
+        f"control.kd={float(rng.uniform(0.0, 120.0))!r}",
+        f"control.margin={float(rng.uniform(0.0, 0.06))!r}",
+        f"control.correction={'true' if rng.random() < 0.8 else 'false'}",
+        f'control.variant="{["all", "ankle"][rng.integers(2)]}"',
+        f"initial.noise={float(rng.uniform(0.0, 0.05))!r}",
+        f"initial.noise_qd={float(rng.uniform(0.0, 0.5))!r}",
+    ]
     return SCENARIOS[rng.integers(len(SCENARIOS))], engine, int(rng.integers(2**31)), sets
 
 
