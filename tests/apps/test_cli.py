@@ -304,6 +304,7 @@ def test_bad_input_from_the_real_command_line(tmp_path):
         assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow
 def test_existing_output_not_overwritten_without_force(tmp_path, capsys):
     out = tmp_path / "o"
     rc, _, _ = run_cli(["run", "stand", "--out", out, *SHORT], capsys)
@@ -326,6 +327,7 @@ def test_existing_output_not_overwritten_without_force(tmp_path, capsys):
     assert run_cli(["run", "stand", "--out", empty, *SHORT], capsys)[0] == 0
 
 
+@pytest.mark.slow
 def test_same_command_twice_bit_identical(tmp_path, capsys):
     args = [
         "run",

@@ -50,6 +50,7 @@ def test_version_prints_the_installed_version():
 # ----------------------------------------------------------------------------- run
 
 
+@pytest.mark.slow
 def test_no_correction_leaves_the_filter_inactive(tmp_path, capsys):
     """The walk's first second needs the ZMP filter (it acts in some control steps); with
     --no-correction it never acts, and --no-correction is --set control.correction=false."""
@@ -83,6 +84,7 @@ def _heavy_model(path: pathlib.Path) -> pathlib.Path:
     return path
 
 
+@pytest.mark.slow
 def test_model_path_is_the_model_simulated(tmp_path, capsys):
     """Doubling every mass and inertia scales M(q), the bias and the contact forces by 2: the
     same motion needs twice the torques. So with --model HEAVY the log's q stays (to rounding)
@@ -113,6 +115,7 @@ def _num(cell: str) -> float:
     return math.nan if cell == "" else float(cell)
 
 
+@pytest.mark.slow
 def test_sweep_random_sets_are_k_draws_repeated_by_their_seed(tmp_path, capsys):
     """--random K --seed S: K rows, each value inside [LO, HI]; the same seed again is the
     same sweep (every job found in the journal, none rerun); another seed other values."""
@@ -249,6 +252,7 @@ def test_sweep_to_an_address_where_nothing_listens_is_bad_input(tmp_path):
     assert p.stdout == "" and snapshot(tmp_path) == before
 
 
+@pytest.mark.slow
 def test_sweep_force_discards_the_journal_of_another_sweep(tmp_path, capsys):
     out = tmp_path / "s"
     first = ["sweep", "stand", "--param", "control.kp=300:400:2", *QUICK, "--out", out]
@@ -267,6 +271,7 @@ def test_sweep_force_discards_the_journal_of_another_sweep(tmp_path, capsys):
     assert "control.kp" not in rows[0]
 
 
+@pytest.mark.slow
 def test_sweep_with_a_diverging_job_exits_3_and_writes_every_output(tmp_path, capsys):
     """control.kp = 1e9 makes the stand diverge (as `tiltbot run` shows with exit 3): that
     job's row is incomplete, the other is not, every output is written, exit 3, one line."""

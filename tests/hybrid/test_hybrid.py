@@ -445,6 +445,7 @@ def test_swing_foot_landing_on_loaded_stance_ends_in_double_support():
     assert cls.classify(d).z is None
 
 
+@pytest.mark.slow
 def test_stepover_runs_through_its_landing_in_the_hybrid_engine():
     # The stepover lands its swing foot while the old stance foot still carries weight. Before
     # double support was modelled the run chattered (thousands of Zeno settlements) into the

@@ -156,6 +156,7 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     assert np.mean(np.abs(over) < ZMP_SOFT_TOL) > 0.5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["mujoco", "hybrid"])
 def test_stepover_without_correction_rocks_and_falls(model, engine):
     # the paper's result in both engines (docs/motions.md)

@@ -55,6 +55,7 @@ def _in_stable_legs(sc, t):
     return np.array([traj.leg_at(float(x))[0] in legs for x in t])
 
 
+@pytest.mark.slow
 def test_step_poses_meet_their_design_constraints():
     p = gait.WalkParams()
     s = gait.step_poses(p)
@@ -72,6 +73,7 @@ def test_step_poses_meet_their_design_constraints():
     assert gait.reach_com_margin(p) > 0
 
 
+@pytest.mark.slow
 def test_cycle_is_closed_and_its_second_step_is_the_swapped_first():
     poses = gait.cycle_poses(gait.WalkParams())
     n = gait.LEGS_PER_STEP
@@ -185,6 +187,7 @@ def test_walk_with_correction_walks_in_the_hybrid_engine_too(model, walk, walk_l
     assert _hip_x(model, hy.q[-1]) - _hip_x(model, hy.q[0]) > 5 * 0.03
 
 
+@pytest.mark.slow
 def test_knee_forward_branch_keeps_the_swing_foot_above_the_ground():
     # The shipped design's swing knee passes through the stretched leg in the leg mid -> reach
     # (its heel dips below the ground with the stance foot flat); started on the other branch
@@ -204,6 +207,7 @@ def test_knee_forward_branch_keeps_the_swing_foot_above_the_ground():
     assert low > 0 and knee.max() < 0
 
 
+@pytest.mark.slow
 def test_walk_designs_have_whole_millisecond_legs_and_are_judged_in_both_engines():
     from tiltbot_mj.motions import designs
     from tiltbot_mj.studies import designs as evaluation

@@ -153,6 +153,7 @@ def _arrays(path):
     return io.read_npz(path / "log.npz")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("engine", ["mujoco", "hybrid"])
 def test_same_command_twice_bit_identical_both_engines(engine, tmp_path, capsys):
     """Same command twice: identical bytes in every log array; another --seed changes the

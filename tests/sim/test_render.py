@@ -40,6 +40,7 @@ def test_check_size(w, h, fps, words):
         render.check_size(640.0, 480, 30)
 
 
+@pytest.mark.slow
 def test_video_size_frame_count_and_motion(model, flight_log, tmp_path):
     path = tmp_path / "v.mp4"
     n = render.write_video(model, flight_log, path, fps=20, width=160, height=120)
@@ -87,6 +88,7 @@ def test_frames_bigger_than_the_offscreen_buffer(model):
     assert model.vis.global_.offwidth < 1600  # a copy got the bigger buffer
 
 
+@pytest.mark.slow
 def test_cli_render_writes_video(tmp_path, capsys):
     out = tmp_path / "r"
     rc = cli.main(

@@ -196,6 +196,7 @@ def test_analyze_bad_engine_is_bad_input(capsys):
     assert "--engine" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_periodic_cosine_scenario_has_a_section_too():
     # stand.toml is a cosine trajectory (period 1 / frequency): its loop starts at t_start;
     # the automatic phase is found in a flat stance of the reference foot

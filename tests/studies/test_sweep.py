@@ -141,6 +141,7 @@ def one_worker(tmp_path_factory):
     return out, sweep.run_sweep("stand", _params(), out, overrides=BASE, workers=1)
 
 
+@pytest.mark.slow
 def test_rows_match_direct_rollouts_and_files_agree(one_worker, model):
     out, res = one_worker
     assert [r["job"] for r in res.rows] == [0, 1, 2, 3]
@@ -186,6 +187,7 @@ def test_rows_match_direct_rollouts_and_files_agree(one_worker, model):
     assert (out / "summary.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_table(one_worker, tmp_path):
     _, res1 = one_worker
     res2 = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=2)
@@ -213,6 +215,7 @@ def test_dask_local_cluster_gives_the_same_table(one_worker, tmp_path):
     _same(_table(res.rows), _table(res1.rows))
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_resumes_and_keeps_finished_rows(one_worker, tmp_path):
     _, full = one_worker
 
@@ -248,6 +251,7 @@ def test_a_different_sweep_in_the_same_directory_needs_force(one_worker):
         sweep.run_sweep("stand", other, out, overrides=BASE, workers=1)
 
 
+@pytest.mark.slow
 def test_command_line(tmp_path, capsys):
     out = tmp_path / "s"
     argv = [

@@ -26,6 +26,7 @@ def results():
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", validate.CASE_NAMES)
 def test_engines_agree(results, name):
     r = results[name]
@@ -39,6 +40,7 @@ def test_engines_agree(results, name):
     assert r["fell_mujoco"] == r["fell_hybrid"]
 
 
+@pytest.mark.slow
 def test_cases_contain_their_transitions(results):
     # Each case exercises what it is for (so an agreement cannot come from doing nothing); a
     # pin of the cases' designed transitions (the first modes each case is built to reach).
@@ -123,6 +125,7 @@ def test_hybrid_segments_use_the_same_filter_as_mujoco():
     assert [z for _, z in validate.hybrid_segments(Traj(), double_support=0)] == [2, -1, 5, -1, 2]
 
 
+@pytest.mark.slow
 def test_basic_cases_are_compared_over_their_whole_run(results):
     # MuJoCo reproduces itself over each basic case (HORIZON_VARIANTS), so no case is cut.
     for r in results.values():
@@ -272,6 +275,7 @@ def _cli(*args):
     )
 
 
+@pytest.mark.slow
 def test_command_line_json():
     p = _cli("--json", "--case", "drop_flat")
     assert p.returncode == 0, p.stderr

@@ -18,12 +18,7 @@ import math
 import numpy as np
 
 from tiltbot_mj._compile import call
-from tiltbot_mj.control._trajectory_kernels import (
-    eval_blend,
-    eval_cosine,
-    pack_blend,
-    pack_cosine,
-)
+from tiltbot_mj.control._trajectory_kernels import eval_blend, eval_cosine, pack_blend, pack_cosine
 
 NJ = 5
 

@@ -513,36 +513,13 @@ class _Run:
         if ev.cone_on:
             self.record.cone(t0, ev.cone(t0, y0))
         first = min(t1 - t0, 1e-3)
+        problem = (flow, ev.values, t0, t1, y0, ev.direction, ev.terminal)
         if self.sim.tableau is not None and len(ev):
-            status, t, y, nsteps, t_events, y_events, message = integrate(
-                flow,
-                ev.values,
-                t0,
-                t1,
-                y0,
-                ev.direction,
-                ev.terminal,
-                self.sim.tableau,
-                opt.rtol,
-                opt.atol,
-                first,
-                ev.value,
-            )
+            out = integrate(*problem, self.sim.tableau, opt.rtol, opt.atol, first, ev.value)
         else:  # no events (cannot happen with fall events unless all points are down) or
             # an implicit method: scipy's solve_ivp
-            status, t, y, nsteps, t_events, y_events, message = integrate_solve_ivp(
-                flow,
-                ev.values,
-                t0,
-                t1,
-                y0,
-                ev.direction,
-                ev.terminal,
-                opt.method,
-                opt.rtol,
-                opt.atol,
-                first,
-            )
+            out = integrate_solve_ivp(*problem, opt.method, opt.rtol, opt.atol, first)
+        status, t, y, nsteps, t_events, y_events, message = out
         self.steps += nsteps
         if status == -1:
             raise SimulationStop(
