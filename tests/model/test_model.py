@@ -173,7 +173,7 @@ def test_wheel_ships_model_and_scenarios(tmp_path):
     with zipfile.ZipFile(wheel) as zf:
         zf.extractall(target)
     code = (
-        "import tiltbot_mj, tiltbot_mj.paths as p; m = tiltbot_mj.load_model(); "
+        "import tiltbot_mj, tiltbot_mj.model.paths as p; m = tiltbot_mj.load_model(); "
         "print(p.default_model_path()); assert m.nq == 8"
     )
     out = subprocess.run(
