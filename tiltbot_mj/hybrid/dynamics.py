@@ -47,7 +47,7 @@ class FlatFunctions:
     For :class:`tiltbot_mj.analytic.AnalyticModel` these are its generated straight-line
     functions (no input checks: the simulator checks q0, qd0 and the torque once, and the
     integrator rejects a step with a non-finite state). Any other model with the same public
-    interface (e.g. :class:`tiltbot_mj.mjdynamics.MujocoDynamics`) is wrapped.
+    interface (e.g. :class:`tiltbot_mj.model.mjdynamics.MujocoDynamics`) is wrapped.
 
     Attributes (callables): ``mass_matrix(ql)`` (64,) row-major M, ``bias(ql, qdl)`` (8,),
     ``edge_positions(ql)`` (8,) edges (4, 2) flat, ``edge_jacobians(ql)`` (64,) (4, 2, 8) flat,

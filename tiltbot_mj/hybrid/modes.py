@@ -138,7 +138,7 @@ def make_double(a: Mode, b: Mode, settled=False) -> Mode:
 
     Extension of the paper's seven modes (which have at most one foot in contact): both
     feet's constraints hold together (flat: 3 rows, tilted: 2 rows), z = -1 as in
-    :mod:`tiltbot_mj.log` and MuJoCo's contact classifier.
+    :mod:`tiltbot_mj.sim.log` and MuJoCo's contact classifier.
     """
     if a.foot == b.foot or a.kind not in (TILTED, FLAT) or b.kind not in (TILTED, FLAT):
         raise ValueError("double support needs one tilted or flat mode of each foot")

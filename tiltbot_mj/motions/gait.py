@@ -268,7 +268,7 @@ def real_steps(t, z, min_stance: float = MIN_STANCE) -> int:
     last at least ``min_stance`` s (a touchdown of the swing foot followed by a stance on it;
     brief rocks onto the other foot during a weight shift are not steps). ``t``, ``z``: (N,),
     evenly spaced rows of a rollout log (z 1..3: reference foot, 4..6: opposite foot).
-    The count of :meth:`tiltbot_mj.log.RolloutLog.stance_changes`."""
+    The count of :meth:`tiltbot_mj.sim.log.RolloutLog.stance_changes`."""
     return max(len(stance_runs(t, z, min_stance)[0]) - 1, 0)
 
 
@@ -287,10 +287,10 @@ def scenario_dict(
     error_threshold: float | None = None,
     leg_resolution: float | None = None,
 ) -> dict:
-    """The walk scenario (a dict for :func:`tiltbot_mj.scenario.from_dict`);
+    """The walk scenario (a dict for :func:`tiltbot_mj.sim.scenario.from_dict`);
     ``error_threshold`` None: the controller's default. ``leg_resolution`` (s): each leg
     duration rounded to a multiple of it (0.001: whole 1 ms control steps, so that the period
-    is a whole number of them, as the stroboscopic map of :mod:`tiltbot_mj.analyze` needs);
+    is a whole number of them, as the stroboscopic map of :mod:`tiltbot_mj.studies.stroboscopic` needs);
     None: the durations as designed."""
     poses = cycle_poses(p)
     dur = p.durations() * 2

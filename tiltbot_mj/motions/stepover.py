@@ -332,7 +332,7 @@ def _toml_value(v) -> str:
 
 
 def to_toml(data: dict, comment: str = "") -> str:
-    """A scenario dict (as :func:`tiltbot_mj.scenario.from_dict` takes it) as TOML text;
+    """A scenario dict (as :func:`tiltbot_mj.sim.scenario.from_dict` takes it) as TOML text;
     ``None`` values are left out (they mean the default)."""
     lines = [f"# {c}" if c else "#" for c in comment.splitlines()] if comment else []
     for k, v in data.items():

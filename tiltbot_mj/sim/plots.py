@@ -347,6 +347,6 @@ def plot_snapshots(
 
 
 def save(fig, path) -> None:
-    """Save ``fig`` as PNG to ``path`` (a temporary name from ``tiltbot_mj.io``) and close it."""
+    """Save ``fig`` as PNG to ``path`` (a temporary name from ``tiltbot_mj.sim.io``) and close it."""
     fig.savefig(path, dpi=110, format="png")
     plt.close(fig)

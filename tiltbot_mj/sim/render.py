@@ -283,7 +283,7 @@ def write_video(
     """Render the log at ``fps`` and write an H.264 MP4 to ``path``; returns the frame count.
 
     The file at ``path`` is written directly; callers wanting atomicity pass a temporary name
-    (``tiltbot_mj.io.atomic_path``).
+    (``tiltbot_mj.sim.io.atomic_path``).
     """
     import mediapy
 

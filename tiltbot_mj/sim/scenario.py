@@ -169,7 +169,7 @@ class Scenario:
         return out
 
     def trajectory_obj(self):
-        """The :class:`~tiltbot_mj.trajectories.CosineTrajectory` of ``[trajectory]``."""
+        """The :class:`~tiltbot_mj.control.trajectories.CosineTrajectory` of ``[trajectory]``."""
         from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory
 
         tr = self.trajectory

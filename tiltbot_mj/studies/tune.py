@@ -3,7 +3,7 @@ work, sec. 4) by CMA-ES (the ``cma`` package).
 
 The paper tunes the amplitudes and frequencies of its cosine trajectories "by inspection in
 simulation experiments". Here the same parameters are searched by CMA-ES: each candidate is
-one closed-loop MuJoCo rollout (:func:`tiltbot_mj.rollout.run`) of the scenario with the
+one closed-loop MuJoCo rollout (:func:`tiltbot_mj.sim.rollout.run`) of the scenario with the
 candidate's values written into it, scored by :func:`objective` (lower is better).
 
 Parameters are scenario keys in the dotted form of ``--set`` with list indices, e.g.
@@ -180,7 +180,7 @@ def default_params(data: dict) -> list[str]:
 def landed_other_side(log) -> bool:
     """The opposite foot stood (z = 5) with its sole centre on the far side of where the
     reference foot stood at the start: the sign of (x_opp - xi_0) at its first stable row is
-    opposite to the sign at t = 0. ``log``: a :class:`~tiltbot_mj.log.RolloutLog`."""
+    opposite to the sign at t = 0. ``log``: a :class:`~tiltbot_mj.sim.log.RolloutLog`."""
     from tiltbot_mj.motions.stepover import pose
 
     z = np.asarray(log.z)
@@ -199,7 +199,7 @@ def objective(
     """Cost ``J`` of a rollout log and its terms (module docstring); lower is better.
 
     Args:
-      log: :class:`~tiltbot_mj.log.RolloutLog` (arrays (N,) / (N, k)).
+      log: :class:`~tiltbot_mj.sim.log.RolloutLog` (arrays (N,) / (N, k)).
       goal: ``"stepover"`` (land on the other side, end in z = 5) or ``"stand"`` (end in the
         start's stable mode).
       half_foot: half the foot length, m (normalises the ZMP margin).
