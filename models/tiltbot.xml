@@ -31,8 +31,9 @@
       penetration of a standing foot is a fraction of a millimetre;
     - elliptic friction cone with impratio 10 and friction 1.0: no sliding at moderate loads;
     - Newton solver, implicitfast integrator.
-  Only the feet's soles touch the floor in normal motion; the links carry thin collision
-  capsules so that a link reaching the floor (a fall) is a contact that can be detected.
+  Only the feet's soles touch the floor in normal motion. The links and the knee and hip discs
+  carry collision geoms as large as they are drawn (FallGeometry in tiltbot_mj/model/mjcf.py
+  reads them; the hybrid engine tests the same points), so that a fall is a contact.
   Robot geoms have contype 0 / conaffinity 1 and the floor contype 1 / conaffinity 1: the robot
   collides with the floor only, never with itself (the paper models no self-contact).
 -->
@@ -71,9 +72,16 @@
         <geom type="box" size="0.1 0.04 0.00353"/>
       </default>
       <default class="link">
-        <!-- collision: a thin capsule kept clear of the joints, so it only touches the floor in a
-             fall; hidden (group 3) -->
-        <geom type="capsule" size="0.006" fromto="0 0 0.014 0 0 0.191" material="link" group="3"/>
+        <!-- collision for the fall test (FallGeometry): the drawn capsule (7 mm) over the whole
+             link; links 1 and 4 only over their knee half, because at the ankle a link lying
+             flat sits 0.06 mm above a flat sole, and a soft landing that presses the sole 2 mm
+             into the floor would read as a fall; hidden (group 3) -->
+        <geom type="capsule" size="0.007" fromto="0 0 0 0 0 0.205" material="link" group="3"/>
+      </default>
+      <default class="disc">
+        <!-- collision for the fall test: the drawn 11 mm disc of a knee or the hip, as a sphere
+             (in the plane the two touch the floor at the same height); hidden (group 3) -->
+        <geom type="sphere" size="0.011" material="joint" group="3"/>
       </default>
       <default class="visual">
         <!-- drawn only: no contact, no mass (the bodies carry explicit inertials) -->
@@ -107,7 +115,7 @@
       <body name="link1" pos="0 0 0.00706">
         <joint name="beta1"/>
         <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
-        <geom name="link1" class="link"/>
+        <geom name="link1" class="link" fromto="0 0 0.1025 0 0 0.205"/>
         <geom name="link1_visual" class="link_visual"/>
         <geom name="joint1_visual" class="joint_visual"/>
 
@@ -115,6 +123,7 @@
           <joint name="beta2"/>
           <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
           <geom name="link2" class="link"/>
+          <geom name="joint2" class="disc"/>
           <geom name="link2_visual" class="link_visual"/>
           <geom name="joint2_visual" class="joint_visual"/>
 
@@ -122,13 +131,15 @@
             <joint name="beta3"/>
             <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
             <geom name="link3" class="link"/>
+            <geom name="joint3" class="disc"/>
             <geom name="link3_visual" class="link_visual"/>
             <geom name="joint3_visual" class="joint_visual"/>
 
             <body name="link4" pos="0 0 0.205">
               <joint name="beta4"/>
               <inertial pos="0 0 0.1025" mass="0.107" diaginertia="3.7472291666666664e-04 3.7472291666666664e-04 3.7472291666666664e-04"/>
-              <geom name="link4" class="link"/>
+              <geom name="link4" class="link" fromto="0 0 0 0 0 0.1025"/>
+              <geom name="joint4" class="disc"/>
               <geom name="link4_visual" class="link_visual"/>
               <geom name="joint4_visual" class="joint_visual"/>
 

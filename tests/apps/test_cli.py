@@ -13,19 +13,13 @@ import time
 
 import numpy as np
 import pytest
+from cli_helpers import run_cli, snapshot  # noqa: F401  (also imported from here)
 
 from tiltbot_mj.apps import cli
 from tiltbot_mj.sim import io
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 SHORT = ["--duration", "0.2", "--quiet"]
-
-
-def run_cli(args, capsys):
-    """Run ``tiltbot ARGS`` in-process; returns (exit status, stdout, stderr)."""
-    rc = cli.main([str(a) for a in args])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def run_proc(args, **kw):
@@ -37,15 +31,6 @@ def run_proc(args, **kw):
         timeout=120,
         **kw,
     )
-
-
-def snapshot(path: pathlib.Path):
-    """Names and bytes of every file below ``path`` (None if it does not exist)."""
-    if not path.exists():
-        return None
-    return {
-        str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()
-    }
 
 
 class TtyProcess:

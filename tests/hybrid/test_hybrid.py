@@ -260,8 +260,10 @@ def test_model_without_params_is_refused_and_a_models_params_are_used():
     sim = hybrid.HybridSimulator(AnalyticModel(p))
     assert sim.weight == pytest.approx((4 * p.link_mass + 2 * 0.35) * 9.7, rel=1e-12)
     assert sim.options.settle_force == pytest.approx(1e-3 * sim.weight, rel=1e-12)
-    # Standing flat, the reference foot's top corners are one foot height above the ground.
-    assert np.allclose(sim.fall_heights(stand_q())[3:5], 0.01, atol=1e-12)
+    # Standing flat, the reference foot's top corners (after the fall geometry's points) are
+    # one foot height above the ground.
+    k = len(sim.functions.fall.points)
+    assert np.allclose(sim.fall_heights(stand_q())[k : k + 2], 0.01, atol=1e-12)
 
 
 def test_options_are_typed_and_read_only():

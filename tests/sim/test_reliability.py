@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from test_cli import run_cli
+from cli_helpers import run_cli
 
 from tiltbot_mj import hybrid
 from tiltbot_mj.sim import io

@@ -2,7 +2,7 @@
 
 The commands of this module (``scenarios``, ``run``, ``show``...) are registered with
 :func:`command`: one function that adds its arguments to a subparser and one that runs it and
-returns the exit status. The studies' commands (``validate``, ``analyze``, ``tune``, ``sweep``,
+returns the exit status. The studies' commands (``validate``, ``analyze``, ``tune``, ``sweep``, ``robustness``,
 ``bench``) are listed in :data:`STUDIES`: each module there has ``HELP``,
 ``add_arguments(parser)`` and ``main(args) -> int``. The command line imports its commands,
 never the reverse.
@@ -45,6 +45,7 @@ STUDIES = {
     "analyze": "tiltbot_mj.studies.analyze",
     "tune": "tiltbot_mj.studies.tune",
     "sweep": "tiltbot_mj.studies.sweep",
+    "robustness": "tiltbot_mj.studies.robustness",
     "bench": "tiltbot_mj.studies.bench",
 }
 

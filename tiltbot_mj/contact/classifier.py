@@ -23,8 +23,9 @@ How a foot's state is read: every active foot-floor contact whose normal force e
 ``force_threshold`` is assigned to the sole edge it is nearest to, by the sign of its position
 along the foot's local x axis (MuJoCo puts up to two corner contacts on each edge of a box, one
 per side in y). Contacts on both edges mean flat; contacts on one edge mean tilted about it.
-Contacts of the foot's top face (a foot turned over) and of a link count as ``ground_contact``
-of the robot body (a fall), not as a foot state. A foot tilted about one edge is "left" when that
+Contacts of the foot's top face (a foot turned over), of a link's capsule or of a knee's or the
+hip's disc (the geoms ``FALL_GEOMS``, the shapes of ``FallGeometry``) count as
+``ground_contact`` of the robot body (a fall), not as a foot state. A foot tilted about one edge is "left" when that
 edge's world x is smaller than the other edge's, else "right".
 
 The rules are evaluated by one compiled kernel (:func:`tiltbot_mj.contact._kernels.classify_code`);
@@ -39,7 +40,7 @@ import mujoco
 import numpy as np
 
 from tiltbot_mj.contact import _kernels
-from tiltbot_mj.model.mjcf import LINK_NAMES, check_model
+from tiltbot_mj.model.mjcf import FALL_GEOMS, check_model
 
 FOOT_STATES = ("none", "flat", "left", "right")
 
@@ -71,7 +72,8 @@ class ContactState:
     Attributes:
       z: the paper's mode 0..6, or ``None`` when both feet touch the ground.
       ref, opp: state of the reference and the opposite foot, one of ``FOOT_STATES``.
-      ground_contact: a link, or a foot's top face, touches the floor (the robot has fallen).
+      ground_contact: a link, a knee's or the hip's disc, or a foot's top face touches the floor
+        (the robot has fallen).
     """
 
     z: int | None
@@ -102,7 +104,8 @@ class ContactClassifier:
         self.floor = model.geom("floor").id
         self.foot_geoms = (model.geom("foot_ref").id, model.geom("foot_opp").id)
         self.foot_bodies = (model.body("foot_ref").id, model.body("foot_opp").id)
-        self.link_geoms = tuple(model.geom(n).id for n in LINK_NAMES)
+        # the fall test's geoms (links' capsules, knee and hip discs: FallGeometry)
+        self.link_geoms = tuple(model.geom(n).id for n in FALL_GEOMS)
         self.edge_sites = tuple(
             (model.site(f"{p}_edge_neg").id, model.site(f"{p}_edge_pos").id) for p in ("ref", "opp")
         )

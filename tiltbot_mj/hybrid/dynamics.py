@@ -32,6 +32,7 @@ from scipy.linalg.lapack import dposv as _dposv
 from tiltbot_mj.hybrid.modes import DOUBLE, FLAT, FLIGHT, NCON, TILTED, Mode, parts_of
 from tiltbot_mj.hybrid.record import SimulationStop
 from tiltbot_mj.model.analytic import AnalyticModel
+from tiltbot_mj.model.mjcf import PAPER_LINK_LENGTH, FallGeometry
 
 NQ = 8
 NU = 5
@@ -58,6 +59,9 @@ class FlatFunctions:
 
     def __init__(self, am, foot_height: float):
         self.foot_height = foot_height
+        # the fall test's points: the rigid-body model's own, else the shipped model's
+        self.fall = getattr(am, "fall", None) or FallGeometry()
+        self.link_length = float(getattr(am.params, "link_length", PAPER_LINK_LENGTH))
         if type(am) is AnalyticModel:
             self.mass_matrix, self.bias = am._mass_matrix, am._bias
             self.edge_positions, self.edge_jacobians = am._edge_positions, am._edge_jacobians
@@ -79,8 +83,10 @@ class FlatFunctions:
         self.potential_energy = lambda q: am.potential_energy(np.asarray(q, float))
 
     def fall_heights(self, ql, e=None) -> list:
-        """Heights (m) of knee1, hip, knee2 and the four top corners of the feet (7 floats) at
-        the list ``ql`` (edge positions ``e`` flat if known)."""
+        """Clearances (m) of the fall test at the list ``ql``: each point of the model's
+        ``FallGeometry`` (height minus radius), then the four top corners of the feet (height);
+        ``len(self.fall.points) + 4`` floats (edge positions ``e`` flat if known). A fall is one
+        of them reaching 0."""
         jp = self.joint_positions(ql)
         if e is None:
             e = self.edge_positions(ql)
@@ -88,7 +94,9 @@ class FlatFunctions:
         h = self.foot_height
         # A top corner is the sole edge + R(foot angle) (0, h_f); its z is + h cos(angle).
         c0, c1 = h * math.cos(a0), h * math.cos(a1)
-        return [jp[3], jp[5], jp[7], e[1] + c0, e[3] + c0, e[5] + c1, e[7] + c1]
+        out = self.fall.clearances(jp[1::2], self.link_length)
+        out += [e[1] + c0, e[3] + c0, e[5] + c1, e[7] + c1]
+        return out
 
 
 def generalized_torque(tau) -> np.ndarray:

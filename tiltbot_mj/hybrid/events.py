@@ -7,9 +7,10 @@ Each event function of a state y = (q, qd) (16,) falls through 0 at its surface:
 - ``force`` (the edge): the normal force of a contact edge. For a flat foot the wrench is two
   normal forces at its edges, so "the ZMP reaches the pos edge" is exactly "n_neg reaches 0"
   (flat -> tilted); for a tilted foot it is the lift-off;
-- ``fall`` (the point 0..6 of ``FlatFunctions.fall_heights``): a knee, the hip, or a corner of
-  a foot's top face reaches ``fall_height`` (links are straight segments between the joints, so
-  a link reaches the ground first at one of its joints or through its foot); terminal;
+- ``fall`` (the index into ``FlatFunctions.fall_heights``): a point of the model's
+  ``FallGeometry`` (a knee's or the hip's disc, an end of a link's capsule) comes within its
+  radius of the floor, or a corner of a foot's top face reaches it, offset by ``fall_height``
+  (a capsule is straight, so it reaches the floor first at one of its ends); terminal;
 - ``friction`` (the foot; sliding friction on): a sticking contact reaching the cone
   (mu f_z - |f_x|) or a sliding one coming to rest (slip * v_x);
 - ``cone`` (friction assumed to hold, ``mu`` given): mu f_z - |f_x|, both directions, not
@@ -72,7 +73,7 @@ class EventSurfaces:
         self._add("force", [k for k, _ in self.force])
         fh0 = self.fn.fall_heights(q.tolist(), h0)
         self.fh_min = opt.fall_height
-        self.falls = [k for k in range(7) if fh0[k] - self.fh_min > 0]
+        self.falls = [k for k in range(len(fh0)) if fh0[k] - self.fh_min > 0]
         self._add("fall", self.falls)
         self.fric = self._friction_surfaces(q, qd, f0, opt, coulomb)
         self._add("friction", [part.foot for part, _ in self.fric])

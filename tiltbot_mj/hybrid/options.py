@@ -35,8 +35,8 @@ class HybridOptions:
     settle_force: float | None = None  # N: tilt threshold of a settled flat foot (None: 1e-3
     # of the weight)
     max_events: int = 5000
-    fall_height: float = 0.0  # m: a knee, the hip or a foot's top corner at or below this is
-    # a fall
+    fall_height: float = 0.0  # m: a fall is a clearance of the fall test (a point of the
+    # model's FallGeometry minus its radius, a foot's top corner) at or below this
     mu: float | None = None  # Coulomb friction coefficient (None: infinite, contacts never
     # slide)
     slip: bool = True  # contacts slide when their sticking force reaches the cone

@@ -10,8 +10,10 @@ Lowest layer of the package; imports nothing else of it. Modules:
 
 from tiltbot_mj.model.mjcf import (
     EDGE_SITES,
+    FALL_GEOMS,
     FOOT_BODIES,
     GRAVITY,
+    JOINT_DISCS,
     JOINT_NAMES,
     LINK_NAMES,
     NQ,
@@ -21,15 +23,19 @@ from tiltbot_mj.model.mjcf import (
     PAPER_FOOT_MASS,
     PAPER_LINK_LENGTH,
     PAPER_LINK_MASS,
+    FallGeometry,
     Params,
     check_model,
     load_model,
+    set_contact,
 )
 
 __all__ = [
     "EDGE_SITES",
+    "FALL_GEOMS",
     "FOOT_BODIES",
     "GRAVITY",
+    "JOINT_DISCS",
     "JOINT_NAMES",
     "LINK_NAMES",
     "NQ",
@@ -39,7 +45,9 @@ __all__ = [
     "PAPER_FOOT_MASS",
     "PAPER_LINK_LENGTH",
     "PAPER_LINK_MASS",
+    "FallGeometry",
     "Params",
     "check_model",
     "load_model",
+    "set_contact",
 ]

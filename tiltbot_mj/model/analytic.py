@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from tiltbot_mj.model._generated import analytic_code
-from tiltbot_mj.model.mjcf import NU, Params
+from tiltbot_mj.model.mjcf import NU, FallGeometry, Params
 
 __all__ = ["AnalyticModel"]
 
@@ -74,15 +74,24 @@ class AnalyticModel:
 
     Args:
       params: physical parameters (``tiltbot_mj.model.Params``); default the paper's.
+      fall: the body's points for the fall test (``tiltbot_mj.model.FallGeometry``); default
+        the shipped model's.
 
     Every method takes ``q`` (8,) = (xi, eta, alpha, beta1..beta5) and, where it needs one,
     ``qd`` (8,) its time derivative; both finite, else ``ValueError``. Results are fresh numpy
     float64 arrays (or floats) in world coordinates (x, z), SI units.
     """
 
-    def __init__(self, params: Params | None = None):
+    def __init__(self, params: Params | None = None, fall: FallGeometry | None = None):
         if params is None:
             params = Params()
+        if fall is None:
+            fall = FallGeometry()
+        if not isinstance(fall, FallGeometry):
+            raise TypeError(
+                f"fall must be a tiltbot_mj.model.FallGeometry; got {type(fall).__name__}"
+            )
+        self.fall = fall
         if not isinstance(params, Params):
             raise TypeError(
                 f"params must be a tiltbot_mj.model.Params; got {type(params).__name__}"
@@ -112,8 +121,9 @@ class AnalyticModel:
 
     @classmethod
     def from_mjmodel(cls, model) -> AnalyticModel:
-        """Analytic model with the parameters compiled into a tiltbot ``mujoco.MjModel``."""
-        return cls(Params.from_mjmodel(model))
+        """Analytic model with the parameters and the fall geometry of a compiled tiltbot
+        ``mujoco.MjModel``."""
+        return cls(Params.from_mjmodel(model), FallGeometry.from_mjmodel(model))
 
     def __repr__(self) -> str:
         return f"AnalyticModel({self.params!r})"

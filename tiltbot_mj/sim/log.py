@@ -31,7 +31,8 @@ class RolloutLog:
 
     Attributes:
       t, q, qd, tau, z, zmp, filter_active, zmp_bounds: see the module docstring.
-      fell: a link, the hip or a foot's top face reached the ground.
+      fell: a link's capsule, a knee's or the hip's disc or a foot's top face touched the
+        ground (the shapes of ``tiltbot_mj.model.FallGeometry``).
       fall_time: time of the fall, s (NaN if it did not fall).
       incomplete: the run stopped early on an error (divergence); ``error`` says why.
       steps: physics steps (MuJoCo) or integrator steps (hybrid).

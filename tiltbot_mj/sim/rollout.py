@@ -18,8 +18,9 @@ scenario's start and rows; the studies (``validate``, ``analyze``, ``bench``) gi
 start, rows, per-row probes or a ``watch`` that ends it early.
 
 Ends of a run:
-- a fall (a link or a foot's top face touches the floor, ``ContactState.ground_contact``) ends
-  the run at that row with ``fell=True`` and ``fall_time``; not an error;
+- a fall (a link's capsule, a knee's or the hip's disc or a foot's top face touches the floor,
+  ``ContactState.ground_contact``; the same shapes as the hybrid engine's fall events,
+  ``tiltbot_mj.model.FallGeometry``) ends the run at that row with ``fell=True`` and ``fall_time``; not an error;
 - divergence ends it with ``incomplete=True`` and ``error`` naming the time and the mode: a
   MuJoCo warning (bad qacc/qpos/qvel; MuJoCo resets the state after these, so they are checked
   every step), a non-finite state or torque, or a speed ``|qd|`` (Euclidean norm) above
@@ -30,7 +31,6 @@ Ends of a run:
 from __future__ import annotations
 
 import contextlib
-import copy
 import dataclasses
 import time
 import typing
@@ -42,10 +42,11 @@ from tiltbot_mj import hybrid
 from tiltbot_mj.contact.classifier import ContactClassifier
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 from tiltbot_mj.contact.zmp import ZmpMeter
-from tiltbot_mj.model.mjcf import EDGE_SITES, check_model
+from tiltbot_mj.model.mjcf import EDGE_SITES, check_model, set_contact
 from tiltbot_mj.sim import _kernels
 from tiltbot_mj.sim.log import RolloutLog, from_hybrid
-from tiltbot_mj.sim.scenario import Scenario, resolve_timing
+from tiltbot_mj.sim.scenario import Scenario
+from tiltbot_mj.sim.timing import resolve_timing
 
 ENGINES = ("mujoco", "hybrid")
 MAX_SPEED = 1e3  # |qd| in m/s or rad/s above which the run counts as diverged
@@ -77,11 +78,15 @@ class SimulationDiverged(RuntimeError):
 
 
 def prepare_model(model: mujoco.MjModel, scenario: Scenario) -> tuple[mujoco.MjModel, float, int]:
-    """A copy of ``model`` with the scenario's timestep; returns ``(model, control_dt, nstep)``."""
+    """A copy of ``model`` with the scenario's timestep and contact settings (``sim.timestep``,
+    ``sim.contact_timeconst``, ``sim.contact_dampratio``, ``sim.mu``: :func:`set_contact`);
+    returns ``(model, control_dt, nstep)``. ValueError for bad timing."""
     check_model(model)
     ts, cdt, nstep = resolve_timing(scenario, model.opt.timestep)
-    m = copy.copy(model)
-    m.opt.timestep = ts
+    s = scenario.sim
+    m = set_contact(
+        model, timestep=ts, timeconst=s.contact_timeconst, dampratio=s.contact_dampratio, mu=s.mu
+    )
     return m, cdt, nstep
 
 

@@ -10,7 +10,10 @@ Sections (SI units, angles in rad)::
 
     name, description        one line each
     [sim]         timestep (default: the model's), duration, control_dt (default: timestep;
-                  a multiple of timestep, at most 1 ms), model (optional MJCF path)
+                  a multiple of timestep, at most 1 ms), model (optional MJCF path);
+                  contact_timeconst, contact_dampratio (MuJoCo's solref, the rigid hybrid
+                  contact has none), mu (friction, both engines), friction (hybrid engine:
+                  "coulomb" or "stick"); unset: the model's values
     [initial]     q0 (8), qd0 (8): (xi, eta, alpha, beta1..beta5) and velocities;
                   place: "as_given" | "ref_flat" | "lowest_edge"; clearance (m);
                   noise, noise_qd: std of Gaussian perturbations of beta and beta_dot, drawn
@@ -44,8 +47,13 @@ import typing
 import numpy as np
 
 from tiltbot_mj.model import paths
+from tiltbot_mj.sim.timing import (
+    MAX_CONTROL_DT,
+    check_dt,
+    check_timeconst,
+    resolve_timing,  # noqa: F401  (also this module's name)
+)
 
-MAX_CONTROL_DT = 1e-3  # the log is sampled at every control step, at most 1 ms apart
 PLACES = ("as_given", "ref_flat", "lowest_edge")
 VARIANTS = ("all", "ankle")
 
@@ -70,6 +78,20 @@ class SimConfig:
         None, positive=True, doc="control period, s: a multiple of timestep, <= 1 ms"
     )
     model: str | None = _f(None, doc="MJCF path (default: the packaged tiltbot.xml)")
+    contact_timeconst: float | None = _f(
+        None,
+        positive=True,
+        doc="MuJoCo: contact solref time constant, s, >= 2 timesteps (default: the model's; "
+        "the hybrid engine's contact is rigid)",
+    )
+    contact_dampratio: float | None = _f(
+        None, positive=True, doc="MuJoCo: contact solref damping ratio (default: the model's)"
+    )
+    mu: float | None = _f(
+        None,
+        positive=True,
+        doc="floor-sole friction coefficient, both engines (default: the model's)",
+    )
     friction: str = _f(
         "coulomb",
         choices=("coulomb", "stick"),
@@ -405,44 +427,14 @@ def check(sc: Scenario) -> None:
         raise ValueError(f"trajectory: {exc}; fix the [trajectory] arrays") from None
     s = sc.sim
     if s.timestep is not None and s.control_dt is not None:
-        _check_dt(s.timestep, s.control_dt)
+        check_dt(s.timestep, s.control_dt)
     elif s.control_dt is not None and s.control_dt > MAX_CONTROL_DT * (1 + 1e-9):
         raise ValueError(
             f"sim.control_dt = {s.control_dt} exceeds 1 ms (the log must be "
             "sampled at most 1 ms apart); set sim.control_dt <= 0.001"
         )
-
-
-def _check_dt(timestep: float, control_dt: float) -> int:
-    if control_dt > MAX_CONTROL_DT * (1 + 1e-9):
-        raise ValueError(
-            f"sim.control_dt = {control_dt} exceeds 1 ms (the log must be sampled "
-            "at most 1 ms apart); set sim.control_dt <= 0.001"
-        )
-    n = round(control_dt / timestep)
-    if n < 1 or abs(n * timestep - control_dt) > 1e-9 * control_dt:
-        raise ValueError(
-            f"sim.control_dt = {control_dt} is not a multiple of sim.timestep = "
-            f"{timestep}; set control_dt to k * timestep"
-        )
-    return n
-
-
-def resolve_timing(sc: Scenario, model_timestep: float) -> tuple[float, float, int]:
-    """``(timestep, control_dt, nstep)``: the scenario's timing with the model's defaults.
-
-    ``nstep`` physics steps per control step. Raises ``ValueError`` when control_dt is not a
-    multiple of timestep or exceeds 1 ms.
-    """
-    ts = sc.sim.timestep if sc.sim.timestep is not None else float(model_timestep)
-    cdt = sc.sim.control_dt if sc.sim.control_dt is not None else ts
-    if sc.sim.control_dt is None and ts > MAX_CONTROL_DT * (1 + 1e-9):
-        raise ValueError(
-            f"sim.timestep = {ts} exceeds 1 ms and the control step defaults to "
-            "it; use sim.timestep <= 0.001"
-        )
-    n = _check_dt(ts, cdt)
-    return ts, cdt, n
+    if s.timestep is not None and s.contact_timeconst is not None:
+        check_timeconst(s.timestep, s.contact_timeconst)
 
 
 # ----------------------------------------------------------------------------- overrides

@@ -272,14 +272,15 @@ class SweepResult:
     resumed: int
 
 
-def _execute_local(todo, workers, on_row):
+def _execute_local(todo, workers, on_row, fn=None):
+    fn = run_job if fn is None else fn
     ctx = multiprocessing.get_context("spawn")
     with concurrent.futures.ProcessPoolExecutor(
         max_workers=workers, mp_context=ctx, initializer=_init_worker
     ) as pool:
         list(pool.map(_ping, range(workers)))
         t0 = time.perf_counter()
-        futures = {pool.submit(run_job, job): job for job in todo}
+        futures = {pool.submit(fn, job): job for job in todo}
         try:
             for fut in concurrent.futures.as_completed(futures):
                 on_row(futures[fut], fut.result())
@@ -290,7 +291,8 @@ def _execute_local(todo, workers, on_row):
         return time.perf_counter() - t0
 
 
-def _execute_dask(todo, address, on_row):
+def _execute_dask(todo, address, on_row, fn=None):
+    fn = run_job if fn is None else fn
     from distributed import Client, as_completed
 
     try:
@@ -308,9 +310,7 @@ def _execute_dask(todo, address, on_row):
             )
         client.run(_init_worker)
         t0 = time.perf_counter()
-        futures = [
-            client.submit(run_job, job, pure=False, key=f"tiltbot-{job['hash']}") for job in todo
-        ]
+        futures = [client.submit(fn, job, pure=False, key=f"tiltbot-{job['hash']}") for job in todo]
         by_key = {f.key: job for f, job in zip(futures, todo)}
         try:
             for fut in as_completed(futures):
@@ -382,10 +382,15 @@ def run_sweep(
         raise
 
 
-def _run_jobs(
-    out, jobs, sweep_id, params, workers, dask_scheduler, force, progress, meta
-) -> SweepResult:
-    """The jobs phase of :func:`run_sweep` in the existing directory ``out``."""
+def execute(
+    out, jobs, sweep_id, workers, dask_scheduler, force, progress, fn=None
+) -> tuple[dict[int, dict], int, float, int]:
+    """Run the jobs not yet in ``out``'s journal, appending each finished row to it.
+
+    ``fn(job) -> row`` runs one job in a worker (default :func:`run_job`; a module-level
+    function, so that it pickles). Returns ``(rows by job index, workers, elapsed_s,
+    resumed)``. ValueError when the journal belongs to another sweep (unless ``force``,
+    which discards it)."""
     journal = Journal(out / JOURNAL, sweep_id)
     done, ids = journal.read()
     if ids - {sweep_id}:
@@ -413,9 +418,19 @@ def _run_jobs(
     n_workers = workers
     if todo:
         if dask_scheduler:
-            n_workers, elapsed = _execute_dask(todo, dask_scheduler, on_row)
+            n_workers, elapsed = _execute_dask(todo, dask_scheduler, on_row, fn)
         else:
-            elapsed = _execute_local(todo, workers, on_row)
+            elapsed = _execute_local(todo, workers, on_row, fn)
+    return rows, n_workers, elapsed, resumed
+
+
+def _run_jobs(
+    out, jobs, sweep_id, params, workers, dask_scheduler, force, progress, meta
+) -> SweepResult:
+    """The jobs phase of :func:`run_sweep` in the existing directory ``out``."""
+    rows, n_workers, elapsed, resumed = execute(
+        out, jobs, sweep_id, workers, dask_scheduler, force, progress
+    )
     columns = ["job"] + [p.key for p in params] + list(METRICS)
     ordered = [rows[i] for i in sorted(rows)]
     result = SweepResult(

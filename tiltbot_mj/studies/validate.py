@@ -47,7 +47,6 @@ exit status 2.
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import json
 import math
@@ -60,6 +59,7 @@ import numpy as np
 
 from tiltbot_mj import hybrid
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
+from tiltbot_mj.model.mjcf import set_contact
 from tiltbot_mj.sim.io import json_safe
 
 FLICKER_S = 0.003  # MuJoCo modes shorter than this are contact flicker
@@ -134,16 +134,6 @@ def load_case(model: mujoco.MjModel, name, duration: float | None = None) -> Cas
 
 
 # ============================================================================ MuJoCo side
-
-
-def set_contact(model: mujoco.MjModel, timestep=None, timeconst=None):
-    """A copy of ``model`` with another timestep and/or contact solref time constant."""
-    m = copy.deepcopy(model)
-    if timestep is not None:
-        m.opt.timestep = float(timestep)
-    if timeconst is not None:
-        m.geom_solref[:, 0] = float(timeconst)
-    return m
 
 
 class _TorqueLaw:
@@ -466,7 +456,7 @@ def validate(
     dyn = "given"
     if am is None:
         am, dyn = dynamics_model(model)
-    m = set_contact(model, timestep, timeconst)
+    m = set_contact(model, timestep=timestep, timeconst=timeconst)
     opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
     out = []
     for name in names:
