@@ -281,3 +281,67 @@ def test_no_completed_rollout_exits_3_and_writes_nothing(tmp_path, capsys):
     assert rc == 3, err
     assert err.startswith("tiltbot: error:") and "\n" not in err and "diverged" in err
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- --robust
+
+
+def test_robust_objective_adds_the_contrast_to_the_plain_objective(model):
+    """Over one unperturbed variant the robust cost is the plain objective of the corrected run
+    plus CONTRAST_WEIGHT when the uncorrected run succeeds too: a short stand stands either
+    way (+4), the shipped stepover falls without the filter (+0)."""
+    from tiltbot_mj.studies import robustness
+
+    for name, sets, contrast in (
+        ("stand", ["sim.duration=0.3"], tune.CONTRAST_WEIGHT),
+        ("stepover", [], 0.0),
+    ):
+        sc = S.load(name, sets)
+        data = sc.to_dict()
+        on = run(model, sc)
+        off = run(model, S.load(name, [*sets, "control.correction=false"]))
+        goal = "stepover" if name == "stepover" else "stand"
+        rule = "stand-new" if goal == "stepover" else "upright"
+        assert robustness.success(off, rule) == (contrast > 0)
+        want = tune.objective(on, goal, duration=sc.sim.duration)[0] + contrast
+        got = tune.robust_objective(data, [], goal, [([], 0)], ("mujoco",))
+        assert got == pytest.approx(want, rel=1e-12)
+
+
+def test_robust_tuning_scores_every_candidate_on_the_same_variants(monkeypatch, tmp_path):
+    """Common random numbers: every candidate of one tuning sees the same K variants (drawn
+    from --seed), another seed draws others."""
+    calls = []
+
+    def fake(data, values, goal, variants, engines):
+        calls.append((tuple(tuple(a) for a, _ in variants), tuple(s for _, s in variants)))
+        return float(sum(v for _, v in values)) / 1e3  # below DIVERGED_COST
+
+    monkeypatch.setattr(tune, "robust_objective", fake)
+    for seed in (1, 2):
+        out = tmp_path / f"r{seed}.toml"
+        argv = ["tune", "stand", "--robust", "3", "--family", "contact", "--budget", "5"]
+        argv += ["--param", "control.kp=300:500", "--seed", str(seed), "--out", str(out)]
+        assert cli.main([*argv, "--quiet"]) == 0
+    first, second = calls[:5], calls[5:]
+    assert len(first) == len(second) == 5
+    assert len(set(first)) == 1 and len(set(second)) == 1 and first[0] != second[0]
+    assignments, seeds = first[0]
+    assert len(assignments) == 3 and len(set(seeds)) == 3
+    assert all("sim.control_dt=0.001" in a for a in assignments)
+
+
+@pytest.mark.parametrize(
+    "extra, words",
+    [
+        (["--robust", "2", "--param", "trajectory.time_scale"], "also drawn by the family"),
+        (["--engine", "both"], "apply only with --robust"),
+        (["--robust", "0"], "--robust must be positive"),
+    ],
+)
+def test_robust_bad_input_exits_2(tmp_path, capsys, extra, words):
+    out = tmp_path / "t.toml"
+    rc = cli.main(["tune", "stepover", "--budget", "2", "--out", str(out), *extra])
+    _, err = capsys.readouterr()
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and words in err, err
+    assert not out.exists()

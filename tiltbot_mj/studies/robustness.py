@@ -283,6 +283,22 @@ def make_runs(
     return jobs, rule
 
 
+def variant_assignments(
+    fam: Family, variants: int, seed: int, base_duration: float
+) -> list[tuple[list[str], int]]:
+    """The ``--set`` assignments of each drawn variant (the family's fixed ones, the drawn
+    values, ``sim.duration`` scaled with the tempo) and its noise seed; the same draws as
+    :func:`make_runs` (for common random numbers across the candidates of a tuning)."""
+    sets, seeds = fam.draw(variants, seed)
+    out = []
+    for v, s in zip(sets, seeds):
+        a = list(fam.fixed) + [f"{k}={x!r}" for k, x in v.items()]
+        if fam.scale_duration and "trajectory.time_scale" in v:
+            a.append(f"sim.duration={base_duration * v['trajectory.time_scale']!r}")
+        out.append((a, s))
+    return out
+
+
 def _param(key: str) -> Param:
     return parse_param(f"{key}=0:0")
 

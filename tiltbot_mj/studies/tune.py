@@ -30,6 +30,14 @@ dropped and the final stable mode is the start's. A diverged rollout scores ``J 
 (the search goes on); when no rollout completes (every one diverged or was infeasible) the
 command writes nothing and exits with status 3.
 
+Robust objective (``--robust K``): each candidate is scored over K variants of a family of
+``tiltbot robustness`` (``--family``, ``--percent``; drawn once with ``--seed``, the same for
+every candidate: common random numbers), each run with and without correction in each engine
+of ``--engine``: the mean of ``J`` over the corrected runs plus ``CONTRAST_WEIGHT`` (4) times the
+share of uncorrected runs that succeed (the stepover's ``stand-new`` rule, else ``upright``).
+It is low when the motion works with the filter over the family and fails without it, the
+paper's contrast. ``--budget`` counts candidates.
+
 Reproducible: CMA-ES is seeded (``cma`` option ``seed = S + 1``; ``cma`` reads 0 as "from the
 clock") and a rollout is deterministic, and results are gathered in candidate order whatever
 the number of workers, so the same seed gives the same result file.
@@ -41,137 +49,19 @@ import argparse
 import dataclasses
 import math
 import pathlib
-import re
 import sys
 import typing
 
 import numpy as np
 
+from tiltbot_mj.studies.tune_params import Param, _get, _set, default_params, parse_param
+
 HELP = "tune a scenario's trajectory parameters by CMA-ES and write the result as a scenario"
 GOALS = ("stepover", "stand")
 DIVERGED_COST = 30.0
+CONTRAST_WEIGHT = 4.0  # robust cost per unit share of uncorrected runs that succeed
 SETTLE_TIME = 0.5  # s after the landing before the final stable mode is required
 TAU_REF = 1.0  # N m, torque scale of the effort term
-_KEY = re.compile(r"^([A-Za-z_][\w]*(?:\.[A-Za-z_][\w]*)*)((?:\[\d+\])*)$")
-
-
-# ----------------------------------------------------------------------------- parameters
-
-
-@dataclasses.dataclass(frozen=True)
-class Param:
-    """One tuned scalar: a dotted scenario key with indices and its search interval."""
-
-    key: str  # e.g. "trajectory.durations[2]"
-    path: tuple  # e.g. ("trajectory", "durations", 2)
-    lo: float
-    hi: float
-
-
-def _parse_key(key: str) -> tuple:
-    m = _KEY.match(key.strip())
-    if not m:
-        raise ValueError(
-            f"--param key {key!r} is not of the form section.field[i][j]; write "
-            "e.g. trajectory.durations[2]"
-        )
-    parts = tuple(m.group(1).split("."))
-    idx = tuple(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
-    return parts + idx
-
-
-def _get(data: dict, path: tuple, key: str):
-    node = data
-    for p in path:
-        try:
-            node = node[p]
-        except (KeyError, IndexError, TypeError):
-            raise ValueError(
-                f"--param {key}: the scenario has no value there; use a key of "
-                "the scenario file with valid indices, e.g. "
-                "trajectory.durations[0]"
-            ) from None
-    if isinstance(node, bool) or not isinstance(node, (int, float)):
-        raise ValueError(
-            f"--param {key} is not a single number in the scenario; index it "
-            "down to one number, e.g. trajectory.poses[2][0]"
-        )
-    return float(node)
-
-
-def _set(data: dict, path: tuple, value: float) -> None:
-    node = data
-    for p in path[:-1]:
-        node = node[p]
-    node[path[-1]] = float(value)
-
-
-def _check_schema(path: tuple, key: str) -> None:
-    from tiltbot_mj.sim import scenario as scn
-
-    names = [p for p in path if isinstance(p, str)]
-    cls = scn.Scenario
-    for i, n in enumerate(names):
-        fields = scn._fields(cls)
-        if n not in fields:
-            raise ValueError(
-                f"--param {key}: unknown key {'.'.join(names[: i + 1])}; known "
-                f"here: {', '.join(fields)}"
-            )
-        tp = fields[n][1]
-        if dataclasses.is_dataclass(tp):
-            cls = tp
-        elif i != len(names) - 1:
-            raise ValueError(f"--param {key}: {'.'.join(names[: i + 1])} is not a section")
-
-
-def parse_param(text: str, data: dict) -> Param:
-    """``KEY`` or ``KEY=LO:HI`` -> :class:`Param`; ``ValueError`` with the fix on bad input."""
-    key, _, rng = text.partition("=")
-    key = key.strip()
-    path = _parse_key(key)
-    _check_schema(path, key)
-    v = _get(data, path, key)
-    if rng:
-        try:
-            lo_s, hi_s = rng.split(":")
-            lo, hi = float(lo_s), float(hi_s)
-        except ValueError:
-            raise ValueError(
-                f"--param {text!r}: the range must be LO:HI with two numbers, e.g. {key}=0.1:0.5"
-            ) from None
-    elif v == 0.0:
-        lo, hi = -0.1, 0.1
-    else:
-        lo, hi = sorted((0.5 * v, 1.5 * v))
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-        raise ValueError(f"--param {text!r}: need finite LO < HI, got {lo}:{hi}")
-    if not lo <= v <= hi:
-        raise ValueError(
-            f"--param {text!r}: the scenario's value {v:g} is outside "
-            f"[{lo:g}, {hi:g}]; widen the range to contain the start"
-        )
-    return Param(key, path, lo, hi)
-
-
-def default_params(data: dict) -> list[str]:
-    """The keys tuned without ``--param``: the key-pose durations, else the cosine amplitudes
-    and the frequency (scalar or per joint)."""
-    tr = data.get("trajectory", {})
-    if tr.get("poses") is not None:
-        return [f"trajectory.durations[{i}]" for i in range(len(tr["durations"]))]
-    keys = []
-    amp = np.asarray(tr.get("amplitude", [0.0] * 5), float)
-    for idx in np.ndindex(amp.shape):
-        if amp[idx] != 0:
-            keys.append("trajectory.amplitude" + "".join(f"[{i}]" for i in idx))
-    f = tr.get("frequency", 1.0)
-    keys += (
-        ["trajectory.frequency"]
-        if not isinstance(f, list)
-        else [f"trajectory.frequency[{i}]" for i in range(len(f))]
-    )
-    return keys
 
 
 # ----------------------------------------------------------------------------- objective
@@ -259,8 +149,11 @@ def objective(
 
 
 def _evaluate(job) -> float:
-    """One candidate: ``(data, [(path, value), ...], goal)`` -> J (module-level: picklable)."""
-    data, values, goal = job
+    """One candidate: ``(data, [(path, value), ...], goal, robust)`` -> J (module-level:
+    picklable); ``robust`` is None or ``(variants, engines)`` (:func:`robust_objective`)."""
+    data, values, goal, robust = job
+    if robust is not None:
+        return robust_objective(data, values, goal, *robust)
     import copy
 
     from tiltbot_mj.sim import rollout
@@ -279,6 +172,45 @@ def _evaluate(job) -> float:
     except rollout.SimulationDiverged:
         return DIVERGED_COST
     return objective(log, goal, duration=sc.sim.duration)[0]
+
+
+def robust_objective(data, values, goal, variants, engines) -> float:
+    """The robust cost of one candidate: over every variant (``(assignments, seed)``, the same
+    for every candidate: common random numbers) and engine, the mean of :func:`objective` of
+    the corrected run plus ``CONTRAST_WEIGHT`` times the share of uncorrected runs that
+    succeed (``robustness.success`` with the goal's rule): low when the motion works with
+    the filter and fails without it, the paper's contrast."""
+    import copy
+
+    from tiltbot_mj.sim import rollout
+    from tiltbot_mj.sim import scenario as scn
+    from tiltbot_mj.studies.robustness import success
+
+    rule = "stand-new" if goal == "stepover" else "upright"
+    on, off = [], []
+    for assignments, seed in variants:
+        for engine in engines:
+            for corr in (True, False):
+                d = copy.deepcopy(data)
+                for path, v in values:
+                    _set(d, path, v)
+                try:
+                    for a in [*assignments, f"control.correction={'true' if corr else 'false'}"]:
+                        scn.apply_override(d, a)
+                    sc = scn.from_dict(d)
+                except ValueError:
+                    return DIVERGED_COST
+                model = _model_cache(sc.sim.model)
+                try:
+                    log = rollout.run(model, sc, engine=engine, seed=seed)
+                except rollout.SimulationDiverged as exc:
+                    log = exc.log
+                    log.incomplete = True
+                if corr:
+                    on.append(objective(log, goal, duration=sc.sim.duration)[0])
+                else:
+                    off.append(float(success(log, rule)))
+    return float(np.mean(on) + CONTRAST_WEIGHT * np.mean(off))
 
 
 _MODELS: dict = {}
@@ -314,11 +246,15 @@ def tune(
     workers: int = 1,
     sigma0: float = 0.25,
     progress: typing.Callable[[int, int], None] | None = None,
+    robust: tuple | None = None,
 ) -> TuneResult:
-    """CMA-ES over ``params`` of the scenario dict ``data``; at most ``budget`` rollouts.
+    """CMA-ES over ``params`` of the scenario dict ``data``; at most ``budget`` candidates.
 
     The start (the scenario's own values) is evaluated first and counts against the budget;
-    the result is never worse than it. Returns a :class:`TuneResult`.
+    the result is never worse than it. A candidate is one rollout scored by
+    :func:`objective`, or with ``robust = (variants, engines)`` the rollouts of
+    :func:`robust_objective` (each variant with and without correction in each engine).
+    Returns a :class:`TuneResult`.
     """
     import copy
 
@@ -342,7 +278,7 @@ def tune(
 
     def evaluate(U):
         X = [lo + np.clip(u, 0.0, 1.0) * (hi - lo) for u in U]
-        jobs = [(data, [(p.path, float(v)) for p, v in zip(params, x)], goal) for x in X]
+        jobs = [(data, [(p.path, float(v)) for p, v in zip(params, x)], goal, robust) for x in X]
         return X, list(mapper(_evaluate, jobs))
 
     done = 0
@@ -407,7 +343,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=int,
         default=60,
         metavar="N",
-        help="number of rollouts, the start included (default 60)",
+        help="number of candidates, the start included (default 60); a candidate is one "
+        "rollout, with --robust K 2 K per engine",
     )
     p.add_argument(
         "--seed",
@@ -454,7 +391,53 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="N",
         help="parallel rollout processes (default 1)",
     )
+    p.add_argument(
+        "--robust",
+        type=_int("--robust"),
+        metavar="K",
+        help="score each candidate over K variants of --family (the same K for every "
+        "candidate), with and without correction: the robust objective",
+    )
+    p.add_argument(
+        "--family",
+        default="target",
+        choices=("target", "design", "contact"),
+        help="with --robust: the variants' keys (as in `tiltbot robustness`; default target)",
+    )
+    p.add_argument(
+        "--percent",
+        type=float,
+        default=2.0,
+        metavar="P",
+        help="with --robust: design perturbations of +-P %% (default 2)",
+    )
+    p.add_argument(
+        "--engine",
+        default="mujoco",
+        choices=("mujoco", "hybrid", "both"),
+        help="with --robust: the engines each variant runs in (default mujoco)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
+
+
+def _robust_variants(args, sc, params) -> tuple | None:
+    """``(variants, engines)`` of ``--robust K`` (ValueError for bad input), or None."""
+    if args.robust is None:
+        if args.engine != "mujoco" or args.family != "target" or args.percent != 2.0:
+            raise ValueError("--engine, --family and --percent apply only with --robust K")
+        return None
+    from tiltbot_mj.studies import robustness
+
+    fam = robustness.family(args.family, args.percent)
+    clash = sorted({p.key.split("[")[0] for p in params} & set(fam.keys))
+    if clash:
+        raise ValueError(
+            f"--param {clash[0]} is also drawn by the family {args.family}; "
+            "tune another key or choose another --family"
+        )
+    variants = robustness.variant_assignments(fam, args.robust, args.seed, sc.sim.duration)
+    engines = ("mujoco", "hybrid") if args.engine == "both" else (args.engine,)
+    return variants, engines
 
 
 def main(args) -> int:
@@ -482,6 +465,10 @@ def main(args) -> int:
         raise cmdline.BadInput(str(exc)) from None
     if len({p.key for p in params}) != len(params):
         raise cmdline.BadInput("--param lists a key twice; give each key once")
+    try:
+        robust = _robust_variants(args, sc, params)
+    except ValueError as exc:
+        raise cmdline.BadInput(str(exc)) from None
     goal = args.goal or ("stepover" if sc.name.startswith("stepover") else "stand")
     out = pathlib.Path(args.out) if args.out else pathlib.Path(f"tuned_{sc.name}.toml")
     if out.exists() and not args.force:
@@ -493,7 +480,7 @@ def main(args) -> int:
             f"directory {out.parent} does not exist; create it or choose another --out"
         )
 
-    bar = cmdline.Progress(f"tune {sc.name}", args.quiet, "rollout")
+    bar = cmdline.Progress(f"tune {sc.name}", args.quiet, "candidate")
     try:
         res = tune(
             data,
@@ -504,6 +491,7 @@ def main(args) -> int:
             workers=args.workers,
             sigma0=args.sigma,
             progress=bar,
+            robust=robust,
         )
     finally:
         bar.close()
@@ -514,9 +502,10 @@ def main(args) -> int:
         )
         return cmdline.EXIT_DIVERGED
     values = ", ".join(f"{p.key} = {v:.6g}" for p, v in zip(res.params, res.x_best))
+    how = f", robust over {args.robust} variants ({args.family})" if robust else ""
     comment = (
-        f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}, seed {args.seed}, "
-        f"{res.evaluations} rollouts)\nfrom {path.name}: objective {res.f_start:.6g} -> "
+        f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}{how}, seed {args.seed}, "
+        f"{res.evaluations} candidates)\nfrom {path.name}: objective {res.f_start:.6g} -> "
         f"{res.f_best:.6g}\n{values}"
     )
     text = motions.to_toml(res.data, comment=comment)
@@ -525,7 +514,7 @@ def main(args) -> int:
     if not args.quiet:
         print(
             f"tune {sc.name}: objective {res.f_start:.4f} -> {res.f_best:.4f} after "
-            f"{res.evaluations} rollouts (goal {goal}, seed {args.seed}); wrote {out}"
+            f"{res.evaluations} candidates (goal {goal}{how}, seed {args.seed}); wrote {out}"
         )
     sys.stdout.flush()
     return 0
