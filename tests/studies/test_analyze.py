@@ -1,6 +1,7 @@
 """Return-map analysis: finite-difference Jacobians on maps with known Jacobians (smooth and
 piecewise smooth), the hybrid stroboscopic map against the hybrid rollout, and the walk's
-Floquet multipliers converging between two finite-difference steps (CLI JSON)."""
+section state as a fixed point on one smooth piece (its Floquet multipliers and their
+convergence: tests/apps/test_commands.py, on ``tiltbot analyze walk --json``)."""
 
 import math
 
@@ -136,59 +137,53 @@ def test_structured_jacobian_converges_on_a_smooth_map():
     assert not floquet.moduli_agree([2.0, 0.0], [2.5, 0.0])
 
 
-@pytest.mark.slow
-def test_stroboscopic_map_reproduces_the_hybrid_rollout():
-    # restarting the hybrid engine at the section (z = 2, clock shifted) gives the rollout's
-    # state one period later: the section state (beta, beta_dot) is the whole state there
-    # (a cycle after the approach from the standing start, so that the next section is flat too)
-    from tiltbot_mj.sim import rollout
+@pytest.fixture(scope="module")
+def walk_map():
+    """The hybrid stroboscopic map of the shipped walk at the section after the approach
+    (``analyze.HYBRID_CYCLES`` cycles from the standing start), built once for this module."""
+    return analyze.StroboscopicMap(load_model(), scenario.load("walk"), cycle=analyze.HYBRID_CYCLES)
 
-    m = load_model()
-    sc = scenario.load("walk")
-    sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES - 1)
-    assert sm.approach.z[int(round(sm.t_s / sm.dt))] == 2  # the automatic phase: a flat stance
-    log = rollout.run(m, stroboscopic.with_duration(sc, sm.t_s + sm.period), engine="hybrid")
-    k = int(round(sm.t_s / sm.dt))
-    assert log.z[k] == 2 and log.z[-1] == 2
-    np.testing.assert_allclose(log.q[k, 1:3], 0, atol=1e-12)  # eta, alpha of a flat foot
-    np.testing.assert_allclose(log.qd[k, :3], 0, atol=1e-12)  # the foot at rest
-    x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
-    y, _ = sm.evaluate(x)
-    np.testing.assert_allclose(y, np.concatenate([log.q[-1, 3:], log.qd[-1, 3:]]), atol=1e-9)
+
+def _section_state(log, k) -> np.ndarray:
+    return np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
 
 
 @pytest.mark.slow
-def test_walk_is_a_stable_periodic_orbit_and_its_multipliers_converge_between_two_eps():
-    # Hybrid engine, stroboscopic section after the approach from the standing start
-    # (analyze.HYBRID_CYCLES cycles): the section state is a fixed point of the return map,
-    # and the Jacobian by structure-keeping central differences at eps = 1e-6 agrees with
-    # central differences at eps / 4 along a random direction (the whole Jacobian's action;
-    # a full second Jacobian would double the test's time). The shipped walk is stable:
-    # every multiplier inside the unit circle.
-    m = load_model()
-    sc = scenario.load("walk")
-    sm = analyze.StroboscopicMap(m, sc, cycle=analyze.HYBRID_CYCLES)
+def test_stroboscopic_map_reproduces_the_hybrid_rollout(walk_map):
+    """Restarting the hybrid engine at a section (z = 2, the clock shifted to it) gives the
+    rollout's state one period later: the section state (beta, beta_dot) is the whole state
+    there. The map at the last section, evaluated at the rollout's state one section earlier,
+    gives the rollout's state at the last section (the walk's clock is periodic, so the map
+    of one section is the map of the one before)."""
+    sm = walk_map
     log = sm.approach
     k = int(round(sm.t_s / sm.dt))
-    x = np.concatenate([log.q[k, 3:], log.qd[k, 3:]])
-    eps = 1e-6
-    h = eps / 4
+    k0 = k - sm.n_period
+    assert log.z[k] == 2 and log.z[k0] == 2  # the automatic phase: a flat stance
+    np.testing.assert_allclose(log.q[[k0, k], 1:3], 0, atol=1e-12)  # eta, alpha of a flat foot
+    np.testing.assert_allclose(log.qd[[k0, k], :3], 0, atol=1e-12)  # the foot at rest
+    y, _ = sm.evaluate(_section_state(log, k0))
+    np.testing.assert_allclose(y, _section_state(log, k), atol=1e-9)
+
+
+@pytest.mark.slow
+def test_walk_section_is_a_fixed_point_on_one_smooth_piece(walk_map):
+    """After the approach the section state returns to itself (a period-1 orbit; stick/slip
+    switches are located to the integrator's tolerance), and states a finite-difference step
+    away keep its event structure: the smooth piece of the map on which ``analyze`` takes its
+    Jacobian. The Jacobian itself, its convergence between eps and eps/4 and the stability
+    verdict are checked on ``tiltbot analyze walk --json`` (tests/apps/test_commands.py)."""
+    sm = walk_map
+    x = _section_state(sm.approach, int(round(sm.t_s / sm.dt)))
+    h = 1e-6 / 4
     r = np.random.default_rng(0).standard_normal(10)
     r /= np.linalg.norm(r)
     (fx, s0), (fp, sp), (fm, sm_) = floquet._map(sm.evaluate, [x, x + h * r, x - h * r], 2)
-    # a period-1 orbit: the section state returns to itself (the approach has settled; stick/
-    # slip switches are located to the integrator's tolerance)
     assert np.linalg.norm(fx - x) < 1e-5
-    assert sp == s0 and sm_ == s0  # same event structure: the smooth piece of x
-    J, kinds = analyze.structured_jacobian(sm.evaluate, x, eps, s0, workers=2, f0=fx)
-    assert np.all(np.isfinite(J))
-    lam = np.linalg.eigvals(J)
-    tol = analyze.CONVERGENCE_ATOL * max(1.0, np.abs(lam).max())
-    Jr = (fp - fm) / (2 * h)
-    np.testing.assert_allclose(Jr, J @ r, atol=tol + analyze.CONVERGENCE_RTOL * np.abs(J @ r).max())
-    # stable: all multipliers inside the unit circle (the joints contract through the PD
-    # gains, and the flat stance at the section leaves no free tilt; README)
-    assert np.abs(lam).max() < 1.0
+    assert sp == s0 and sm_ == s0
+    # the central difference along r is finite and small: the flow contracts
+    d = (fp - fm) / (2 * h)
+    assert np.all(np.isfinite(d)) and np.linalg.norm(d) < 1.0
 
 
 def test_analyze_bad_engine_is_bad_input(capsys):

@@ -499,7 +499,7 @@ def add_arguments(p) -> None:
         "--force", action="store_true", help="discard the journal of a different study in DIR"
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
 
 def _line(r: dict) -> str:
