@@ -300,9 +300,19 @@ def test_command_line_json():
         (("--timestep", "abc"), "--timestep"),
     ],
 )
-def test_command_line_bad_input(args, word):
-    p = _cli(*args)
-    assert p.returncode == 2
-    assert p.stdout == ""
+def test_command_line_bad_input(args, word, capsys):
+    """In-process; the real interpreter's exit status and stderr in the test below."""
+    from tiltbot_mj.apps import cli
+
+    rc = cli.main(["validate", *args])
+    out, err = capsys.readouterr()
+    assert rc == 2 and out == ""
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], err
+
+
+def test_command_line_bad_input_through_the_interpreter():
+    p = _cli("--timestep", "0")
+    assert p.returncode == 2 and p.stdout == ""
     lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and word in lines[0], p.stderr
+    assert len(lines) == 1 and "--timestep" in lines[0], p.stderr
