@@ -24,9 +24,9 @@ How a foot's state is read: every active foot-floor contact whose normal force e
 along the foot's local x axis (MuJoCo puts up to two corner contacts on each edge of a box, one
 per side in y). Contacts on both edges mean flat; contacts on one edge mean tilted about it.
 Contacts of the foot's top face (a foot turned over), of a link's capsule or of a knee's or the
-hip's disc (the geoms ``FALL_GEOMS``, the shapes of ``FallGeometry``) count as
-``ground_contact`` of the robot body (a fall), not as a foot state. A foot tilted about one edge is "left" when that
-edge's world x is smaller than the other edge's, else "right".
+hip's disc (``FALL_GEOMS``, the shapes of ``FallGeometry``) are ``ground_contact`` (a fall),
+not a foot state. A foot tilted about one edge is "left" when that edge's world x is smaller
+than the other edge's, else "right".
 
 The rules are evaluated by one compiled kernel (:func:`tiltbot_mj.contact._kernels.classify_code`);
 a readable Python reference of them lives in the tests (tests/reference_contact.py).

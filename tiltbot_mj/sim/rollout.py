@@ -18,9 +18,9 @@ scenario's start and rows; the studies (``validate``, ``analyze``, ``bench``) gi
 start, rows, per-row probes or a ``watch`` that ends it early.
 
 Ends of a run:
-- a fall (a link's capsule, a knee's or the hip's disc or a foot's top face touches the floor,
-  ``ContactState.ground_contact``; the same shapes as the hybrid engine's fall events,
-  ``tiltbot_mj.model.FallGeometry``) ends the run at that row with ``fell=True`` and ``fall_time``; not an error;
+- a fall (a link's capsule, a knee's or the hip's disc or a foot's top face on the floor,
+  ``ContactState.ground_contact``, the shapes of the hybrid engine's fall events,
+  ``tiltbot_mj.model.FallGeometry``) ends the run at that row, ``fell``, ``fall_time``; no error;
 - divergence ends it with ``incomplete=True`` and ``error`` naming the time and the mode: a
   MuJoCo warning (bad qacc/qpos/qvel; MuJoCo resets the state after these, so they are checked
   every step), a non-finite state or torque, or a speed ``|qd|`` (Euclidean norm) above
