@@ -2,6 +2,7 @@
 scipy's), the engines' agreement, and the command end to end (outputs, resume, bad input)."""
 
 import json
+import sys
 
 import numpy as np
 import pytest
@@ -208,4 +209,19 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, ex
     stdout, err = capsys.readouterr()
     lines = err.strip().splitlines()
     assert rc == 2 and stdout == "" and len(lines) == 1 and words in lines[0], err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("command", ["robustness", "sweep"])
+def test_dask_scheduler_without_distributed_names_the_extra(command, tmp_path, monkeypatch, capsys):
+    """Without dask.distributed installed (``None`` in sys.modules makes its import fail),
+    ``--dask-scheduler`` is bad input naming the extra, before anything is written."""
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    out = tmp_path / "out"
+    argv = [command, "stand", "--dask-scheduler", "tcp://127.0.0.1:1", "--out", str(out)]
+    if command == "sweep":
+        argv += ["--param", "control.kp=300:400:2"]
+    rc = cli.main(argv)
+    _, err = capsys.readouterr()
+    assert rc == 2 and "pip install 'tiltbot_mj[cluster]'" in err and len(err.splitlines()) == 1
     assert not out.exists()

@@ -537,13 +537,7 @@ def main(args) -> int:
         if args.success is not None:
             check_rule(args.success)
         if args.dask_scheduler:
-            try:
-                import distributed  # noqa: F401
-            except ImportError:
-                raise ValueError(
-                    "--dask-scheduler needs dask.distributed; install the extra: "
-                    "pip install 'tiltbot_mj[cluster]'"
-                ) from None
+            sweep.require_dask()
         name = pathlib.Path(args.scenario).stem
         out = pathlib.Path(args.out or f"runs/robustness-{name}")
         io.check_writable_dir(out, force=True)  # an existing study is resumed

@@ -291,6 +291,18 @@ def _execute_local(todo, workers, on_row, fn=None):
         return time.perf_counter() - t0
 
 
+def require_dask() -> None:
+    """ValueError naming the extra to install unless ``dask.distributed`` imports (checked
+    before any output exists when ``--dask-scheduler`` is given)."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValueError(
+            "--dask-scheduler needs dask.distributed; install the extra: "
+            "pip install 'tiltbot_mj[cluster]'"
+        ) from None
+
+
 def _execute_dask(todo, address, on_row, fn=None):
     fn = run_job if fn is None else fn
     from distributed import Client, as_completed
@@ -506,13 +518,7 @@ def main(args) -> int:
     try:
         params = [parse_param(t) for t in args.param]
         if args.dask_scheduler:
-            try:
-                import distributed  # noqa: F401
-            except ImportError:
-                raise ValueError(
-                    "--dask-scheduler needs dask.distributed; install the extra: "
-                    "pip install 'tiltbot_mj[cluster]'"
-                ) from None
+            require_dask()
         out = pathlib.Path(args.out or f"runs/sweep-{pathlib.Path(args.scenario).stem}")
         from tiltbot_mj.sim import io
 
