@@ -72,15 +72,18 @@ def plot_rates(summary: dict, rows: list[dict], title: str = "", rule: str = "")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10.0, 4.2), layout="constrained")
+    n_bars = len(summary["rates"]) + len(summary["agreement"])
+    fig, (ax, ax2) = plt.subplots(
+        1, 2, figsize=(6.0 + 1.0 * n_bars, 4.4), layout="constrained", width_ratios=(n_bars, 4)
+    )
     labels, rates, err, colors = [], [], [], []
     for r in summary["rates"]:
-        labels.append(f"{r['engine']}\ncorrection {'on' if r['correction'] else 'off'}")
+        labels.append(f"{r['engine']}\n{'with' if r['correction'] else 'without'}")
         colors.append("tab:blue" if r["correction"] else "tab:red")
         rates.append(r["rate"])
         err.append(r["ci95"])
     for r in summary["agreement"]:
-        labels.append(f"engines agree\ncorrection {'on' if r['correction'] else 'off'}")
+        labels.append(f"engines agree\n{'with' if r['correction'] else 'without'}")
         colors.append("0.55")
         rates.append(r["rate"])
         err.append(r["ci95"])
@@ -92,6 +95,7 @@ def plot_rates(summary: dict, rows: list[dict], title: str = "", rule: str = "")
     ax.set_xticks(x, labels, fontsize="small")
     ax.set_ylim(0, 105)
     ax.set_ylabel("share of variants, % (95 % Wilson interval)")
+    ax.set_xlabel("success with / without correction; agreement of the engines' outcomes")
     n = len({r["variant"] for r in rows})
     ax.set_title(f"{title}: {n} variants, success = {rule}", fontsize="medium")
     keys = [k for k in rows[0] if "." in k and k != "sim.duration"] if rows else []
@@ -123,6 +127,7 @@ def plot_rates(summary: dict, rows: list[dict], title: str = "", rule: str = "")
             )
         ax2.set_xlabel(keys[0])
         ax2.set_ylabel(keys[1])
+        ax2.tick_params(axis="x", labelrotation=30)
         ax2.legend(fontsize="x-small", loc="best")
         ax2.set_title(
             f"outcome with correction{' (correction off not run)' if on is rows else ''}",
