@@ -206,3 +206,16 @@ def test_public_signatures():
         assert callable(getattr(am, name))
     assert callable(am.from_mjmodel)
     assert callable(tiltbot_mj.contact.ContactClassifier)
+
+
+def test_face_modules_are_the_deep_modules():
+    """``import tiltbot_mj.env`` (and the other faces) gives the module of its layer."""
+    import importlib
+
+    for face, deep in (
+        ("tiltbot_mj.env", "tiltbot_mj.apps.env"),
+        ("tiltbot_mj.zmp", "tiltbot_mj.contact.zmp"),
+        ("tiltbot_mj.analytic", "tiltbot_mj.model.analytic"),
+        ("tiltbot_mj.gym", "tiltbot_mj.apps.gym"),
+    ):
+        assert importlib.import_module(face) is importlib.import_module(deep), face
