@@ -330,6 +330,19 @@ class Controller:
     variant = _filter_setting("variant")
     del _filter_setting
 
+    @property
+    def held_foot(self) -> int:
+        """The foot held in double support under ``double_support="last"``: 0 reference,
+        1 opposite (the last single-support stance foot seen; 0 before any). Settable, so that a
+        fresh controller can take over a run in the middle (``validate --shadow``)."""
+        return self._held_foot
+
+    @held_foot.setter
+    def held_foot(self, value: int) -> None:
+        if value not in (0, 1):
+            raise ValueError(f"held_foot must be 0 (reference) or 1 (opposite), got {value!r}")
+        self._held_foot = int(value)
+
     def __call__(self, t: float, q: np.ndarray, qd: np.ndarray, z) -> np.ndarray:
         """Torques (5,) N m for the state ``(q, qd)`` (each (8,)) in mode ``z`` at time ``t``."""
         q = _array("q", q, (NQ,))

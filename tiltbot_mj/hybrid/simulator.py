@@ -242,8 +242,10 @@ class HybridSimulator:
             self._edges_on_ground(q, qd), self.am.edge_positions(q), self.am.foot_angles(q)
         )
 
-    def simulate(self, q0, qd0, t_end, torque=None, control_dt=0.001, z0=None) -> HybridTrajectory:
-        """Simulate from ``(q0, qd0)`` for ``t_end`` seconds.
+    def simulate(
+        self, q0, qd0, t_end, torque=None, control_dt=0.001, z0=None, t0=0.0
+    ) -> HybridTrajectory:
+        """Simulate from ``(q0, qd0)`` at time ``t0`` for ``t_end`` seconds.
 
         Args:
           q0, qd0: (8,) initial state.
@@ -255,6 +257,8 @@ class HybridSimulator:
           z0: initial mode 0..6 or -1 (double support); ``None``: inferred from the geometry
             of ``q0`` (edges within ``start_tol`` of the ground and not moving up are in
             contact, both feet: double support; see infer_mode).
+          t0: the clock at the start, s: rows are at ``t0 + k * control_dt`` and the torque law
+            is called with those times (a run taken over in the middle keeps its clock).
         Returns:
           :class:`HybridTrajectory`.
         """
@@ -273,7 +277,9 @@ class HybridSimulator:
                 f"torque must be a callable torque(t, q, qd, z) or None, got "
                 f"{type(torque).__name__}"
             )
-        return _Run(self, torque).run(q0, qd0, float(t_end), float(control_dt), z0)
+        if not (isinstance(t0, (int, float)) and math.isfinite(t0)):
+            raise ValueError(f"t0 must be a finite time in seconds, got {t0!r}")
+        return _Run(self, torque).run(q0, qd0, float(t_end), float(control_dt), z0, float(t0))
 
 
 def _rows(n: int) -> dict:
@@ -328,9 +334,9 @@ class _Run:
             raise SimulationStop(f"non-finite torque {u} at t = {t:.6f} s in mode z = {z}")
         return u, getattr(self.torque, "last", None)
 
-    def _start(self, q, qd, z0):
+    def _start(self, q, qd, z0, t0=0.0):
         """The initial ``(mode, q, qd)``, projected onto the mode's constraints; a contact
-        edge that moves into the ground in ``qd`` is an impact at t = 0 (z0 None)."""
+        edge that moves into the ground in ``qd`` is an impact at ``t0`` (z0 None)."""
         sim, dyn, am = self.sim, self.dyn, self.am
         if z0 is not None:
             mode = self.coulomb.sliding_start(sim.mode_of_z(q, z0), q, qd)
@@ -342,7 +348,7 @@ class _Run:
         if J.shape[0] and np.max(np.abs(J @ qd)) > 1e-9:
             qd_plus, Lam = dyn.impact(mode, q, qd)
             self.record.event(
-                0.0,
+                t0,
                 mode.z,
                 mode.z,
                 "initial_impact",
@@ -371,16 +377,16 @@ class _Run:
             rows["zmp_bounds"][k] = np.asarray(b, float).reshape(2)
         rows["saturated"][k] = bool(_attr(last, "saturated", False))
 
-    def run(self, q0, qd0, duration, dt, z0) -> HybridTrajectory:
-        """The run from ``(q0, qd0)`` over ``duration`` s with control period ``dt``."""
+    def run(self, q0, qd0, duration, dt, z0, t0=0.0) -> HybridTrajectory:
+        """The run from ``(q0, qd0)`` at ``t0`` over ``duration`` s with control period ``dt``."""
         wall0 = time.perf_counter()
         n = int(round(duration / dt)) + 1
-        T = np.arange(n) * dt
+        T = t0 + np.arange(n) * dt
         rows = _rows(n)
         error = ""
-        self.mode, q, qd = self._start(q0.copy(), qd0.copy(), z0)
+        self.mode, q, qd = self._start(q0.copy(), qd0.copy(), z0, t0)
         if np.min(self.sim.fall_heights(q)) <= self.opt.fall_height:
-            self.fell, self.fall_time = True, 0.0
+            self.fell, self.fall_time = True, t0
         rows_done = 0
         try:
             for k in range(n):
@@ -541,14 +547,17 @@ class _Run:
 
 
 def simulate(
-    am, q0, qd0, torque, duration, control_dt=0.001, z0=None, **options
+    am, q0, qd0, torque, duration, control_dt=0.001, z0=None, t0=0.0, **options
 ) -> HybridTrajectory:
-    """Simulate the hybrid model ``am`` (see :class:`HybridSimulator`) for ``duration`` s.
+    """Simulate the hybrid model ``am`` (see :class:`HybridSimulator`) for ``duration`` s from
+    time ``t0``.
 
     ``torque(t, q, qd, z) -> (5,)`` or ``None``; ``options``: the fields of
     :class:`HybridOptions`.
     """
-    return HybridSimulator(am, **options).simulate(q0, qd0, duration, torque, control_dt, z0)
+    return HybridSimulator(am, **options).simulate(
+        q0, qd0, duration, torque, control_dt, z0, t0
+    )
 
 
 def friction_of(model) -> float:

@@ -39,7 +39,9 @@ Transition times: the hybrid's are exact event times; MuJoCo's are row times, ex
 touchdown is located between rows by the landing edge's height (:func:`segments`).
 
 Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
-[--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`).
+[--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`); ``--shadow [--lead S] [--plot
+DIR]`` restarts the hybrid engine before each of MuJoCo's transitions instead
+(:mod:`tiltbot_mj.studies.shadow`).
 Bad input (an unknown case, a non-positive timestep or time constant) is one line on stderr and
 exit status 2.
 """
@@ -531,6 +533,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="compare each case over its whole duration, also past MuJoCo's "
         "reproducibility horizon",
     )
+    from tiltbot_mj.studies import shadow
+
+    shadow.add_arguments(p)
 
 
 def _fmt(v, scale=1.0, spec=".2e", unit=""):
@@ -545,6 +550,10 @@ def run(args) -> int:
     """
     names = list(ALL_CASES) if args.case is None else list(args.case)
     check_inputs(names, args.timestep, args.timeconst)
+    if getattr(args, "shadow", False):
+        from tiltbot_mj.studies import shadow
+
+        return shadow.run(args, names)
     res = validate(
         names=names,
         timestep=args.timestep,
@@ -588,6 +597,12 @@ def main(args) -> int:
     try:
         names = list(ALL_CASES) if args.case is None else list(args.case)
         check_inputs(names, args.timestep, args.timeconst)
+        if args.shadow:
+            from tiltbot_mj.studies import shadow
+
+            shadow.check_args(args, names)
+        elif args.lead is not None or args.plot is not None:
+            raise ValueError("--lead and --plot belong to --shadow; add --shadow or drop them")
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
     return run(args)

@@ -1,0 +1,184 @@
+"""Shadowing (``tiltbot validate --shadow``): the hybrid engine restarted from MuJoCo's state
+before each of MuJoCo's transitions.
+
+The references are independent of the shadowing code: MuJoCo's own run filtered by
+``validate.segments`` (one record per transition), the rigid model with a changed foot (its
+predictions must then miss), and a time-shifted torque law for the hybrid engine's clock.
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from cli_helpers import run_cli, snapshot
+
+import tiltbot_mj
+from tiltbot_mj import hybrid
+from tiltbot_mj.control.controller import Controller
+from tiltbot_mj.model.analytic import AnalyticModel
+from tiltbot_mj.model.mjcf import FallGeometry, Params
+from tiltbot_mj.studies import shadow, shadow_outputs, validate
+
+
+@pytest.fixture(scope="module")
+def model():
+    return tiltbot_mj.load_model()
+
+
+@pytest.fixture(scope="module")
+def drop_edge(model):
+    """The drop onto an edge: MuJoCo's run and the shadowing of it."""
+    case = shadow.load_case(model, shadow.ShadowCase("drop_edge"))
+    return validate.run_mujoco(model, case), shadow.shadow_case(model, case)
+
+
+def test_one_record_per_filtered_transition_and_all_hit(drop_edge):
+    mj, res = drop_edge
+    segs = validate.segments(mj["t"], mj["z"], edge_z=mj["edge_z"])
+    recs = res["transitions"]
+    assert [(r["z_from"], r["z_to"]) for r in recs] == [
+        (a[1], b[1]) for a, b in zip(segs, segs[1:])
+    ]
+    assert [r["t_mujoco"] for r in recs] == pytest.approx([t for t, _ in segs[1:]], abs=1e-6)
+    assert len(recs) >= 2  # the touchdown on the edge and the roll-down
+    for r in recs:
+        assert r["z_hybrid"] == r["z_to"] and abs(r["gap_ms"]) <= 2.0, r
+        assert r["hit_2ms"] and r["hit_5ms"] and r["cause"] == ""
+        assert r["t_restart"] < r["t_mujoco"] <= r["t_restart"] + shadow.LEAD_S + 1e-9
+    assert res["predicted_2ms"] == res["predicted_5ms"] == 1.0
+    assert res["misses"] == 0 and res["causes"] == {}
+
+
+def test_a_changed_rigid_model_misses(model, drop_edge):
+    """A foot half as long again in the hybrid engine only: every prediction misses (the
+    tilted foot's edge is lower, the roll-down longer), each with a cause."""
+    p = Params.from_mjmodel(model)
+    am = AnalyticModel(
+        dataclasses.replace(p, foot_length=1.5 * p.foot_length), FallGeometry.from_mjmodel(model)
+    )
+    case = shadow.load_case(model, shadow.ShadowCase("drop_edge"))
+    res = shadow.shadow_case(model, case, am=am)
+    assert len(res["transitions"]) == len(drop_edge[1]["transitions"])
+    assert res["predicted_5ms"] == 0.0
+    for r in res["transitions"]:
+        assert not r["hit_5ms"] and r["cause"].split(":")[0] in shadow.CAUSES, r
+    assert sum(res["causes"].values()) == res["misses"] == len(res["transitions"])
+
+
+def test_contact_edges_of_each_mode():
+    # reference foot tilted so that its +x edge has the smaller world x (turned over in x):
+    # "left" is then the +x edge (conventions: left is the smaller world x)
+    e = np.array([[0.1, 0.0], [-0.1, 0.0], [0.5, 0.3], [0.7, 0.3]])
+    assert shadow.contact_edges(0, e) == frozenset()
+    assert shadow.contact_edges(2, e) == {0, 1}
+    assert shadow.contact_edges(3, e) == {1}
+    assert shadow.contact_edges(1, e) == {0}
+    assert shadow.contact_edges(6, e) == {2}
+    assert shadow.contact_edges(4, e) == {3}
+    assert shadow.contact_edges(5, e) == {2, 3}
+    low = e.copy()
+    low[2:, 1] = 0.0005
+    assert shadow.contact_edges(-1, low) == {0, 1, 2, 3}
+
+
+def test_prediction_rules():
+    # the first filtered transition within the window; a different first mode: at the restart
+    assert shadow.prediction([(1.0, 2), (1.01, 3)], 2, 1.005) == (1.01, 3)
+    assert shadow.prediction([(1.0, 2), (1.04, 3)], 2, 1.005) is None
+    assert shadow.prediction([(1.0, 3), (1.01, 2)], 2, 1.005) == (1.0, 3)
+    assert shadow.prediction([(1.0, 2)], 2, 1.005) is None
+
+
+def test_restart_waits_for_the_mode_after_the_previous_transition():
+    t = np.arange(40) * 0.001
+    z = np.array([2] * 10 + [-1] * 5 + [5] * 25)  # exchange of feet at 10 ms, 5 from 15 ms
+    segs = [(0.0, 2), (0.010, 5), (0.035, 4)]
+    assert shadow.restart_row(t, z, segs, 2, lead=0.030) == 15  # not the double support rows
+    assert shadow.restart_row(t, z, segs, 2, lead=0.010) == 25
+    assert shadow.restart_row(t, z, segs, 1, lead=0.005) == 5
+
+
+def test_hybrid_clock_t0_equals_a_shifted_torque_law(model):
+    """simulate(..., t0) calls the law at t0 + k dt: the same run as a law shifted by t0."""
+    am = hybrid.analytic_model(model)
+    case = validate.load_case(model, "drop_edge")
+    t0 = 0.8
+
+    def law(t, q, qd, z):
+        return np.sin(7.0 * t) * np.ones(5) - 2.0 * q[3:] - 0.1 * qd[3:]
+
+    a = hybrid.simulate(am, case.q0, case.qd0, law, 0.2, t0=t0)
+    b = hybrid.simulate(am, case.q0, case.qd0, lambda t, q, qd, z: law(t + t0, q, qd, z), 0.2)
+    np.testing.assert_allclose(a.t, b.t + t0, atol=1e-12)
+    np.testing.assert_allclose(a.q, b.q, atol=1e-9)
+    assert [e["t"] for e in a.events] == pytest.approx([e["t"] + t0 for e in b.events], abs=1e-9)
+    assert a.modes()[0][0] == pytest.approx(t0)
+
+
+def test_controller_held_foot(model):
+    case = validate.load_case(model, "walk")
+    ctrl = case.make_torque()
+    assert isinstance(ctrl, Controller) and ctrl.held_foot == 0
+    ctrl(0.0, case.q0, case.qd0, 5)  # a single-support stance on the opposite foot
+    assert ctrl.held_foot == 1
+    ctrl.held_foot = 0
+    assert ctrl.held_foot == 0
+    with pytest.raises(ValueError, match="held_foot"):
+        ctrl.held_foot = 2
+
+
+def test_cli_json_schema_and_plot(tmp_path, capsys):
+    out = tmp_path / "plots"
+    rc, text, err = run_cli(
+        ["validate", "--shadow", "--case", "drop_edge", "--json", "--plot", out], capsys
+    )
+    assert rc == 0, err
+    res = json.loads(text)
+    (r,) = res["scenarios"]
+    assert r["case"] == "drop_edge" and r["duration"] > 0 and r["lead_s"] == shadow.LEAD_S
+    for x in r["transitions"]:
+        assert set(x) >= {"t_mujoco", "z_from", "z_to", "z_hybrid", "gap_ms", "cause"}
+        assert x["z_from"] in range(-1, 7) and x["z_to"] in range(-1, 7)
+        assert (x["z_hybrid"] is None) == (x["gap_ms"] is None)
+    n = len(r["transitions"])
+    assert r["predicted_2ms"] == sum(x["hit_2ms"] for x in r["transitions"]) / n
+    assert r["predicted_5ms"] == sum(x["hit_5ms"] for x in r["transitions"]) / n
+    png = out / shadow_outputs.plot_name("drop_edge")
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a second run into the same directory is refused before anything runs or is overwritten
+    before = snapshot(out)
+    rc, _, err = run_cli(["validate", "--shadow", "--case", "drop_edge", "--plot", out], capsys)
+    assert rc == 2 and "exists" in err and err.count("\n") == 1
+    assert snapshot(out) == before
+
+
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--lead", "0.01"], "--shadow"),
+        (["--plot", "x"], "--shadow"),
+        (["--shadow", "--lead", "0"], "--lead"),
+        (["--shadow", "--lead", "nan"], "--lead"),
+        (["--shadow", "--whole-run"], "--whole-run"),
+        (["--shadow", "--case", "nope"], "unknown case"),
+    ],
+)
+def test_cli_bad_input(args, words, capsys):
+    rc, out, err = run_cli(["validate", *args], capsys)
+    assert rc == 2 and words in err and err.count("\n") == 1 and out == ""
+
+
+def test_cli_plot_path_is_a_file(tmp_path, capsys):
+    f = tmp_path / "f.png"
+    f.write_bytes(b"keep")
+    rc, _, err = run_cli(["validate", "--shadow", "--case", "drop_edge", "--plot", f], capsys)
+    assert rc == 2 and "not a directory" in err and f.read_bytes() == b"keep"
+
+
+def test_plot_names():
+    assert shadow_outputs.plot_name("stepover (no correction)") == (
+        "shadow_stepover_no-correction.png"
+    )
+    assert shadow_outputs.plot_name("drop_edge") == "shadow_drop_edge.png"
+    assert [c.label for c in shadow.cases(["walk"])] == ["walk", "walk (no correction)"]

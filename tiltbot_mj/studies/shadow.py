@@ -1,0 +1,465 @@
+"""Shadowing: the hybrid model restarted along MuJoCo's run before each of its transitions
+(``tiltbot validate --shadow``).
+
+A free-running comparison of the two engines (:func:`tiltbot_mj.studies.validate.validate`) can
+hold them to each other only up to MuJoCo's reproducibility horizon: past it small differences
+grow and the runs part. Shadowing asks a local question at every contact event of a whole run:
+started from MuJoCo's state shortly before one of MuJoCo's transitions, does the rigid model
+predict the same next mode at the same time?
+
+For each transition of MuJoCo's filtered mode sequence (:func:`validate.segments`: flicker
+under ``FLICKER_S`` dropped, double support under ``DOUBLE_SUPPORT_S`` read as the exchange of
+stance feet; touchdowns located between rows by the landing edge's height) at ``t_mujoco``
+from ``z_from`` to ``z_to``:
+
+1. the restart row is the first row at or after ``max(t_mujoco - lead, t_previous)`` whose
+   raw MuJoCo mode is ``z_from`` (the previous transition, when it is nearer than the lead,
+   may start with flicker or an exchange of feet: the restart waits for the mode itself);
+2. the hybrid engine starts there from MuJoCo's ``(q, qd)`` in ``z_from`` (projected onto its
+   constraints), at MuJoCo's clock, with a fresh instance of the case's torque law; a
+   controller is told the foot MuJoCo's controller holds in double support
+   (``Controller.held_foot``);
+3. it runs to ``t_mujoco + WINDOW_S + DOUBLE_SUPPORT_S`` (so that a double support it
+   predicts can be filtered by the same rule), and its prediction is the first transition of
+   its filtered mode sequence that starts by ``t_mujoco + WINDOW_S``: ``z_hybrid`` and
+   ``gap_ms = (t_hybrid - t_mujoco)`` in ms; ``None`` when it predicts none in the window.
+
+A transition is *predicted* within 2 (5) ms when ``z_hybrid == z_to`` and ``|gap| <= 2 (5)`` ms.
+A miss gets a cause read from the two runs' states (:func:`miss_cause`).
+
+Assumption (the restart state): MuJoCo's soft contact leaves a loaded edge up to about a
+millimetre inside the floor; the hybrid engine projects the state onto the constraints of
+``z_from`` (edges on the floor, their velocities zero), a change of the state of that order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from tiltbot_mj import hybrid
+from tiltbot_mj.contact.classifier import Z_FEET
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
+from tiltbot_mj.studies import validate
+
+LEAD_S = 0.020  # default lead of a restart before MuJoCo's transition, s
+WINDOW_S = 0.025  # a hybrid transition later than this after MuJoCo's is no prediction, s
+HIT_MS = (2.0, 5.0)  # the two agreement tolerances reported, ms
+TOUCH_M = 1e-3  # an edge this close to the floor (m) is touching in double support
+INSIDE_M = 5e-5  # an edge deeper than this in the floor (m) after its release: soft release
+GRAZE_SPEED = 0.05  # m/s: a touchdown slower than this is a grazing touch
+NEAR_M = 1e-3  # two edges within this height (m) of each other land near-simultaneously
+ZMP_NEAR_M = 2e-3  # a ZMP within this of the tilting edge for a while: a slow tilt onset
+
+EDGE_NAMES = hybrid.EDGE_NAMES  # ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos
+
+
+@dataclasses.dataclass(frozen=True)
+class ShadowCase:
+    """One shadowed case: a scenario name and whether the ZMP filter acts (``None``: as in its
+    file). ``label`` names it in the output, e.g. ``"stepover"`` or ``"stepover (no
+    correction)"``."""
+
+    name: str
+    correction: bool | None = None
+
+    @property
+    def label(self) -> str:
+        return self.name if self.correction is not False else f"{self.name} (no correction)"
+
+
+def cases(names=None) -> list[ShadowCase]:
+    """The shadowed cases of ``names`` (default: every validation case): the basic cases as in
+    their files, the motions (``validate.MOTION_CASES``) with and without correction."""
+    out = []
+    for n in validate.ALL_CASES if names is None else names:
+        if n in validate.MOTION_CASES:
+            out += [ShadowCase(n, True), ShadowCase(n, False)]
+        else:
+            out.append(ShadowCase(n))
+    return out
+
+
+def load_case(model, sc: ShadowCase) -> validate.Case:
+    """The :class:`validate.Case` of ``sc`` over its scenario's whole duration."""
+    from tiltbot_mj.sim import scenario
+
+    overrides = (
+        [] if sc.correction is None else [f"control.correction={str(sc.correction).lower()}"]
+    )
+    case = validate.load_case(model, scenario.load(sc.name, overrides))
+    return dataclasses.replace(case, name=sc.label)
+
+
+def contact_edges(z: int, edges: np.ndarray) -> frozenset:
+    """Indices (into ``EDGE_NAMES``) of the sole edges in contact in mode ``z``.
+
+    ``edges`` (4, 2): the edges' world (x, z), m, at the instant. A tilted foot touches with its
+    left (smaller world x) or right edge; in double support (z = -1) the edges within
+    ``TOUCH_M`` of the floor count."""
+    e = np.asarray(edges, float)
+    if z == DOUBLE_SUPPORT:
+        return frozenset(int(k) for k in np.flatnonzero(e[:, 1] <= TOUCH_M))
+    out = set()
+    for foot, state in enumerate(Z_FEET[int(z)]):
+        a, b = 2 * foot, 2 * foot + 1
+        left, right = (a, b) if e[a, 0] <= e[b, 0] else (b, a)
+        out |= {"flat": {a, b}, "left": {left}, "right": {right}}.get(state, set())
+    return frozenset(out)
+
+
+def restart_row(t, z, segs, i, lead) -> int:
+    """Row of the restart before transition ``i`` of ``segs`` (module docstring, step 1).
+
+    ``t``, ``z`` (N,): MuJoCo's rows and raw modes; ``segs``: their filtered sequence."""
+    t_i, z_from, t_prev = segs[i][0], segs[i - 1][1], segs[i - 1][0]
+    t_start = max(t_i - lead, t_prev)
+    k0 = int(np.searchsorted(t, t_start - 1e-9))
+    k_i = int(np.searchsorted(t, t_i - 1e-9))
+    same = np.flatnonzero(z[k0:k_i] == z_from)
+    return k0 + int(same[0]) if same.size else min(k0, len(t) - 1)
+
+
+def _held_foot(z_rows) -> int:
+    """The last single-support stance foot of raw modes ``z_rows`` (0 before any)."""
+    single = [int(v) for v in z_rows if v in range(1, 7)]
+    return 0 if not single else (0 if single[-1] <= 3 else 1)
+
+
+def prediction(segs_h, z_from, t_mujoco, window=WINDOW_S):
+    """``(t, z)`` of the hybrid's predicted transition, or ``None`` (module docstring, step 3).
+
+    ``segs_h``: the restarted run's filtered sequence; a first segment in a mode other than
+    ``z_from`` (the hybrid switched at once) is a transition at the restart."""
+    if segs_h and segs_h[0][1] != z_from:
+        return segs_h[0]
+    for ts, zz in segs_h[1:]:
+        return (ts, zz) if ts <= t_mujoco + window + 1e-12 else None
+    return None
+
+
+CAUSES = (
+    "hybrid stopped",
+    "soft-contact release",
+    "rocking impact",
+    "grazing touch",
+    "near-simultaneous edges",
+    "slow tilt onset",
+    "no transition",
+    "other mode",
+    "timing",
+)  # the kinds of a miss's cause, in the order miss_cause tests them
+
+
+def _instant_releases(traj, edge: int, edges: np.ndarray) -> tuple[bool, list]:
+    """``(landed, released)`` at the hybrid's first touchdown of ``edge``: whether it landed,
+    and the edges (indices) in contact before it that are released at that same instant (by
+    the impact's choice of mode or by a release event at that time). ``edges`` (4, 2): the
+    edges' world (x, z) near the instant (which edge of a tilted foot is left)."""
+    name = EDGE_NAMES[edge]
+    for i, e in enumerate(traj.events):
+        if e["kind"] == "touchdown" and name in e.get("edges", ()):
+            rel = set(contact_edges(e["z_from"], edges)) - contact_edges(e["z_to"], edges)
+            z_last = e["z_to"]
+            for f in traj.events[i + 1 :]:
+                if f["t"] - e["t"] > 1e-9:
+                    break
+                if f["kind"] in ("tilt", "lift_off"):
+                    rel |= {EDGE_NAMES.index(n) for n in f.get("edges", ())}
+                    z_last = f["z_to"]
+            rel |= set(contact_edges(e["z_to"], edges)) - contact_edges(z_last, edges)
+            return True, sorted(rel)
+    return False, []
+
+
+def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
+    """A short cause of a missed prediction, ``"KIND: detail"`` (``CAUSES``), from the states.
+
+    ``rec``: the transition record; ``mj``: MuJoCo's run (``validate.run_mujoco``); ``k_i``: the
+    first row of ``z_to`` in it; ``traj``: the restarted hybrid run. Tested in this order:
+
+    - *hybrid stopped*: the restarted run ended with an error;
+    - *soft-contact release*: an edge leaves MuJoCo's contact while still deeper than
+      ``INSIDE_M`` in the floor (its force released by the soft contact, not by the motion);
+    - *rocking impact*: the rigid landing of an edge releases the foot's other edge, at that
+      instant or within the filter's window (the foot rocks over onto the landing edge), where
+      MuJoCo keeps both down;
+    - *grazing touch*: the rigid edge lands and leaves at one instant, or passes within
+      ``TOUCH_M`` of the floor, or MuJoCo's edge arrives slower than ``GRAZE_SPEED``;
+    - *near-simultaneous edges*: MuJoCo lands two edges, or another edge is within ``NEAR_M``
+      of the landing one's height;
+    - *slow tilt onset*: a tilt from a flat foot whose ZMP stayed within ``ZMP_NEAR_M`` of the
+      edge for 5 ms or more before it (the onset is decided by a fraction of a millimetre);
+    - else *no transition* (none in the window), *other mode*, or *timing* (the gap).
+    """
+    if traj.error:
+        return f"hybrid stopped: {traj.error.split(':')[0]}"
+    dt = float(mj["t"][1] - mj["t"][0])
+    ez = mj["edge_z"]
+    z = np.asarray(mj["z"])
+    k = min(k_i, len(ez) - 1)
+    # the filtered transition may begin with a merged short run (flicker, an exchange of
+    # feet): the edges that land are read where it begins (k), those that leave where z_to
+    # itself begins (k_to)
+    later = np.flatnonzero(z[k:] == rec["z_to"])
+    k_to = k + int(later[0]) if later.size else k
+    e_now = am.edge_positions(mj["q"][k])
+    before = contact_edges(rec["z_from"], am.edge_positions(mj["q"][max(k - 1, 0)]))
+    after = contact_edges(rec["z_to"], am.edge_positions(mj["q"][k_to]))
+    first = contact_edges(int(z[k]), e_now)
+    leaving = sorted(before - after)
+    landing = sorted((after | first) - before)
+    if leaving and not landing:
+        depth = float(np.min(ez[k_to, leaving]))
+        if depth < -INSIDE_M:
+            names = ", ".join(EDGE_NAMES[j] for j in leaving)
+            return f"soft-contact release: {names} {-depth * 1e3:.2f} mm inside the floor"
+    if landing:
+        j = landing[0]
+        v = abs(float(ez[max(k - 1, 0), j] - ez[max(k - 2, 0), j]) / dt)
+        landed, released = _instant_releases(traj, j, e_now)
+        old = [r for r in released if r != j and r // 2 == j // 2]
+        if rec["z_hybrid"] is not None and not old:  # rocks over within the filter's window
+            hyb = contact_edges(rec["z_hybrid"], e_now)
+            old = [o for o in before & after if o // 2 == j // 2 and j in hyb and o not in hyb]
+        if old:
+            return (
+                f"rocking impact: the rigid landing of {EDGE_NAMES[j]} at {v:.2f} m/s releases "
+                f"{EDGE_NAMES[old[0]]}, which MuJoCo keeps down"
+            )
+        h_min = min((am.edge_positions(qq)[j, 1] for qq in traj.q), default=math.inf)
+        if j in released or v < GRAZE_SPEED or (not landed and h_min < TOUCH_M):
+            how = (
+                "lands and leaves at once"
+                if j in released
+                else f"comes within {max(h_min, 0.0) * 1e3:.2f} mm"
+            )
+            return f"grazing touch: {EDGE_NAMES[j]} at {v:.3f} m/s, the rigid edge {how}"
+        near = [
+            o for o in range(4) if o not in before and o != j and abs(ez[k, o] - ez[k, j]) < NEAR_M
+        ]
+        if len(landing) > 1 or near:
+            other = landing[1] if len(landing) > 1 else near[0]
+            return f"near-simultaneous edges: {EDGE_NAMES[j]} and {EDGE_NAMES[other]}"
+    if leaving and not landing and len(before) == 2 and len(after) == 1:
+        rows = slice(max(k - int(round(validate.DOUBLE_SUPPORT_S / dt)), 0), k)
+        zmp = mj["zmp"][rows]
+        near = np.isfinite(zmp) & (np.abs(zmp - e_now[next(iter(after)), 0]) < ZMP_NEAR_M)
+        if near.sum() * dt >= 0.005:
+            return (
+                f"slow tilt onset: the ZMP within {ZMP_NEAR_M * 1e3:g} mm of the edge for "
+                f"{near.sum() * dt * 1e3:.0f} ms"
+            )
+    if rec["z_hybrid"] is None:
+        return "no transition: none predicted within the window"
+    if rec["z_hybrid"] != rec["z_to"]:
+        return f"other mode: the hybrid goes to {rec['z_hybrid']}"
+    late = "late" if rec["gap_ms"] > 0 else "early"
+    return f"timing: the hybrid {late} by {abs(rec['gap_ms']):.1f} ms"
+
+
+def shadow_case(
+    model, case: validate.Case, *, am=None, lead=LEAD_S, control_dt=0.001, hybrid_options=None
+) -> dict:
+    """Shadow ``case`` (a :class:`validate.Case`) along its whole MuJoCo run.
+
+    Returns ``{"case", "duration", "lead_s", "transitions": [...], "predicted_2ms",
+    "predicted_5ms", "misses", "fell_mujoco"}`` (the JSON object of ``validate --shadow``) and,
+    under the key ``"_runs"`` (dropped from the JSON), MuJoCo's run and each restart's hybrid
+    run for the plots. Each transition: ``t_mujoco`` (s), ``z_from``, ``z_to``, ``z_hybrid``
+    (``None``: no transition in the window), ``gap_ms`` (``None`` with it), ``t_restart`` (s),
+    ``hit_2ms``, ``hit_5ms``, ``cause`` (``""`` for a hit).
+    """
+    if not (isinstance(lead, (int, float)) and math.isfinite(lead) and lead > 0):
+        raise ValueError(f"--lead must be a positive number of seconds, got {lead!r}")
+    am = validate.dynamics_model(model)[0] if am is None else am
+    opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
+    mj = validate.run_mujoco(model, case, control_dt)
+    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
+    segs = validate.segments(t, z, edge_z=mj["edge_z"])
+    records, runs = [], []
+    for i in range(1, len(segs)):
+        t_i, z_to = segs[i]
+        z_from = segs[i - 1][1]
+        k0 = restart_row(t, z, segs, i, lead)
+        torque = case.make_torque()
+        if hasattr(torque, "held_foot"):
+            torque.held_foot = _held_foot(z[: k0 + 1])
+        t_end = t_i + WINDOW_S + validate.DOUBLE_SUPPORT_S + control_dt
+        traj = hybrid.simulate(
+            am,
+            mj["q"][k0],
+            mj["qd"][k0],
+            torque,
+            max(t_end - t[k0], control_dt),
+            control_dt=control_dt,
+            z0=z_from,
+            t0=float(t[k0]),
+            **opts,
+        )
+        pred = prediction(validate.hybrid_segments(traj), z_from, t_i)
+        gap = None if pred is None else (pred[0] - t_i) * 1e3
+        rec = dict(
+            t_mujoco=round(float(t_i), 6),
+            z_from=int(z_from),
+            z_to=int(z_to),
+            z_hybrid=None if pred is None else int(pred[1]),
+            gap_ms=None if gap is None else round(gap, 3),
+            t_restart=round(float(t[k0]), 6),
+        )
+        for tol in HIT_MS:
+            rec[f"hit_{tol:g}ms"] = bool(pred is not None and pred[1] == z_to and abs(gap) <= tol)
+        k_i = int(np.searchsorted(t, t_i - 1e-9))
+        rec["cause"] = "" if rec["hit_5ms"] else miss_cause(rec, mj, k_i, am, traj)
+        records.append(rec)
+        runs.append(traj)
+    n = len(records)
+    return {
+        "case": case.name,
+        "duration": float(t[-1]) if len(t) else 0.0,
+        "lead_s": float(lead),
+        "transitions": records,
+        "predicted_2ms": sum(r["hit_2ms"] for r in records) / n if n else math.nan,
+        "predicted_5ms": sum(r["hit_5ms"] for r in records) / n if n else math.nan,
+        "misses": sum(not r["hit_5ms"] for r in records),
+        "causes": {
+            kind: n_kind
+            for kind in CAUSES
+            if (n_kind := sum(r["cause"].split(":")[0] == kind for r in records))
+        },
+        "fell_mujoco": bool(mj["fell"]),
+        "_runs": (mj, runs),
+    }
+
+
+def shadow(
+    model=None,
+    names=None,
+    *,
+    lead=LEAD_S,
+    timestep=None,
+    timeconst=None,
+    am=None,
+    hybrid_options=None,
+) -> dict:
+    """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
+    ``model`` (default: the packaged one) with its ``timestep`` and contact ``timeconst``
+    changed when given: ``{"scenarios": [shadow_case(...), ...]}``."""
+    from tiltbot_mj.model.mjcf import load_model, set_contact
+
+    validate.check_inputs(list(names or ()), timestep, timeconst)
+    model = load_model() if model is None else model
+    model = set_contact(model, timestep=timestep, timeconst=timeconst)
+    am = validate.dynamics_model(model)[0] if am is None else am
+    return {
+        "scenarios": [
+            shadow_case(
+                model, load_case(model, sc), am=am, lead=lead, hybrid_options=hybrid_options
+            )
+            for sc in cases(names)
+        ]
+    }
+
+
+def public(res: dict) -> dict:
+    """``res`` without the runs kept for the plots (the JSON of ``validate --shadow``)."""
+    return {"scenarios": [{k: v for k, v in r.items() if k != "_runs"} for r in res["scenarios"]]}
+
+
+def report_lines(res: dict) -> list[str]:
+    """The human output: one line per case, then one per miss."""
+    out = []
+    for r in res["scenarios"]:
+        n = len(r["transitions"])
+        rate = lambda f: "-" if n == 0 else f"{f * 100:.0f} %"
+        out.append(
+            f"{r['case']:26s} {n:3d} transitions over {r['duration']:.3f} s: "
+            f"{rate(r['predicted_5ms'])} within 5 ms, {rate(r['predicted_2ms'])} within 2 ms"
+            + (", MuJoCo falls" if r["fell_mujoco"] else "")
+        )
+        for x in r["transitions"]:
+            if x["hit_5ms"]:
+                continue
+            said = "none" if x["z_hybrid"] is None else f"{x['z_hybrid']} at {x['gap_ms']:+.1f} ms"
+            out.append(
+                f"{'':4s}miss t = {x['t_mujoco']:.3f} s {x['z_from']} -> {x['z_to']}: hybrid "
+                f"{said} ({x['cause']})"
+            )
+    return out
+
+
+def check_args(args, names) -> None:
+    """ValueError (one line) for options of ``validate --shadow`` that cannot be run: a lead
+    that is not a positive number of seconds, ``--whole-run`` (shadowing always covers the
+    whole run), a ``--plot`` directory that is a file or already holds a plot of these cases
+    (nothing is overwritten)."""
+    if args.lead is not None and not (math.isfinite(args.lead) and args.lead > 0):
+        raise ValueError(f"--lead must be a positive number of seconds, got {args.lead!r}")
+    if args.whole_run:
+        raise ValueError("--whole-run does not apply to --shadow, which always covers whole runs")
+    if args.plot is not None:
+        import pathlib
+
+        from tiltbot_mj.studies.shadow_outputs import plot_name
+
+        out = pathlib.Path(args.plot)
+        if out.exists() and not out.is_dir():
+            raise ValueError(f"--plot {out}: not a directory; name a directory for the plots")
+        taken = [
+            out / plot_name(sc.label) for sc in cases(names) if (out / plot_name(sc.label)).exists()
+        ]
+        if taken:
+            raise ValueError(
+                f"--plot {out}: {taken[0].name} exists; remove it or name another directory"
+            )
+
+
+def run(args, names) -> int:
+    """``tiltbot validate --shadow``: shadow the cases, print one line per case and its misses
+    (or ``--json``), write ``--plot`` timelines; returns 0."""
+    import json
+    import pathlib
+
+    from tiltbot_mj.sim.io import json_safe
+
+    check_args(args, names)
+    res = shadow(
+        names=names,
+        lead=LEAD_S if args.lead is None else args.lead,
+        timestep=args.timestep,
+        timeconst=args.timeconst,
+    )
+    if args.plot is not None:
+        from tiltbot_mj.studies.shadow_outputs import write_plots
+
+        write_plots(pathlib.Path(args.plot), res)
+    if args.json:
+        print(json.dumps(json_safe(public(res)), indent=1))
+    else:
+        print("\n".join(report_lines(res)))
+    return 0
+
+
+def add_arguments(p) -> None:
+    """The options of ``tiltbot validate`` that belong to shadowing."""
+    p.add_argument(
+        "--shadow",
+        action="store_true",
+        help="restart the hybrid engine from MuJoCo's state before each of MuJoCo's "
+        "transitions of the whole run and report what it predicts (the motions with and "
+        "without correction)",
+    )
+    p.add_argument(
+        "--lead",
+        type=float,
+        metavar="S",
+        help="with --shadow: restart this long before each transition, s (default 0.02)",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="DIR",
+        help="with --shadow: write shadow_CASE.png timelines (hits and misses, alpha around "
+        "each miss) into DIR",
+    )
