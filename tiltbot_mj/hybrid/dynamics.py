@@ -29,7 +29,8 @@ import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dposv as _dposv
 
-from tiltbot_mj.hybrid.modes import DOUBLE, FLAT, FLIGHT, NCON, TILTED, Mode, parts_of
+from tiltbot_mj.hybrid import _kernels
+from tiltbot_mj.hybrid.modes import DOUBLE, FLAT, FLIGHT, TILTED, Mode, parts_of
 from tiltbot_mj.hybrid.record import SimulationStop
 from tiltbot_mj.model.analytic import AnalyticModel
 from tiltbot_mj.model.mjcf import PAPER_LINK_LENGTH, FallGeometry
@@ -62,6 +63,8 @@ class FlatFunctions:
         # the fall test's points: the rigid-body model's own, else the shipped model's
         self.fall = getattr(am, "fall", None) or FallGeometry()
         self.link_length = float(getattr(am.params, "link_length", PAPER_LINK_LENGTH))
+        # the compiled analytic functions' coefficients (None: evaluate the functions here)
+        self.coef = am._coef if type(am) is AnalyticModel else None
         if type(am) is AnalyticModel:
             self.mass_matrix, self.bias = am._mass_matrix, am._bias
             self.edge_positions, self.edge_jacobians = am._edge_positions, am._edge_jacobians
@@ -161,8 +164,23 @@ class ContactDynamics:
 
     def __init__(self, fn: FlatFunctions, foot_angle_jacobians, mu: float):
         self.fn = fn
-        self.ja = np.asarray(foot_angle_jacobians, float)
+        self.ja = np.ascontiguousarray(foot_angle_jacobians, float)
         self.mu = mu
+        self._parts: dict = {}
+
+    def parts(self, mode: Mode) -> np.ndarray:
+        """The mode's parts as the compiled kernels take them (``hybrid._kernels``): int64
+        (n, 4) rows ``(kind, point, foot, slip)``, kind 1 tilted, 2 flat (cached)."""
+        p = self._parts.get(mode)
+        if p is None:
+            if len(self._parts) > 512:  # the anchors differ from touchdown to touchdown
+                self._parts.clear()
+            code = {TILTED: _kernels.TILTED_CODE, FLAT: _kernels.FLAT_CODE}
+            p = np.array(
+                [[code[m.kind], m.point, m.foot, m.slip] for m in parts_of(mode)], np.int64
+            ).reshape(-1, 4)
+            self._parts[mode] = p
+        return p
 
     # ------------------------------------------------------------------ constraints
     def constraints(self, mode: Mode, q, qd=None):
@@ -238,51 +256,30 @@ class ContactDynamics:
         return M
 
     def kkt_matrix(self, mode: Mode, ql, M, friction=True) -> np.ndarray:
-        """[[M, -W], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array).
+        """[[M, -W], [J, 0]] of ``mode`` at the list ``ql``, (8 + k, 8 + k) (a fresh array;
+        assembled by the compiled :func:`tiltbot_mj.hybrid._kernels.assemble`).
 
         J (k, 8) are the constraint rows; W (8, k) maps the multipliers to generalized forces:
         W = J^T for sticking contacts, and for a sliding one (slip s) its normal column is
         ``(J_z - s mu J_x)^T`` (Coulomb: f_x = -s mu f_z). ``friction=False``: W = J^T
         throughout (the frictionless M-orthogonal projection used against drift).
         """
-        if mode.kind != DOUBLE and not mode.slip:
-            # one sticking foot (the hot path): as few numpy calls as possible
-            k = NCON[mode.kind]
-            K = np.zeros((NQ + k, NQ + k))
-            K[:NQ, :NQ] = M
-            p = mode.point
-            J = _fromiter(self.fn.edge_jacobians(ql), _F64, 64)[16 * p : 16 * p + 16]
-            J.shape = (2, NQ)
-            K[NQ : NQ + 2, :NQ] = J
-            K[:NQ, NQ : NQ + 2] = -J.T
-            if k == 3:
-                ja = self.ja[mode.foot]
-                K[NQ + 2, :NQ] = ja
-                K[:NQ, NQ + 2] = -ja
-            return K
-        k = mode.ncon
-        K = np.zeros((NQ + k, NQ + k))
-        K[:NQ, :NQ] = M
-        ej = _fromiter(self.fn.edge_jacobians(ql), _F64, 64)
-        mu = self.mu
-        r = NQ
-        for part in parts_of(mode):
-            p = part.point
-            J = ej[16 * p : 16 * p + 16]
-            J.shape = (2, NQ)
-            if part.slip:
-                K[r, :NQ] = J[1]
-                K[:NQ, r] = -(J[1] - part.slip * mu * J[0]) if friction else -J[1]
-                r += 1
-            else:
-                K[r : r + 2, :NQ] = J
-                K[:NQ, r : r + 2] = -J.T
-                r += 2
-            if part.kind == FLAT:
-                ja = self.ja[part.foot]
-                K[r, :NQ] = ja
-                K[:NQ, r] = -ja
-                r += 1
+        parts = self.parts(mode)
+        K = np.zeros((NQ + mode.ncon, NQ + mode.ncon))
+        args = (
+            np.ascontiguousarray(M, float).ravel(),
+            _fromiter(self.fn.edge_jacobians(ql), _F64, 64),
+            parts,
+            self.ja,
+            float(self.mu),
+            bool(friction),
+            K,
+        )
+        try:
+            _kernels.assemble(*args)
+        except _kernels.CACHE_ERRORS:
+            _kernels.disable_cache()
+            _kernels.assemble(*args)
         return K
 
     def expand(self, mode: Mode, x, mu=None) -> np.ndarray:
@@ -305,56 +302,71 @@ class ContactDynamics:
                 r += 1
         return np.array(out)
 
-    def _constraint_rhs(self, mode: Mode, eb, rhs):
-        """The rows -Jdot_c qd of the KKT right-hand side ``rhs`` (from the edge bias ``eb``
-        flat (8,)); the foot angle rows are 0 (the foot angle is linear in q)."""
-        if mode.kind == DOUBLE or mode.slip:
-            r = NQ
-            for part in parts_of(mode):
-                p2 = 2 * part.point
-                if not part.slip:
-                    rhs[r] = -eb[p2]
-                    r += 1
-                rhs[r] = -eb[p2 + 1]
-                r += 1
-                if part.kind == FLAT:
-                    rhs[r] = 0.0
-                    r += 1
-        else:
-            p2 = 2 * mode.point
-            rhs[NQ] = -eb[p2]
-            rhs[NQ + 1] = -eb[p2 + 1]
-            if mode.kind == FLAT:
-                rhs[NQ + 2] = 0.0
-
     def solve(self, mode: Mode, ql, qdl, tau_full):
-        """KKT solve of eq. (4) on plain lists ``ql``, ``qdl`` (8 floats each) with the
+        """KKT solve of eq. (4) at ``ql``, ``qdl`` (8 floats each, lists or arrays) with the
         generalized torque ``tau_full`` = S tau (8,): ``(qdd (8,), lam (nforce,))``, ``lam``
         in the full layout (see ``Mode.nforce``; a sliding contact's f_x = -slip mu f_z).
 
         Flight: Cholesky solve of M qdd = S tau - bias. Contact: one LU solve of the
-        (8 + k)-square KKT system (LAPACK gesv, the routine behind numpy.linalg.solve).
-        Raises numpy.linalg.LinAlgError if the matrix is singular.
+        (8 + k)-square KKT system (LAPACK gesv, the routine behind numpy.linalg.solve), by the
+        compiled :func:`tiltbot_mj.hybrid._kernels.contact_rhs` for the analytic model (its
+        compiled functions), else :func:`~tiltbot_mj.hybrid._kernels.kkt_solve` on the
+        model's functions. Raises numpy.linalg.LinAlgError if the matrix is singular.
         """
+        dy, lam = self.flow(mode, ql, qdl, tau_full)
+        return dy[NQ:].copy(), lam
+
+    def flow(self, mode: Mode, q, qd, tau_full):
+        """``(y' (16,), lam (nforce,))`` of y = (q, qd) in ``mode`` (:meth:`solve`); ``y'`` is a
+        fresh array."""
         fn = self.fn
-        M = _fromiter(fn.mass_matrix(ql), _F64, 64)
-        M.shape = (NQ, NQ)
         if mode.kind == FLIGHT:
+            ql, qdl = list(q), list(qd)
+            M = _fromiter(fn.mass_matrix(ql), _F64, 64)
+            M.shape = (NQ, NQ)
             r = tau_full - _fromiter(fn.bias(ql, qdl), _F64, NQ)
             _, x, info = _dposv(M, r)
             if info:
                 raise np.linalg.LinAlgError("mass matrix not positive definite")
-            return x, _EMPTY
-        K = self.kkt_matrix(mode, ql, M)
-        eb = fn.edge_bias(ql, qdl)
-        rhs = np.empty(NQ + mode.ncon)
-        rhs[:NQ] = tau_full
-        rhs[:NQ] -= _fromiter(fn.bias(ql, qdl), _F64, NQ)
-        self._constraint_rhs(mode, eb, rhs)
-        _, _, x, info = _dgesv(K, rhs)
-        if info:
-            raise np.linalg.LinAlgError("singular KKT matrix")
-        return x[:NQ], self.expand(mode, x[NQ:])
+            dy = np.empty(2 * NQ)
+            dy[:NQ] = qd
+            dy[NQ:] = x
+            return dy, _EMPTY
+        out = np.empty(2 * NQ + 6)
+        parts = self.parts(mode)
+        try:
+            k = self._kernel(q, qd, tau_full, parts, out)
+        except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
+            _kernels.disable_cache()
+            k = self._kernel(q, qd, tau_full, parts, out)
+        return out[: 2 * NQ], self.expand(mode, out[2 * NQ : 2 * NQ + k])
+
+    def _kernel(self, q, qd, tau_full, parts, out) -> int:
+        fn = self.fn
+        if fn.coef is not None:
+            return _kernels.contact_rhs(
+                np.asarray(q, _F64),
+                np.asarray(qd, _F64),
+                tau_full,
+                fn.coef,
+                parts,
+                self.ja,
+                float(self.mu),
+                out,
+            )
+        ql, qdl = list(q), list(qd)
+        out[:NQ] = qd
+        return _kernels.kkt_solve(
+            _fromiter(fn.mass_matrix(ql), _F64, 64),
+            _fromiter(fn.bias(ql, qdl), _F64, NQ),
+            _fromiter(fn.edge_jacobians(ql), _F64, 64),
+            _fromiter(fn.edge_bias(ql, qdl), _F64, NQ),
+            tau_full,
+            parts,
+            self.ja,
+            float(self.mu),
+            out,
+        )
 
     # ------------------------------------------------------------------ impacts
     def impact(self, mode: Mode, q, qd_minus, friction=False):
@@ -427,7 +439,7 @@ class ModeFlow:
     event functions)."""
 
     def __init__(self, dyn: ContactDynamics, mode: Mode, tau_full):
-        self.solve, self.mode, self.tau_full = dyn.solve, mode, tau_full
+        self.flow, self.mode, self.tau_full = dyn.flow, mode, tau_full
         self._key = None
         self._val = None
 
@@ -443,13 +455,8 @@ class ModeFlow:
         key = y.tobytes()
         if key == self._key:
             return self._val
-        yl = y.tolist()
-        ql, qdl = yl[:NQ], yl[NQ:]
-        qdd, lam = self.solve(self.mode, ql, qdl, self.tau_full)
-        dy = np.empty(2 * NQ)
-        dy[:NQ] = y[NQ:]
-        dy[NQ:] = qdd
-        val = (dy, lam, ql)
+        dy, lam = self.flow(self.mode, y[:NQ], y[NQ:], self.tau_full)
+        val = (dy, lam, y[:NQ].tolist())
         self._key, self._val = key, val
         return val
 

@@ -555,9 +555,7 @@ def simulate(
     ``torque(t, q, qd, z) -> (5,)`` or ``None``; ``options``: the fields of
     :class:`HybridOptions`.
     """
-    return HybridSimulator(am, **options).simulate(
-        q0, qd0, duration, torque, control_dt, z0, t0
-    )
+    return HybridSimulator(am, **options).simulate(q0, qd0, duration, torque, control_dt, z0, t0)
 
 
 def friction_of(model) -> float:

@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from tiltbot_mj.model._generated import analytic_code
+from tiltbot_mj.model._generated import analytic_code, analytic_kernels
 from tiltbot_mj.model.mjcf import NU, FallGeometry, Params
 
 __all__ = ["AnalyticModel"]
@@ -102,6 +102,10 @@ class AnalyticModel:
                 raise ValueError(f"parameter {key} must be a finite non-negative number; got {v!r}")
         self.params = params
         f = analytic_code.make(**{k: float(values[k]) for k in analytic_code.PARAM_NAMES})
+        # the coefficients of the compiled twin of the generated code (model.kernel_source)
+        self._coef = analytic_kernels.coefficients(
+            **{k: float(values[k]) for k in analytic_code.PARAM_NAMES}
+        )
         self._mass_matrix = f["mass_matrix"]
         self._bias = f["bias"]
         self._gravity = f["gravity"]

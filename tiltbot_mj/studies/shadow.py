@@ -174,6 +174,39 @@ def _instant_releases(traj, edge: int, edges: np.ndarray) -> tuple[bool, list]:
     return False, []
 
 
+def _early_touch(rec: dict, mj: dict, traj) -> str:
+    """``"grazing touch: ..."`` when the hybrid's prediction is more than the 5 ms tolerance
+    early and begins with the touchdown of an edge that in MuJoCo only grazes the floor at that
+    time (comes within ``TOUCH_M`` and leaves again); else ``""``."""
+    if rec["z_hybrid"] is None or rec["gap_ms"] >= -HIT_MS[1]:
+        return ""
+    t_h = rec["t_mujoco"] + rec["gap_ms"] * 1e-3
+    touch = next(
+        (e for e in traj.events if e["kind"] == "touchdown" and abs(e["t"] - t_h) <= 1e-6), None
+    )
+    if touch is None:
+        return ""
+    t = np.asarray(mj["t"])
+    rows = (t >= t_h - 0.003) & (t <= t_h + 0.003)
+    for name in touch.get("edges", ()):
+        h = mj["edge_z"][rows, EDGE_NAMES.index(name)]
+        if h.size and h.min() < TOUCH_M:
+            down = int(
+                np.sum(
+                    mj["edge_z"][(t >= t_h - 0.003) & (t < rec["t_mujoco"]), EDGE_NAMES.index(name)]
+                    <= 0
+                )
+            )
+            how = (
+                f"touches for {down} ms" if down else f"comes within {max(h.min(), 0) * 1e3:.2f} mm"
+            )
+            return (
+                f"grazing touch: {name} lands at {t_h:.3f} s in the rigid model and stays down; "
+                f"in MuJoCo it {how} and leaves"
+            )
+    return ""
+
+
 def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
     """A short cause of a missed prediction, ``"KIND: detail"`` (``CAUSES``), from the states.
 
@@ -211,6 +244,9 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
     first = contact_edges(int(z[k]), e_now)
     leaving = sorted(before - after)
     landing = sorted((after | first) - before)
+    early = _early_touch(rec, mj, traj)
+    if early:
+        return early
     if leaving and not landing:
         depth = float(np.min(ez[k_to, leaving]))
         if depth < -INSIDE_M:
