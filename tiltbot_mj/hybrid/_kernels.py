@@ -94,6 +94,12 @@ def kkt_solve(m, bias, ej, eb, tau_full, parts, ja, mu, out):
         if parts[i, 0] == FLAT_CODE:
             rhs[r] = 0.0  # the foot angle is linear in q
             r += 1
+    if not np.isfinite(np.sum(K) + np.sum(rhs)):
+        # a state that blew up: NaN rates, as the LAPACK solve of non-finite numbers gives
+        # (numba's refuses them); the integrator then rejects the step
+        for i in range(NQ, NQ + n):
+            out[i] = np.nan
+        return k
     x = np.linalg.solve(K, rhs)
     for i in range(NQ):
         out[NQ + i] = x[i]
@@ -107,10 +113,95 @@ def contact_rhs(q, qd, tau_full, coef, parts, ja, mu, out):
     """:func:`kkt_solve` with the analytic model's compiled functions at ``(q, qd)`` (each
     (8,)), ``coef`` its coefficients (``analytic_kernels.coefficients``); also ``out[:8] = qd``
     (``out[:16]`` is then the vector field y' of y = (q, qd)). Returns k."""
+    for i in range(NQ):
+        out[i] = qd[i]
     m = ak.mass_matrix(q, coef)
     b = ak.bias(q, qd, coef)
     ej = ak.edge_jacobians(q, coef)
     eb = ak.edge_bias(q, qd, coef)
-    for i in range(NQ):
-        out[i] = qd[i]
     return kkt_solve(m, b, ej, eb, tau_full, parts, ja, mu, out)
+
+
+@_jit
+def _stage_state(y, K, a_row, s, h, ys):
+    """``ys = y + (sum_i a_row[i] K[i] for i < s) * h``, summed in index order."""
+    for j in range(y.shape[0]):
+        acc = 0.0
+        for i in range(s):
+            acc += a_row[i] * K[i, j]
+        ys[j] = y[j] + acc * h
+
+
+@_jit
+def _weighted(w, K, j):
+    """``sum_i w[i] K[i, j]`` in index order."""
+    acc = 0.0
+    for i in range(w.shape[0]):
+        acc += w[i] * K[i, j]
+    return acc
+
+
+@_jit
+def rk_step(
+    t, y, h_abs, t1, snap, K, A, B, C, n, expo, E, E3, E5, dop, rtol, atol,
+    tau_full, coef, parts, ja, mu, y_new, out,
+):  # fmt: skip
+    """One accepted explicit Runge-Kutta step of a contact mode's vector field: the step of
+    :func:`tiltbot_mj.hybrid.integrator.integrate` (scipy's step-size control and error norm,
+    the stage loop of ``integrator._step``) with each stage one :func:`contact_rhs` call.
+
+    ``K`` (n + 1, 16): ``K[0]`` = f(t, y) on entry; on return the stages, ``K[n]`` = f at
+    ``y_new`` (16,), the new state. ``out`` (22,): the :func:`contact_rhs` output at ``y_new``
+    (its multipliers). Tableau: ``A`` (n, n) (row s: stage s's coefficients), ``B``, ``C``
+    (n,), ``expo`` the error exponent, ``E`` (n + 1,) the error weights of RK23 / RK45
+    (``dop`` False) or ``E3``, ``E5`` those of DOP853. Returns ``(ok, t_new, h, h_abs of the
+    next step)``; ``ok`` False when the step size collapses.
+    """
+    m = y.shape[0]
+    ys = np.empty(m)
+    min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+    if h_abs < min_step:
+        h_abs = min_step
+    rejected = False
+    while True:
+        if h_abs < min_step:
+            return False, t, 0.0, h_abs
+        t_new = t + h_abs
+        if t_new > t1 - snap:
+            t_new = t1
+        h = t_new - t
+        h_abs = abs(h)
+        for s in range(1, n):
+            _stage_state(y, K, A[s], s, h, ys)
+            contact_rhs(ys[:NQ], ys[NQ:], tau_full, coef, parts, ja, mu, out)
+            for j in range(m):
+                K[s, j] = out[j]
+        _stage_state(y, K, B, n, h, y_new)
+        contact_rhs(y_new[:NQ], y_new[NQ:], tau_full, coef, parts, ja, mu, out)
+        for j in range(m):
+            K[n, j] = out[j]
+        if dop:
+            n5 = 0.0
+            n3 = 0.0
+            for j in range(m):
+                sc = atol + max(abs(y[j]), abs(y_new[j])) * rtol
+                e5 = _weighted(E5, K, j) / sc
+                e3 = _weighted(E3, K, j) / sc
+                n5 += e5 * e5
+                n3 += e3 * e3
+            err = 0.0 if n5 == 0.0 and n3 == 0.0 else abs(h) * n5 / np.sqrt((n5 + 0.01 * n3) * m)
+        else:
+            acc = 0.0
+            for j in range(m):
+                sc = atol + max(abs(y[j]), abs(y_new[j])) * rtol
+                e = _weighted(E, K, j) * h / sc
+                acc += e * e
+            err = np.sqrt(acc / m)
+        if err < 1:
+            factor = 10.0 if err == 0 else min(10.0, 0.9 * err**expo)
+            if rejected:
+                factor = min(1.0, factor)
+            return True, t_new, h, h_abs * factor
+        # also a non-finite error (a state that blew up) rejects the step
+        h_abs *= max(0.2, 0.9 * err**expo) if np.isfinite(err) else 0.2
+        rejected = True

@@ -440,6 +440,7 @@ class ModeFlow:
 
     def __init__(self, dyn: ContactDynamics, mode: Mode, tau_full):
         self.flow, self.mode, self.tau_full = dyn.flow, mode, tau_full
+        self.dyn = dyn
         self._key = None
         self._val = None
 
@@ -462,3 +463,44 @@ class ModeFlow:
 
     def __call__(self, t, y):
         return self.evaluate(y)[0]
+
+    def compiled_step(self, tab, rtol, atol):
+        """The Runge-Kutta step of this flow as one compiled call
+        (:func:`tiltbot_mj.hybrid._kernels.rk_step`), for :func:`~tiltbot_mj.hybrid.integrator.
+        integrate`'s ``step``; ``None`` in flight or for a model without compiled functions.
+        The multipliers at the new state enter the cache (the event functions read them)."""
+        dyn, mode = self.dyn, self.mode
+        if mode.kind == FLIGHT or dyn.fn.coef is None:
+            return None
+        parts, coef, ja, mu = dyn.parts(mode), dyn.fn.coef, dyn.ja, float(dyn.mu)
+        n, tau_full = tab.n, np.ascontiguousarray(self.tau_full, float)
+        if tab.dop:
+            E, E3, E5 = _EMPTY, tab.E3, tab.E5
+        else:
+            E, E3, E5 = tab.E, _EMPTY, _EMPTY
+        k = mode.ncon
+        args = (tab.A2, tab.B, tab.C, n, tab.exponent, E, E3, E5, tab.dop, float(rtol),
+                float(atol), tau_full, coef, parts, ja, mu)  # fmt: skip
+
+        def step(t, y, f, h_abs, t1, snap, K):
+            K[0] = f
+            y_new = np.empty(2 * NQ)
+            out = np.empty(2 * NQ + 6)
+            try:
+                res = _kernels.rk_step(t, y, h_abs, t1, snap, K, *args, y_new, out)
+            except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
+                _kernels.disable_cache()
+                res = _kernels.rk_step(t, y, h_abs, t1, snap, K, *args, y_new, out)
+            ok, t_new, h, h_next = res
+            if not ok:
+                return None
+            f_new = K[n].copy()
+            self._key = y_new.tobytes()
+            self._val = (
+                f_new,
+                dyn.expand(mode, out[2 * NQ : 2 * NQ + k].copy()),
+                y_new[:NQ].tolist(),
+            )
+            return t_new, y_new, f_new, h, h_next
+
+        return step

@@ -33,6 +33,7 @@ class Tableau:
         self.name = name
         self.n = int(c.n_stages)
         self.A = [np.array(c.A[s, :s], float) for s in range(self.n)]
+        self.A2 = np.ascontiguousarray(c.A[: self.n, : self.n], float)  # for compiled steps
         self.B = np.array(c.B, float)
         self.C = np.array(c.C[: self.n], float)
         self.exponent = -1.0 / (c.error_estimator_order + 1)
@@ -151,11 +152,15 @@ class _SolveIvpEvent:
         return self.gfun(t, y)[self.i]
 
 
-def integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step, gone=None):
+def integrate(
+    fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step, gone=None, step=None
+):
     """Integrate ``y' = fun(t, y)`` from t0 to t1, stopping at the first terminal event.
 
     ``gfun(t, y) -> (n_events,)``: all event functions together; ``gone(i, t, y)``
-    (optional) is event i alone, used by the root refinement. ``direction`` (n_events,) as
+    (optional) is event i alone, used by the root refinement. ``step(t, y, f, h_abs, t1, snap,
+    K)`` (optional): a compiled equivalent of the Runge-Kutta step of ``fun`` (the same
+    arguments and result as ``_step`` without ``fun`` and the tableau). ``direction`` (n_events,) as
     solve_ivp's (-1: falling zero crossings only, 0: both), ``terminal`` (n_events,) bool.
 
     Returns ``(status, t, y, steps, t_events, y_events, message)``: status 0 (reached t1),
@@ -174,7 +179,10 @@ def integrate(fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first
     if gone is None:
         gone = functools.partial(_one_event, gfun)
     while t < t1:
-        done = _step(fun, t, y, f, h_abs, t1, snap, K, tab, rtol, atol)
+        if step is None:
+            done = _step(fun, t, y, f, h_abs, t1, snap, K, tab, rtol, atol)
+        else:
+            done = step(t, y, f, h_abs, t1, snap, K)
         if done is None:
             return (
                 -1,

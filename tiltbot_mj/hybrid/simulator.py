@@ -521,7 +521,9 @@ class _Run:
         first = min(t1 - t0, 1e-3)
         problem = (flow, ev.values, t0, t1, y0, ev.direction, ev.terminal)
         if self.sim.tableau is not None and len(ev):
-            out = integrate(*problem, self.sim.tableau, opt.rtol, opt.atol, first, ev.value)
+            tab = self.sim.tableau
+            step = flow.compiled_step(tab, opt.rtol, opt.atol)
+            out = integrate(*problem, tab, opt.rtol, opt.atol, first, ev.value, step)
         else:  # no events (cannot happen with fall events unless all points are down) or
             # an implicit method: scipy's solve_ivp
             out = integrate_solve_ivp(*problem, opt.method, opt.rtol, opt.atol, first)

@@ -145,3 +145,72 @@ def test_singular_kkt_matrix_raises(am):
     mode = Mode("double", z=-1, parts=(_single("flat", 0), _single("flat", 2)))
     with pytest.raises(np.linalg.LinAlgError):
         dyn.solve(mode, q.tolist(), np.zeros(8).tolist(), np.zeros(8))
+
+
+@pytest.mark.parametrize("method", ["DOP853", "RK45", "RK23"])
+@pytest.mark.parametrize(
+    "mode",
+    [_single("tilted", 1), _single("flat", 2), _single("tilted", 0, slip=-1)]
+    + [Mode("double", z=-1, parts=(_single("flat", 0), _single("tilted", 3)))],
+    ids=lambda m: f"{m.kind}-{m.point}-{m.slip}",
+)
+def test_compiled_runge_kutta_step_equals_the_python_step(am, mode, method):
+    """``hybrid._kernels.rk_step`` against ``integrator._step`` on the Python flow: the same
+    accepted step size, state and stages to rounding, also after rejected steps (a first step
+    far too long)."""
+    from tiltbot_mj.hybrid import integrator
+    from tiltbot_mj.hybrid.dynamics import ModeFlow
+
+    dyn = hybrid.HybridSimulator(am, mu=MU).dynamics
+    tab = integrator.tableau(method)
+    for q, qd, tau in _states(2, seed=3):
+        y = np.concatenate([q, 0.1 * qd])
+        flow = ModeFlow(dyn, mode, generalized_torque(tau))
+        try:
+            f = flow(0.0, y)
+        except np.linalg.LinAlgError:
+            continue
+        step = flow.compiled_step(tab, 1e-9, 1e-9)
+        # a step far too long: rejected and shrunk; the shrink factors come from the error
+        # estimate, a sum of stages that cancel to ~1e-9 of their size, so summation order
+        # moves them by up to ~1e-4: the same accepted step to that
+        K1 = np.empty((tab.n + 1, 16))
+        K2 = np.empty((tab.n + 1, 16))
+        a = integrator._step(flow, 0.0, y, f, 0.5, 1.0, 1e-13, K1, tab, 1e-9, 1e-9)
+        b = step(0.0, y, f, 0.5, 1.0, 1e-13, K2)
+        assert b[0] < 0.1 and a[0] == pytest.approx(b[0], rel=1e-3)
+        assert a[4] == pytest.approx(b[4], rel=1e-3)  # the next step size
+        # one step of the compiled step's size: the same state and stages to rounding
+        a = integrator._step(flow, 0.0, y, f, b[3], 1.0, 1e-13, K1, tab, 1e-9, 1e-9)
+        assert a[3] == b[3]
+        np.testing.assert_allclose(b[1], a[1], rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(K2, K1, rtol=1e-9, atol=1e-9 * np.max(np.abs(K1)))
+        # the multipliers at the new state are cached for the event functions
+        _, lam, _ = flow.evaluate(b[1])
+        np.testing.assert_allclose(
+            lam, dyn.solve(mode, b[1][:8], b[1][8:], flow.tau_full)[1], rtol=1e-12, atol=1e-9
+        )
+
+
+def test_compiled_step_is_not_used_in_flight_or_without_compiled_functions(model, am):
+    from tiltbot_mj.hybrid import integrator
+    from tiltbot_mj.hybrid.dynamics import ModeFlow
+
+    tab = integrator.tableau("DOP853")
+    dyn = hybrid.HybridSimulator(am).dynamics
+    assert ModeFlow(dyn, Mode("flight"), np.zeros(8)).compiled_step(tab, 1e-9, 1e-9) is None
+    dyn_md = hybrid.HybridSimulator(MujocoDynamics(model)).dynamics
+    assert ModeFlow(dyn_md, _single("flat", 0), np.zeros(8)).compiled_step(tab, 1e-9, 1e-9) is None
+
+
+def test_a_blown_up_state_gives_nan_rates_not_an_error(am):
+    """As the LAPACK solve of the Python path does: the step is then rejected and shrunk."""
+    from tiltbot_mj.hybrid import _kernels
+
+    dyn = hybrid.HybridSimulator(am).dynamics
+    out = np.zeros(22)
+    q = np.full(8, np.nan)
+    k = _kernels.contact_rhs(
+        q, np.zeros(8), np.zeros(8), am._coef, dyn.parts(_single("flat", 0)), dyn.ja, 1.0, out
+    )
+    assert k == 3 and np.all(np.isnan(out[8 : 16 + k]))
