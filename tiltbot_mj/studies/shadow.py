@@ -135,8 +135,8 @@ def prediction(segs_h, z_from, t_mujoco, window=WINDOW_S):
     ``z_from`` (the hybrid switched at once) is a transition at the restart."""
     if segs_h and segs_h[0][1] != z_from:
         return segs_h[0]
-    for ts, zz in segs_h[1:]:
-        return (ts, zz) if ts <= t_mujoco + window + 1e-12 else None
+    if len(segs_h) > 1 and segs_h[1][0] <= t_mujoco + window + 1e-12:
+        return segs_h[1]
     return None
 
 
@@ -150,7 +150,7 @@ CAUSES = (
     "no transition",
     "other mode",
     "timing",
-)  # the kinds of a miss's cause, in the order miss_cause tests them
+)  # the kinds of a miss's cause (miss_cause)
 
 
 def _instant_releases(traj, edge: int, edges: np.ndarray) -> tuple[bool, list]:
@@ -211,9 +211,12 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
     """A short cause of a missed prediction, ``"KIND: detail"`` (``CAUSES``), from the states.
 
     ``rec``: the transition record; ``mj``: MuJoCo's run (``validate.run_mujoco``); ``k_i``: the
-    first row of ``z_to`` in it; ``traj``: the restarted hybrid run. Tested in this order:
+    first row of the transition in it; ``traj``: the restarted hybrid run. Tested in this order:
 
     - *hybrid stopped*: the restarted run ended with an error;
+    - *grazing touch* (early): the hybrid's transition is more than 5 ms early and begins with
+      the touchdown of an edge that MuJoCo only grazes the floor with then (it lands and stays
+      down in the rigid model);
     - *soft-contact release*: an edge leaves MuJoCo's contact while still deeper than
       ``INSIDE_M`` in the floor (its force released by the soft contact, not by the motion);
     - *rocking impact*: the rigid landing of an edge releases the foot's other edge, at that
