@@ -231,3 +231,18 @@ def test_stepover_design_and_its_evaluation():
     g = evaluation.stepover_agreement({("mujoco", True): a, ("hybrid", True): b})
     assert g["common_prefix"] == 2 and not g["same_modes"]
     assert g["prefix_gap_s"] == pytest.approx(0.002) and g["alpha_rms"] == pytest.approx(0.1)
+
+
+@pytest.mark.slow
+def test_shipped_stepover_shows_the_paper_result_in_both_engines(model):
+    """``studies.designs.stepover_outcomes`` on the shipped design: with correction it stands
+    on the new foot in both engines, without it falls; its runs are the scenario's own (the
+    uncorrected MuJoCo run falls when and as a direct rollout of the scenario does)."""
+    from tiltbot_mj.motions import designs
+    from tiltbot_mj.studies import designs as evaluation
+
+    out = evaluation.stepover_outcomes(designs.stepover_dict(), model)
+    assert evaluation.stepover_paper_result(out)
+    direct = run(model, S.load("stepover", ["control.correction=false"]))
+    assert out[("mujoco", False)]["fell"] == direct.fell
+    assert out[("mujoco", False)]["fall_time"] == pytest.approx(direct.fall_time, abs=1e-9)

@@ -235,3 +235,23 @@ def test_walk_designs_have_whole_millisecond_legs_and_are_judged_in_both_engines
     assert not paper({**ok, ("hybrid", False): (False, None, 8, 1.0)})
     assert not paper({**ok, ("mujoco", True): (True, 5.0, 3, 0.5)})
     assert not paper({**ok, ("mujoco", False): (True, 9.0, 6, 0.9)})  # too late
+
+
+@pytest.mark.slow
+def test_shipped_walk_shows_the_paper_result_in_both_engines(model, walk_log):
+    """``studies.designs.walk_outcomes`` on the shipped design: with correction no fall and
+    20 steps or more in both engines, without it a fall within ``MAX_FALL_S``; its MuJoCo run
+    with correction is the design's own (the same steps and distance as a direct rollout)."""
+    from tiltbot_mj.motions import designs
+    from tiltbot_mj.studies import designs as evaluation
+
+    d = designs.walk_dict()
+    out = evaluation.walk_outcomes(d, model)
+    assert evaluation.walk_paper_result(out)
+    assert all(out[(e, True)][2] >= 20 for e in evaluation.ENGINES)
+    fell, _, steps, dist = out[("mujoco", True)]
+    direct = rollout.run(model, scenario.from_dict(d))
+    assert not fell and steps == gait.real_steps(direct.t, direct.z)
+    assert dist == pytest.approx(direct.q[-1, 0] - direct.q[0, 0], abs=1e-3)
+    # the design is the shipped walk: as many steps as the shipped scenario's run
+    assert steps == gait.real_steps(walk_log.t, walk_log.z)

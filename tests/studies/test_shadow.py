@@ -182,3 +182,61 @@ def test_plot_names():
     )
     assert shadow_outputs.plot_name("drop_edge") == "shadow_drop_edge.png"
     assert [c.label for c in shadow.cases(["walk"])] == ["walk", "walk (no correction)"]
+
+
+@pytest.fixture(scope="module")
+def stepover_shadow(model):
+    """The whole stepover, with and without correction, shadowed (about 5 s)."""
+    return shadow.shadow(model, ["stepover"])
+
+
+@pytest.mark.slow
+def test_stepover_misses_carry_causes_that_the_states_bear_out(stepover_shadow):
+    """Each miss's cause is checked on the runs themselves: in a near-simultaneous landing both
+    named edges reach the floor in MuJoCo within the time it names (or are within 1 mm); a
+    rocking impact ends in the rigid model on one edge (a tilt) where MuJoCo is flat; a
+    soft-contact release leaves an edge below the floor; every hit has no cause."""
+    seen = set()
+    for r in stepover_shadow["scenarios"]:
+        mj, runs = r["_runs"]
+        t = np.asarray(mj["t"])
+        assert r["misses"] == sum(not x["hit_5ms"] for x in r["transitions"]) > 0
+        for x, tr in zip(r["transitions"], runs):
+            kind = x["cause"].split(":")[0]
+            if x["hit_5ms"]:
+                assert x["cause"] == ""
+                continue
+            seen.add(kind)
+            assert kind in shadow.CAUSES, x
+            k = int(np.searchsorted(t, x["t_mujoco"] - 1e-9))
+            if kind == "near-simultaneous edges" and " apart in MuJoCo" in x["cause"]:
+                # "A and B land N ms apart": both reach the floor within N ms (+ a row)
+                detail = x["cause"].split(": ")[1]
+                a, b = (
+                    shadow.EDGE_NAMES.index(n) for n in detail.split(" land ")[0].split(" and ")
+                )
+                n_ms = int(detail.split(" land ")[1].split(" ms")[0])
+                rows = slice(k, k + n_ms + 2)
+                assert np.min(mj["edge_z"][rows, a]) <= 0 and np.min(mj["edge_z"][rows, b]) <= 0
+            elif kind == "near-simultaneous edges":  # "A lands with B within 1 mm"
+                names = x["cause"].split(": ")[1].split(" within")[0].split(" lands with ")
+                a, b = (shadow.EDGE_NAMES.index(n) for n in names)
+                assert abs(mj["edge_z"][k, a] - mj["edge_z"][k, b]) < shadow.NEAR_M
+            elif kind == "rocking impact":
+                assert x["z_to"] in (2, 5) and x["z_hybrid"] in (1, 3, 4, 6)
+            elif kind == "soft-contact release":
+                assert np.min(mj["edge_z"][k : k + 25]) < 0
+            # the restarted run starts where MuJoCo's row is
+            np.testing.assert_allclose(tr.t[0], x["t_restart"], atol=1e-9)
+    assert seen  # the stepover's landing after the hop is missed (docs/validation.md)
+
+
+@pytest.mark.slow
+def test_plot_of_a_case_with_misses(stepover_shadow, tmp_path):
+    """The plot's panels around the misses are drawn (a PNG per case, not overwritten)."""
+    paths = shadow_outputs.write_plots(tmp_path, stepover_shadow)
+    assert [p.name for p in paths] == ["shadow_stepover.png", "shadow_stepover_no-correction.png"]
+    for p in paths:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
+    lines = shadow.report_lines(stepover_shadow)
+    assert lines[0].startswith("stepover ") and any(" miss t = " in s for s in lines)

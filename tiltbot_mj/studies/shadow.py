@@ -224,8 +224,8 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
       MuJoCo keeps both down;
     - *grazing touch*: the rigid edge lands and leaves at one instant, or passes within
       ``TOUCH_M`` of the floor, or MuJoCo's edge arrives slower than ``GRAZE_SPEED``;
-    - *near-simultaneous edges*: MuJoCo lands two edges, or another edge is within ``NEAR_M``
-      of the landing one's height;
+    - *near-simultaneous edges*: MuJoCo lands two edges in the one transition (the detail says
+      how far apart), or another edge is within ``NEAR_M`` of the landing one's height;
     - *slow tilt onset*: a tilt from a flat foot whose ZMP stayed within ``ZMP_NEAR_M`` of the
       edge for 5 ms or more before it (the onset is decided by a fraction of a millimetre);
     - else *no transition* (none in the window), *other mode*, or *timing* (the gap).
@@ -279,9 +279,18 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
         near = [
             o for o in range(4) if o not in before and o != j and abs(ez[k, o] - ez[k, j]) < NEAR_M
         ]
-        if len(landing) > 1 or near:
-            other = landing[1] if len(landing) > 1 else near[0]
-            return f"near-simultaneous edges: {EDGE_NAMES[j]} and {EDGE_NAMES[other]}"
+        if len(landing) > 1:
+            down = [k + int(np.argmax(ez[k:, o] <= 0)) for o in landing[:2]]
+            return (
+                f"near-simultaneous edges: {EDGE_NAMES[landing[0]]} and "
+                f"{EDGE_NAMES[landing[1]]} land {abs(down[1] - down[0]) * dt * 1e3:.0f} ms "
+                "apart in MuJoCo"
+            )
+        if near:
+            return (
+                f"near-simultaneous edges: {EDGE_NAMES[j]} lands with {EDGE_NAMES[near[0]]} "
+                f"within {NEAR_M * 1e3:g} mm of the floor"
+            )
     if leaving and not landing and len(before) == 2 and len(after) == 1:
         rows = slice(max(k - int(round(validate.DOUBLE_SUPPORT_S / dt)), 0), k)
         zmp = mj["zmp"][rows]
