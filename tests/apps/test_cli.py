@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from cli_helpers import run_cli, snapshot  # noqa: F401  (also imported from here)
+from cli_helpers import default_signals, run_cli, snapshot  # noqa: F401  (also imported from here)
 
 from tiltbot_mj.apps import cli
 from tiltbot_mj.sim import io
@@ -48,6 +48,7 @@ class TtyProcess:
             stdin=slave,
             stdout=slave,
             stderr=slave,
+            preexec_fn=default_signals,
         )
         os.close(slave)
         self._master = master

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 import pytest
-from cli_helpers import run_cli
+from cli_helpers import default_signals, run_cli
 
 from tiltbot_mj import hybrid
 from tiltbot_mj.sim import io
@@ -117,6 +117,7 @@ def test_interrupted_sweep_keeps_rows_and_resumes(sig, tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=default_signals,
     )
     deadline = time.monotonic() + 300
     # ready: one job finished (the pool runs), the other three to go
