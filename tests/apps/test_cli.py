@@ -482,3 +482,31 @@ def test_ref_flat_placement_never_starts_a_foot_below_the_ground():
         assert e[0, 1] == pytest.approx(e[1, 1], abs=1e-12)  # the reference foot is flat
         raised += e[0, 1] > 1e-9
     assert raised > 0  # some seeds would have started the other foot in the ground
+
+
+def test_a_swallowed_signal_is_raised_again_at_the_next_checkpoint():
+    """Code that calls a library with bare ``except:`` clauses (cma) cannot lose a signal:
+    inside ``signals_raise`` each signal is recorded and ``checkpoint`` raises it again."""
+    from tiltbot_mj.studies import cmdline
+
+    for sig, exc in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, cmdline.Interrupted)):
+        with pytest.raises(exc):
+            with cmdline.signals_raise():
+                try:  # what a bare except does to it
+                    os.kill(os.getpid(), sig)
+                    time.sleep(1.0)  # the handler runs here
+                except BaseException:
+                    pass
+                cmdline.checkpoint()
+        cmdline.checkpoint()  # outside signals_raise the record is gone: nothing is raised
+    with cmdline.signals_raise():
+        cmdline.checkpoint()  # no signal, no exception
+    # an ignored SIGINT stays ignored inside signals_raise, and is restored after
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        with cmdline.signals_raise():
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, old)
+    assert signal.getsignal(signal.SIGINT) is old

@@ -105,15 +105,42 @@ class Parser(argparse.ArgumentParser):
         raise BadInput(f"{message}; see `{self.prog} --help`")
 
 
+_SIGNALLED: list = []  # the signals received inside signals_raise (checkpoint re-raises them)
+
+
+def _raise(signum: int):
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Interrupted(signum)
+
+
+def _on_signal(signum, frame):
+    _SIGNALLED.append(signum)
+    _raise(signum)
+
+
 @contextlib.contextmanager
 def signals_raise():
-    """SIGTERM raises :class:`Interrupted` (SIGINT raises KeyboardInterrupt already)."""
-
-    def handler(signum, frame):
-        raise Interrupted(signum)
-
-    old = signal.signal(signal.SIGTERM, handler)
+    """SIGTERM raises :class:`Interrupted`, SIGINT KeyboardInterrupt (an ignored SIGINT stays
+    ignored), and each is recorded: code that calls a library which can swallow the exception
+    (cma's bare ``except:`` clauses) re-raises it at its next :func:`checkpoint`."""
+    _SIGNALLED.clear()
+    old_term = signal.signal(signal.SIGTERM, _on_signal)
+    old_int = signal.getsignal(signal.SIGINT)
+    if old_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_signal)
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, old)
+        signal.signal(signal.SIGTERM, old_term)
+        if old_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, old_int)
+        _SIGNALLED.clear()
+
+
+def checkpoint() -> None:
+    """Raise the exception of a signal received inside :func:`signals_raise` that was swallowed
+    before it reached the command (KeyboardInterrupt for SIGINT, :class:`Interrupted` else);
+    nothing otherwise."""
+    if _SIGNALLED:
+        _raise(_SIGNALLED[-1])
