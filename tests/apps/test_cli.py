@@ -489,16 +489,21 @@ def test_a_swallowed_signal_is_raised_again_at_the_next_checkpoint():
     inside ``signals_raise`` each signal is recorded and ``checkpoint`` raises it again."""
     from tiltbot_mj.studies import cmdline
 
-    for sig, exc in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, cmdline.Interrupted)):
-        with pytest.raises(exc):
-            with cmdline.signals_raise():
-                try:  # what a bare except does to it
-                    os.kill(os.getpid(), sig)
-                    time.sleep(1.0)  # the handler runs here
-                except BaseException:
-                    pass
-                cmdline.checkpoint()
-        cmdline.checkpoint()  # outside signals_raise the record is gone: nothing is raised
+    # SIGINT as in a terminal (a suite run from a background job starts with it ignored)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        for sig, exc in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, cmdline.Interrupted)):
+            with pytest.raises(exc):
+                with cmdline.signals_raise():
+                    try:  # what a bare except does to it
+                        os.kill(os.getpid(), sig)
+                        time.sleep(1.0)  # the handler runs here
+                    except BaseException:
+                        pass
+                    cmdline.checkpoint()
+            cmdline.checkpoint()  # outside signals_raise the record is gone: nothing is raised
+    finally:
+        signal.signal(signal.SIGINT, before)
     with cmdline.signals_raise():
         cmdline.checkpoint()  # no signal, no exception
     # an ignored SIGINT stays ignored inside signals_raise, and is restored after
