@@ -484,34 +484,38 @@ def test_ref_flat_placement_never_starts_a_foot_below_the_ground():
     assert raised > 0  # some seeds would have started the other foot in the ground
 
 
-def test_a_swallowed_signal_is_raised_again_at_the_next_checkpoint():
-    """Code that calls a library with bare ``except:`` clauses (cma) cannot lose a signal:
-    inside ``signals_raise`` each signal is recorded and ``checkpoint`` raises it again."""
+def test_signals_wait_until_a_deferred_block_ends():
+    """Calls into a library with bare ``except:`` clauses (cma) run in ``deferred_signals``:
+    a signal received inside raises only when the block has ended, in the caller, where the
+    command turns it into its exit status; outside such blocks it raises at once."""
     from tiltbot_mj.studies import cmdline
 
     # SIGINT as in a terminal (a suite run from a background job starts with it ignored)
     before = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         for sig, exc in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, cmdline.Interrupted)):
+            reached = []
             with pytest.raises(exc):
                 with cmdline.signals_raise():
-                    try:  # what a bare except does to it
-                        os.kill(os.getpid(), sig)
-                        time.sleep(1.0)  # the handler runs here
-                    except BaseException:
-                        pass
-                    cmdline.checkpoint()
-            cmdline.checkpoint()  # outside signals_raise the record is gone: nothing is raised
-    finally:
-        signal.signal(signal.SIGINT, before)
-    with cmdline.signals_raise():
-        cmdline.checkpoint()  # no signal, no exception
-    # an ignored SIGINT stays ignored inside signals_raise, and is restored after
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
+                    with cmdline.deferred_signals():
+                        try:  # what a bare except would do to it
+                            os.kill(os.getpid(), sig)
+                            time.sleep(0.2)  # the handler runs here
+                            reached.append("end of block")
+                        except BaseException:
+                            reached.append("swallowed")
+                    reached.append("after block")  # not reached: the signal raises first
+            assert reached == ["end of block"]
+            with pytest.raises(exc):  # outside a deferred block: at once
+                with cmdline.signals_raise():
+                    os.kill(os.getpid(), sig)
+                    time.sleep(0.2)
+                    reached.append("not reached")
+            assert reached == ["end of block"]
+        # an ignored SIGINT stays ignored inside signals_raise, and is restored after
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         with cmdline.signals_raise():
             assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
     finally:
-        signal.signal(signal.SIGINT, old)
-    assert signal.getsignal(signal.SIGINT) is old
+        signal.signal(signal.SIGINT, before)

@@ -105,7 +105,8 @@ class Parser(argparse.ArgumentParser):
         raise BadInput(f"{message}; see `{self.prog} --help`")
 
 
-_SIGNALLED: list = []  # the signals received inside signals_raise (checkpoint re-raises them)
+_DEFERRING = [0]  # depth of deferred_signals blocks
+_PENDING: list = []  # signals received inside them
 
 
 def _raise(signum: int):
@@ -115,16 +116,17 @@ def _raise(signum: int):
 
 
 def _on_signal(signum, frame):
-    _SIGNALLED.append(signum)
+    if _DEFERRING[0]:
+        _PENDING.append(signum)
+        return
     _raise(signum)
 
 
 @contextlib.contextmanager
 def signals_raise():
     """SIGTERM raises :class:`Interrupted`, SIGINT KeyboardInterrupt (an ignored SIGINT stays
-    ignored), and each is recorded: code that calls a library which can swallow the exception
-    (cma's bare ``except:`` clauses) re-raises it at its next :func:`checkpoint`."""
-    _SIGNALLED.clear()
+    ignored); inside :func:`deferred_signals` blocks they wait for the block's end."""
+    _PENDING.clear()
     old_term = signal.signal(signal.SIGTERM, _on_signal)
     old_int = signal.getsignal(signal.SIGINT)
     if old_int is signal.default_int_handler:
@@ -135,12 +137,21 @@ def signals_raise():
         signal.signal(signal.SIGTERM, old_term)
         if old_int is signal.default_int_handler:
             signal.signal(signal.SIGINT, old_int)
-        _SIGNALLED.clear()
+        _PENDING.clear()
 
 
-def checkpoint() -> None:
-    """Raise the exception of a signal received inside :func:`signals_raise` that was swallowed
-    before it reached the command (KeyboardInterrupt for SIGINT, :class:`Interrupted` else);
-    nothing otherwise."""
-    if _SIGNALLED:
-        _raise(_SIGNALLED[-1])
+@contextlib.contextmanager
+def deferred_signals():
+    """Inside :func:`signals_raise`: a SIGINT or SIGTERM received while the block runs raises
+    when it ends, not inside it. For calls into a library that would swallow the exception
+    (cma's bare ``except:`` clauses, some around ``eval``: a KeyboardInterrupt out of an
+    ``eval`` also makes Python exit by SIGINT at the end, whatever the exit status)."""
+    _DEFERRING[0] += 1
+    try:
+        yield
+    finally:
+        _DEFERRING[0] -= 1
+        if not _DEFERRING[0] and _PENDING:
+            signum = _PENDING[-1]
+            _PENDING.clear()
+            _raise(signum)

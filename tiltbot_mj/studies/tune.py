@@ -54,7 +54,7 @@ import typing
 
 import numpy as np
 
-from tiltbot_mj.studies.cmdline import checkpoint
+from tiltbot_mj.studies.cmdline import deferred_signals
 from tiltbot_mj.studies.tune_params import Param, _get, _set, default_params, parse_param
 
 HELP = "tune a scenario's trajectory parameters by CMA-ES and write the result as a scenario"
@@ -303,19 +303,21 @@ def tune(
             u0_c = np.r_[u0, 0.5]
         else:
             u0_c = u0
-        # cma's bare ``except:`` clauses can swallow a KeyboardInterrupt: after each call into
-        # it, a signal received meanwhile is raised again (cmdline.checkpoint)
-        es = cma.CMAEvolutionStrategy(u0_c.tolist(), sigma0, opts)
-        checkpoint()
-        while done < budget and not es.stop():
-            U = es.ask()
-            checkpoint()
+        # cma's bare ``except:`` clauses would swallow the KeyboardInterrupt of a SIGINT: a
+        # signal waits until each call into it has returned (cmdline.deferred_signals)
+        with deferred_signals():
+            es = cma.CMAEvolutionStrategy(u0_c.tolist(), sigma0, opts)
+        while True:
+            with deferred_signals():
+                if not (done < budget and not es.stop()):
+                    break
+                U = es.ask()
             U = U[: budget - done]
             X, F = evaluate([u[:n] for u in U])
             done += len(U)
             if len(U) == popsize:  # a cut last generation is scored but not told
-                es.tell(U, F)
-                checkpoint()
+                with deferred_signals():
+                    es.tell(U, F)
             for x, f in zip(X, F):
                 if f < best_f:
                     best_x, best_f = np.array(x), f
