@@ -29,6 +29,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
 from scipy.linalg.lapack import dposv as _dposv
 
+from tiltbot_mj._compile import call
 from tiltbot_mj.hybrid import _kernels
 from tiltbot_mj.hybrid.modes import DOUBLE, FLAT, FLIGHT, TILTED, Mode, parts_of
 from tiltbot_mj.hybrid.record import SimulationStop
@@ -275,11 +276,7 @@ class ContactDynamics:
             bool(friction),
             K,
         )
-        try:
-            _kernels.assemble(*args)
-        except _kernels.CACHE_ERRORS:
-            _kernels.disable_cache()
-            _kernels.assemble(*args)
+        call(_kernels.assemble, *args)
         return K
 
     def expand(self, mode: Mode, x, mu=None) -> np.ndarray:
@@ -334,11 +331,7 @@ class ContactDynamics:
             return dy, _EMPTY
         out = np.empty(2 * NQ + 6)
         parts = self.parts(mode)
-        try:
-            k = self._kernel(q, qd, tau_full, parts, out)
-        except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
-            _kernels.disable_cache()
-            k = self._kernel(q, qd, tau_full, parts, out)
+        k = call(self._kernel, q, qd, tau_full, parts, out)
         return out[: 2 * NQ], self.expand(mode, out[2 * NQ : 2 * NQ + k])
 
     def _kernel(self, q, qd, tau_full, parts, out) -> int:
@@ -439,8 +432,7 @@ class ModeFlow:
     event functions)."""
 
     def __init__(self, dyn: ContactDynamics, mode: Mode, tau_full):
-        self.flow, self.mode, self.tau_full = dyn.flow, mode, tau_full
-        self.dyn = dyn
+        self.dyn, self.mode, self.tau_full = dyn, mode, tau_full
         self._key = None
         self._val = None
 
@@ -456,7 +448,7 @@ class ModeFlow:
         key = y.tobytes()
         if key == self._key:
             return self._val
-        dy, lam = self.flow(self.mode, y[:NQ], y[NQ:], self.tau_full)
+        dy, lam = self.dyn.flow(self.mode, y[:NQ], y[NQ:], self.tau_full)
         val = (dy, lam, y[:NQ].tolist())
         self._key, self._val = key, val
         return val
@@ -486,12 +478,9 @@ class ModeFlow:
             K[0] = f
             y_new = np.empty(2 * NQ)
             out = np.empty(2 * NQ + 6)
-            try:
-                res = _kernels.rk_step(t, y, h_abs, t1, snap, K, *args, y_new, out)
-            except _kernels.CACHE_ERRORS:  # the compiled-code cache failed: compile in memory
-                _kernels.disable_cache()
-                res = _kernels.rk_step(t, y, h_abs, t1, snap, K, *args, y_new, out)
-            ok, t_new, h, h_next = res
+            ok, t_new, h, h_next = call(
+                _kernels.rk_step, t, y, h_abs, t1, snap, K, *args, y_new, out
+            )
             if not ok:
                 return None
             f_new = K[n].copy()
