@@ -38,7 +38,15 @@ from tiltbot_mj.studies.cmdline import (
     signals_raise,
 )
 
-OUTPUT_FILES = ("log.npz", "log.csv", "summary.json", "plot.png", "snapshots.png", "video.mp4")
+OUTPUT_FILES = (
+    "log.npz",
+    "log.csv",
+    "summary.json",
+    "plot.png",
+    "snapshots.png",
+    "video.mp4",
+    "report.html",
+)
 # The commands of the studies: name -> module with HELP, add_arguments(parser), main(args).
 STUDIES = {
     "validate": "tiltbot_mj.studies.validate",
@@ -47,6 +55,7 @@ STUDIES = {
     "sweep": "tiltbot_mj.studies.sweep",
     "robustness": "tiltbot_mj.studies.robustness",
     "bench": "tiltbot_mj.studies.bench",
+    "report": "tiltbot_mj.studies.report",
 }
 
 _COMMANDS: dict[str, tuple[typing.Callable, typing.Callable, str]] = {}
@@ -143,6 +152,12 @@ def _run_args(p):
         help="write into an existing non-empty output directory, replacing its files",
     )
     p.add_argument("--render", action="store_true", help="also write video.mp4 (H.264, offscreen)")
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="also write report.html: the run as one page that opens offline in a browser "
+        "(same as `tiltbot report DIR` afterwards)",
+    )
     p.add_argument(
         "--fps",
         type=integer("--fps"),
@@ -385,6 +400,11 @@ def _write_outputs(out, model, sc, log, args, diverged) -> set[str]:
         written.add("video.mp4")
     io.write_json(out / "summary.json", _summary(sc, log, args, model, diverged))
     written.add("summary.json")
+    if args.report:
+        from tiltbot_mj.studies import report
+
+        report.write_report(out, force=True)
+        written.add("report.html")
     return written
 
 

@@ -68,6 +68,18 @@ def json_safe(v):
     return v
 
 
+def json_restore(v):
+    """The inverse of :func:`json_safe` for infinities: "inf"/"-inf" -> +-inf, recursively
+    (``null`` stays ``None``: a NaN and a missing value read alike)."""
+    if v in ("inf", "-inf"):
+        return math.inf if v == "inf" else -math.inf
+    if isinstance(v, dict):
+        return {k: json_restore(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [json_restore(x) for x in v]
+    return v
+
+
 def write_json(path, obj) -> None:
     """Write ``obj`` as indented JSON atomically (NaN as ``null``, inf as ``"inf"``)."""
     text = json.dumps(json_safe(obj), indent=2, allow_nan=False) + "\n"

@@ -101,7 +101,7 @@ def pose_points(q: np.ndarray, params: Params | None = None) -> dict[str, np.nda
     }
 
 
-def _mode_spans(t: np.ndarray, z: np.ndarray):
+def mode_spans(t: np.ndarray, z: np.ndarray):
     """``[(t0, t1, z), ...]`` maximal runs of constant z."""
     if len(t) == 0:
         return []
@@ -112,9 +112,9 @@ def _mode_spans(t: np.ndarray, z: np.ndarray):
     return [(t[a], t[b] if b < len(t) else t[-1] + dt, int(z[a])) for a, b in zip(starts, ends)]
 
 
-def _bool_spans(t, flag):
+def bool_spans(t, flag):
     f = np.asarray(flag, bool).astype(np.int8)
-    return [(a, b) for a, b, v in _mode_spans(t, f) if v]
+    return [(a, b) for a, b, v in mode_spans(t, f) if v]
 
 
 def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=None):
@@ -149,7 +149,7 @@ def plot_rollout(log: RolloutLog, trajectory=None, title: str = "", fall_time=No
 
 def _alpha_panel(ax_a, log, t, z, title):
     """Top panel: alpha (and the opposite foot's angle while it touches) over the modes."""
-    spans = _mode_spans(t, z)
+    spans = mode_spans(t, z)
     used = []
     for a, b, zz in spans:
         ax_a.axvspan(a, b, color=MODE_COLORS.get(zz, "#ffffff"), alpha=0.6, lw=0)
@@ -218,7 +218,7 @@ def _alpha_panel(ax_a, log, t, z, title):
 
 def _zmp_panel(ax_z, log, t):
     """Middle panel: the measured ZMP, its security bounds and the filter's activity."""
-    for a, b in _bool_spans(t, log.filter_active):
+    for a, b in bool_spans(t, log.filter_active):
         ax_z.axvspan(a, b, color="0.6", alpha=0.35, lw=0)
     bounds = np.asarray(log.zmp_bounds)
     zmp = np.asarray(log.zmp)

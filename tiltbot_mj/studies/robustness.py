@@ -498,6 +498,12 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--force", action="store_true", help="discard the journal of a different study in DIR"
     )
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="also write DIR/report.html: the outcome and the table as one page that opens "
+        "offline in a browser",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
 
@@ -567,6 +573,10 @@ def main(args) -> int:
         raise cmdline.BadInput(
             f"cannot connect or write ({exc}); check --dask-scheduler and --out"
         ) from None
+    if args.report:
+        from tiltbot_mj.studies import report as page
+
+        page.write_report(out, force=True)
     if args.json:
         print(json.dumps(io.json_safe({"scenario": args.scenario, **res.summary}), indent=1))
     elif not args.quiet:

@@ -502,6 +502,12 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--force", action="store_true", help="discard the journal of a different sweep in DIR"
     )
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help="also write DIR/report.html: the outcome and the table as one page that opens "
+        "offline in a browser",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
 
 
@@ -558,6 +564,10 @@ def main(args) -> int:
         raise cmdline.BadInput(
             f"cannot connect or write ({exc}); check --dask-scheduler and --out"
         ) from None
+    if args.report:
+        from tiltbot_mj.studies import report as page
+
+        page.write_report(out, force=True)
     if not args.quiet:
         ups = sum(not r["fell"] for r in res.rows)
         print(

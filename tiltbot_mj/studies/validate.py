@@ -85,6 +85,9 @@ CASE_DURATIONS = {"tilt_push": 0.69}
 # Tolerances of the agreement (issue 5), also used for MuJoCo against itself.
 ALPHA_TOL = 0.01  # rad, |alpha_mujoco - alpha_other|
 TRANSITION_TOL_S = 0.005  # s, matched transition times
+# the rows of both engines kept by ``validate(..., traces=True)`` and written to traces.npz
+TRACE_FIELDS = ("t", "q", "z", "zmp")
+DEFAULT_OUT = "runs/validate"
 
 # MuJoCo's own reproducibility. A case is compared up to its *horizon*: the first time at
 # which MuJoCo, run again with its contact time constant halved or doubled or its timestep
@@ -429,6 +432,7 @@ def validate(
     hybrid_options=None,
     durations=None,
     use_horizon=True,
+    traces=False,
 ) -> dict:
     """Run the cases ``names`` (default: ``ALL_CASES``) in both engines and compare them.
 
@@ -440,6 +444,8 @@ def validate(
       durations: optional ``{name: seconds}`` overriding the scenarios' durations.
       use_horizon: compare each case up to MuJoCo's reproducibility horizon (:func:`horizon`)
         when it ends before the case; ``False`` compares the whole run.
+      traces: also return both engines' rows, under ``"traces"``: ``{name: {"mujoco": {...},
+        "hybrid": {...}}}``, each with t (N,), q (N, 8), z (N,) and zmp (N,) (world x, m).
     Raises:
       ValueError: an unknown case name, a non-positive or non-finite timestep, time constant
         or control step.
@@ -460,7 +466,7 @@ def validate(
         am, dyn = dynamics_model(model)
     m = set_contact(model, timestep=timestep, timeconst=timeconst)
     opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
-    out = []
+    out, kept = [], {}
     for name in names:
         key = name if isinstance(name, str) else name.name
         c = load_case(model, name, {**CASE_DURATIONS, **(durations or {})}.get(key))
@@ -496,7 +502,12 @@ def validate(
             mujoco_timeconst=float(m.geom_solref[0, 0]),
         )
         out.append(row)
-    return {"scenarios": out}
+        if traces:
+            kept[c.name] = {
+                "mujoco": {k: np.asarray(mj[k]) for k in TRACE_FIELDS},
+                "hybrid": {k: np.asarray(getattr(traj, k)) for k in TRACE_FIELDS},
+            }
+    return {"scenarios": out, "traces": kept} if traces else {"scenarios": out}
 
 
 def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None:
@@ -533,9 +544,54 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="compare each case over its whole duration, also past MuJoCo's "
         "reproducibility horizon",
     )
+    p.add_argument(
+        "--out",
+        metavar="DIR",
+        help="write validate.json (the results) and traces.npz (both engines' t, q, z, zmp per "
+        "case) into DIR",
+    )
+    p.add_argument(
+        "--report",
+        action="store_true",
+        help=f"also write DIR/report.html, both engines overlaid per case (DIR: --out, default "
+        f"{DEFAULT_OUT})",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="write into an existing non-empty --out directory"
+    )
     from tiltbot_mj.studies import shadow
 
     shadow.add_arguments(p)
+
+
+def out_dir(args):
+    """The output directory of ``--out``/``--report`` (a ``pathlib.Path``), or None."""
+    import pathlib
+
+    if args.out is None and not args.report:
+        return None
+    return pathlib.Path(args.out or DEFAULT_OUT)
+
+
+def write_outputs(out, res: dict, report: bool) -> None:
+    """``validate.json`` (the rows of :func:`validate`), ``traces.npz`` (keys
+    ``CASE/ENGINE/FIELD``, ``FIELD`` in :data:`TRACE_FIELDS`) and with ``report``
+    ``report.html``, each atomically, in ``out``."""
+    from tiltbot_mj.sim import io
+
+    out.mkdir(parents=True, exist_ok=True)
+    io.write_json(out / "validate.json", {"scenarios": res["scenarios"]})
+    flat = {
+        f"{case}/{engine}/{k}": v
+        for case, engines in res["traces"].items()
+        for engine, arrays in engines.items()
+        for k, v in arrays.items()
+    }
+    io.write_npz(out / "traces.npz", flat)
+    if report:
+        from tiltbot_mj.studies import report as page
+
+        page.write_report(out, force=True)
 
 
 def _fmt(v, scale=1.0, spec=".2e", unit=""):
@@ -548,18 +604,25 @@ def run(args) -> int:
     Raises:
       ValueError: bad input (before anything is simulated).
     """
+    from tiltbot_mj.studies.cmdline import note
+
     names = list(ALL_CASES) if args.case is None else list(args.case)
     check_inputs(names, args.timestep, args.timeconst)
     if getattr(args, "shadow", False):
         from tiltbot_mj.studies import shadow
 
         return shadow.run(args, names)
+    out = out_dir(args)
     res = validate(
         names=names,
         timestep=args.timestep,
         timeconst=args.timeconst,
         use_horizon=not args.whole_run,
+        traces=out is not None,
     )
+    if out is not None:
+        write_outputs(out, res, args.report)
+        res = {"scenarios": res["scenarios"]}
     if args.json:
         print(json.dumps(json_safe(res), indent=1))
         return 0
@@ -584,6 +647,8 @@ def run(args) -> int:
                 f"{'':10s} compared over {r['window_s']:.3f} s of {r['duration_s']:.3f} s: "
                 f"from there MuJoCo with its {r['horizon_variant']} disagrees with itself"
             )
+    if out is not None:
+        note(f"results in {out}" + (f"; open {out / 'report.html'}" if args.report else ""), False)
     return 0
 
 
@@ -603,6 +668,15 @@ def main(args) -> int:
             shadow.check_args(args, names)
         elif args.lead is not None or args.plot is not None:
             raise ValueError("--lead and --plot belong to --shadow; add --shadow or drop them")
+        out = out_dir(args)
+        if out is not None:
+            if args.shadow:
+                raise ValueError(
+                    "--out and --report do not apply to --shadow; use --plot DIR for its plots"
+                )
+            from tiltbot_mj.sim import io
+
+            io.check_writable_dir(out, args.force)
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
     return run(args)
