@@ -15,7 +15,7 @@ from cli_helpers import run_cli, snapshot
 
 from tiltbot_mj.sim import io
 from tiltbot_mj.sim import scenario as scn
-from tiltbot_mj.sim.plots import mode_spans
+from tiltbot_mj.sim.plots import bool_spans, mode_spans
 from tiltbot_mj.studies import report
 
 DURATION = 0.6
@@ -79,8 +79,13 @@ def test_run_report_holds_the_logs_numbers(run_dir):
     # one background band per run of constant z in the log, and each mode in the timeline
     z = np.asarray(log.z, int)
     changes = int(np.count_nonzero(np.diff(z))) + 1
-    bands = [s for s in fig.layout.shapes if s.xref == "x" and s.yref == "y domain"]
-    assert len(bands) == changes == len(mode_spans(log.t, z))
+    bands = [tr for tr in fig.data if tr.name == "bands" and tr.yaxis == "y"]
+    rects = sum(list(tr.x).count(None) for tr in bands)
+    assert len(bands) == len(set(z.tolist())) and rects == changes == len(mode_spans(log.t, z))
+    filter_bands = [tr for tr in fig.data if tr.name == "bands" and tr.yaxis == "y2"]
+    assert sum(list(tr.x).count(None) for tr in filter_bands) == len(
+        bool_spans(log.t, log.filter_active)
+    )
     timeline = {t.name for t in fig.data if t.legendgroup and t.legendgroup.startswith("z")}
     assert len(timeline) == len(set(z.tolist()))
     s = json.loads((run_dir / "summary.json").read_text())

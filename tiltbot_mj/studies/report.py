@@ -56,6 +56,8 @@ main { max-width: 1200px; margin: auto; padding: 1em 2em 3em; background: #fff; 
 h1 { font-size: 1.5em; } h2 { font-size: 1.2em; border-bottom: 1px solid #ddd; }
 table { border-collapse: collapse; font-size: 0.9em; }
 td, th { border: 1px solid #ddd; padding: 2px 8px; text-align: right; }
+table.kv td { text-align: left; } .row { display: flex; flex-wrap: wrap; gap: 1.5em; }
+.row > * { flex: 1 1 420px; }
 th { background: #f0f0f0; } td.k { text-align: left; font-weight: 600; }
 .scroll { max-height: 30em; overflow: auto; }
 .bad { color: #b00; font-weight: 600; } .good { color: #070; font-weight: 600; }
@@ -101,7 +103,7 @@ def key_table(pairs: typing.Iterable[tuple[str, typing.Any]]) -> str:
     body = "".join(
         f'<tr><td class="k">{_esc(k)}</td><td>{_esc(_fmt(v))}</td></tr>' for k, v in pairs
     )
-    return f"<table>{body}</table>"
+    return f'<table class="kv">{body}</table>'
 
 
 def grid_table(columns: typing.Sequence[str], rows: typing.Sequence[dict]) -> str:
@@ -212,8 +214,7 @@ def run_page(directory: pathlib.Path) -> str:
     modes = s.get("modes") or []
     mode_rows = [{"t (s)": m[0], "z": MODE_LABELS.get(int(m[1]), m[1])} for m in modes]
     sections = [
-        ("Summary", f"<p>{fell}</p>{summary}"),
-        ("Video", video),
+        ("Summary and video", f'<div class="row"><div><p>{fell}</p>{summary}</div>{video}</div>'),
         (
             "Signals",
             "<p>Drag to zoom (all panels share the time axis), double-click to reset.</p>"

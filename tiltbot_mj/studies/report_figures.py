@@ -47,6 +47,38 @@ def _mode_y(z: int) -> int:
     return MODE_ORDER.index(z) if z in MODE_ORDER else -1
 
 
+def _span_range(y: np.ndarray) -> tuple[float, float]:
+    """The vertical extent of background bands behind the finite values of ``y``."""
+    y = np.asarray(y, float)
+    y = y[np.isfinite(y)]
+    if y.size == 0:
+        return -1.0, 1.0
+    lo, hi = float(y.min()), float(y.max())
+    pad = 0.05 * (hi - lo) or 0.05
+    return lo - pad, hi + pad
+
+
+def _bands(spans, lo: float, hi: float, color: str | None, opacity: float) -> go.Scatter:
+    """Time spans ``[(t0, t1), ...]`` as filled rectangles from ``lo`` to ``hi``: one trace
+    for them all (as many layout shapes, plotly slows down with hundreds of spans)."""
+    xs, ys = [], []
+    for a, b in spans:
+        xs += [a, a, b, b, a, None]
+        ys += [lo, hi, hi, lo, lo, None]
+    return go.Scatter(
+        x=xs,
+        y=ys,
+        mode="lines",
+        fill="toself",
+        fillcolor=color or "#ffffff",
+        opacity=opacity,
+        line=dict(width=0),
+        hoverinfo="skip",
+        showlegend=False,
+        name="bands",
+    )
+
+
 def _spans_trace(spans, z, row_y, width, showlegend, name=None, group=None) -> go.Scatter:
     """One trace drawing the spans of mode ``z`` as thick horizontal bars at ``row_y``."""
     xs, ys = [], []
@@ -91,14 +123,10 @@ def run_figure(
         subplot_titles=RUN_PANELS,
     )
     spans = mode_spans(t, z)
-    for a, b, zz in spans:  # alpha's background: the modes as bands
-        fig.add_vrect(
-            x0=a,
-            x1=b,
-            fillcolor=MODE_COLORS.get(zz, "#ffffff"),
-            opacity=0.55,
-            line_width=0,
-            layer="below",
+    lo, hi = _span_range(q[:, 2])
+    for zz in sorted({m for _, _, m in spans}, key=_mode_y):  # alpha's background: mode bands
+        fig.add_trace(
+            _bands([(a, b) for a, b, m in spans if m == zz], lo, hi, MODE_COLORS.get(zz), 0.55),
             row=1,
             col=1,
         )
@@ -188,11 +216,11 @@ def run_figure(
 
 def _zmp_panel(fig: go.Figure, log: RolloutLog, t: np.ndarray) -> None:
     """Row 2: the measured ZMP, b_lower and b_upper, the filter's activity as grey bands."""
-    for a, b in bool_spans(t, log.filter_active):
-        fig.add_vrect(
-            x0=a, x1=b, fillcolor="#999999", opacity=0.3, line_width=0, layer="below", row=2, col=1
-        )
     bounds = np.asarray(log.zmp_bounds, float).reshape(-1, 2)
+    lo, hi = _span_range(np.concatenate([np.asarray(log.zmp, float), bounds.ravel()]))
+    active = bool_spans(t, log.filter_active)
+    if active:
+        fig.add_trace(_bands(active, lo, hi, "#999999", 0.3), row=2, col=1)
     for k, (name, color) in enumerate((("b_lower", "#d62728"), ("b_upper", "#1f77b4"))):
         fig.add_trace(
             go.Scatter(
