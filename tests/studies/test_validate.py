@@ -90,8 +90,10 @@ def test_main_json(capsys):
     import argparse
 
     parser = argparse.ArgumentParser()
-    validate.add_arguments(parser)
-    assert validate.main(parser.parse_args(["--json", "--case", "flight"])) == 0
+    from tiltbot_mj.studies import validate_cli
+
+    validate_cli.add_arguments(parser)
+    assert validate_cli.main(parser.parse_args(["--json", "--case", "flight"])) == 0
     out = capsys.readouterr().out
     import json
 

@@ -150,6 +150,33 @@ def run_figure(
                 col=1,
             )
     _zmp_panel(fig, log, t)
+    _joint_panels(fig, t, q, np.asarray(log.tau, float).reshape(-1, 5), trajectory)
+    for zz in MODE_ORDER:
+        if any(s[2] == zz for s in spans):
+            fig.add_trace(_spans_trace(spans, zz, _mode_y(zz), 14, True), row=5, col=1)
+    fig.update_yaxes(
+        tickvals=list(range(len(MODE_ORDER))),
+        ticktext=["ds" if m == DOUBLE_SUPPORT else str(m) for m in MODE_ORDER],
+        range=[-0.7, len(MODE_ORDER) - 0.3],
+        row=5,
+        col=1,
+    )
+    if log.fell and math.isfinite(log.fall_time):
+        fig.add_vline(x=float(log.fall_time), line=dict(color="red", width=1.5), row="all")
+    fig.update_xaxes(title_text="time t (s)", row=5, col=1)
+    fig.update_layout(
+        title=title,
+        height=1150,
+        hovermode="x unified",
+        legend=dict(font=dict(size=10), tracegroupgap=2),
+        margin=dict(l=60, r=20, t=70, b=50),
+        template="plotly_white",
+    )
+    return fig
+
+
+def _joint_panels(fig: go.Figure, t, q, tau, trajectory) -> None:
+    """Rows 3 and 4: beta (N, 5) with beta_d dashed, and tau (N, 5)."""
     for i in range(5):
         fig.add_trace(
             go.Scatter(
@@ -177,7 +204,6 @@ def run_figure(
                 row=3,
                 col=1,
             )
-    tau = np.asarray(log.tau, float).reshape(-1, 5)
     for i in range(5):
         fig.add_trace(
             go.Scatter(
@@ -190,28 +216,6 @@ def run_figure(
             row=4,
             col=1,
         )
-    for zz in MODE_ORDER:
-        if any(s[2] == zz for s in spans):
-            fig.add_trace(_spans_trace(spans, zz, _mode_y(zz), 14, True), row=5, col=1)
-    fig.update_yaxes(
-        tickvals=list(range(len(MODE_ORDER))),
-        ticktext=["ds" if m == DOUBLE_SUPPORT else str(m) for m in MODE_ORDER],
-        range=[-0.7, len(MODE_ORDER) - 0.3],
-        row=5,
-        col=1,
-    )
-    if log.fell and math.isfinite(log.fall_time):
-        fig.add_vline(x=float(log.fall_time), line=dict(color="red", width=1.5), row="all")
-    fig.update_xaxes(title_text="time t (s)", row=5, col=1)
-    fig.update_layout(
-        title=title,
-        height=1150,
-        hovermode="x unified",
-        legend=dict(font=dict(size=10), tracegroupgap=2),
-        margin=dict(l=60, r=20, t=70, b=50),
-        template="plotly_white",
-    )
-    return fig
 
 
 def _zmp_panel(fig: go.Figure, log: RolloutLog, t: np.ndarray) -> None:
