@@ -17,7 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 MAX_CHARS = 12_000
 QUICK_START = [
-    "bash scripts/install-system-deps.sh && pip install . && tiltbot run stepover --render",
+    "bash scripts/install-system-deps.sh && pip install . && tiltbot run stepover --render --report",
     'bash scripts/install-system-deps.sh && pip install ".[test]" && python -m pytest -q',
 ]
 # a fence line opens (```lang) or closes (```) a block

@@ -49,13 +49,14 @@ OUTPUT_FILES = (
 )
 # The commands of the studies: name -> module with HELP, add_arguments(parser), main(args).
 STUDIES = {
-    "validate": "tiltbot_mj.studies.validate",
+    "validate": "tiltbot_mj.studies.validate_cli",
     "analyze": "tiltbot_mj.studies.analyze",
     "tune": "tiltbot_mj.studies.tune",
     "sweep": "tiltbot_mj.studies.sweep",
     "robustness": "tiltbot_mj.studies.robustness",
     "bench": "tiltbot_mj.studies.bench",
     "report": "tiltbot_mj.studies.report",
+    "view": "tiltbot_mj.apps.viewer",
 }
 
 _COMMANDS: dict[str, tuple[typing.Callable, typing.Callable, str]] = {}

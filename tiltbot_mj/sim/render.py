@@ -41,6 +41,7 @@ FOLLOW_DISTANCE = 1.5
 FOLLOW_ELEVATION = -4.0
 ZMP_RGBA = np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32)
 BOUND_RGBA = np.array([0.1, 0.3, 0.9, 0.8], dtype=np.float32)
+_EYE3 = np.eye(3).reshape(-1)  # orientation of the markers: world axes
 
 
 class RenderUnavailable(ValueError):
@@ -150,6 +151,42 @@ def _font(size: int):
         return ImageFont.load_default()
 
 
+def add_markers(
+    scene: mujoco.MjvScene,
+    zmp: float = math.nan,
+    bounds: typing.Sequence[float] = (math.nan, math.nan),
+) -> int:
+    """Append the ZMP and the security bounds to the geoms of ``scene``; returns how many.
+
+    The bounds b_lower, b_upper become blue posts (boxes 6 x 120 x 50 mm standing on the floor
+    at world x = b, y = 0), the ZMP a red sphere of radius 9 mm resting on the floor at
+    world x = ``zmp``; NaN values are not drawn. Used by :class:`FrameRenderer` (the video) and
+    by the interactive viewer (its ``user_scn``); a full scene gets no more geoms.
+
+    Args:
+      scene: the scene to add to (``ngeom`` grows).
+      zmp: world x of the ZMP, m.
+      bounds: (2,) world x of b_lower and b_upper, m.
+    """
+    markers = [
+        (mujoco.mjtGeom.mjGEOM_BOX, (0.003, 0.06, 0.025), (b, 0.0, 0.025), BOUND_RGBA)
+        for b in bounds
+        if math.isfinite(b)
+    ]
+    if math.isfinite(zmp):
+        markers.append((mujoco.mjtGeom.mjGEOM_SPHERE, (0.009, 0, 0), (zmp, 0.0, 0.009), ZMP_RGBA))
+    added = 0
+    for gtype, size, pos, rgba in markers:
+        if scene.ngeom >= scene.maxgeom:
+            break
+        g = scene.geoms[scene.ngeom]
+        mujoco.mjv_initGeom(g, gtype, np.asarray(size, float), np.asarray(pos, float), _EYE3, rgba)
+        g.category = mujoco.mjtCatBit.mjCAT_DECOR
+        scene.ngeom += 1
+        added += 1
+    return added
+
+
 class FrameRenderer:
     """Renders poses of one model with the markers and the text overlay.
 
@@ -158,7 +195,8 @@ class FrameRenderer:
         when the frame needs it).
       width, height: frame size, pixels.
       camera: ``"follow"`` (default: a free camera following the centre of mass along x, see
-        ``FOLLOW_*``) or the name of a model camera such as ``"track"``.
+        ``FOLLOW_*``), the name of a model camera such as ``"track"``, or a
+        ``mujoco.MjvCamera`` (copied; e.g. the interactive viewer's camera).
     """
 
     def __init__(
@@ -166,7 +204,7 @@ class FrameRenderer:
         model: mujoco.MjModel,
         width: int = DEFAULT_WIDTH,
         height: int = DEFAULT_HEIGHT,
-        camera: str = FOLLOW,
+        camera: str | mujoco.MjvCamera = FOLLOW,
     ):
         check_size(width, height)
         m = model
@@ -177,15 +215,16 @@ class FrameRenderer:
         self.model = m
         self.data = mujoco.MjData(m)
         self.width, self.height = width, height
-        if camera == FOLLOW:
+        self._follow = isinstance(camera, str) and camera == FOLLOW
+        if self._follow:
             self.camera = follow_camera()
+        elif isinstance(camera, mujoco.MjvCamera):
+            self.camera = copy.copy(camera)
         else:
             self.camera = camera
-        self._follow = camera == FOLLOW
         self._root = m.body("foot_ref").id
         self.renderer = mujoco.Renderer(m, height, width)
         self._font = _font(max(12, height // 28))
-        self._mat = np.eye(3).reshape(-1)
         # The very first render of a context differs slightly (floor reflection and shadow
         # buffers are set up then); render once so every frame is drawn the same way.
         mujoco.mj_forward(m, self.data)
@@ -200,17 +239,6 @@ class FrameRenderer:
 
     def __exit__(self, *exc):
         self.close()
-
-    def _add_geom(self, gtype, size, pos, rgba) -> None:
-        scn = self.renderer.scene
-        if scn.ngeom >= scn.maxgeom:
-            return
-        g = scn.geoms[scn.ngeom]
-        mujoco.mjv_initGeom(
-            g, gtype, np.asarray(size, float), np.asarray(pos, float), self._mat, rgba
-        )
-        g.category = mujoco.mjtCatBit.mjCAT_DECOR
-        scn.ngeom += 1
 
     def render(
         self,
@@ -238,13 +266,7 @@ class FrameRenderer:
         if self._follow:
             self.camera.lookat[0] = d.subtree_com[self._root][0]
         self.renderer.update_scene(d, self.camera)
-        for b in bounds:
-            if math.isfinite(b):
-                self._add_geom(
-                    mujoco.mjtGeom.mjGEOM_BOX, (0.003, 0.06, 0.025), (b, 0.0, 0.025), BOUND_RGBA
-                )
-        if math.isfinite(zmp):
-            self._add_geom(mujoco.mjtGeom.mjGEOM_SPHERE, (0.009, 0, 0), (zmp, 0.0, 0.009), ZMP_RGBA)
+        add_markers(self.renderer.scene, zmp, bounds)
         img = self.renderer.render()
         if text:
             img = self._overlay(img, text)
