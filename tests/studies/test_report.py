@@ -116,6 +116,21 @@ def test_run_report_in_chromium(run_dir, tmp_path):
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50  # drawn, not a blank page
 
 
+def test_a_forced_rerun_without_video_reports_none(tmp_path, capsys):
+    """``run --force --report`` into a directory with an earlier run's video: the video is an
+    output not remade, so it goes, and the new page does not point at it."""
+    out = tmp_path / "run"
+    common = ["run", "drop_flat", "--duration", "0.2", "--out", out, "--quiet", "--report"]
+    rc, _, err = run_cli(common + ["--render", "--width", "160", "--height", "120"], capsys)
+    assert rc == 0 and (out / "video.mp4").exists(), err
+    assert 'src="video.mp4"' in (out / "report.html").read_text()
+    rc, _, err = run_cli(common + ["--force"], capsys)
+    assert rc == 0, err
+    assert not (out / "video.mp4").exists()
+    html = (out / "report.html").read_text()
+    assert 'src="video.mp4"' not in html and 'id="video-missing"' in html
+
+
 def test_a_page_that_reaches_out_is_caught(run_dir, tmp_path):
     """The checks above can fail: the page's policy blocks a request to the network and the
     browser reports it."""

@@ -311,8 +311,13 @@ def _write_run(out: pathlib.Path, model, sc, log, args, diverged) -> None:
                         p.unlink()
                 out.rmdir()  # only if empty: finished files are kept
         raise
-    for stale in OUTPUT_FILES:  # with --force: outputs of an earlier run not remade now
-        if stale not in written:
+    _remove_stale(out, written)
+
+
+def _remove_stale(out: pathlib.Path, keep: set[str]) -> None:
+    """With --force: remove the outputs of an earlier run that are not remade now."""
+    for stale in OUTPUT_FILES:
+        if stale not in keep:
             with contextlib.suppress(FileNotFoundError):
                 (out / stale).unlink()
 
@@ -404,6 +409,7 @@ def _write_outputs(out, model, sc, log, args, diverged) -> set[str]:
     if args.report:
         from tiltbot_mj.studies import report
 
+        _remove_stale(out, written | {"report.html"})  # the page shows what is there
         report.write_report(out, force=True)
         written.add("report.html")
     return written
