@@ -326,3 +326,28 @@ def test_a_second_reset_to_the_same_state_measures_the_zmp_again():
     assert a["zmp"][1] == 1.0  # standing flat: the ZMP is defined
     for k in a:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("sigmoid", ["gaussian", "linear"])
+def test_the_scalar_tolerance_is_dm_controls(sigmoid):
+    """The tasks' rewards use a scalar twin of ``dm_control.utils.rewards.tolerance``: the same
+    numbers, inside, outside and at the margins, for finite and infinite bounds."""
+    from dm_control.utils import rewards
+
+    from tiltbot_mj.apps.env import _tolerance
+
+    xs = np.concatenate([np.linspace(-3.0, 3.0, 241), [-1e9, 1e9, 0.5, 1.0, 1.5, np.nan]])
+    for bounds in [(0.5, 1.0), (0.5, np.inf), (-np.inf, 0.5), (0.7, 0.7)]:
+        for margin in (0.05, 0.4, 2.0):
+            for vam in (0.1, 0.5, 0.0 if sigmoid == "linear" else 0.9):
+                for x in xs:
+                    want = rewards.tolerance(
+                        x, bounds=bounds, margin=margin, sigmoid=sigmoid, value_at_margin=vam
+                    )
+                    got = _tolerance(float(x), bounds, margin, sigmoid=sigmoid, value_at_margin=vam)
+                    assert got == pytest.approx(want, rel=1e-14, abs=1e-300, nan_ok=True), (
+                        x,
+                        bounds,
+                        margin,
+                        vam,
+                    )

@@ -15,6 +15,7 @@ SECTIONS = (
     "engines",
     "render",
     "sweep",
+    "targets",
     "goals",
 )
 
@@ -69,3 +70,23 @@ def test_bench_quick_json_runs_and_prints_every_section():
     sw = r["sweep"]
     assert abs(sw["speedup"] - sw["elapsed_s_1"] / sw["elapsed_s_2"]) < 1e-9 * sw["speedup"]
     assert set(r["goals"]) == {"closed_loop_ratio", "stepover_realtime_factor", "sweep_speedup"}
+    t = r["targets"]
+    assert set(t) == {
+        "hybrid_walk",
+        "analyze_walk",
+        "analytic",
+        "closed_loop",
+        "env_overhead",
+        "sweep",
+    }
+    hw = t["hybrid_walk"]
+    assert abs(hw["ratio"] - hw["hybrid_s"] / hw["bare_s"]) < 1e-9 * hw["ratio"]
+    assert hw["target"] is (hw["ratio"] <= 10.0)
+    assert t["analytic"]["agree"] is True  # Pinocchio and the analytic model: the same M, N + G
+    assert t["closed_loop"]["ratio"] == cl["ratio"]
+    env = t["env_overhead"]
+    for task in ("tiltbot_walk", "walker_walk"):
+        e = env[task]
+        assert abs(e["overhead_us"] - (e["step_us"] - e["physics_us"])) < 1e-6 * e["step_us"]
+    assert env["tiltbot_walk"]["physics_steps"] == 5 and env["walker_walk"]["physics_steps"] == 10
+    assert abs(t["sweep"]["ratio"] - t["sweep"]["elapsed_s_1"] / t["sweep"]["elapsed_s_2"]) < 1e-9

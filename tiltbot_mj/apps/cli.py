@@ -54,7 +54,7 @@ STUDIES = {
     "tune": "tiltbot_mj.studies.tune",
     "sweep": "tiltbot_mj.studies.sweep",
     "robustness": "tiltbot_mj.studies.robustness",
-    "bench": "tiltbot_mj.studies.bench",
+    "bench": "tiltbot_mj.apps.bench",
     "report": "tiltbot_mj.studies.report",
     "view": "tiltbot_mj.apps.viewer",
 }

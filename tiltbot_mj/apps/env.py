@@ -54,7 +54,7 @@ import numpy as np
 from dm_control import mujoco
 from dm_control.rl import control
 from dm_control.suite import base
-from dm_control.utils import containers, rewards
+from dm_control.utils import containers
 from dm_env import specs
 
 from tiltbot_mj.contact.classifier import ContactClassifier, ContactState
@@ -147,6 +147,7 @@ class Physics(mujoco.Physics):
         _mujoco.mj_rnePostConstraint(m, d)  # cfrc_ext, for the measured ZMP
         self._synced_key = key
         self._synced_data = d
+        self._synced_state = None  # the contact state of this forward pass, when asked for
 
     def _classifier(self) -> ContactClassifier:
         m = self.model.ptr
@@ -189,7 +190,7 @@ class Physics(mujoco.Physics):
         if foot == "ref":
             return _wrap(float(qpos[2]))
         if foot == "opp":
-            return _wrap(float(qpos[2] + np.sum(qpos[3:8]) + math.pi))
+            return _wrap(float(qpos[2]) + sum(qpos[3:8].tolist()) + math.pi)
         raise ValueError(f"foot must be 'ref' or 'opp', got {foot!r}")
 
     def foot_angles(self) -> np.ndarray:
@@ -199,7 +200,7 @@ class Physics(mujoco.Physics):
     def foot_angle_dots(self) -> np.ndarray:
         """Angular velocities of the reference and the opposite foot, rad/s, shape (2,)."""
         qvel = self.data.qvel
-        return np.array([qvel[2], qvel[2] + np.sum(qvel[3:8])])
+        return np.array([qvel[2], qvel[2] + sum(qvel[3:8].tolist())])
 
     def edges(self) -> np.ndarray:
         """World (x, z) of the sole edges ``ref_edge_neg, ref_edge_pos, opp_edge_neg,
@@ -235,7 +236,10 @@ class Physics(mujoco.Physics):
     def contact_state(self) -> ContactState:
         """Both feet's states and the mode z (:class:`tiltbot_mj.contact.ContactState`)."""
         self._sync()
-        return self._classifier().classify(self.data.ptr)
+        state = self._synced_state
+        if state is None:  # classified once per forward pass (the classifier has no state)
+            state = self._synced_state = self._classifier().classify(self.data.ptr)
+        return state
 
     def contact_mode(self) -> int | None:
         """The paper's mode z in 0..6, ``None`` for double support (both feet touch)."""
@@ -376,6 +380,22 @@ class _TiltbotTask(base.Task):
         return None
 
 
+def _tolerance(x, bounds, margin, sigmoid="gaussian", value_at_margin=0.1) -> float:
+    """``dm_control.utils.rewards.tolerance`` for a scalar ``x``, margin > 0 and the
+    ``gaussian`` or ``linear`` sigmoid, in plain float arithmetic (a reward is a few such
+    terms per step; dm_control's array version costs about 20 us a call). The tests hold it to
+    dm_control's."""
+    lower, upper = bounds
+    if lower <= x <= upper:
+        return 1.0
+    d = ((lower - x) if x < lower else (x - upper)) / margin
+    if sigmoid == "gaussian":
+        scale = math.sqrt(-2.0 * math.log(value_at_margin))
+        return math.exp(-0.5 * (d * scale) ** 2)
+    scaled = d * (1.0 - value_at_margin)  # linear
+    return 1.0 - scaled if abs(scaled) < 1 else 0.0
+
+
 def _zmp_observation(physics: Physics, state: ContactState) -> np.ndarray:
     """``[(zmp - x_c) / (l_f / 2), 1]`` for stance foot centre x_c, or ``[0, 0]``; shape (2,)."""
     zmp = physics.zmp()
@@ -383,8 +403,8 @@ def _zmp_observation(physics: Physics, state: ContactState) -> np.ndarray:
         return np.zeros(2)
     e = physics.edges()
     pair = e[0:2, 0] if state.stance == "ref" else e[2:4, 0]
-    centre = float(np.mean(pair))
-    half = 0.5 * float(np.linalg.norm(e[1] - e[0]))
+    centre = 0.5 * (float(pair[0]) + float(pair[1]))
+    half = 0.5 * math.hypot(float(e[1, 0] - e[0, 0]), float(e[1, 1] - e[0, 1]))
     return np.array([(zmp - centre) / half, 1.0])
 
 
@@ -395,7 +415,7 @@ def _zmp_inside(physics: Physics, margin: float) -> float:
     zmp = physics.zmp()
     if bounds is None or zmp is None:
         return 0.0
-    return float(rewards.tolerance(zmp, bounds=(bounds[0], bounds[1]), margin=max(margin, 1e-3)))
+    return _tolerance(float(zmp), (float(bounds[0]), float(bounds[1])), max(margin, 1e-3))
 
 
 class Stand(_TiltbotTask):
@@ -415,7 +435,7 @@ class Stand(_TiltbotTask):
     def get_reward(self, physics):
         if physics.fallen():
             return 0.0
-        standing = rewards.tolerance(
+        standing = _tolerance(
             physics.com()[1], bounds=(_STAND_HEIGHT, float("inf")), margin=_STAND_HEIGHT / 2
         )
         return float(standing * (1 + 3 * _zmp_inside(physics, self._margin)) / 4)
@@ -432,16 +452,14 @@ class Stepover(_TiltbotTask):
         if physics.fallen():
             return 0.0
         height = physics.sole_centre("opp")[1]
-        down = rewards.tolerance(
+        down = _tolerance(
             height,
             bounds=(-float("inf"), _SOLE_DOWN),
             margin=0.8,
             sigmoid="linear",
             value_at_margin=0.0,
         )
-        flat = rewards.tolerance(
-            physics.foot_angle("opp"), bounds=(-0.05, 0.05), margin=math.pi / 2
-        )
+        flat = _tolerance(physics.foot_angle("opp"), bounds=(-0.05, 0.05), margin=math.pi / 2)
         return float(down * flat)
 
 
@@ -462,10 +480,10 @@ class Walk(_TiltbotTask):
     def get_reward(self, physics):
         if physics.fallen():
             return 0.0
-        upright = rewards.tolerance(
+        upright = _tolerance(
             physics.com()[1], bounds=(_WALK_HEIGHT, float("inf")), margin=_WALK_HEIGHT
         )
-        move = rewards.tolerance(
+        move = _tolerance(
             physics.com_velocity()[0],
             bounds=(self._speed, float("inf")),
             margin=self._speed,

@@ -22,6 +22,7 @@ import math
 
 import numpy as np
 
+from tiltbot_mj.model import _kernels
 from tiltbot_mj.model._generated import analytic_code, analytic_kernels
 from tiltbot_mj.model.mjcf import NU, FallGeometry, Params
 
@@ -30,6 +31,9 @@ __all__ = ["AnalyticModel"]
 _isfinite = math.isfinite
 _F64 = np.dtype(np.float64)
 _fromiter = np.fromiter
+_empty = np.empty
+_mass_matrix_into, _bias_into = _kernels.mass_matrix_into, _kernels.bias_into
+_gravity_into, _CACHE_ERRORS = _kernels.gravity_into, _kernels.CACHE_ERRORS
 
 
 def _vector(x, name: str, n: int, what: str) -> list[float]:
@@ -55,6 +59,20 @@ def _vector(x, name: str, n: int, what: str) -> list[float]:
                     f"got {np.array2string(np.asarray(values), max_line_width=10**6)}"
                 )
     return values
+
+
+def _f64(x, name: str, n: int, what: str) -> np.ndarray:
+    """``x`` as a float64 (n,) array for the compiled kernels (checked like :func:`_vector`
+    unless it is one already: the kernels test finiteness)."""
+    if type(x) is np.ndarray and x.dtype is _F64 and x.shape == (n,):
+        return x
+    return np.array(_vector(x, name, n, what))
+
+
+def _retry(kernel, *args) -> bool:
+    """``kernel(*args)`` again after a compiled-code cache error, compiled in memory."""
+    _kernels.disable_cache()
+    return kernel(*args)
 
 
 def _array(values, shape):
@@ -135,24 +153,47 @@ class AnalyticModel:
     # -- dynamics ------------------------------------------------------------------------------
     def mass_matrix(self, q) -> np.ndarray:
         """Mass matrix M(q), (8, 8), symmetric positive definite (MuJoCo's ``mj_fullM``)."""
-        return _array(self._mass_matrix(_vector(q, "q", 8, _Q)), (8, 8))
+        qa = _f64(q, "q", 8, _Q)
+        out = _empty((8, 8))
+        try:
+            ok = _mass_matrix_into(qa, self._coef, out)
+        except _CACHE_ERRORS:
+            ok = _retry(_mass_matrix_into, qa, self._coef, out)
+        if not ok:
+            _vector(q, "q", 8, _Q)  # raises the one-line error naming the non-finite input
+        return out
 
     def bias(self, q, qd) -> np.ndarray:
         """N(q, qd) + G(q), (8,): Coriolis, centrifugal and gravity terms of eq. (1), with the
         sign of MuJoCo's ``qfrc_bias`` (M qdd + bias = tau)."""
-        return _fromiter(self._bias(_vector(q, "q", 8, _Q), _vector(qd, "qd", 8, _QD)), _F64, 8)
+        qa, qda = _f64(q, "q", 8, _Q), _f64(qd, "qd", 8, _QD)
+        out = _empty(8)
+        try:
+            ok = _bias_into(qa, qda, self._coef, out)
+        except _CACHE_ERRORS:
+            ok = _retry(_bias_into, qa, qda, self._coef, out)
+        if not ok:
+            _vector(q, "q", 8, _Q)
+            _vector(qd, "qd", 8, _QD)
+        return out
 
     def gravity(self, q) -> np.ndarray:
         """G(q) = dV/dq, (8,) (generalized gravity force with the sign of ``qfrc_bias``)."""
-        return _fromiter(self._gravity(_vector(q, "q", 8, _Q)), _F64, 8)
+        qa = _f64(q, "q", 8, _Q)
+        out = _empty(8)
+        try:
+            ok = _gravity_into(qa, self._coef, out)
+        except _CACHE_ERRORS:
+            ok = _retry(_gravity_into, qa, self._coef, out)
+        if not ok:
+            _vector(q, "q", 8, _Q)
+        return out
 
     def dynamics(self, q, qd, tau5) -> np.ndarray:
         """Flight (z = 0) accelerations qdd, (8,): M qdd = (0, 0, 0, tau1..tau5) - bias."""
-        qv = _vector(q, "q", 8, _Q)
-        tau = _vector(tau5, "tau5", NU, _TAU)
-        m = _array(self._mass_matrix(qv), (8, 8))
-        rhs = -_fromiter(self._bias(qv, _vector(qd, "qd", 8, _QD)), _F64, 8)
-        rhs[3:] += tau
+        m = self.mass_matrix(q)
+        rhs = -self.bias(q, qd)
+        rhs[3:] += _vector(tau5, "tau5", NU, _TAU)
         return np.linalg.solve(m, rhs)
 
     def kinetic_energy(self, q, qd) -> float:

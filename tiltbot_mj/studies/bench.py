@@ -40,6 +40,11 @@ Sections (keys of the JSON object):
 ``sweep``
     ``elapsed_s`` of the same sweep of 16 walks of 10 s on 1 and on 2 worker processes;
     ``speedup`` = elapsed(1) / elapsed(2) (goal >= 1.8 for 16 walks).
+``targets``
+    The speed targets, one row each with its ratio and verdicts (``target``, ``goal``): the
+    hybrid engine and ``analyze`` over the whole walk against a bare replay of it, the analytic
+    model against Pinocchio, the closed loop, the dm_control task's overhead against dm_control's
+    walker, a sweep of full-length walks (:mod:`tiltbot_mj.studies.bench_targets`).
 
 Every time is the best of several repeats (the least disturbed one). Other load on the machine
 makes the numbers worse, never better; ``machine`` records the CPU count and versions.
@@ -58,6 +63,8 @@ import time
 import numpy as np
 
 from tiltbot_mj.studies.bench_report import finite, format_table, goal
+from tiltbot_mj.studies.bench_targets import bare_replay, bench_targets
+from tiltbot_mj.studies.bench_targets import best_pair as _best_pair
 
 HELP = "measure simulation, control, rendering and sweep costs beside bare baselines"
 GOALS = {
@@ -65,21 +72,6 @@ GOALS = {
     "stepover_realtime_factor_min": 20.0,
     "sweep_speedup_min": 1.8,
 }
-
-
-def _best_pair(fa, fb, repeats: int) -> tuple[float, float]:
-    """Smallest wall times (s) of ``fa()`` and ``fb()``, called alternately ``repeats`` times
-    each, so that a burst of load on the machine hits both alike."""
-    ta = tb = float("inf")
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fa()
-        ta = min(ta, time.perf_counter() - t0)
-        if fb is not None:
-            t0 = time.perf_counter()
-            fb()
-            tb = min(tb, time.perf_counter() - t0)
-    return ta, tb
 
 
 class _ZeroTorque:
@@ -100,8 +92,6 @@ class _ZeroTorque:
 
 def bench_closed_loop(model, quick: bool = False) -> dict:
     """Closed-loop stepover beside a bare ``mj_step`` loop (see the module docstring)."""
-    import mujoco
-
     from tiltbot_mj.sim import rollout, scenario
 
     overrides = ["control.correction=true"] + (["sim.duration=0.5"] if quick else [])
@@ -109,23 +99,9 @@ def bench_closed_loop(model, quick: bool = False) -> dict:
     repeats = 2 if quick else 5
     log = rollout.run(model, sc)  # the torques the bare loop replays
     m, cdt, nstep = rollout.prepare_model(model, sc)
-    q0, qd0 = log.q[0], log.qd[0]
     steps = int(log.steps)
-    d = mujoco.MjData(m)
-    taus = np.asarray(log.tau)
-    rows = len(taus)
-
-    def bare():
-        mujoco.mj_resetData(m, d)
-        d.qpos[:], d.qvel[:] = q0, qd0
-        done = 0
-        for k in range(rows):
-            if done >= steps:
-                break
-            d.ctrl[:] = taus[k]
-            n = min(nstep, steps - done)
-            mujoco.mj_step(m, d, n)
-            done += n
+    rows = len(log.tau)
+    bare = bare_replay(m, log, nstep)
 
     loop_walls, zero_runs = [], []
 
@@ -498,8 +474,9 @@ def bench_sweep(quick: bool = False) -> dict:
     return out
 
 
-def run_all(quick: bool = False) -> dict:
-    """Every section; a section that raises is reported as ``{"error": ...}``."""
+def run_all(quick: bool = False, env_row=None) -> dict:
+    """Every section; a section that raises is reported as ``{"error": ...}``; ``env_row``:
+    see :func:`tiltbot_mj.studies.bench_targets.bench_targets`."""
     import mujoco
 
     from tiltbot_mj.model.mjcf import load_model
@@ -528,6 +505,7 @@ def run_all(quick: bool = False) -> dict:
             result[name] = fn()
         except Exception as exc:  # keep the other measurements
             result[name] = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+    result["targets"] = bench_targets(model, result["closed_loop"], quick, env_row)
     cl, sw = result["closed_loop"], result["sweep"]
     result["goals"] = {
         "closed_loop_ratio": goal(cl.get("ratio"), GOALS["closed_loop_ratio_max"], "max"),
@@ -552,9 +530,9 @@ def add_arguments(p) -> None:
     )
 
 
-def main(args) -> int:
+def main(args, env_row=None) -> int:
     """Run ``tiltbot bench``; prints the table or the JSON object; returns 0."""
-    r = run_all(quick=args.quick)
+    r = run_all(quick=args.quick, env_row=env_row)
     if args.json:
         print(json.dumps(finite(r), indent=2, allow_nan=False))
     else:

@@ -111,8 +111,50 @@ def format_table(r: dict) -> str:
             f"{s['elapsed_s_2']:.2f} s on 2 = {s['speedup']:.2f}x"
         ),
     )
+    lines += _target_lines(r.get("targets", {}))
     for k, g in r["goals"].items():
         state = {True: "met", False: "NOT met", None: "not measured"}[g["met"]]
         v = "-" if g["value"] is None else f"{g['value']:.2f}"
         lines.append(f"  goal {k} {g['goal']}: {v} ({state})")
     return "\n".join(lines)
+
+
+_TARGET_TEXT = {
+    "hybrid_walk": lambda s: (
+        f"hybrid engine over the walk {s['hybrid_s']:.2f} s vs bare mj_step replay "
+        f"{s['bare_s']:.3f} s = {s['ratio']:.1f}x ({s['realtime_factor']:.1f}x real time)"
+    ),
+    "analyze_walk": lambda s: (
+        f"analyze walk {s['analyze_s']:.1f} s vs bare walk {s['bare_s']:.3f} s = {s['ratio']:.0f}x"
+    ),
+    "analytic": lambda s: (
+        f"M + N + G: analytic {s['analytic_us']:.2f} us vs Pinocchio crba + rnea "
+        f"{s['pinocchio_us']:.2f} us = {s['ratio']:.2f}x"
+    ),
+    "closed_loop": lambda s: f"closed loop per physics step = {s['ratio']:.2f}x bare",
+    "env_overhead": lambda s: (
+        f"env.step overhead: walk task {s['tiltbot_walk']['overhead_us']:.0f} us "
+        f"({s['tiltbot_walk']['physics_steps']} physics steps) vs dm_control walker "
+        f"{s['walker_walk']['overhead_us']:.0f} us ({s['walker_walk']['physics_steps']}) "
+        f"= {s['ratio']:.2f}x"
+    ),
+    "sweep": lambda s: (
+        f"sweep of {s['jobs']} {'full-length ' if s['full_length'] else ''}walks: "
+        f"{s['elapsed_s_1']:.2f} s on 1 worker, {s['elapsed_s_2']:.2f} s on 2 = {s['ratio']:.2f}x"
+    ),
+}
+
+
+def _target_lines(t: dict) -> list[str]:
+    """One line per row of the ``targets`` section, with its verdicts."""
+    lines = ["  targets:"] if t else []
+    for name, s in t.items():
+        if "ratio" not in s:
+            lines.append(f"    {name}: {s.get('error', 'not measured')}")
+            continue
+        verdict = {True: "met", False: "NOT met"}
+        lines.append(
+            f"    {name}: {_TARGET_TEXT[name](s)}; target {verdict[s['target']]}, "
+            f"goal {verdict[s['goal']]}"
+        )
+    return lines
