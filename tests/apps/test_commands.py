@@ -574,9 +574,25 @@ def test_bench_prints_its_table():
     assert p.returncode == 0, p.stderr[-2000:]
     lines = p.stdout.strip().splitlines()
     assert lines[0].startswith("tiltbot bench (quick;")
+    targets = lines.index("  targets:")
+    sections, rows = lines[:targets], lines[targets + 1 :]
     for words in ("closed loop (", "M + N + G", "hybrid simulator", "render ", "sweep of "):
-        (line,) = [ln for ln in lines if ln.strip().startswith(words.split()[0])]
+        (line,) = [ln for ln in sections if ln.strip().startswith(words.split()[0])]
         assert words in line or "failed" in line or "not available" in line, line
+    target_rows = [ln for ln in rows if ln.startswith("    ")]
+    names = [ln.split(":")[0].strip() for ln in target_rows]
+    assert names == [
+        "hybrid_walk",
+        "analyze_walk",
+        "analytic",
+        "closed_loop",
+        "env_overhead",
+        "sweep",
+    ]
+    for ln in target_rows:  # a verdict, or why the row was not measured
+        assert re.search(r"target (met|NOT met), goal (met|NOT met)$", ln) or (
+            ln.startswith("    analyze_walk: not run with --quick")
+        ), ln
     goals = [ln for ln in lines if ln.strip().startswith("goal ")]
     assert len(goals) == 3 and all(re.search(r"\((met|NOT met|not measured)\)", g) for g in goals)
 
