@@ -114,6 +114,57 @@ def test_compiled_kkt_solve_equals_the_reference_in_every_mode(am, mode):
             )
 
 
+@pytest.mark.parametrize("mode", _modes(), ids=lambda m: f"{m.kind}-{m.point}-{m.slip}")
+def test_compiled_impact_equals_the_reference_in_every_mode(am, mode):
+    """The plastic impact (and the frictionless velocity projection) in one compiled call:
+    [[M, -W], [J, 0]] [qd+; Lam] = [M qd-; 0], held to the reference assembly solved by numpy;
+    the velocity after it satisfies the mode's velocity constraints."""
+    dyn = hybrid.HybridSimulator(am, mu=MU).dynamics
+    assert dyn.fn.coef is not None
+    for q, qd, _ in _states(3, seed=zlib.crc32(repr(mode).encode()) + 1):
+        for friction in (True, False):
+            K = ref.kkt_matrix(am, mode, q, MU, friction)
+            try:
+                x = np.linalg.solve(
+                    K, np.concatenate([am.mass_matrix(q) @ qd, np.zeros(K.shape[0] - 8)])
+                )
+            except np.linalg.LinAlgError:  # a random pose whose chain is singular
+                continue
+            qd_plus, lam = dyn.impact(mode, q, qd, friction=friction)
+            scale = 1.0 + np.max(np.abs(x))
+            np.testing.assert_allclose(qd_plus, x[:8], rtol=0, atol=1e-9 * scale)
+            mu = MU if friction else 0.0
+            np.testing.assert_allclose(
+                lam, dyn.expand(mode, x[8:], mu=mu), rtol=0, atol=1e-9 * scale
+            )
+            J, _, _ = ref.constraint_rows(am, mode, q, qd, MU)
+            np.testing.assert_allclose(J @ qd_plus, 0.0, atol=1e-9 * scale)
+
+
+def test_compiled_impact_equals_the_python_impact(model, am):
+    """The analytic model's compiled impact against the Python path of a model evaluated in
+    Python (MuJoCo's CRB, the same physics to ~1e-10)."""
+    fast = hybrid.HybridSimulator(am, mu=MU).dynamics
+    slow = hybrid.HybridSimulator(MujocoDynamics(model), mu=MU).dynamics
+    assert slow.fn.coef is None
+    for mode in (_single("tilted", 1), _single("flat", 2, slip=1), _modes()[-1]):
+        for q, qd, _ in _states(3, seed=11):
+            a, la = fast.impact(mode, q, qd, friction=True)
+            b, lb = slow.impact(mode, q, qd, friction=True)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-7 * (1 + np.max(np.abs(b))))
+            np.testing.assert_allclose(la, lb, rtol=0, atol=1e-7 * (1 + np.max(np.abs(lb))))
+
+
+def test_impact_of_non_finite_numbers_is_nan_and_singular_raises(am):
+    dyn = hybrid.HybridSimulator(am).dynamics
+    mode = _single("tilted", 1)
+    qd_plus, lam = dyn.impact(mode, np.zeros(8), np.full(8, np.nan))
+    assert np.all(np.isnan(qd_plus)) and np.all(np.isnan(lam))
+    stretched = Mode("double", z=-1, parts=(_single("flat", 0), _single("flat", 2)))
+    with pytest.raises(np.linalg.LinAlgError, match="singular impact matrix"):
+        dyn.impact(stretched, np.zeros(8), np.zeros(8))
+
+
 def test_flight_solve_equals_the_reference(am):
     dyn = hybrid.HybridSimulator(am).dynamics
     for q, qd, tau in _states(5):

@@ -123,6 +123,32 @@ def contact_rhs(q, qd, tau_full, coef, parts, ja, mu, out):
 
 
 @_jit
+def impact_solve(q, qd_minus, coef, parts, ja, mu, friction, out):
+    """The plastic impact onto a mode, also the M-orthogonal velocity projection
+    (``friction`` False): ``[[M, -W], [J, 0]] [qd+; Lam] = [M qd-; 0]`` with the analytic
+    model's M and edge Jacobians at ``q`` (8,). ``out[:8] = qd+``, ``out[8:8 + k]`` the impulses
+    of the mode's rows. Returns k, or -1 (out untouched) for non-finite numbers; raises
+    numpy.linalg.LinAlgError for a singular matrix."""
+    k = n_rows(parts)
+    n = NQ + k
+    m = ak.mass_matrix(q, coef)
+    K = np.zeros((n, n))
+    assemble(m, ak.edge_jacobians(q, coef), parts, ja, mu, friction, K)
+    rhs = np.zeros(n)
+    for i in range(NQ):
+        acc = 0.0
+        for j in range(NQ):
+            acc += m[NQ * i + j] * qd_minus[j]
+        rhs[i] = acc
+    if not np.isfinite(np.sum(K) + np.sum(rhs)):
+        return -1
+    x = np.linalg.solve(K, rhs)
+    for i in range(n):
+        out[i] = x[i]
+    return k
+
+
+@_jit
 def _stage_state(y, K, a_row, s, h, ys):
     """``ys = y + (sum_i a_row[i] K[i] for i < s) * h``, summed in index order."""
     for j in range(y.shape[0]):

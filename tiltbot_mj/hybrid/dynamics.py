@@ -33,6 +33,7 @@ from tiltbot_mj._compile import call
 from tiltbot_mj.hybrid import _kernels
 from tiltbot_mj.hybrid.modes import DOUBLE, FLAT, FLIGHT, TILTED, Mode, parts_of
 from tiltbot_mj.hybrid.record import SimulationStop
+from tiltbot_mj.model._generated import analytic_kernels as _ak
 from tiltbot_mj.model.analytic import AnalyticModel
 from tiltbot_mj.model.mjcf import PAPER_LINK_LENGTH, FallGeometry
 
@@ -85,6 +86,16 @@ class FlatFunctions:
             np.asarray(q, float), np.asarray(qd, float)
         )
         self.potential_energy = lambda q: am.potential_energy(np.asarray(q, float))
+
+    def energy(self, q, qd) -> float:
+        """Kinetic plus potential energy (J) at the arrays ``q``, ``qd`` (8,) (the compiled
+        functions for the analytic model: the same numbers as the generated ones)."""
+        if self.coef is not None:
+            return float(_ak.kinetic_energy(q, qd, self.coef)) + float(
+                _ak.potential_energy(q, self.coef)
+            )
+        ql = q.tolist()
+        return float(self.kinetic_energy(ql, qd.tolist())) + float(self.potential_energy(ql))
 
     def fall_heights(self, ql, e=None) -> list:
         """Clearances (m) of the fall test at the list ``ql``: each point of the model's
@@ -371,6 +382,26 @@ class ContactDynamics:
         that :meth:`project` uses against drift)."""
         if mode.kind == FLIGHT:
             return qd_minus.copy(), np.zeros(0)
+        mu_out = None if friction else 0.0
+        if self.fn.coef is not None:  # the analytic model: one compiled call
+            out = np.empty(NQ + 6)
+            args = (
+                np.asarray(q, _F64),
+                np.asarray(qd_minus, _F64),
+                self.fn.coef,
+                self.parts(mode),
+                self.ja,
+                float(self.mu),
+                bool(friction),
+                out,
+            )
+            try:
+                k = call(_kernels.impact_solve, *args)
+            except np.linalg.LinAlgError:
+                raise np.linalg.LinAlgError("singular impact matrix") from None
+            if k < 0:
+                return np.full(NQ, np.nan), np.full(mode.nforce, np.nan)
+            return out[:NQ].copy(), self.expand(mode, out[NQ : NQ + k].copy(), mu=mu_out)
         ql = np.asarray(q, float).tolist()
         M = self.mass(ql)
         K = self.kkt_matrix(mode, ql, M, friction=friction)
@@ -379,7 +410,7 @@ class ContactDynamics:
         _, _, sol, info = _dgesv(K, rhs)
         if info:
             raise np.linalg.LinAlgError("singular impact matrix")
-        return sol[:NQ], self.expand(mode, sol[NQ:], mu=None if friction else 0.0)
+        return sol[:NQ], self.expand(mode, sol[NQ:], mu=mu_out)
 
     def normal_values(self, mode: Mode, q, lam) -> np.ndarray:
         """Normal components of a force or impulse ``lam`` at the mode's contact edges."""

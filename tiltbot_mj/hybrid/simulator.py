@@ -367,10 +367,7 @@ class _Run:
         rows["z"][k] = mode.z
         rows["zmp"][k] = self.sim.zmp(mode, q, lam)
         rows["lam"][k] = f
-        ql = q.tolist()
-        rows["energy"][k] = float(fn.kinetic_energy(ql, qd.tolist())) + float(
-            fn.potential_energy(ql)
-        )
+        rows["energy"][k] = fn.energy(q, qd)
         rows["filter_active"][k] = bool(_attr(last, "filter_active", False))
         b = _attr(last, "bounds", None)
         if b is not None:
