@@ -278,7 +278,8 @@ def test_state_ok_is_the_numpy_test():
 
 def test_cache_failure_falls_back_to_compiling_in_memory(tmp_path):
     # A cache that fails on load and save (as an unreadable or full disk would) must not stop
-    # classification: the kernels are compiled in memory instead.
+    # classification, the analytic model or the hybrid engine: the kernels are compiled in
+    # memory instead.
     code = """
 import numba.core.caching as caching
 def fail(*args, **kwargs):
@@ -296,6 +297,17 @@ d.qpos[1] = -1e-4
 mujoco.mj_forward(m, d)
 cl = ContactClassifier(m)
 assert cl.classify(d) is reference_contact.classify(cl, d)
+# the analytic model's compiled dynamics and the hybrid engine's compiled impact too
+import numpy as np
+from tiltbot_mj import hybrid
+from tiltbot_mj.hybrid.modes import Mode
+from tiltbot_mj.model.analytic import AnalyticModel
+am = AnalyticModel()
+M = am.mass_matrix(np.full(8, 0.3))
+assert np.allclose(M, M.T) and np.all(np.linalg.eigvalsh(M) > 0)
+dyn = hybrid.HybridSimulator(hybrid.analytic_model(m)).dynamics
+qd_plus, _ = dyn.impact(Mode("tilted", foot=0, point=1, z=1), np.full(8, 0.3), np.ones(8))
+assert np.all(np.isfinite(qd_plus))
 print("ok", cl.classify(d).z)
 """
     tests = str(pathlib.Path(__file__).resolve().parents[1])
