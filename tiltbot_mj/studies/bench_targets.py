@@ -9,8 +9,9 @@ the two sides of a ratio run alternately so that load on the machine hits both a
     (``d.ctrl[:] = tau`` per control step, then the physics steps of the step): the floor of any
     MuJoCo-driven loop. Target <= 10x, goal <= 5x.
 ``analyze_walk``
-    ``tiltbot analyze walk`` (the hybrid engine's fixed point and Floquet multipliers) ÷ the same
-    bare walk. Target <= 90x (about 25 s), goal <= 45x (about 10 s).
+    ``tiltbot analyze walk`` (the hybrid engine's fixed point and Floquet multipliers, its
+    perturbed runs on its default 2 worker processes) ÷ the same bare walk, one run.
+    Target <= 90x (about 25 s), goal <= 45x (about 10 s).
 ``analytic``
     ``AnalyticModel.mass_matrix(q) + bias(q, qd)`` per call ÷ Pinocchio's ``crba`` + ``rnea``
     (qdd = 0) on the same robot (:mod:`tiltbot_mj.model.pinocchio`) and states, both from
@@ -226,7 +227,7 @@ def bench_targets(model, closed_loop: dict, quick: bool = False, env_row=None) -
     out: dict = {}
     try:
         sc, bare = _bare_walk(model, quick)
-    except Exception as exc:  # noqa: BLE001 (reported in the row)
+    except Exception as exc:  # reported in the walk rows
         sc = bare = None
         walk_error = f"{type(exc).__name__}: {exc}"
     rows = {
@@ -248,7 +249,7 @@ def bench_targets(model, closed_loop: dict, quick: bool = False, env_row=None) -
             continue
         try:
             row = rows[name]()
-        except Exception as exc:  # noqa: BLE001 (keep the other rows)
+        except Exception as exc:  # keep the other rows
             row = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
         kind, target, goal = TARGETS[name]
         value = row.get("ratio")
