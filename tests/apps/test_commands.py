@@ -29,6 +29,7 @@ from test_cli import REPO, error_lines, interrupt_mid_run, run_cli, run_proc, sn
 from tiltbot_mj.model import paths
 from tiltbot_mj.sim import io, rollout, scenario
 from tiltbot_mj.studies import sweep
+from tiltbot_mj.studies.bench_targets import ROWS
 
 
 def _one_error_line(err: str) -> str:
@@ -581,14 +582,7 @@ def test_bench_prints_its_table():
         assert words in line or "failed" in line or "not available" in line, line
     target_rows = [ln for ln in rows if ln.startswith("    ")]
     names = [ln.split(":")[0].strip() for ln in target_rows]
-    assert names == [
-        "hybrid_walk",
-        "analyze_walk",
-        "analytic",
-        "closed_loop",
-        "env_overhead",
-        "sweep",
-    ]
+    assert names == list(ROWS)  # every row of the targets, in order (their contract: test_bench)
     for ln in target_rows:  # a verdict, or why the row was not measured
         assert re.search(r"target (met|NOT met), goal (met|NOT met)$", ln) or (
             ln.startswith("    analyze_walk: not run with --quick")
