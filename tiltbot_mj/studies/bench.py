@@ -206,6 +206,42 @@ def bench_analytic(model, quick: bool = False) -> dict:
         "mujoco_forward_us": t_fw,
         "calls": calls,
         "agree": agree,
+        "pinocchio": _beside_pinocchio(model, am, analytic, qs, qds, repeats),
+    }
+
+
+def _beside_pinocchio(model, am, analytic, qs, qds, repeats: int) -> dict:
+    """``analytic()`` (M + N + G on the states ``qs``, ``qds``) beside Pinocchio's ``crba`` +
+    ``rnea`` (qdd = 0) on the same robot and states, microseconds per call;
+    ``{"available": false}`` without Pinocchio (the ``bench`` extra)."""
+    from tiltbot_mj.model import pinocchio as pinmodel
+
+    if not pinmodel.available():
+        return {"available": False, "error": 'Pinocchio missing: pip install "tiltbot_mj[bench]"'}
+    import pinocchio as pin
+
+    pm, pd = pinmodel.from_mjmodel(model)
+    zero = np.zeros(8)
+
+    def pinocchio():
+        for q, qd in zip(qs, qds):
+            pin.crba(pm, pd, q)
+            pin.rnea(pm, pd, q, qd, zero)
+
+    M = pin.crba(pm, pd, qs[0])
+    M = np.triu(M) + np.triu(M, 1).T
+    agree = bool(
+        np.allclose(am.mass_matrix(qs[0]), M, atol=1e-12)
+        and np.allclose(am.bias(qs[0], qds[0]), pin.rnea(pm, pd, qs[0], qds[0], zero), atol=1e-10)
+    )
+    t_a, t_p = (t / len(qs) * 1e6 for t in _best_pair(analytic, pinocchio, repeats))
+    return {
+        "available": True,
+        "analytic_us": t_a,
+        "pinocchio_us": t_p,
+        "ratio": t_a / t_p,
+        "version": pin.__version__,
+        "agree": agree,
     }
 
 
@@ -505,7 +541,7 @@ def run_all(quick: bool = False, env_row=None) -> dict:
             result[name] = fn()
         except Exception as exc:  # keep the other measurements
             result[name] = {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
-    result["targets"] = bench_targets(model, result["closed_loop"], quick, env_row)
+    result["targets"] = bench_targets(model, result, quick, env_row)
     cl, sw = result["closed_loop"], result["sweep"]
     result["goals"] = {
         "closed_loop_ratio": goal(cl.get("ratio"), GOALS["closed_loop_ratio_max"], "max"),

@@ -15,7 +15,8 @@ the two sides of a ratio run alternately so that load on the machine hits both a
 ``analytic``
     ``AnalyticModel.mass_matrix(q) + bias(q, qd)`` per call ÷ Pinocchio's ``crba`` + ``rnea``
     (qdd = 0) on the same robot (:mod:`tiltbot_mj.model.pinocchio`) and states, both from
-    Python. Target <= 1.5x, goal <= 1x. ``{"available": false}`` without Pinocchio
+    Python (measured in the ``analytic`` section, its ``pinocchio`` part).
+    Target <= 1.5x, goal <= 1x. ``{"available": false}`` without Pinocchio
     (``pip install "tiltbot_mj[bench]"``).
 ``closed_loop``
     The closed-loop stepover per physics step ÷ bare (from the ``closed_loop`` section).
@@ -145,52 +146,6 @@ def row_analyze_walk(model, sc, bare, repeats: int) -> dict:
     }
 
 
-def row_analytic(model, quick: bool) -> dict:
-    """The analytic model's M + N + G beside Pinocchio's crba + rnea, us per call."""
-    from tiltbot_mj.model import pinocchio as pinmodel
-    from tiltbot_mj.model.analytic import AnalyticModel
-
-    if not pinmodel.available():
-        return {"available": False, "error": 'Pinocchio missing: pip install "tiltbot_mj[bench]"'}
-    import pinocchio as pin
-
-    am = AnalyticModel.from_mjmodel(model)
-    pm, pd = pinmodel.from_mjmodel(model)
-    calls, repeats = (500, 2) if quick else (20000, 5)
-    rng = np.random.default_rng(0)
-    qs = rng.uniform(-np.pi, np.pi, (calls, 8))
-    qds = rng.uniform(-10, 10, (calls, 8))
-    zero = np.zeros(8)
-    states = list(zip(qs, qds))
-
-    def analytic():
-        for q, qd in states:
-            am.mass_matrix(q)
-            am.bias(q, qd)
-
-    def pinocchio():
-        for q, qd in states:
-            pin.crba(pm, pd, q)
-            pin.rnea(pm, pd, q, qd, zero)
-
-    M = pin.crba(pm, pd, qs[0])
-    M = np.triu(M) + np.triu(M, 1).T
-    agree = bool(
-        np.allclose(am.mass_matrix(qs[0]), M, atol=1e-12)
-        and np.allclose(am.bias(qs[0], qds[0]), pin.rnea(pm, pd, qs[0], qds[0], zero), atol=1e-10)
-    )
-    t_a, t_p = (t / calls * 1e6 for t in best_pair(analytic, pinocchio, repeats))
-    return {
-        "available": True,
-        "analytic_us": t_a,
-        "pinocchio_us": t_p,
-        "ratio": t_a / t_p,
-        "pinocchio": pin.__version__,
-        "agree": agree,
-        "calls": calls,
-    }
-
-
 def row_sweep(quick: bool) -> dict:
     """The same sweep of full-length walks on 1 and 2 workers: the jobs' phase, best of
     ``repeats``."""
@@ -218,9 +173,11 @@ def row_sweep(quick: bool) -> dict:
     }
 
 
-def bench_targets(model, closed_loop: dict, quick: bool = False, env_row=None) -> dict:
+def bench_targets(model, sections: dict, quick: bool = False, env_row=None) -> dict:
     """Every row of the module docstring (a row that raises is ``{"error": ...}``), each with
-    its ``target`` and ``goal`` verdicts. ``env_row(quick) -> dict``: the ``env_overhead`` row,
+    its ``target`` and ``goal`` verdicts; ``sections``: the other sections of ``tiltbot bench``
+    (the ``closed_loop`` row and the ``analytic`` one, its ``pinocchio`` part, come from them).
+    ``env_row(quick) -> dict``: the ``env_overhead`` row,
     measured by the layer that owns the environments (``tiltbot_mj.apps.bench``); without it
     the row is not measured."""
     repeats = 1 if quick else 3
@@ -233,8 +190,10 @@ def bench_targets(model, closed_loop: dict, quick: bool = False, env_row=None) -
     rows = {
         "hybrid_walk": lambda: row_hybrid_walk(model, sc, bare, repeats),
         "analyze_walk": lambda: row_analyze_walk(model, sc, bare, 1),
-        "analytic": lambda: row_analytic(model, quick),
-        "closed_loop": lambda: {"ratio": closed_loop["ratio"]},
+        "analytic": lambda: dict(
+            sections["analytic"].get("pinocchio", {"error": "the analytic section did not run"})
+        ),
+        "closed_loop": lambda: {"ratio": sections["closed_loop"]["ratio"]},
         "env_overhead": lambda: (
             env_row(quick) if env_row else {"error": "measured by tiltbot bench only"}
         ),
