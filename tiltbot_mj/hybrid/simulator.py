@@ -68,6 +68,7 @@ from tiltbot_mj.hybrid.modes import (
     release,
 )
 from tiltbot_mj.hybrid.options import HybridOptions
+from tiltbot_mj.hybrid.quiet import QuietInterval
 from tiltbot_mj.hybrid.record import HybridTrajectory, RunRecord, SimulationStop
 from tiltbot_mj.hybrid.switching import SmoothSwitch
 from tiltbot_mj.model.analytic import AnalyticModel
@@ -316,6 +317,7 @@ class _Run:
             self.am, self.dyn, self.forces, self.coulomb, self.opt, self.record
         )
         self.touchdown = Touchdown(self.am, self.dyn, self.coulomb, self.opt, self.record)
+        self.quiet = QuietInterval(self.dyn, self.opt, self.coulomb, sim.tableau)
         self.steps = 0
         self.mode = None
         self.fell, self.fall_time = False, math.nan
@@ -435,6 +437,14 @@ class _Run:
                     "cannot be resolved there"
                 )
             mode = self.mode = self.switch.consistent(t, self.mode, q, qd, tau)
+            if segments == 1:  # the common case, an interval no event interrupts: compiled
+                done = self.quiet(t, t1, mode, q, qd, tau)
+                if done is not None:
+                    q, qd, nsteps, cone = done
+                    self.steps += nsteps
+                    if cone is not None:
+                        self.record.cone(t, cone)
+                    return self.dyn.project(mode, q, qd)
             t, q, qd, fired = self._segment(t, t1, mode, q, qd, tau)
             if not fired:
                 q, qd = self.dyn.project(mode, q, qd)

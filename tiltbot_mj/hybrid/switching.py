@@ -67,13 +67,26 @@ class SmoothSwitch:
     ):
         self.am, self.dyn, self.forces, self.coulomb = am, dyn, forces, coulomb
         self.opt, self.record = opt, record
+        self._fixed = (None, None)  # (mode, (t, q, qd, tau)) last found consistent as it was
 
     def consistent(self, t, mode: Mode, q, qd, tau) -> Mode:
         """Re-pick smoothly while the mode's forces are inconsistent: release the edge with
         the most negative normal force and solve again (a flat foot tilts about its other
         edge, a tilted foot lifts off); with sliding friction, a sticking contact outside the
         cone starts to slide and a sliding contact at rest sticks again if it can
-        (:meth:`Coulomb.step`). At most 8 steps."""
+        (:meth:`Coulomb.step`). At most 8 steps.
+
+        A mode found consistent unchanged is remembered with its arguments: the same call
+        again (the run loop's check, then its control interval's, at one instant) returns it
+        without solving again (the test is deterministic in its arguments)."""
+        key = (t, q.tobytes(), qd.tobytes(), tau.tobytes())
+        if self._fixed[0] is mode and self._fixed[1] == key:
+            return mode
+        new = self._consistent(t, mode, q, qd, tau)
+        self._fixed = (mode, key) if new is mode else (None, None)
+        return new
+
+    def _consistent(self, t, mode: Mode, q, qd, tau) -> Mode:
         for _ in range(8):
             if mode.kind == FLIGHT:
                 return mode
