@@ -1,5 +1,7 @@
 """Compiled KKT system of the hybrid engine (numba): eq. (4) and the impact matrix, assembled
-and solved in one call per integrator stage.
+and solved in one call per integrator stage; the Runge-Kutta step of a contact mode; and a
+whole control interval that no event interrupts, with the event functions of
+``tiltbot_mj.hybrid.events`` (:func:`quiet_interval`, used by ``tiltbot_mj.hybrid.quiet``).
 
 The law is that of :mod:`tiltbot_mj.hybrid.dynamics` (its module docstring): per mode
 
@@ -350,6 +352,26 @@ def _offset(g0, slack):
 
 
 @_jit
+def event_offsets(raw, nt, nf, nfall, fric, cfg, d, on):
+    """The offsets ``d`` of the event functions of a segment that starts at ``raw`` (their
+    :func:`event_raw` values; the event function is ``raw + d``) and ``on`` (bool), the ones
+    that can fire, as ``events.EventSurfaces`` sets them up: ``nt`` touchdowns, ``nf`` forces
+    (offset by the settle force in a settled mode), ``nfall`` fall clearances (only those above
+    ``fall_height``), then the ``fric`` rows."""
+    base = cfg[FORCE_BASE]
+    for i in range(nt):
+        d[i] = _offset(raw[i], cfg[TOUCH_SLACK])
+    for i in range(nt, nt + nf):
+        d[i] = base + _offset(raw[i] + base, cfg[FORCE_SLACK])
+    for i in range(nt + nf, nt + nf + nfall):
+        d[i] = -cfg[FALL_HEIGHT]
+        on[i] = raw[i] - cfg[FALL_HEIGHT] > 0
+    for i in range(fric.shape[0]):
+        j = nt + nf + nfall + i
+        d[j] = _offset(raw[j], cfg[STICK_SLACK] if fric[i, 3] != 0 else cfg[FORCE_SLACK])
+
+
+@_jit
 def quiet_interval(
     t0, t1, y0, K, A, B, C, n, expo, E, E3, E5, dop, rtol, atol,
     tau_full, coef, parts, ja, mu, touch, force, fric, fall_pts, cfg, y_out, info,
@@ -361,11 +383,12 @@ def quiet_interval(
 
     ``y0`` (16,) the start; ``K`` (n + 1, 16) work space; the tableau and the mode as for
     :func:`rk_step`; ``touch``, ``force`` (int64) the edges of the touchdown and force events,
-    ``fric`` (int64 (n, 4)), ``fall_pts`` and ``cfg`` as for :func:`event_raw`. Returns 0 when the interval reached t1 with no event
-    surface crossed (``y_out`` (16,) the state at t1, ``info[0]`` the accepted steps,
-    ``info[1]`` the cone margin at t0 if the cone is on), else 1 and nothing usable: an event
-    fired, the step size collapsed, or there is no event function (the caller integrates the
-    interval itself).
+    ``fric`` (int64 (n, 4)), ``fall_pts`` and ``cfg`` as for :func:`event_raw`.
+
+    Returns 0 when the interval reached t1 with no event surface crossed (``y_out`` (16,) the
+    state at t1, ``info[0]`` the accepted steps, ``info[1]`` the cone margin at t0 if the cone
+    is on), else 1 and nothing usable: an event fired, the step size collapsed, or there is no
+    event function (the caller integrates the interval itself).
     """
     m = 2 * NQ
     out = np.empty(2 * NQ + 6)
@@ -381,18 +404,7 @@ def quiet_interval(
               fall_pts, cfg, f, raw)  # fmt: skip
     d = np.zeros(ng)
     on = np.ones(ng, np.bool_)
-    nt, nf, nfall = touch.shape[0], force.shape[0], fall_pts.shape[0] + 4
-    base = cfg[FORCE_BASE]
-    for i in range(nt):
-        d[i] = _offset(raw[i], cfg[TOUCH_SLACK])
-    for i in range(nt, nt + nf):
-        d[i] = base + _offset(raw[i] + base, cfg[FORCE_SLACK])
-    for i in range(nt + nf, nt + nf + nfall):
-        d[i] = -cfg[FALL_HEIGHT]
-        on[i] = raw[i] - cfg[FALL_HEIGHT] > 0
-    for i in range(fric.shape[0]):
-        j = nt + nf + nfall + i
-        d[j] = _offset(raw[j], cfg[STICK_SLACK] if fric[i, 3] != 0 else cfg[FORCE_SLACK])
+    event_offsets(raw, touch.shape[0], force.shape[0], fall_pts.shape[0] + 4, fric, cfg, d, on)
     cone0 = raw[ng - 1] if cfg[CONE_ON] != 0.0 else 0.0
     n_on = 0
     for i in range(ng):
