@@ -201,7 +201,7 @@ def test_singular_kkt_matrix_raises(am):
 @pytest.mark.parametrize("method", ["DOP853", "RK45", "RK23"])
 @pytest.mark.parametrize(
     "mode",
-    [_single("tilted", 1), _single("flat", 2), _single("tilted", 0, slip=-1)]
+    [_single("tilted", 1), _single("flat", 2), _single("tilted", 0, slip=-1), Mode("flight")]
     + [Mode("double", z=-1, parts=(_single("flat", 0), _single("tilted", 3)))],
     ids=lambda m: f"{m.kind}-{m.point}-{m.slip}",
 )
@@ -243,13 +243,13 @@ def test_compiled_runge_kutta_step_equals_the_python_step(am, mode, method):
         )
 
 
-def test_compiled_step_is_not_used_in_flight_or_without_compiled_functions(model, am):
+def test_compiled_step_is_not_used_without_compiled_functions(model, am):
     from tiltbot_mj.hybrid import integrator
     from tiltbot_mj.hybrid.dynamics import ModeFlow
 
     tab = integrator.tableau("DOP853")
     dyn = hybrid.HybridSimulator(am).dynamics
-    assert ModeFlow(dyn, Mode("flight"), np.zeros(8)).compiled_step(tab, 1e-9, 1e-9) is None
+    assert ModeFlow(dyn, Mode("flight"), np.zeros(8)).compiled_step(tab, 1e-9, 1e-9) is not None
     dyn_md = hybrid.HybridSimulator(MujocoDynamics(model)).dynamics
     assert ModeFlow(dyn_md, _single("flat", 0), np.zeros(8)).compiled_step(tab, 1e-9, 1e-9) is None
 

@@ -17,6 +17,7 @@ from tiltbot_mj import hybrid
 from tiltbot_mj.hybrid import _kernels, quiet, simulator
 from tiltbot_mj.hybrid.dynamics import NQ, ForceCache, ModeFlow, generalized_torque
 from tiltbot_mj.hybrid.events import EventSurfaces
+from tiltbot_mj.hybrid.modes import Mode
 from tiltbot_mj.sim import rollout
 from tiltbot_mj.sim import scenario as sc
 from tiltbot_mj.sim.log import ARRAY_FIELDS
@@ -48,7 +49,9 @@ def _kernel_events(qi, mode, y0, y1, tau, lam0, lam1):
 
 
 @pytest.mark.parametrize("slip", [True, False], ids=["coulomb", "stick"])
-@pytest.mark.parametrize("mode", _modes(), ids=lambda m: f"{m.kind}-{m.point}-{m.slip}")
+@pytest.mark.parametrize(
+    "mode", _modes() + [Mode("flight")], ids=lambda m: f"{m.kind}-{m.point}-{m.slip}"
+)
 def test_event_functions_equal_the_python_surfaces_in_every_mode(am, mode, slip):
     """``_kernels.event_raw`` + ``event_offsets`` at a state y1 of a segment started at y0 are
     ``EventSurfaces.values`` there, bit for bit (the events that can fire)."""
@@ -82,13 +85,13 @@ def test_event_functions_equal_the_python_surfaces_in_every_mode(am, mode, slip)
 
 def _intervals(model, name, overrides=(), n=300):
     """The quiet-interval requests ``(t, t1, mode, q, qd, tau)`` of the hybrid run of scenario
-    ``name`` in contact modes: every one the quiet path declined and the first ``n`` it took."""
+    ``name``: every one the quiet path declined and the first ``n`` it took."""
     seen, orig = [], quiet.QuietInterval.__call__
     took = [0]
 
     def spy(self, t, t1, mode, q, qd, tau):
         done = orig(self, t, t1, mode, q, qd, tau)
-        if mode.kind != "flight" and (done is None or took[0] < n):
+        if done is None or took[0] < n:
             took[0] += done is not None
             seen.append((t, t1, mode, q.copy(), qd.copy(), tau.copy()))
         return done
@@ -108,6 +111,7 @@ def _intervals(model, name, overrides=(), n=300):
         ("stepover", ("sim.duration=2.2",)),
         ("stepover", ("sim.duration=2.2", "sim.friction='stick'")),
         ("walk", ("sim.duration=2.0",)),
+        ("flight", ()),
     ],
 )
 def test_quiet_interval_equals_the_python_segment(model, am, name, overrides):
@@ -131,7 +135,7 @@ def test_quiet_interval_equals_the_python_segment(model, am, name, overrides):
         np.testing.assert_array_equal(got[1], qd_py)
         assert got[2] == run.steps
         took += 1
-    assert took == 300
+    assert took >= 200  # (the flight scenario has 250 intervals)
     if name in ("drop_edge", "walk"):  # touchdowns and releases inside intervals
         assert declined >= 1
 

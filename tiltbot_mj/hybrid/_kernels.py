@@ -376,7 +376,7 @@ def quiet_interval(
     t0, t1, y0, K, A, B, C, n, expo, E, E3, E5, dop, rtol, atol,
     tau_full, coef, parts, ja, mu, touch, force, fric, fall_pts, cfg, y_out, info,
 ):  # fmt: skip
-    """A control interval [t0, t1] in one contact mode that no event
+    """A control interval [t0, t1] in one mode (flight too: no contact rows) that no event
     interrupts, in one call: the steps of ``integrator.integrate`` (:func:`rk_step`, first
     step ``min(t1 - t0, 1 ms)``) with the event functions of ``events.EventSurfaces`` (their
     offsets and the fall points already down left out, as there) tested after each step.

@@ -315,11 +315,12 @@ class ContactDynamics:
         generalized torque ``tau_full`` = S tau (8,): ``(qdd (8,), lam (nforce,))``, ``lam``
         in the full layout (see ``Mode.nforce``; a sliding contact's f_x = -slip mu f_z).
 
-        Flight: Cholesky solve of M qdd = S tau - bias. Contact: one LU solve of the
-        (8 + k)-square KKT system (LAPACK gesv, the routine behind numpy.linalg.solve), by the
-        compiled :func:`tiltbot_mj.hybrid._kernels.contact_rhs` for the analytic model (its
-        compiled functions), else :func:`~tiltbot_mj.hybrid._kernels.kkt_solve` on the
-        model's functions. Raises numpy.linalg.LinAlgError if the matrix is singular.
+        One LU solve of the (8 + k)-square KKT system (LAPACK gesv, the routine behind
+        numpy.linalg.solve; in flight k = 0: M qdd = S tau - bias), by the compiled
+        :func:`tiltbot_mj.hybrid._kernels.contact_rhs` for the analytic model (its compiled
+        functions), else :func:`~tiltbot_mj.hybrid._kernels.kkt_solve` on the model's functions
+        (in flight then a Cholesky solve). Raises numpy.linalg.LinAlgError if the matrix is
+        singular.
         """
         dy, lam = self.flow(mode, ql, qdl, tau_full)
         return dy[NQ:].copy(), lam
@@ -328,7 +329,7 @@ class ContactDynamics:
         """``(y' (16,), lam (nforce,))`` of y = (q, qd) in ``mode`` (:meth:`solve`); ``y'`` is a
         fresh array."""
         fn = self.fn
-        if mode.kind == FLIGHT:
+        if mode.kind == FLIGHT and fn.coef is None:
             ql, qdl = list(q), list(qd)
             M = _fromiter(fn.mass_matrix(ql), _F64, 64)
             M.shape = (NQ, NQ)
@@ -343,6 +344,8 @@ class ContactDynamics:
         out = np.empty(2 * NQ + 6)
         parts = self.parts(mode)
         k = call(self._kernel, q, qd, tau_full, parts, out)
+        if mode.kind == FLIGHT:
+            return out[: 2 * NQ], _EMPTY
         return out[: 2 * NQ], self.expand(mode, out[2 * NQ : 2 * NQ + k])
 
     def _kernel(self, q, qd, tau_full, parts, out) -> int:
@@ -490,10 +493,10 @@ class ModeFlow:
     def compiled_step(self, tab, rtol, atol):
         """The Runge-Kutta step of this flow as one compiled call
         (:func:`tiltbot_mj.hybrid._kernels.rk_step`), for :func:`~tiltbot_mj.hybrid.integrator.
-        integrate`'s ``step``; ``None`` in flight or for a model without compiled functions.
+        integrate`'s ``step``; ``None`` for a model without compiled functions.
         The multipliers at the new state enter the cache (the event functions read them)."""
         dyn, mode = self.dyn, self.mode
-        if mode.kind == FLIGHT or dyn.fn.coef is None:
+        if dyn.fn.coef is None:
             return None
         parts, coef, ja, mu = dyn.parts(mode), dyn.fn.coef, dyn.ja, float(dyn.mu)
         n, tau_full = tab.n, np.ascontiguousarray(self.tau_full, float)

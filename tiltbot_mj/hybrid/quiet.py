@@ -9,9 +9,8 @@ compiled). If any event surface is crossed (or a step fails), the call is discar
 integrates the interval in Python as before, from its start; so the compiled path only ever
 gives the result the Python path gives (the tests compare whole runs bit for bit).
 
-It serves the analytic model (its compiled functions), the contact modes (not flight, whose
-Cholesky solve stays in Python), and the explicit Runge-Kutta methods; anything else takes the
-Python path.
+It serves the analytic model (its compiled functions) in every mode and the explicit
+Runge-Kutta methods; anything else takes the Python path.
 """
 
 from __future__ import annotations
@@ -83,7 +82,7 @@ class QuietInterval:
         cfg[k.TOUCH_SLACK], cfg[k.FORCE_SLACK] = opt.touch_slack, opt.force_slack
         cfg[k.FORCE_BASE] = opt.settle_force if mode.settled else 0.0
         cfg[k.FALL_HEIGHT], cfg[k.MU_F] = opt.fall_height, coulomb.mu
-        cone_on = opt.mu is not None and not coulomb.slip_on
+        cone_on = opt.mu is not None and mode.kind != FLIGHT and not coulomb.slip_on
         cfg[k.MU_CONE], cfg[k.CONE_ON] = (float(opt.mu), 1.0) if cone_on else (0.0, 0.0)
         cfg[k.DOUBLE] = float(mode.kind == DOUBLE)
         cfg[k.FOOT_H] = self.dyn.fn.foot_height
@@ -93,7 +92,7 @@ class QuietInterval:
         return spec
 
     def __call__(self, t, t1, mode: Mode, q, qd, tau):
-        if not self.on or mode.kind == FLIGHT or self.coulomb.muted:
+        if not self.on or self.coulomb.muted:
             return None
         touch, force, fric, cfg, cone_on = self._spec(mode)
         dyn, tab, opt = self.dyn, self.tab, self.opt
