@@ -207,3 +207,36 @@ def test_a_periodic_cosine_scenario_has_a_section_too():
     assert sm.approach.z[int(round(sm.t_s / sm.dt))] == 2
     rm = analyze.ReturnMap(m, sc)
     assert rm.t_loop == sc.trajectory.t_start
+
+
+def test_chord_newton_converges_and_returns_the_jacobian_at_its_last_point():
+    """``floquet.newton`` on P(x) = x* + A (x - x*) + (x - x*)^2 / 2 (elementwise), whose
+    Jacobian A + diag(x - x*) is known: every step uses the start's Jacobian (chord steps), the
+    residual falls to rounding, and the Jacobian returned is evaluated once, at the last point."""
+    rng = np.random.default_rng(2)
+    n = 4
+    xs = rng.normal(size=n)
+    A = 0.3 * rng.normal(size=(n, n))
+
+    def P(x):
+        e = x - xs
+        return xs + A @ e + 0.5 * e**2
+
+    def J(x):
+        return A + np.diag(x - xs)
+
+    calls = []
+
+    def jacobian(x):
+        calls.append(x.copy())
+        return J(x), None
+
+    x0 = xs + 1e-3 * rng.normal(size=n)
+    x, fx, res, jac, log = floquet.newton(P, jacobian, x0, P(x0), (J(x0), None), 4)
+    assert len(log) >= 2 and res < 1e-12 and res == log[-1][1]
+    assert np.linalg.norm(x - xs) < 1e-11
+    assert len(calls) == 1 and np.array_equal(calls[0], x)
+    np.testing.assert_array_equal(jac[0], J(x))
+    # each chord step cuts the residual by the Jacobian's change over the steps (~1e-3 here)
+    r0 = np.linalg.norm(P(x0) - x0)
+    assert log[0][1] < 1e-2 * r0 and log[1][1] < 1e-2 * log[0][1]

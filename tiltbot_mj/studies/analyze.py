@@ -51,9 +51,9 @@ Measured (walk.toml, hybrid engine, ``tiltbot analyze walk --json``): the correc
 settles onto a period-1 orbit about five cycles after the standing start (section residuals
 0.53, 0.013, 0.022, 0.021, 0.0068, 4e-5, 2.5e-7), so the default section is that of the
 seventh cycle (``cycles = HYBRID_CYCLES = 6``), its phase the middle of the longest flat
-stance of the reference foot (0.485 s). There the residual is 2.5e-7 before and 1.4e-14 after
-two Newton steps; one multiplier is 6.0e-3 (mostly the stance ankle rate beta1_dot), the other
-nine are below 1.1e-8 (below 3.2e-8 at ``eps / 4``): stable. They are ~0 because the orbit
+stance of the reference foot (0.485 s). There the residual is 2.5e-7 before and 1.6e-13 after
+two chord-Newton steps; one multiplier is 6.0e-3 (mostly the stance ankle rate beta1_dot), the other
+nine are below 2.8e-8 (below 4.7e-8 at ``eps / 4``): stable. They are ~0 because the orbit
 resets each period: the joints contract through the PD gains and the flat stance at the
 section leaves no free tilt. (An earlier gait, with a 5 cm margin, had one converged
 multiplier of 9.42, the ankle rate carried from step to step by unplanned heel tilts, and
@@ -65,9 +65,9 @@ multipliers do not converge as ``eps`` shrinks (MuJoCo's return map is not smoot
 scales), so it establishes nothing about stability; ``converged`` reports that.
 
 Fixed point: simulate ``cycles`` periods from the scenario's start (as ``tiltbot run``), take
-the section state there, then Newton steps on ``P(x) - x`` with the finite-difference Jacobian
-(kept only if they shrink the residual); the multipliers are those of the Jacobian at the last
-point, whose residual ``|P(x) - x|`` is reported.
+the section state there, then chord-Newton steps on ``P(x) - x`` with the finite-difference
+Jacobian of the start (kept only if they shrink the residual); the multipliers are those of the
+Jacobian evaluated again at the last point, whose residual ``|P(x) - x|`` is reported.
 """
 
 from __future__ import annotations

@@ -202,14 +202,16 @@ def eigen_modes(vecs, lam) -> list[dict]:
 
 
 def newton(evaluate, jacobian, x, fx, jac, steps: int, fractions=NEWTON_FRACTIONS):
-    """Damped Newton steps on ``P(x) - x`` from ``x`` (n,) with ``fx = P(x)``.
+    """Damped chord-Newton steps on ``P(x) - x`` from ``x`` (n,) with ``fx = P(x)``.
 
     ``evaluate(x) -> P(x)`` (n,) (may raise ValueError: that step size is skipped);
     ``jacobian(x) -> (J (n, n), info)``, ``jac`` its value at ``x``. Each of the ``steps``
-    steps solves ``(J - I) dx = -(P(x) - x)`` and takes the first fraction of ``dx`` in
-    ``fractions`` that lowers the residual ``|P(x) - x|``; none: stop (also on a non-finite or
-    singular ``J``). Returns ``(x, fx, residual, jac, log)``, ``log`` [fraction, residual] per
-    accepted step.
+    steps solves ``(J - I) dx = -(P(x) - x)`` with the start's ``J`` (chord steps: a Jacobian
+    costs 2n runs of the map, and from a start near the fixed point it barely changes over the
+    steps) and takes the first fraction of ``dx`` in ``fractions`` that lowers the residual
+    ``|P(x) - x|``; none: stop (also on a non-finite or singular ``J``). Returns ``(x, fx,
+    residual, jac, log)``: ``jac`` the Jacobian at the returned ``x`` (evaluated there again
+    after a step), ``log`` [fraction, residual] per accepted step.
     """
     n = x.size
     res = float(np.linalg.norm(fx - x))
@@ -236,5 +238,6 @@ def newton(evaluate, jacobian, x, fx, jac, steps: int, fractions=NEWTON_FRACTION
             break
         log.append([frac, r_new])
         x, fx, res = x_new, f_new, r_new
+    if log:
         jac = jacobian(x)
     return x, fx, res, jac, log
