@@ -1,11 +1,14 @@
-"""The compiled quiet interval (``hybrid.quiet``, ``hybrid._kernels.quiet_interval``) against
-the Python path it stands in for.
+"""The compiled quiet interval (``hybrid.quiet``, ``hybrid._kernels.quiet_interval``) and the
+compiled force check (``hybrid._kernels.consistent_as_is``) against the Python paths they stand
+in for.
 
 - its event functions are ``events.EventSurfaces``'s, bit for bit, in every kind of mode (each
   edge tilted, each foot flat, sliding both ways, double support; friction sliding or held);
 - on intervals taken from real runs it gives the Python path's state bit for bit when no event
   fires, and declines every interval in which the Python path finds an event;
-- whole runs with it equal whole runs without it, bit for bit (logs and events).
+- whole runs with it equal whole runs without it, bit for bit (logs and events);
+- the force check keeps a mode exactly where ``SmoothSwitch._consistent`` keeps it, and the
+  forces it leaves in the force cache are the cache's own, bit for bit.
 """
 
 import numpy as np
@@ -176,3 +179,62 @@ def test_whole_runs_with_and_without_the_quiet_path_are_identical(model, name, o
         np.testing.assert_array_equal(getattr(a, key), getattr(b, key), err_msg=key)
     assert (a.steps, a.fell, repr(a.fall_time)) == (b.steps, b.fell, repr(b.fall_time))
     assert len(a.events) > 0 and repr(a.events) == repr(b.events)  # exact floats, NaN too
+
+
+def _check_both_ways(sim, mode, q, qd, tau):
+    """``(kernel verdict, Python keeps the mode, a sliding contact not moving its way faster
+    than stick_vtol)`` on fresh run objects; the forces the kernel primed equal the force
+    cache's own, bit for bit."""
+    run = simulator._Run(sim, None)
+    try:
+        as_is = run.switch._as_is(mode, q, qd, tau)
+    except np.linalg.LinAlgError:
+        return None
+    if mode.kind != "flight":
+        primed = run.forces._val
+        fresh = ForceCache(sim.dynamics)(mode, q, qd, tau)
+        for a, b in zip(primed, fresh):
+            np.testing.assert_array_equal(a, b)
+    run2 = simulator._Run(sim, None)
+    try:
+        kept = run2.switch._consistent(0.0, mode, q, qd, tau) is mode
+    except np.linalg.LinAlgError:
+        return None
+    kept = kept and not run2.record.events
+    at_rest = sim.options.slip_on and any(
+        p.slip and p.slip * run2.coulomb.slip_velocity(p, q, qd) <= sim.options.stick_vtol
+        for p in (mode.parts if mode.kind == "double" else (mode,))
+    )
+    return as_is, kept, at_rest
+
+
+@pytest.mark.parametrize("slip", [True, False], ids=["coulomb", "stick"])
+@pytest.mark.parametrize("mode", _modes(), ids=lambda m: f"{m.kind}-{m.point}-{m.slip}")
+def test_force_check_keeps_a_mode_where_the_python_check_does(am, mode, slip):
+    """Random states in every kind of mode: the kernel keeps the mode exactly when the Python
+    check does (but leaves a sliding contact that does not move its way to Python: its stick
+    test needs another solve)."""
+    sim = hybrid.HybridSimulator(am, mu=MU, slip=slip)
+    for q, qd, tau in _states(6, seed=5):
+        got = _check_both_ways(sim, mode, q, 0.1 * qd, 20 * tau)
+        if got is None:
+            continue
+        as_is, kept, at_rest = got
+        assert as_is == (kept and not at_rest)
+
+
+@pytest.mark.parametrize("name", ["stepover", "walk"])
+def test_force_check_on_the_states_of_a_run(model, am, name):
+    """At the control instants of real runs (mostly consistent states, all kinds of mode the
+    run visits) the kernel and the Python check agree, and the kernel keeps most modes."""
+    sim = hybrid.HybridSimulator(am, mu=hybrid.friction_of(model), slip=True)
+    kept_count = n = 0
+    for t, _, mode, q, qd, tau in _intervals(model, name, ["sim.duration=2.5"], n=400):
+        got = _check_both_ways(sim, mode, q, qd, tau)
+        if got is None or mode.kind == "flight":
+            continue
+        as_is, kept, at_rest = got
+        assert as_is == (kept and not at_rest), (t, mode)
+        kept_count += as_is
+        n += 1
+    assert n > 300 and kept_count > 0.8 * n

@@ -450,3 +450,59 @@ def quiet_interval(
     info[0] = steps
     info[1] = cone0
     return 0
+
+
+@_jit
+def consistent_as_is(q, qd, tau_full, coef, parts, settled, ja, mu, thr, cfg, out, f):
+    """The force check of ``switching.SmoothSwitch.consistent`` in its common case: is the
+    mode consistent as it is, at ``(q, qd)`` (8,) each under ``tau_full`` = S tau (8,)?
+
+    ``parts`` as for :func:`kkt_solve`, ``settled`` (int64 (n,)) each part's Zeno flag and
+    ``settled[n]`` the mode's; ``thr`` the release threshold (``-settle_force`` in a settled
+    mode, else ``-force_slack``); cfg (4,): sliding friction on, its mu, ``force_slack``,
+    ``stick_vtol``. ``out`` (22,) receives :func:`contact_rhs`'s output, ``f`` (4, 2) the edge
+    forces (``dynamics.edge_forces``).
+
+    Returns 1 when the Python check would keep the mode unchanged: no normal force below
+    ``thr`` (a settled tilted mode: its force not positive), no sticking contact loaded and
+    outside the cone, every sliding contact moving faster than ``stick_vtol`` its way; else 0
+    (a switch, or a sliding contact at rest whose stick test needs another solve: the caller
+    runs the Python check). Raises numpy.linalg.LinAlgError for a singular matrix."""
+    k = contact_rhs(q, qd, tau_full, coef, parts, ja, mu, out)
+    e = ak.edge_positions(q, coef)
+    edge_forces(parts, e, out[2 * NQ : 2 * NQ + k], mu, f)
+    n = parts.shape[0]
+    if n == 1 and parts[0, 0] == TILTED_CODE and settled[n] != 0:
+        return 1 if not (f[parts[0, 1], 1] > 0) else 0
+    worst = -1
+    for i in range(n):  # the mode's edges in order, ties to the later one
+        a = parts[i, 1] if parts[i, 0] == TILTED_CODE else 2 * parts[i, 2]
+        for kk in range(a, a + (1 if parts[i, 0] == TILTED_CODE else 2)):
+            if worst < 0 or f[kk, 1] <= f[worst, 1]:
+                worst = kk
+    if not (f[worst, 1] >= thr):
+        return 0
+    if cfg[0] == 0.0:
+        return 1
+    row = np.empty(NQ)
+    for i in range(n):
+        if parts[i, 0] == TILTED_CODE and settled[i] != 0:
+            continue
+        slip = parts[i, 3]
+        if slip == 0:
+            a = parts[i, 1] if parts[i, 0] == TILTED_CODE else 2 * parts[i, 2]
+            fx = 0.0 + f[a, 0]
+            fz = 0.0 + f[a, 1]
+            if parts[i, 0] != TILTED_CODE:
+                fx += f[a + 1, 0]
+                fz += f[a + 1, 1]
+            if fz > 0 and cfg[1] * fz - abs(fx) < -cfg[2]:
+                return 0
+        else:
+            ej = ak.edge_jacobians(q, coef)
+            p16 = 16 * parts[i, 1]
+            for j in range(NQ):
+                row[j] = ej[p16 + j]
+            if not (slip * np.dot(row, qd) > cfg[3]):
+                return 0
+    return 1

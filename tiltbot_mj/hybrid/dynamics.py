@@ -459,6 +459,11 @@ class ForceCache:
         self._key, self._val = key, (qdd, lam, f)
         return self._val
 
+    def prime(self, mode: Mode, q, qd, tau, qdd, lam, f) -> None:
+        """Enter ``(qdd, lam, f)`` computed elsewhere (the same numbers) for ``(q, qd, tau)``."""
+        self._key = (mode, q.tobytes(), qd.tobytes(), tau.tobytes())
+        self._val = (qdd, lam, f)
+
 
 class ModeFlow:
     """The vector field ``y' = (qd, qdd)`` of one mode under a held torque, y = (q, qd) (16,);

@@ -18,6 +18,8 @@ import itertools
 
 import numpy as np
 
+from tiltbot_mj._compile import call
+from tiltbot_mj.hybrid import _kernels
 from tiltbot_mj.hybrid.dynamics import (
     NQ,
     ContactDynamics,
@@ -68,6 +70,10 @@ class SmoothSwitch:
         self.am, self.dyn, self.forces, self.coulomb = am, dyn, forces, coulomb
         self.opt, self.record = opt, record
         self._fixed = (None, None)  # (mode, (t, q, qd, tau)) last found consistent as it was
+        self._specs: dict = {}  # per mode: the parts' Zeno flags and the release threshold
+        self._cfg = np.array(
+            [float(coulomb.slip_on), coulomb.mu, opt.force_slack, opt.stick_vtol], float
+        )
 
     def consistent(self, t, mode: Mode, q, qd, tau) -> Mode:
         """Re-pick smoothly while the mode's forces are inconsistent: release the edge with
@@ -82,9 +88,40 @@ class SmoothSwitch:
         key = (t, q.tobytes(), qd.tobytes(), tau.tobytes())
         if self._fixed[0] is mode and self._fixed[1] == key:
             return mode
+        if self._as_is(mode, q, qd, tau):
+            self._fixed = (mode, key)
+            return mode
         new = self._consistent(t, mode, q, qd, tau)
         self._fixed = (mode, key) if new is mode else (None, None)
         return new
+
+    def _as_is(self, mode: Mode, q, qd, tau) -> bool:
+        """The common case of the check, compiled (``hybrid._kernels.consistent_as_is``, the
+        analytic model): True if :meth:`_consistent` would keep ``mode`` as it is; the forces
+        it solved for enter the force cache. False: run the check in Python."""
+        dyn = self.dyn
+        if mode.kind == FLIGHT or dyn.fn.coef is None:
+            return False
+        spec = self._specs.get(mode)
+        if spec is None:
+            if len(self._specs) > 512:  # the anchors differ from touchdown to touchdown
+                self._specs.clear()
+            settled = [int(p.settled) for p in parts_of(mode)] + [int(mode.settled)]
+            thr = -self.opt.settle_force if mode.settled else -self.opt.force_slack
+            spec = self._specs[mode] = (np.array(settled, np.int64), float(thr))
+        settled, thr = spec
+        out = np.empty(2 * NQ + 6)
+        f = np.zeros((4, 2))
+        args = (q, qd, generalized_torque(tau), dyn.fn.coef, dyn.parts(mode), settled, dyn.ja,
+                float(dyn.mu), thr, self._cfg, out, f)  # fmt: skip
+        try:
+            ok = call(_kernels.consistent_as_is, *args)
+        except np.linalg.LinAlgError:
+            return False  # the Python check raises it with its message
+        k = mode.ncon
+        self.forces.prime(mode, q, qd, tau, out[NQ : 2 * NQ].copy(),
+                          dyn.expand(mode, out[2 * NQ : 2 * NQ + k].copy()), f)  # fmt: skip
+        return bool(ok)
 
     def _consistent(self, t, mode: Mode, q, qd, tau) -> Mode:
         for _ in range(8):
