@@ -11,6 +11,8 @@ in for.
   forces it leaves in the force cache are the cache's own, bit for bit.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 from test_hybrid_kernels import MU, _modes, _states
@@ -238,3 +240,38 @@ def test_force_check_on_the_states_of_a_run(model, am, name):
         kept_count += as_is
         n += 1
     assert n > 300 and kept_count > 0.8 * n
+
+
+@pytest.mark.parametrize("mode", _modes(), ids=lambda m: f"{m.kind}-{m.point}-{m.slip}")
+def test_compiled_projection_equals_the_newton_projection(am, mode):
+    """``ContactDynamics.project`` (``_kernels.project_as_is`` when q is on the constraints)
+    against its Python path ``_project_newton``, bit for bit: on states the Newton steps put
+    on the constraints (the compiled path taken) and on states 1e-9 off them (declined)."""
+    dyn = hybrid.HybridSimulator(am, mu=MU).dynamics
+    taken = 0
+    for q, qd, _ in _states(5, seed=9):
+        # the mode's anchors where its edges are at q, then q moved off and projected back
+        e = am.edge_positions(q)
+        parts = mode.parts if mode.kind == "double" else (mode,)
+        held = tuple(
+            dataclasses.replace(
+                p, anchor=tuple(e[p.point]), angle=float(am.foot_angles(q)[p.foot])
+            )
+            for p in parts
+        )
+        m = dataclasses.replace(mode, parts=held) if mode.kind == "double" else held[0]
+        try:
+            q_on, _ = dyn._project_newton(m, q + 1e-6 * np.cos(np.arange(8.0)), qd)
+            for dq in (0.0, 1e-9):
+                qq = q_on + dq
+                out = np.empty(NQ + 6)
+                k = _kernels.project_as_is(qq, qd, am._coef, dyn.parts(m), dyn.anchors(m),
+                                           dyn.ja, float(dyn.mu), out)  # fmt: skip
+                assert (k == -2) == (dq > 0 or np.max(np.abs(dyn.violation(m, qq))) >= 1e-14)
+                taken += k != -2
+                a, b = dyn.project(m, qq, qd), dyn._project_newton(m, qq, qd)
+                np.testing.assert_array_equal(a[0], b[0])
+                np.testing.assert_array_equal(a[1], b[1])
+        except np.linalg.LinAlgError:
+            continue
+    assert taken >= 2

@@ -506,3 +506,33 @@ def consistent_as_is(q, qd, tau_full, coef, parts, settled, ja, mu, thr, cfg, ou
             if not (slip * np.dot(row, qd) > cfg[3]):
                 return 0
     return 1
+
+
+@_jit
+def project_as_is(q, qd, coef, parts, anchors, ja, mu, out):
+    """``dynamics.ContactDynamics.project`` when ``q`` (8,) already satisfies the mode's
+    position constraints (violation below 1e-14, the Newton loop's stop): the velocity
+    projection of :func:`impact_solve` (frictionless) of ``qd`` (8,). ``anchors`` (n, 3): each
+    part's held point (x, z) and flat angle target.
+
+    Returns -2 (out untouched) when a constraint is violated by 1e-14 or more (or is not a
+    number): the caller's Newton steps are needed; else :func:`impact_solve`'s result."""
+    e = ak.edge_positions(q, coef)
+    a = ak.foot_angles(q, coef)
+    worst = 0.0
+    for i in range(parts.shape[0]):
+        p = parts[i, 1]
+        c = abs(e[2 * p + 1] - anchors[i, 1])
+        if not (c <= worst):
+            worst = c
+        if parts[i, 3] == 0:
+            c = abs(e[2 * p] - anchors[i, 0])
+            if not (c <= worst):
+                worst = c
+        if parts[i, 0] == FLAT_CODE:
+            c = abs(a[parts[i, 2]] - anchors[i, 2])
+            if not (c <= worst):
+                worst = c
+    if not (worst < 1e-14):
+        return -2
+    return impact_solve(q, qd, coef, parts, ja, mu, False, out)

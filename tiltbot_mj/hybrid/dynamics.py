@@ -179,6 +179,7 @@ class ContactDynamics:
         self.ja = np.ascontiguousarray(foot_angle_jacobians, float)
         self.mu = mu
         self._parts: dict = {}
+        self._anchors: dict = {}
 
     def parts(self, mode: Mode) -> np.ndarray:
         """The mode's parts as the compiled kernels take them (``hybrid._kernels``): int64
@@ -193,6 +194,19 @@ class ContactDynamics:
             ).reshape(-1, 4)
             self._parts[mode] = p
         return p
+
+    def anchors(self, mode: Mode) -> np.ndarray:
+        """The parts' held points and flat angle targets as the compiled kernels take them:
+        float (n, 3) rows ``(x, z, angle)`` (cached)."""
+        a = self._anchors.get(mode)
+        if a is None:
+            if len(self._anchors) > 512:
+                self._anchors.clear()
+            a = np.array(
+                [[m.anchor[0], m.anchor[1], m.angle] for m in parts_of(mode)], float
+            ).reshape(-1, 3)
+            self._anchors[mode] = a
+        return a
 
     # ------------------------------------------------------------------ constraints
     def constraints(self, mode: Mode, q, qd=None):
@@ -427,6 +441,20 @@ class ContactDynamics:
         metric of M) and velocity constraints (the M-orthogonal projection)."""
         if mode.kind == FLIGHT:
             return q, qd
+        if self.fn.coef is not None:  # the common case, q on the constraints: one call
+            out = np.empty(NQ + 6)
+            args = (q, qd, self.fn.coef, self.parts(mode), self.anchors(mode), self.ja,
+                    float(self.mu), out)  # fmt: skip
+            try:
+                k = call(_kernels.project_as_is, *args)
+            except np.linalg.LinAlgError:
+                raise np.linalg.LinAlgError("singular impact matrix") from None
+            if k != -2:
+                return q.copy(), (out[:NQ].copy() if k >= 0 else np.full(NQ, np.nan))
+        return self._project_newton(mode, q, qd)
+
+    def _project_newton(self, mode: Mode, q, qd):
+        """:meth:`project` in Python: up to 6 Newton steps, then the velocity projection."""
         q = q.copy()
         for _ in range(6):
             c = self.violation(mode, q)
