@@ -254,9 +254,7 @@ def test_compiled_projection_equals_the_newton_projection(am, mode):
         e = am.edge_positions(q)
         parts = mode.parts if mode.kind == "double" else (mode,)
         held = tuple(
-            dataclasses.replace(
-                p, anchor=tuple(e[p.point]), angle=float(am.foot_angles(q)[p.foot])
-            )
+            dataclasses.replace(p, anchor=tuple(e[p.point]), angle=float(am.foot_angles(q)[p.foot]))
             for p in parts
         )
         m = dataclasses.replace(mode, parts=held) if mode.kind == "double" else held[0]
