@@ -265,3 +265,30 @@ def test_a_blown_up_state_gives_nan_rates_not_an_error(am):
         q, np.zeros(8), np.zeros(8), am._coef, dyn.parts(_single("flat", 0)), dyn.ja, 1.0, out
     )
     assert k == 3 and np.all(np.isnan(out[8 : 16 + k]))
+
+
+@pytest.mark.parametrize("n", [8, 11, 14])
+def test_lu_solve_equals_numpy_solve(n):
+    """``hybrid._kernels.lu_solve`` against numpy.linalg.solve on random matrices of the KKT
+    sizes, also ones that need row swaps (a zero leading block, as the KKT matrix has) and
+    badly scaled ones; an exactly singular matrix raises."""
+    from tiltbot_mj.hybrid import _kernels
+
+    rng = np.random.default_rng(n)
+    for case in range(60):
+        A = rng.normal(size=(n, n))
+        if case % 3 == 1:
+            A[:2, :2] = 0.0  # the pivot must come from below
+        if case % 3 == 2:
+            A *= np.logspace(-4, 4, n)[:, None]
+        b = rng.normal(size=n)
+        x_ref = np.linalg.solve(A, b)
+        K, x = A.copy(), b.copy()
+        _kernels.lu_solve(K, x)
+        cond = np.linalg.cond(A)
+        np.testing.assert_allclose(x, x_ref, rtol=0, atol=1e-14 * cond * np.max(np.abs(x_ref)))
+        np.testing.assert_allclose(A @ x, b, rtol=0, atol=1e-13 * cond * np.max(np.abs(b)))
+    A = rng.normal(size=(n, n))
+    A[3] = A[1]
+    with pytest.raises(np.linalg.LinAlgError):
+        _kernels.lu_solve(A.copy(), np.ones(n))

@@ -73,6 +73,41 @@ def assemble(m, ej, parts, ja, mu, friction, K):
 
 
 @_jit
+def lu_solve(K, rhs):
+    """``K x = rhs`` for a small dense ``K`` (n, n) by Gaussian elimination with partial
+    pivoting (row swaps, the largest pivot of each column, as LAPACK's getrf), in place:
+    ``K`` is overwritten and ``rhs`` becomes ``x``. An exactly zero pivot raises
+    numpy.linalg.LinAlgError (a singular matrix). Without allocation or a library call, so
+    cheaper than numpy.linalg.solve at these sizes (8 to 14)."""
+    n = K.shape[0]
+    for c in range(n):
+        p = c
+        big = abs(K[c, c])
+        for r in range(c + 1, n):
+            v = abs(K[r, c])
+            if v > big:
+                big, p = v, r
+        if big == 0.0:
+            raise np.linalg.LinAlgError("singular matrix")
+        if p != c:
+            for j in range(c, n):
+                K[c, j], K[p, j] = K[p, j], K[c, j]
+            rhs[c], rhs[p] = rhs[p], rhs[c]
+        inv = 1.0 / K[c, c]
+        for r in range(c + 1, n):
+            f = K[r, c] * inv
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    K[r, j] -= f * K[c, j]
+                rhs[r] -= f * rhs[c]
+    for c in range(n - 1, -1, -1):
+        acc = rhs[c]
+        for j in range(c + 1, n):
+            acc -= K[c, j] * rhs[j]
+        rhs[c] = acc / K[c, c]
+
+
+@_jit
 def kkt_solve(m, bias, ej, eb, tau_full, parts, ja, mu, out):
     """The KKT solve of eq. (4): ``out[8:16] = qdd`` and ``out[16:16 + k]`` the multipliers of
     the mode's rows (a sliding part: its normal force only); ``m`` (64,), ``bias`` (8,), ``ej``
@@ -97,16 +132,16 @@ def kkt_solve(m, bias, ej, eb, tau_full, parts, ja, mu, out):
             rhs[r] = 0.0  # the foot angle is linear in q
             r += 1
     if not np.isfinite(np.sum(K) + np.sum(rhs)):
-        # a state that blew up: NaN rates, as the LAPACK solve of non-finite numbers gives
+        # a state that blew up: NaN rates, as a LAPACK solve of non-finite numbers gives
         # (numba's refuses them); the integrator then rejects the step
         for i in range(NQ, NQ + n):
             out[i] = np.nan
         return k
-    x = np.linalg.solve(K, rhs)
+    lu_solve(K, rhs)
     for i in range(NQ):
-        out[NQ + i] = x[i]
+        out[NQ + i] = rhs[i]
     for i in range(k):
-        out[2 * NQ + i] = x[NQ + i]
+        out[2 * NQ + i] = rhs[NQ + i]
     return k
 
 
@@ -144,9 +179,9 @@ def impact_solve(q, qd_minus, coef, parts, ja, mu, friction, out):
         rhs[i] = acc
     if not np.isfinite(np.sum(K) + np.sum(rhs)):
         return -1
-    x = np.linalg.solve(K, rhs)
+    lu_solve(K, rhs)
     for i in range(n):
-        out[i] = x[i]
+        out[i] = rhs[i]
     return k
 
 

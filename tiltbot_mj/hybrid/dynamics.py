@@ -329,8 +329,8 @@ class ContactDynamics:
         generalized torque ``tau_full`` = S tau (8,): ``(qdd (8,), lam (nforce,))``, ``lam``
         in the full layout (see ``Mode.nforce``; a sliding contact's f_x = -slip mu f_z).
 
-        One LU solve of the (8 + k)-square KKT system (LAPACK gesv, the routine behind
-        numpy.linalg.solve; in flight k = 0: M qdd = S tau - bias), by the compiled
+        One LU solve with partial pivoting of the (8 + k)-square KKT system (in flight k = 0:
+        M qdd = S tau - bias), by the compiled
         :func:`tiltbot_mj.hybrid._kernels.contact_rhs` for the analytic model (its compiled
         functions), else :func:`~tiltbot_mj.hybrid._kernels.kkt_solve` on the model's functions
         (in flight then a Cholesky solve). Raises numpy.linalg.LinAlgError if the matrix is
