@@ -308,6 +308,13 @@ assert np.allclose(M, M.T) and np.all(np.linalg.eigvalsh(M) > 0)
 dyn = hybrid.HybridSimulator(hybrid.analytic_model(m)).dynamics
 qd_plus, _ = dyn.impact(Mode("tilted", foot=0, point=1, z=1), np.full(8, 0.3), np.ones(8))
 assert np.all(np.isfinite(qd_plus))
+# a few control intervals of the hybrid engine: its quiet interval, force check, projection
+q0 = np.array([0, 0, 0, 0.25, -0.4, 0.45, -0.4, 0.2])
+tr = hybrid.simulate(hybrid.analytic_model(m), q0, np.zeros(8), None, 0.003, z0=2)
+assert not tr.error and len(tr.t) == 4 and np.all(np.isfinite(tr.q)), tr.error
+from tiltbot_mj.hybrid import _kernels as hk
+assert hk.quiet_interval.signatures and hk.consistent_as_is.signatures
+assert hk.project_as_is.signatures
 print("ok", cl.classify(d).z)
 """
     tests = str(pathlib.Path(__file__).resolve().parents[1])
