@@ -196,11 +196,10 @@ class ContactDynamics:
         return p
 
     def anchors(self, mode: Mode) -> np.ndarray:
-        """The parts' held points and flat angle targets as the compiled kernels take them:
-        float (n, 3) rows ``(x, z, angle)`` (cached)."""
+        """The parts' held points and flat angles, float (n, 3) rows (x, z, angle) (cached)."""
         a = self._anchors.get(mode)
         if a is None:
-            if len(self._anchors) > 512:
+            if len(self._anchors) > 512:  # (the anchors differ from touchdown to touchdown)
                 self._anchors.clear()
             a = np.array(
                 [[m.anchor[0], m.anchor[1], m.angle] for m in parts_of(mode)], float
