@@ -292,3 +292,23 @@ def test_lu_solve_equals_numpy_solve(n):
     A[3] = A[1]
     with pytest.raises(np.linalg.LinAlgError):
         _kernels.lu_solve(A.copy(), np.ones(n))
+
+
+@pytest.mark.parametrize("mode", _modes(), ids=lambda m: f"{m.kind}-{m.point}-{m.slip}")
+def test_compiled_constraint_rank_equals_the_numpy_svd(am, mode):
+    """``_kernels.constraint_svals`` (the analytic model's rank check) against numpy's SVD of
+    ``ContactDynamics.constraints``: the same singular values to rounding, the same rank; and
+    the stretched chain of straight legs in double support loses rank in both."""
+    from tiltbot_mj.hybrid import _kernels
+
+    dyn = hybrid.HybridSimulator(am).dynamics
+    for q, _, _ in _states(4, seed=13):
+        s_ref = np.linalg.svd(dyn.constraints(mode, q)[0], compute_uv=False)
+        s = _kernels.constraint_svals(q, am._coef, dyn.parts(mode), dyn.ja)
+        np.testing.assert_allclose(s, s_ref, rtol=1e-12, atol=1e-14 * s_ref[0])
+        assert dyn.constraint_rank(mode, q) == (
+            int(np.sum(s_ref > 1e-8 * s_ref[0])),
+            pytest.approx(s_ref[-1], rel=1e-10, abs=1e-14 * s_ref[0]),
+        )
+    stretched = Mode("double", z=-1, parts=(_single("flat", 0), _single("flat", 2)))
+    assert dyn.constraint_rank(stretched, np.zeros(8))[0] < stretched.ncon

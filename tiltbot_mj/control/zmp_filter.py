@@ -67,9 +67,9 @@ def _array(name: str, value, shape: tuple) -> np.ndarray:
             f"{name} must have shape {shape}, got {a.shape}; pass {name} for the "
             "8 coordinates (xi, eta, alpha, beta1..beta5) or 5 joints as documented"
         )
-    # a finite a @ a has no NaN or inf in a (it is only the quick test: huge finite values
+    # a finite a.a has no NaN or inf in a (it is only the quick test: huge finite values
     # overflow it and get the elementwise one)
-    if not (math.isfinite(a @ a) or np.isfinite(a).all()):
+    if not (math.isfinite(a.dot(a)) or np.isfinite(a).all()):
         raise ValueError(f"{name} must be finite, got NaN or inf; check the state or the model")
     return a
 

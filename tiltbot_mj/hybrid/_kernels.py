@@ -571,3 +571,28 @@ def project_as_is(q, qd, coef, parts, anchors, ja, mu, out):
     if not (worst < 1e-14):
         return -2
     return impact_solve(q, qd, coef, parts, ja, mu, False, out)
+
+
+@_jit
+def constraint_svals(q, coef, parts, ja):
+    """The singular values (k,), decreasing, of the mode's constraint Jacobian J_c (k, 8) at
+    ``q`` (8,), its rows as ``dynamics.ContactDynamics.constraints`` stacks them (a sticking
+    edge: x and z; a sliding one: z; a flat foot: its angle)."""
+    k = n_rows(parts)
+    J = np.empty((k, NQ))
+    ej = ak.edge_jacobians(q, coef)
+    r = 0
+    for i in range(parts.shape[0]):
+        o = 16 * parts[i, 1]
+        if parts[i, 3] == 0:
+            for j in range(NQ):
+                J[r, j] = ej[o + j]
+            r += 1
+        for j in range(NQ):
+            J[r, j] = ej[o + NQ + j]
+        r += 1
+        if parts[i, 0] == FLAT_CODE:
+            for j in range(NQ):
+                J[r, j] = ja[parts[i, 2], j]
+            r += 1
+    return np.linalg.svd(J, full_matrices=False)[1]

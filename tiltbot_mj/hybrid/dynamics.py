@@ -165,6 +165,28 @@ def zmp(mode: Mode, e: np.ndarray, lam) -> float:
     return float(e[mode.point, 0] + lam[2] / lam[1])
 
 
+def cached(cache: dict, mode: Mode, make):
+    """``make(mode)``, kept in ``cache`` (at most 512 modes: the anchors differ from touchdown to
+    touchdown)."""
+    v = cache.get(mode)
+    if v is None:
+        if len(cache) > 512:
+            cache.clear()
+        v = cache[mode] = make(mode)
+    return v
+
+
+def _part_rows(mode: Mode) -> np.ndarray:
+    code = {TILTED: _kernels.TILTED_CODE, FLAT: _kernels.FLAT_CODE}
+    rows = [[code[m.kind], m.point, m.foot, m.slip] for m in parts_of(mode)]
+    return np.array(rows, np.int64).reshape(-1, 4)
+
+
+def _anchor_rows(mode: Mode) -> np.ndarray:
+    rows = [[m.anchor[0], m.anchor[1], m.angle] for m in parts_of(mode)]
+    return np.array(rows, float).reshape(-1, 3)
+
+
 class ContactDynamics:
     """Constraints, KKT solve and impact map of the modes of one robot.
 
@@ -184,28 +206,11 @@ class ContactDynamics:
     def parts(self, mode: Mode) -> np.ndarray:
         """The mode's parts as the compiled kernels take them (``hybrid._kernels``): int64
         (n, 4) rows ``(kind, point, foot, slip)``, kind 1 tilted, 2 flat (cached)."""
-        p = self._parts.get(mode)
-        if p is None:
-            if len(self._parts) > 512:  # the anchors differ from touchdown to touchdown
-                self._parts.clear()
-            code = {TILTED: _kernels.TILTED_CODE, FLAT: _kernels.FLAT_CODE}
-            p = np.array(
-                [[code[m.kind], m.point, m.foot, m.slip] for m in parts_of(mode)], np.int64
-            ).reshape(-1, 4)
-            self._parts[mode] = p
-        return p
+        return cached(self._parts, mode, _part_rows)
 
     def anchors(self, mode: Mode) -> np.ndarray:
         """The parts' held points and flat angles, float (n, 3) rows (x, z, angle) (cached)."""
-        a = self._anchors.get(mode)
-        if a is None:
-            if len(self._anchors) > 512:  # (the anchors differ from touchdown to touchdown)
-                self._anchors.clear()
-            a = np.array(
-                [[m.anchor[0], m.anchor[1], m.angle] for m in parts_of(mode)], float
-            ).reshape(-1, 3)
-            self._anchors[mode] = a
-        return a
+        return cached(self._anchors, mode, _anchor_rows)
 
     # ------------------------------------------------------------------ constraints
     def constraints(self, mode: Mode, q, qd=None):
@@ -253,11 +258,15 @@ class ContactDynamics:
 
     def constraint_rank(self, mode: Mode, q) -> tuple[int, float]:
         """``(rank, smallest singular value)`` of the mode's constraint Jacobian J_c (k, 8);
-        rank tolerance: singular values below ``1e-8`` times the largest."""
-        J, _ = self.constraints(mode, q)
-        if J.shape[0] == 0:
+        rank tolerance: singular values below ``1e-8`` times the largest (compiled for the
+        analytic model: ``hybrid._kernels.constraint_svals``)."""
+        if mode.kind == FLIGHT:
             return 0, math.inf
-        s = np.linalg.svd(J, compute_uv=False)
+        if self.fn.coef is not None:
+            q = np.ascontiguousarray(q, float)
+            s = call(_kernels.constraint_svals, q, self.fn.coef, self.parts(mode), self.ja)
+        else:
+            s = np.linalg.svd(self.constraints(mode, q)[0], compute_uv=False)
         return int(np.sum(s > 1e-8 * s[0])), float(s[-1])
 
     def check_rank(self, t, mode: Mode, q):

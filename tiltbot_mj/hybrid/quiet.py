@@ -19,7 +19,7 @@ import numpy as np
 
 from tiltbot_mj._compile import call
 from tiltbot_mj.hybrid import _kernels
-from tiltbot_mj.hybrid.dynamics import NQ, ContactDynamics, generalized_torque
+from tiltbot_mj.hybrid.dynamics import NQ, ContactDynamics, cached, generalized_torque
 from tiltbot_mj.hybrid.friction import Coulomb
 from tiltbot_mj.hybrid.modes import DOUBLE, FLIGHT, TILTED, Mode, parts_of
 from tiltbot_mj.hybrid.options import HybridOptions
@@ -61,11 +61,9 @@ class QuietInterval:
         """The mode's event layout (as ``EventSurfaces`` sets it up): touchdown edges, force
         edges, friction rows (int64 (n, 4): a part's edges (-1 none), its point and slip) and
         cfg (cached)."""
-        spec = self._specs.get(mode)
-        if spec is not None:
-            return spec
-        if len(self._specs) > 512:  # the anchors differ from touchdown to touchdown
-            self._specs.clear()
+        return cached(self._specs, mode, self._make_spec)
+
+    def _make_spec(self, mode: Mode):
         opt, coulomb, k = self.opt, self.coulomb, _kernels
         touch = np.array([e for e in range(4) if e not in mode.edges], _I64)
         force = np.zeros(0, _I64)
@@ -87,9 +85,7 @@ class QuietInterval:
         cfg[k.DOUBLE] = float(mode.kind == DOUBLE)
         cfg[k.FOOT_H] = self.dyn.fn.foot_height
         cfg[k.STICK_SLACK] = opt.stick_vtol * 1e-2
-        spec = (touch, force, np.array(fric, _I64).reshape(-1, 4), cfg, cone_on)
-        self._specs[mode] = spec
-        return spec
+        return touch, force, np.array(fric, _I64).reshape(-1, 4), cfg, cone_on
 
     def __call__(self, t, t1, mode: Mode, q, qd, tau):
         if not self.on or self.coulomb.muted:

@@ -332,7 +332,7 @@ class _Run:
             u = np.asarray(u, dtype=float).reshape(NU)
         except (TypeError, ValueError):
             raise ValueError(f"torque(t, q, qd, z) must return 5 numbers, got {u!r}") from None
-        if not (math.isfinite(u @ u) or np.isfinite(u).all()):  # (the quick test first)
+        if not (math.isfinite(u.dot(u)) or np.isfinite(u).all()):  # (the quick test first)
             raise SimulationStop(f"non-finite torque {u} at t = {t:.6f} s in mode z = {z}")
         return u, getattr(self.torque, "last", None)
 

@@ -24,6 +24,7 @@ from tiltbot_mj.hybrid.dynamics import (
     NQ,
     ContactDynamics,
     ForceCache,
+    cached,
     edge_forces,
     generalized_torque,
     zmp,
@@ -102,14 +103,7 @@ class SmoothSwitch:
         dyn = self.dyn
         if mode.kind == FLIGHT or dyn.fn.coef is None:
             return False
-        spec = self._specs.get(mode)
-        if spec is None:
-            if len(self._specs) > 512:  # the anchors differ from touchdown to touchdown
-                self._specs.clear()
-            settled = [int(p.settled) for p in parts_of(mode)] + [int(mode.settled)]
-            thr = -self.opt.settle_force if mode.settled else -self.opt.force_slack
-            spec = self._specs[mode] = (np.array(settled, np.int64), float(thr))
-        settled, thr = spec
+        settled, thr = cached(self._specs, mode, self._as_is_spec)
         out = np.empty(2 * NQ + 6)
         f = np.zeros((4, 2))
         args = (q, qd, generalized_torque(tau), dyn.fn.coef, dyn.parts(mode), settled, dyn.ja,
@@ -122,6 +116,12 @@ class SmoothSwitch:
         self.forces.prime(mode, q, qd, tau, out[NQ : 2 * NQ].copy(),
                           dyn.expand(mode, out[2 * NQ : 2 * NQ + k].copy()), f)  # fmt: skip
         return bool(ok)
+
+    def _as_is_spec(self, mode: Mode):
+        """The parts' Zeno flags and the mode's (int64 (n + 1,)) and the release threshold."""
+        settled = [int(p.settled) for p in parts_of(mode)] + [int(mode.settled)]
+        thr = -self.opt.settle_force if mode.settled else -self.opt.force_slack
+        return np.array(settled, np.int64), float(thr)
 
     def _consistent(self, t, mode: Mode, q, qd, tau) -> Mode:
         for _ in range(8):
