@@ -53,7 +53,7 @@ settles onto a period-1 orbit about five cycles after the standing start (sectio
 seventh cycle (``cycles = HYBRID_CYCLES = 6``), its phase the middle of the longest flat
 stance of the reference foot (0.485 s). There the residual is 2.5e-7 before and 1.6e-13 after
 two chord-Newton steps; one multiplier is 6.0e-3 (mostly the stance ankle rate beta1_dot), the other
-nine are below 2.8e-8 (below 4.7e-8 at ``eps / 4``): stable. They are ~0 because the orbit
+nine are below 1.8e-8 (below 8.4e-8 at ``eps / 4``): stable. They are ~0 because the orbit
 resets each period: the joints contract through the PD gains and the flat stance at the
 section leaves no free tilt. (An earlier gait, with a 5 cm margin, had one converged
 multiplier of 9.42, the ankle rate carried from step to step by unplanned heel tilts, and
