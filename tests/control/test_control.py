@@ -238,14 +238,15 @@ def test_controller_torque_tracks_v_in_every_mode(model, data, z):
 
 def test_state_call_equals_step_and_double_support_holds_last_stance(model, data):
     rng = np.random.default_rng(2)
-    random_state(model, data, rng)
     traj = CosineTrajectory(np.zeros(5), 0.1 * np.ones(5), 1.0, 0.0)
     a = C.Controller(model, traj)
     b = C.Controller(model, traj)
-    for z in (3, None, 5, None, 0):
-        np.testing.assert_allclose(
-            a(0.3, data.qpos, data.qvel, z), b.step(0.3, data, z), atol=1e-10
-        )
+    for _ in range(10):
+        random_state(model, data, rng)
+        for z in (3, None, 5, None, 0, 2):  # bit for bit: __call__ runs only the parts of the
+            # forward pass that the step reads
+            u = a(0.3, data.qpos, data.qvel, z)
+            np.testing.assert_array_equal(u, b.step(0.3, data, z))
     # double support: the last single-support stance foot is held flat
     c = C.Controller(model, traj)
     c.step(0.1, data, None)

@@ -347,12 +347,18 @@ class Controller:
         """Torques (5,) N m for the state ``(q, qd)`` (each (8,)) in mode ``z`` at time ``t``."""
         q = _array("q", q, (NQ,))
         qd = _array("qd", qd, (NQ,))
-        d = self._scratch
+        d, m = self._scratch, self.model
         d.qpos[:] = q
         d.qvel[:] = qd
         d.time = t
-        mujoco.mj_fwdPosition(self.model, d)
-        mujoco.mj_fwdVelocity(self.model, d)
+        # what the step reads, and only that: kinematics (anchors, sites), the centre of mass,
+        # M and the bias forces (the numbers of mj_fwdPosition + mj_fwdVelocity, bit for bit,
+        # without their collision detection and constraints)
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_makeM(m, d)
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_rne(m, d, 0, d.qfrc_bias)
         return self.step(t, d, z)
 
     def _mode(self, z) -> tuple[int, int, int, str | None]:
