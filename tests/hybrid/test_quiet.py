@@ -17,7 +17,6 @@ import numpy as np
 import pytest
 from test_hybrid_kernels import MU, _modes, _states
 
-import tiltbot_mj
 from tiltbot_mj import hybrid
 from tiltbot_mj.hybrid import _kernels, quiet, simulator
 from tiltbot_mj.hybrid.dynamics import NQ, ForceCache, ModeFlow, generalized_torque
@@ -29,12 +28,7 @@ from tiltbot_mj.sim.log import ARRAY_FIELDS
 
 
 @pytest.fixture(scope="module")
-def model():
-    return tiltbot_mj.load_model()
-
-
-@pytest.fixture(scope="module")
-def am(model):
+def am(model):  # ``model``: the session's (tests/conftest.py)
     return hybrid.analytic_model(model)
 
 
