@@ -259,10 +259,20 @@ def test_classifier_matches_reference_along_rollouts(model):
 
 
 def test_state_ok_is_the_numpy_test():
+    """``sim._kernels.state_ok`` against numpy: no watched MuJoCo warning counter above 0 (on a
+    real ``data.warning.number`` view), a finite state and torque, a speed below the limit."""
+    import mujoco
+
+    import tiltbot_mj
+    from tiltbot_mj.sim import rollout
+
     rng = np.random.default_rng(5)
     q, qd, u = rng.standard_normal(8), rng.standard_normal(8), rng.standard_normal(5)
-    for case in range(6):
+    d = mujoco.MjData(tiltbot_mj.load_model())
+    watched = rollout._WATCHED
+    for case in range(8):
         q2, qd2, u2 = q.copy(), qd.copy(), u.copy()
+        d.warning.number[:] = 0
         if case == 1:
             q2[3] = math.nan
         elif case == 2:
@@ -271,9 +281,18 @@ def test_state_ok_is_the_numpy_test():
             qd2[2] = 2e3
         elif case == 4:
             qd2[0] = math.nan
-        expected = np.dot(qd2, qd2) < 1e6 and math.isfinite(np.dot(u2, u2) + q2.sum())
-        assert sim_kernels.state_ok(q2, qd2, u2, 1e6) == expected
-        assert expected == (case in (0, 5))
+        elif case == 6:
+            d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number = 1
+        elif case == 7:  # a warning the loop does not watch
+            d.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL].number = 2
+        w = d.warning.number
+        expected = (
+            not w[watched].any()
+            and np.dot(qd2, qd2) < 1e6
+            and math.isfinite(np.dot(u2, u2) + q2.sum())
+        )
+        assert sim_kernels.state_ok(q2, qd2, u2, 1e6, w, watched) == expected
+        assert expected == (case in (0, 5, 7))
 
 
 def test_cache_failure_falls_back_to_compiling_in_memory(tmp_path):

@@ -9,8 +9,13 @@ from tiltbot_mj._compile import jit as _jit
 
 
 @_jit
-def state_ok(qpos, qvel, tau, max_speed2):
-    """``|qvel|^2 < max_speed2`` and ``qpos``, ``tau`` finite (one test; NaN fails it)."""
+def state_ok(qpos, qvel, tau, max_speed2, warnings, watched):
+    """No MuJoCo warning counter of ``watched`` (indices into ``warnings``, the counters
+    ``data.warning.number``) above 0, ``|qvel|^2 < max_speed2`` and ``qpos``, ``tau`` finite (one
+    test; NaN fails it)."""
+    for i in range(watched.shape[0]):
+        if warnings[watched[i]] != 0:
+            return False
     ss = 0.0
     for i in range(qvel.shape[0]):
         ss += qvel[i] * qvel[i]

@@ -61,6 +61,7 @@ _WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQVEL,
     mujoco.mjtWarning.mjWARN_BADCTRL,
 )
+_WATCHED = np.array([int(w) for w in _WARNINGS], np.int64)
 _WARNING_TEXT = {
     mujoco.mjtWarning.mjWARN_BADQACC: "bad qacc (unstable accelerations)",
     mujoco.mjtWarning.mjWARN_BADQPOS: "bad qpos",
@@ -341,7 +342,8 @@ def _closed_loop(
     forward = mujoco.mj_forward
     classify = classifier.classify
     warn = [d.warning[w] for w in _WARNINGS]
-    state_ok = _state_check()  # |qd|^2 < max_speed2 and q, tau finite
+    warnings = d.warning.number  # MuJoCo's warning counters (a view of mjData)
+    state_ok = _state_check(warnings)  # no warning, |qd|^2 < max_speed2 and q, tau finite
     max_speed2 = MAX_SPEED**2
     ctrl_step = ctrl.step
     qpos, qvel, dctrl = d.qpos, d.qvel, d.ctrl
@@ -381,12 +383,11 @@ def _closed_loop(
         filt[k] = info.filter_active
         bounds[k] = info.bounds
         sat[k] = info.saturated
-        bad = _divergence(warn, qpos, qvel, u, state_ok, max_speed2)
-        if bad:
+        if not state_ok(qpos, qvel, u, max_speed2, warnings, _WATCHED):
             rows = k  # row k is not trustworthy
             error = (
                 f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
-                f"({bad}); lower sim.timestep or the control gains"
+                f"({_divergence(warn, qpos, qvel, u)}); lower sim.timestep or the control gains"
             )
             break
         z_prev = zk
@@ -410,15 +411,12 @@ def _closed_loop(
     )
 
 
-def _divergence(warn, qpos, qvel, u, state_ok, max_speed2) -> str:
-    """Why the step diverged, or ``""``: MuJoCo's warnings first (it resets the state after
-    them), then one cheap test of the numbers (NaN fails every comparison); the reason is only
-    worked out on failure."""
+def _divergence(warn, qpos, qvel, u) -> str:
+    """Why the step failed the compiled state test: MuJoCo's warnings first (it resets the
+    state after them), then the numbers."""
     for wi, wst in enumerate(warn):
         if wst.number:
             return _WARNING_TEXT[_WARNINGS[wi]]
-    if state_ok(qpos, qvel, u, max_speed2):
-        return ""
     if not (np.isfinite(u).all() and np.isfinite(qpos).all() and np.isfinite(qvel).all()):
         return "non-finite state or torque"
     return f"speed above {MAX_SPEED:g} (m or rad)/s"
@@ -461,11 +459,12 @@ def _row_buffers(n_rows: int) -> tuple:
     )
 
 
-def _state_check():
-    """The compiled ``state_ok(qpos, qvel, tau, max_speed2)``, compiled (or loaded from the
-    cache, or compiled in memory when the cache fails) before the loop uses it."""
+def _state_check(warnings):
+    """The compiled ``state_ok(qpos, qvel, tau, max_speed2, warnings, watched)`` for the warning
+    counters ``warnings`` (``data.warning.number``), compiled (or loaded from the cache, or
+    compiled in memory when the cache fails) before the loop uses it."""
     try:
-        _kernels.state_ok(np.zeros(8), np.zeros(8), np.zeros(5), 1.0)
+        _kernels.state_ok(np.zeros(8), np.zeros(8), np.zeros(5), 1.0, warnings, _WATCHED)
     except _kernels.CACHE_ERRORS:
         _kernels.disable_cache()
     return _kernels.state_ok
