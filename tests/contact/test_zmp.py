@@ -101,6 +101,14 @@ def test_meter_class_matches_function_and_reuses_state(model, data):
     state = meter.classifier.classify(data)
     assert meter.measure(data, state) == p
     assert meter.measure(data) == p
+    # one meter on another MjData (its arrays are bound anew), then the first again
+    other = mujoco.MjData(model)
+    place(model, other, "ref", [0.1, -0.2, 0.2, 0.3, 0.0])
+    mujoco.mj_forward(model, other)
+    p_other = measured_zmp(model, other)
+    assert p_other is not None and p_other != p
+    assert meter.measure(other) == p_other
+    assert meter.measure(data) == p
 
 
 def test_zmp_undefined_in_flight_and_double_support(model, data):

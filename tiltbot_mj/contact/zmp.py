@@ -88,6 +88,7 @@ class ZmpMeter:
         self.min_normal_force = (
             1e-6 * weight if min_normal_force is None else float(min_normal_force)
         )
+        self._views = None  # (data, its cfrc_ext, its subtree_com)
 
     def foot_zmp(self, data: mujoco.MjData, foot: int) -> float | None:
         """ZMP (world x, m) of the contact wrench on foot ``foot`` (0 = ref, 1 = opp).
@@ -96,13 +97,15 @@ class ZmpMeter:
         forces were computed). ``None`` if the foot's vertical force is below
         ``min_normal_force``.
         """
-        b = self.foot_bodies[foot]
-        w = data.cfrc_ext[b]
+        views = self._views
+        if views is None or views[0] is not data:  # MjData's arrays are fixed buffers
+            views = self._views = (data, data.cfrc_ext, data.subtree_com)
+        w = views[1][self.foot_bodies[foot]].tolist()
         f_x, f_z = w[3], w[5]
         if not f_z > self.min_normal_force:
             return None
-        c = data.subtree_com[self.root_bodies[foot]]
-        return float(c[0] - (w[1] + c[2] * f_x) / f_z)
+        c = views[2][self.root_bodies[foot]].tolist()
+        return c[0] - (w[1] + c[2] * f_x) / f_z
 
     def measure(self, data: mujoco.MjData, state: ContactState | None = None) -> float | None:
         """ZMP (world x, m) of the stance foot, ``None`` in flight or double support.
