@@ -319,6 +319,38 @@ def edge_forces(parts, e, lam, mu, f):
 
 
 @_jit
+def part_edges(parts, i):
+    """The edges ``(a, b)`` of part ``i`` of ``parts``: a tilted part's edge and -1, a flat
+    foot's two edges."""
+    if parts[i, 0] == TILTED_CODE:
+        return parts[i, 1], -1
+    return 2 * parts[i, 2], 2 * parts[i, 2] + 1
+
+
+@_jit
+def part_force(f, a, b):
+    """``modes.part_force``: (f_x, f_z) of the edge forces ``f`` (4, 2) over a part's edges
+    ``a`` and ``b`` (-1: a tilted part's one edge), summed in that order from 0."""
+    fx = 0.0 + f[a, 0]
+    fz = 0.0 + f[a, 1]
+    if b >= 0:
+        fx += f[b, 0]
+        fz += f[b, 1]
+    return fx, fz
+
+
+@_jit
+def slip_velocity(q, qd, coef, point):
+    """``friction.Coulomb.slip_velocity``: world x velocity of edge ``point`` at ``(q, qd)``
+    (its Jacobian row times qd, by BLAS ddot as numpy's ``@`` there)."""
+    ej = ak.edge_jacobians(q, coef)
+    row = np.empty(NQ)
+    for j in range(NQ):
+        row[j] = ej[16 * point + j]
+    return np.dot(row, qd)
+
+
+@_jit
 def event_raw(q, qd, lam, coef, parts, mu, touch, force, fric, fall_pts, cfg, f, g):
     """The event functions of ``events.EventSurfaces`` at ``(q, qd)`` (8,) each with the
     mode's multipliers ``lam``, before their offsets, into ``g``: edge heights of ``touch``,
@@ -347,23 +379,13 @@ def event_raw(q, qd, lam, coef, parts, mu, touch, force, fric, fall_pts, cfg, f,
     c1 = cfg[FOOT_H] * np.cos(a[1])
     g[n], g[n + 1], g[n + 2], g[n + 3] = e[1] + c0, e[3] + c0, e[5] + c1, e[7] + c1
     n += 4
-    row = np.empty(NQ)
     for i in range(fric.shape[0]):
         slip = fric[i, 3]
         if slip != 0:
-            ej = ak.edge_jacobians(q, coef)
-            p16 = 16 * fric[i, 2]
-            for j in range(NQ):
-                row[j] = ej[p16 + j]
-            g[n] = slip * np.dot(row, qd)  # BLAS ddot, as numpy's ``@`` there
-            n += 1
-            continue
-        fx = 0.0 + f[fric[i, 0], 0]
-        fz = 0.0 + f[fric[i, 0], 1]
-        if fric[i, 1] >= 0:
-            fx += f[fric[i, 1], 0]
-            fz += f[fric[i, 1], 1]
-        g[n] = cfg[MU_F] * fz - abs(fx)
+            g[n] = slip * slip_velocity(q, qd, coef, fric[i, 2])
+        else:
+            fx, fz = part_force(f, fric[i, 0], fric[i, 1])
+            g[n] = cfg[MU_F] * fz - abs(fx)
         n += 1
     if cfg[CONE_ON] != 0.0:
         mu = cfg[MU_CONE]
@@ -511,35 +533,25 @@ def consistent_as_is(q, qd, tau_full, coef, parts, settled, ja, mu, thr, cfg, ou
         return 1 if not (f[parts[0, 1], 1] > 0) else 0
     worst = -1
     for i in range(n):  # the mode's edges in order, ties to the later one
-        a = parts[i, 1] if parts[i, 0] == TILTED_CODE else 2 * parts[i, 2]
-        for kk in range(a, a + (1 if parts[i, 0] == TILTED_CODE else 2)):
-            if worst < 0 or f[kk, 1] <= f[worst, 1]:
+        a, b = part_edges(parts, i)
+        for kk in (a, b):
+            if kk >= 0 and (worst < 0 or f[kk, 1] <= f[worst, 1]):
                 worst = kk
     if not (f[worst, 1] >= thr):
         return 0
     if cfg[0] == 0.0:
         return 1
-    row = np.empty(NQ)
     for i in range(n):
         if parts[i, 0] == TILTED_CODE and settled[i] != 0:
             continue
         slip = parts[i, 3]
         if slip == 0:
-            a = parts[i, 1] if parts[i, 0] == TILTED_CODE else 2 * parts[i, 2]
-            fx = 0.0 + f[a, 0]
-            fz = 0.0 + f[a, 1]
-            if parts[i, 0] != TILTED_CODE:
-                fx += f[a + 1, 0]
-                fz += f[a + 1, 1]
+            a, b = part_edges(parts, i)
+            fx, fz = part_force(f, a, b)
             if fz > 0 and cfg[1] * fz - abs(fx) < -cfg[2]:
                 return 0
-        else:
-            ej = ak.edge_jacobians(q, coef)
-            p16 = 16 * parts[i, 1]
-            for j in range(NQ):
-                row[j] = ej[p16 + j]
-            if not (slip * np.dot(row, qd) > cfg[3]):
-                return 0
+        elif not (slip * slip_velocity(q, qd, coef, parts[i, 1]) > cfg[3]):
+            return 0
     return 1
 
 

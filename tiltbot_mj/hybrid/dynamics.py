@@ -485,8 +485,13 @@ class ForceCache:
         self._key = None
         self._val = None
 
+    @staticmethod
+    def key(mode: Mode, q, qd, tau) -> tuple:
+        """The cache key of a mode at ``(q, qd, tau)``."""
+        return (mode, q.tobytes(), qd.tobytes(), tau.tobytes())
+
     def __call__(self, mode: Mode, q, qd, tau):
-        key = (mode, q.tobytes(), qd.tobytes(), tau.tobytes())
+        key = self.key(mode, q, qd, tau)
         if key == self._key:
             return self._val
         ql = q.tolist()
@@ -497,8 +502,7 @@ class ForceCache:
 
     def prime(self, mode: Mode, q, qd, tau, qdd, lam, f) -> None:
         """Enter ``(qdd, lam, f)`` computed elsewhere (the same numbers) for ``(q, qd, tau)``."""
-        self._key = (mode, q.tobytes(), qd.tobytes(), tau.tobytes())
-        self._val = (qdd, lam, f)
+        self._key, self._val = self.key(mode, q, qd, tau), (qdd, lam, f)
 
 
 class ModeFlow:
