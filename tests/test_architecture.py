@@ -3,7 +3,7 @@ load lazily from a bare ``import tiltbot_mj`` and keep their signatures.
 
 The layers, lowest first (``docs/index.md``)::
 
-    model -> contact -> control, hybrid -> motions -> sim -> studies -> apps
+    model -> contact -> control -> hybrid -> motions -> sim -> studies -> apps
 
 Every import is read from the source (also those inside functions), so a late import that
 reaches up a layer fails here as well.
@@ -21,17 +21,19 @@ import sys
 import pytest
 
 PKG = pathlib.Path(__file__).resolve().parents[1] / "tiltbot_mj"
-# rank of each layer; equal ranks (control, hybrid) must not import each other
+# rank of each layer; the hybrid engine runs the controller (its compiled rows call the
+# control law), so it sits above control
 LAYERS = {
     "_compile": 0,
+    "_mjlib": 0,
     "model": 1,
     "contact": 2,
     "control": 3,
-    "hybrid": 3,
-    "motions": 4,
-    "sim": 5,
-    "studies": 6,
-    "apps": 7,
+    "hybrid": 4,
+    "motions": 5,
+    "sim": 6,
+    "studies": 7,
+    "apps": 8,
 }
 # the package's faces: __init__ (lazy names) and the public-name aliases of deeper modules
 FACES = {"__init__", "__main__", "analytic", "zmp", "env", "gym"}

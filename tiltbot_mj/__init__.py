@@ -2,7 +2,7 @@
 
 The package is layered; lower layers never import upper ones:
 
-    model -> contact -> control, hybrid -> motions -> sim -> studies -> apps
+    model -> contact -> control -> hybrid -> motions -> sim -> studies -> apps
 
 Public names load on first use (PEP 562), so ``import tiltbot_mj`` stays cheap:
 ``tiltbot_mj.load_model``, ``tiltbot_mj.analytic``, ``tiltbot_mj.contact``, ``tiltbot_mj.zmp``,

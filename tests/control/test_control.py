@@ -4,6 +4,7 @@ it has a meaning of its own, and through Controller / ZmpFilter; the numpy refer
 reference_control.py is tested here against MuJoCo (tests/control/test_kernels.py then holds the kernel
 to it)."""
 
+import dataclasses
 import math
 
 import hypothesis.strategies as st
@@ -255,6 +256,38 @@ def test_state_call_equals_step_and_double_support_holds_last_stance(model, data
     c.step(0.1, data, -1)
     assert c.last.constraints == "opp_flat"
     assert math.isnan(c.last.zmp_predicted) and np.all(np.isnan(c.last.bounds))
+
+
+@pytest.mark.parametrize("rule", C.DOUBLE_SUPPORT_RULES)
+def test_compiled_call_equals_the_state_call(model, data, rule):
+    """``K.state_torque`` with ``compiled_call``'s arguments (MuJoCo's forward pass
+    called from compiled code) gives ``Controller.__call__``'s torques and output bit for bit
+    in every mode, a shifted clock included; ``compiled_done`` then leaves the controller as
+    the calls do (``last``, saturation count, the foot held in double support)."""
+    rng = np.random.default_rng(4)
+    traj = CosineTrajectory(np.zeros(5), 0.1 * np.ones(5), 1.0, 0.0)
+    kw = dict(double_support=rule, torque_limit=3.0)
+    a, b = C.Controller(model, traj, **kw), C.Controller(model, traj, **kw)
+    n_sat = 0
+    for i in range(8):
+        random_state(model, data, rng)
+        for z in (3, -1, 5, 1, 0, 2, 6, 4, -1):
+            t = 0.3 + 0.01 * i
+            u = a(t + 0.5, data.qpos, data.qvel, z)
+            got = C.compiled_call(C.ShiftedClock(b, 0.5), z)
+            assert got is not None and got[0] is b and got[1] == 0.5
+            kind, foot, stable, args = got[2:]
+            out = np.empty(K.OUT_SIZE)
+            used = K.state_torque(t + 0.5, kind, foot, stable, data.qpos.copy(),
+                                         data.qvel.copy(), *args, out)  # fmt: skip
+            n_sat += a.last.saturated
+            C.compiled_done(b, t + 0.5, z, out, used, int(a.last.saturated))
+            np.testing.assert_array_equal(out[K.TAU : K.TAU + 5], u)
+            la, lb = a.last, b.last
+            for x, y in zip(dataclasses.astuple(la), dataclasses.astuple(lb)):
+                np.testing.assert_array_equal(x, y)
+            assert a._held_foot == b._held_foot
+    assert a.saturation_count == b.saturation_count == n_sat > 0
 
 
 # -------------------------------------------- the divergence of the fixed-base form, tilted

@@ -331,9 +331,18 @@ assert np.all(np.isfinite(qd_plus))
 q0 = np.array([0, 0, 0, 0.25, -0.4, 0.45, -0.4, 0.2])
 tr = hybrid.simulate(hybrid.analytic_model(m), q0, np.zeros(8), None, 0.003, z0=2)
 assert not tr.error and len(tr.t) == 4 and np.all(np.isfinite(tr.q)), tr.error
+from tiltbot_mj.hybrid import _event_kernels as hev
 from tiltbot_mj.hybrid import _kernels as hk
-assert hk.quiet_interval.signatures and hk.consistent_as_is.signatures
+assert hev.quiet_interval.signatures and hev.consistent_as_is.signatures
 assert hk.project_as_is.signatures
+# and under a controller: the compiled rows, with the control law calling MuJoCo
+from tiltbot_mj.control import Controller
+from tiltbot_mj.control.trajectories import CosineTrajectory
+from tiltbot_mj.hybrid import _rows
+ctrl = Controller(m, CosineTrajectory(q0[3:], 0.01 * np.ones(5), 1.0, 0.0))
+tr = hybrid.simulate(hybrid.analytic_model(m), q0, np.zeros(8), ctrl, 0.003, z0=2)
+assert not tr.error and len(tr.t) == 4 and np.all(np.isfinite(tr.tau)), tr.error
+assert _rows.quiet_rows.signatures
 print("ok", cl.classify(d).z)
 """
     tests = str(pathlib.Path(__file__).resolve().parents[1])

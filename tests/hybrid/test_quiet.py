@@ -1,5 +1,5 @@
-"""The compiled quiet interval (``hybrid.quiet``, ``hybrid._kernels.quiet_interval``) and the
-compiled force check (``hybrid._kernels.consistent_as_is``) against the Python paths they stand
+"""The compiled quiet interval (``hybrid.quiet``, ``hybrid._event_kernels.quiet_interval``) and the
+compiled force check (``hybrid._event_kernels.consistent_as_is``) against the Python paths they stand
 in for.
 
 - its event functions are ``events.EventSurfaces``'s, bit for bit, in every kind of mode (each
@@ -11,6 +11,7 @@ in for.
   forces it leaves in the force cache are the cache's own, bit for bit.
 """
 
+import contextlib
 import dataclasses
 
 import numpy as np
@@ -18,7 +19,7 @@ import pytest
 from test_hybrid_kernels import MU, _modes, _states
 
 from tiltbot_mj import hybrid
-from tiltbot_mj.hybrid import _kernels, quiet, simulator
+from tiltbot_mj.hybrid import _event_kernels, _kernels, quiet, simulator
 from tiltbot_mj.hybrid.dynamics import NQ, ForceCache, ModeFlow, generalized_torque
 from tiltbot_mj.hybrid.events import EventSurfaces
 from tiltbot_mj.hybrid.modes import Mode
@@ -37,13 +38,22 @@ def _kernel_events(qi, mode, y0, y1, tau, lam0, lam1):
     touch, force, fric, cfg, _ = qi._spec(mode)
     dyn = qi.dyn
     parts, coef, mu = dyn.parts(mode), dyn.fn.coef, float(dyn.mu)
-    n = len(touch) + len(force) + len(qi.fall_pts) + 4 + len(fric) + int(cfg[_kernels.CONE_ON])
+    n = (
+        len(touch)
+        + len(force)
+        + len(qi.fall_pts)
+        + 4
+        + len(fric)
+        + int(cfg[_event_kernels.CONE_ON])
+    )
     f = np.zeros((4, 2))
     raw0, raw1, d, on = np.empty(n), np.empty(n), np.zeros(n), np.ones(n, bool)
     for y, lam, raw in ((y0, lam0, raw0), (y1, lam1, raw1)):
         args = (y[:NQ], y[NQ:], lam, coef, parts, mu, touch, force, fric, qi.fall_pts, cfg, f)
-        assert _kernels.event_raw(*args, raw) == n
-    _kernels.event_offsets(raw0, len(touch), len(force), len(qi.fall_pts) + 4, fric, cfg, d, on)
+        assert _event_kernels.event_raw(*args, raw) == n
+    _event_kernels.event_offsets(
+        raw0, len(touch), len(force), len(qi.fall_pts) + 4, fric, cfg, d, on
+    )
     return raw1 + d, on
 
 
@@ -52,7 +62,7 @@ def _kernel_events(qi, mode, y0, y1, tau, lam0, lam1):
     "mode", _modes() + [Mode("flight")], ids=lambda m: f"{m.kind}-{m.point}-{m.slip}"
 )
 def test_event_functions_equal_the_python_surfaces_in_every_mode(am, mode, slip):
-    """``_kernels.event_raw`` + ``event_offsets`` at a state y1 of a segment started at y0 are
+    """``_event_kernels.event_raw`` + ``event_offsets`` at a state y1 of a segment started at y0 are
     ``EventSurfaces.values`` there, bit for bit (the events that can fire)."""
     sim = hybrid.HybridSimulator(am, mu=MU, slip=slip)
     run = simulator._Run(sim, None)
@@ -82,6 +92,18 @@ def test_event_functions_equal_the_python_surfaces_in_every_mode(am, mode, slip)
     assert checked >= 2
 
 
+@contextlib.contextmanager
+def _python_rows():
+    """Runs without the compiled rows (``quiet.QuietRows``, tests/hybrid/test_quiet_rows.py),
+    so that every interval goes through ``_Run._interval`` and its quiet path."""
+    orig = quiet.QuietRows.__call__
+    quiet.QuietRows.__call__ = lambda self, *a: None
+    try:
+        yield
+    finally:
+        quiet.QuietRows.__call__ = orig
+
+
 def _intervals(model, name, overrides=(), n=300):
     """The quiet-interval requests ``(t, t1, mode, q, qd, tau)`` of the hybrid run of scenario
     ``name``: every one the quiet path declined and the first ``n`` it took."""
@@ -97,7 +119,8 @@ def _intervals(model, name, overrides=(), n=300):
 
     quiet.QuietInterval.__call__ = spy
     try:
-        rollout.run(model, sc.load(name, list(overrides)), engine="hybrid")
+        with _python_rows():
+            rollout.run(model, sc.load(name, list(overrides)), engine="hybrid")
     finally:
         quiet.QuietInterval.__call__ = orig
     return seen
@@ -150,7 +173,8 @@ def _run(model, name, overrides, use_quiet):
 
     quiet.QuietInterval.__call__ = counted if use_quiet else (lambda self, *a: None)
     try:
-        log = rollout.run(model, sc.load(name, list(overrides)), engine="hybrid")
+        with _python_rows():
+            log = rollout.run(model, sc.load(name, list(overrides)), engine="hybrid")
     finally:
         quiet.QuietInterval.__call__ = orig
     return log, calls["quiet"]

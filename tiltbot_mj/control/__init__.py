@@ -8,7 +8,12 @@ Layer above :mod:`tiltbot_mj.contact`. Modules:
 - ``_kernels``, ``_trajectory_kernels``: the compiled law, the one implementation of it.
 """
 
-from tiltbot_mj.control.controller import DEFAULT_ERROR_THRESHOLD, Controller, ControlStep
+from tiltbot_mj.control.controller import (
+    DEFAULT_ERROR_THRESHOLD,
+    Controller,
+    ControlStep,
+    ShiftedClock,
+)
 from tiltbot_mj.control.zmp_filter import Correction, ZmpCoefficients, ZmpFilter
 
 __all__ = [
@@ -16,6 +21,7 @@ __all__ = [
     "ControlStep",
     "Correction",
     "DEFAULT_ERROR_THRESHOLD",
+    "ShiftedClock",
     "ZmpCoefficients",
     "ZmpFilter",
 ]

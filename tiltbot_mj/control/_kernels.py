@@ -38,6 +38,7 @@ import math
 
 import numpy as np
 
+from tiltbot_mj import _mjlib
 from tiltbot_mj._compile import CACHE_ERRORS, call, disable_cache  # noqa: F401 (used by the callers)
 from tiltbot_mj._compile import jit as _jit
 from tiltbot_mj.control._trajectory_kernels import eval_blend, eval_cosine
@@ -520,3 +521,29 @@ def controller_step(
     out[BOUNDS + 1] = b_upper
     out[ERR] = error_norm
     return foot
+
+
+@_jit
+def state_torque(t, kind, foot, stable, q, qd, mptr, dptr, M, cfg, traj, tbuf, views, out):
+    """:meth:`Controller.__call__ <tiltbot_mj.control.Controller.__call__>` in one call: the
+    state ``q``, ``qd`` (8,) written into the MjData at ``dptr`` (of the model at ``mptr``),
+    the parts of MuJoCo's forward pass the step reads (``mj_kinematics``, ``mj_comPos``,
+    ``mj_makeM``, ``mj_comVel``, ``mj_rne`` into ``qfrc_bias``, then ``mj_fullM`` into ``M``
+    (8, 8)), called through :mod:`tiltbot_mj._mjlib`, then :func:`controller_step`.
+
+    ``views`` is the tuple ``(qfrc_bias, qpos, qvel, xanchor, site_xpos, subtree_com)`` of that
+    MjData's arrays. Returns the foot used, as :func:`controller_step`."""
+    bias, qpos, qvel, xanchor, site_xpos, subtree_com = views
+    for i in range(qpos.shape[0]):
+        qpos[i] = q[i]
+        qvel[i] = qd[i]
+    _mjlib.mj_kinematics(mptr, dptr)
+    _mjlib.mj_comPos(mptr, dptr)
+    _mjlib.mj_makeM(mptr, dptr)
+    _mjlib.mj_comVel(mptr, dptr)
+    _mjlib.mj_rne(mptr, dptr, 0, bias.ctypes.data)
+    _mjlib.mj_fullM(mptr, dptr, M.ctypes.data)
+    return controller_step(
+        t, kind, foot, stable, M, bias, qpos, qvel, xanchor, site_xpos, subtree_com, cfg, traj,
+        tbuf, out,
+    )  # fmt: skip

@@ -75,6 +75,7 @@ import math
 import mujoco
 import numpy as np
 
+from tiltbot_mj import _mjlib
 from tiltbot_mj.control import _kernels
 from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory, _check_time
 from tiltbot_mj.control.zmp_filter import (  # noqa: F401 (ZmpFilter et al.: names of this module)
@@ -429,24 +430,10 @@ class Controller:
         if label is None:  # double support: the held foot's flat rows
             self._held_foot = foot
             label = _LABELS[foot] + "flat"
-        k = _kernels
-        tau = out[k.TAU : k.TAU + NU]
-        saturated = float(out[k.SAT]) != 0.0
-        if saturated:
+        self.last = _control_step(t, out, label)
+        if self.last.saturated:
             self.saturation_count += 1
-        self.last = ControlStep(
-            t,
-            tau,
-            out[k.V : k.V + NU],
-            out[k.VN : k.VN + NU],
-            float(out[k.ACTIVE]) != 0.0,
-            saturated,
-            float(out[k.ZMP]),
-            out[k.BOUNDS : k.BOUNDS + 2],
-            float(out[k.ERR]),
-            label,
-        )
-        return tau
+        return self.last.tau
 
     def _bind(self, data):
         """Cache the views of ``data``'s arrays the kernel reads (MjData buffers are fixed)."""
@@ -492,8 +479,89 @@ class Controller:
         self._packed_revision = flt.revision
 
 
+def _control_step(t, out, label) -> ControlStep:
+    """The :class:`ControlStep` of the kernel's output ``out`` (OUT_SIZE,) at t (views of it)."""
+    k = _kernels
+    return ControlStep(
+        t,
+        out[k.TAU : k.TAU + NU],
+        out[k.V : k.V + NU],
+        out[k.VN : k.VN + NU],
+        float(out[k.ACTIVE]) != 0.0,
+        float(out[k.SAT]) != 0.0,
+        float(out[k.ZMP]),
+        out[k.BOUNDS : k.BOUNDS + 2],
+        float(out[k.ERR]),
+        label,
+    )
+
+
+class ShiftedClock:
+    """``torque(t, q, qd, z)`` of a controller whose clock reads ``t + t0`` (a run that
+    starts at t = 0 in the middle of a motion, e.g. the stroboscopic map); ``last`` passed
+    through for the log."""
+
+    def __init__(self, ctrl: Controller, t0: float):
+        self.ctrl, self.t0 = ctrl, float(t0)
+
+    def __call__(self, t, q, qd, z):
+        return self.ctrl(t + self.t0, q, qd, z)
+
+    @property
+    def last(self):
+        return self.ctrl.last
+
+
+def compiled_call(torque, z):
+    """The compiled form of ``torque(t, q, qd, z)`` (:meth:`Controller.__call__`, or a
+    :class:`ShiftedClock`'s) for a loop that calls it at many states in one mode ``z`` (the
+    hybrid engine's quiet rows, :mod:`tiltbot_mj.hybrid.quiet`): ``(ctrl, t_offset, kind,
+    foot, stable, args)``: the controller, the offset of its clock, and the arguments of
+    :func:`tiltbot_mj.control._kernels.state_torque` (at time ``t + t_offset``; ``args`` those
+    after ``q, qd`` and before ``out``). The loop reports back through :func:`compiled_done`.
+
+    None where the compiled form does not apply: not a plain :class:`Controller` (a subclass
+    may change the call), a trajectory that the kernel does not know (evaluated in Python), or
+    MuJoCo's library not loadable from compiled code (:mod:`tiltbot_mj._mjlib`)."""
+    t_offset = 0.0
+    if type(torque) is ShiftedClock:
+        torque, t_offset = torque.ctrl, torque.t0
+    ctrl = torque
+    if type(ctrl) is not Controller or not _mjlib.AVAILABLE:
+        return None
+    traj = ctrl.trajectory
+    if traj is not ctrl._packed_for or ctrl._filter.revision != ctrl._packed_revision:
+        ctrl._pack(traj)
+    if ctrl._traj[0] == 0.0:
+        return None
+    foot, kind, stable, _ = ctrl._mode(z)
+    d = ctrl._scratch
+    views = ctrl._views
+    if views is None or views[0] is not d:
+        views = ctrl._bind(d)
+    args = (ctrl.model._address, d._address, ctrl._M, ctrl._cfg, ctrl._traj, ctrl._tbuf,
+            tuple(views[1:]))  # fmt: skip
+    return ctrl, t_offset, kind, foot, stable, args
+
+
+def compiled_done(ctrl, t, z, out, foot, n_saturated) -> None:
+    """After ``n`` compiled calls of :func:`compiled_call`'s form in mode ``z``, the last at
+    time t (the controller's clock) with output ``out`` (OUT_SIZE,) and foot ``foot``,
+    ``n_saturated`` of them saturated: the controller's state as ``n`` calls of
+    :meth:`Controller.__call__` leave it (``last``, the saturation count, the foot held in
+    double support, the scratch data's time)."""
+    _, _, _, label = ctrl._mode(z)
+    if label is None:
+        ctrl._held_foot = int(foot)
+        label = _LABELS[int(foot)] + "flat"
+    ctrl._scratch.time = t
+    ctrl.saturation_count += int(n_saturated)
+    ctrl.last = _control_step(t, out, label)
+
+
 __all__ = [
     "Controller",
+    "ShiftedClock",
     "ControlStep",
     "ZmpFilter",
     "ZmpCoefficients",

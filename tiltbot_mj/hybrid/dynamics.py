@@ -156,10 +156,13 @@ def zmp(mode: Mode, e: np.ndarray, lam) -> float:
         return float(e[mode.point, 0])
     if mode.kind == DOUBLE:
         f = edge_forces(mode, e.ravel().tolist(), lam)
-        n = f[:, 1]
-        if n.sum() <= 0:
+        num = den = 0.0  # summed in edge order (as the compiled rows, hybrid._rows)
+        for k in range(4):
+            num += f[k, 1] * e[k, 0]
+            den += f[k, 1]
+        if den <= 0:
             return math.nan
-        return float(n @ e[:, 0] / n.sum())
+        return float(num / den)
     if lam[1] <= 0:
         return math.nan
     return float(e[mode.point, 0] + lam[2] / lam[1])

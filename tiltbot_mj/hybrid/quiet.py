@@ -2,7 +2,7 @@
 
 Most control intervals of a run stay in one contact mode from start to end. For those,
 :class:`QuietInterval` integrates the whole interval in one call of
-:func:`tiltbot_mj.hybrid._kernels.quiet_interval`: the Runge-Kutta steps of
+:func:`tiltbot_mj.hybrid._event_kernels.quiet_interval`: the Runge-Kutta steps of
 :func:`tiltbot_mj.hybrid.integrator.integrate` and, after each, the event functions of
 :class:`tiltbot_mj.hybrid.events.EventSurfaces` (the same functions, offsets and directions,
 compiled). If any event surface is crossed (or a step fails), the call is discarded and the run
@@ -18,7 +18,9 @@ from __future__ import annotations
 import numpy as np
 
 from tiltbot_mj._compile import call
-from tiltbot_mj.hybrid import _kernels
+from tiltbot_mj.control import _kernels as _ck
+from tiltbot_mj.control.controller import compiled_call, compiled_done
+from tiltbot_mj.hybrid import _event_kernels, _kernels, _rows
 from tiltbot_mj.hybrid.dynamics import NQ, ContactDynamics, cached, generalized_torque
 from tiltbot_mj.hybrid.friction import Coulomb
 from tiltbot_mj.hybrid.modes import DOUBLE, FLIGHT, TILTED, Mode, parts_of
@@ -64,7 +66,7 @@ class QuietInterval:
         return cached(self._specs, mode, self._make_spec)
 
     def _make_spec(self, mode: Mode):
-        opt, coulomb, k = self.opt, self.coulomb, _kernels
+        opt, coulomb, k = self.opt, self.coulomb, _event_kernels
         touch = np.array([e for e in range(4) if e not in mode.edges], _I64)
         force = np.zeros(0, _I64)
         if not (mode.kind == TILTED and mode.settled):
@@ -99,6 +101,79 @@ class QuietInterval:
                 self.E, self.E3, self.E5, tab.dop, float(opt.rtol), float(opt.atol),
                 generalized_torque(tau), dyn.fn.coef, dyn.parts(mode), dyn.ja, float(dyn.mu),
                 touch, force, fric, self.fall_pts, cfg, y, info)  # fmt: skip
-        if call(_kernels.quiet_interval, *args) != 0:
+        if call(_event_kernels.quiet_interval, *args) != 0:
             return None
         return y[:NQ].copy(), y[NQ:].copy(), int(info[0]), (float(info[1]) if cone_on else None)
+
+
+class QuietRows:
+    """The compiled rows of one run (:func:`tiltbot_mj.hybrid._rows.quiet_rows`): the run
+    loop's control steps in one mode, each with its torque, force check, log row, quiet
+    interval and projection, in one call for as many rows as no switch, event or warning
+    interrupts; the Python path takes over at the row where one does (the tests compare whole
+    runs bit for bit).
+
+    Args:
+      quiet: the run's :class:`QuietInterval`; switch: its smooth switch
+      (``switching.SmoothSwitch``); record: its ``RunRecord``; torque: its torque law (the
+      compiled path needs a plain ``tiltbot_mj.control.Controller`` or a ``ShiftedClock`` of one).
+
+    Call ``rows_(k, T, mode, q, qd, rows)`` (T (n,) the control instants, ``rows`` the log's
+    arrays, ``(q, qd)`` (8,) each the state at ``T[k]``): None (row k is Python's), or
+    ``(k1, stage, q, qd, tau, steps)``: rows before ``k1`` done; ``stage`` ``_rows.ROW_START``
+    (``(q, qd)`` at ``T[k1]``, its row to be done), ``_rows.ROW_LOGGED`` (row ``k1`` logged,
+    its interval to run under ``tau`` (5,)) or ``_rows.ROWS_DONE`` (the last row logged).
+    """
+
+    def __init__(self, quiet: QuietInterval, switch, record, torque):
+        self.quiet, self.switch, self.record, self.torque = quiet, switch, record, torque
+        self.on = quiet.on and torque is not None
+
+    def __call__(self, k, T, mode: Mode, q, qd, rows):
+        if not self.on or self.quiet.coulomb.muted:
+            return None
+        cc = compiled_call(self.torque, mode.z)
+        if cc is None:
+            return None
+        ctrl, t_offset, ctl = cc[0], cc[1], cc[2:]
+        quiet, dyn, tab = self.quiet, self.quiet.dyn, self.quiet.tab
+        touch, force, fric, cfg, cone_on = quiet._spec(mode)
+        kind = {FLIGHT: 0, TILTED: _kernels.TILTED_CODE, DOUBLE: _rows.DOUBLE_CODE}.get(
+            mode.kind, _kernels.FLAT_CODE
+        )
+        point = max(mode.point, 0)  # (not read in flight or double support)
+        r0 = 0 if mode.slip else 1
+        mode_args = (int(mode.z), kind, int(point), r0, dyn.parts(mode), dyn.fn.coef, dyn.ja,
+                     float(dyn.mu))  # fmt: skip
+        quiet_args = (quiet.K, tab.A2, tab.B, tab.C, tab.n, tab.exponent, quiet.E, quiet.E3,
+                      quiet.E5, tab.dop, float(quiet.opt.rtol), float(quiet.opt.atol), touch,
+                      force, fric, quiet.fall_pts, cfg, bool(cone_on),
+                      bool(self.record.outside_cone))  # fmt: skip
+        anchors = dyn.anchors(mode) if mode.kind != FLIGHT else np.zeros((0, 3))
+        state = np.concatenate([q, qd])
+        cout, prev = np.empty(_ck.OUT_SIZE), np.empty(_ck.OUT_SIZE)
+        info = np.zeros(8)
+        table = tuple(rows[c] for c in _COLUMNS)
+        try:
+            call(_rows.quiet_rows, k, T, state, mode_args, t_offset, ctl,
+                 self.switch.as_is_args(mode), quiet_args, anchors, table, cout, prev,
+                 info)  # fmt: skip
+        except np.linalg.LinAlgError:
+            pass  # state and info say where: the Python path raises it with its message
+        k1, stage = int(info[_rows.I_ROW]), int(info[_rows.I_STAGE])
+        sat = info[_rows.I_SAT]
+        if stage != _rows.ROW_START:
+            t, out, foot = float(T[k1]) + t_offset, cout, info[_rows.I_FOOT]
+        elif info[_rows.I_PREV]:
+            t, out, foot = float(T[k1 - 1]) + t_offset, prev, info[_rows.I_PREV_FOOT]
+        else:
+            out = None
+        if out is not None:
+            compiled_done(ctrl, t, mode.z, out, foot, sat)
+        tau = cout[_ck.TAU : _ck.TAU + 5] if stage == _rows.ROW_LOGGED else None
+        return k1, stage, state[:NQ].copy(), state[NQ:].copy(), tau, int(info[_rows.I_STEPS])
+
+
+# the log's columns in the order of _rows.quiet_rows's ``rows``
+_COLUMNS = ("q", "qd", "tau", "z", "zmp", "lam", "energy", "filter_active", "zmp_bounds",
+            "saturated")  # fmt: skip

@@ -43,6 +43,7 @@ import time
 import numpy as np
 
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
+from tiltbot_mj.hybrid._rows import ROW_LOGGED, ROWS_DONE
 from tiltbot_mj.hybrid.dynamics import (
     NQ,
     NU,
@@ -68,7 +69,7 @@ from tiltbot_mj.hybrid.modes import (
     release,
 )
 from tiltbot_mj.hybrid.options import HybridOptions
-from tiltbot_mj.hybrid.quiet import QuietInterval
+from tiltbot_mj.hybrid.quiet import QuietInterval, QuietRows
 from tiltbot_mj.hybrid.record import HybridTrajectory, RunRecord, SimulationStop
 from tiltbot_mj.hybrid.switching import SmoothSwitch
 from tiltbot_mj.model.analytic import AnalyticModel
@@ -318,6 +319,7 @@ class _Run:
         )
         self.touchdown = Touchdown(self.am, self.dyn, self.coulomb, self.opt, self.record)
         self.quiet = QuietInterval(self.dyn, self.opt, self.coulomb, sim.tableau)
+        self.quiet_rows = QuietRows(self.quiet, self.switch, self.record, torque)
         self.steps = 0
         self.mode = None
         self.fell, self.fall_time = False, math.nan
@@ -386,15 +388,27 @@ class _Run:
         self.mode, q, qd = self._start(q0.copy(), qd0.copy(), z0, t0)
         if np.min(self.sim.fall_heights(q)) <= self.opt.fall_height:
             self.fell, self.fall_time = True, t0
-        rows_done = 0
+        rows_done = k = 0
         try:
-            for k in range(n):
+            while True:
+                # the common case, rows in one mode that nothing interrupts: compiled
+                done = None if self.fell else self.quiet_rows(k, T, self.mode, q, qd, rows)
+                logged = False
+                if done is not None:
+                    k, stage, q, qd, tau, steps = done
+                    self.steps += steps
+                    rows_done = k
+                    if stage == ROWS_DONE:
+                        rows_done = n
+                        break
+                    logged = stage == ROW_LOGGED
                 tk = float(T[k])
-                tau, last = self._tau(tk, q, qd, self.mode.z)
-                self.mode = self.switch.consistent(tk, self.mode, q, qd, tau)
-                if self.mode.kind == DOUBLE:
-                    self.dyn.check_rank(tk, self.mode, q)
-                self._log_row(rows, k, self.mode, q, qd, tau, last)
+                if not logged:
+                    tau, last = self._tau(tk, q, qd, self.mode.z)
+                    self.mode = self.switch.consistent(tk, self.mode, q, qd, tau)
+                    if self.mode.kind == DOUBLE:
+                        self.dyn.check_rank(tk, self.mode, q)
+                    self._log_row(rows, k, self.mode, q, qd, tau, last)
                 rows_done = k + 1
                 if self.fell or k == n - 1:
                     break
@@ -402,6 +416,7 @@ class _Run:
                 if self.fell:
                     # The row grid ends at the last control step before the fall.
                     break
+                k += 1
         except SimulationStop as exc:
             error = str(exc)
         except np.linalg.LinAlgError as exc:
@@ -437,14 +452,15 @@ class _Run:
                     "cannot be resolved there"
                 )
             mode = self.mode = self.switch.consistent(t, self.mode, q, qd, tau)
-            if segments == 1:  # the common case, an interval no event interrupts: compiled
-                done = self.quiet(t, t1, mode, q, qd, tau)
-                if done is not None:
-                    q, qd, nsteps, cone = done
-                    self.steps += nsteps
-                    if cone is not None:
-                        self.record.cone(t, cone)
-                    return self.dyn.project(mode, q, qd)
+            # the common case, an interval (or the rest of one after an event) that no event
+            # interrupts: compiled
+            done = self.quiet(t, t1, mode, q, qd, tau)
+            if done is not None:
+                q, qd, nsteps, cone = done
+                self.steps += nsteps
+                if cone is not None:
+                    self.record.cone(t, cone)
+                return self.dyn.project(mode, q, qd)
             t, q, qd, fired = self._segment(t, t1, mode, q, qd, tau)
             if not fired:
                 q, qd = self.dyn.project(mode, q, qd)

@@ -19,7 +19,7 @@ import itertools
 import numpy as np
 
 from tiltbot_mj._compile import call
-from tiltbot_mj.hybrid import _kernels
+from tiltbot_mj.hybrid import _event_kernels
 from tiltbot_mj.hybrid.dynamics import (
     NQ,
     ContactDynamics,
@@ -97,7 +97,7 @@ class SmoothSwitch:
         return new
 
     def _as_is(self, mode: Mode, q, qd, tau) -> bool:
-        """The common case of the check, compiled (``hybrid._kernels.consistent_as_is``, the
+        """The common case of the check, compiled (``hybrid._event_kernels.consistent_as_is``, the
         analytic model): True if :meth:`_consistent` would keep ``mode`` as it is; the forces
         it solved for enter the force cache. False: run the check in Python."""
         dyn = self.dyn
@@ -109,13 +109,20 @@ class SmoothSwitch:
         args = (q, qd, generalized_torque(tau), dyn.fn.coef, dyn.parts(mode), settled, dyn.ja,
                 float(dyn.mu), thr, self._cfg, out, f)  # fmt: skip
         try:
-            ok = call(_kernels.consistent_as_is, *args)
+            ok = call(_event_kernels.consistent_as_is, *args)
         except np.linalg.LinAlgError:
             return False  # the Python check raises it with its message
         k = mode.ncon
         self.forces.prime(mode, q, qd, tau, out[NQ : 2 * NQ].copy(),
                           dyn.expand(mode, out[2 * NQ : 2 * NQ + k].copy()), f)  # fmt: skip
         return bool(ok)
+
+    def as_is_args(self, mode: Mode):
+        """``(settled, thr, cfg)``: the arguments of ``_event_kernels.consistent_as_is`` that say how
+        :meth:`consistent` tests ``mode`` (its parts' Zeno flags, the release threshold, the
+        friction settings); for a loop that runs the test compiled (``hybrid.quiet``)."""
+        settled, thr = cached(self._specs, mode, self._as_is_spec)
+        return settled, thr, self._cfg
 
     def _as_is_spec(self, mode: Mode):
         """The parts' Zeno flags and the mode's (int64 (n + 1,)) and the release threshold."""

@@ -26,6 +26,7 @@ import math
 import mujoco
 import numpy as np
 
+from tiltbot_mj.control import ShiftedClock
 from tiltbot_mj.studies import floquet
 from tiltbot_mj.studies.floquet import GaitFell
 
@@ -38,21 +39,6 @@ PHASE = None
 # state settles to ~1e-6 by the fifth cycle, measured; docs/motions.md)
 HYBRID_CYCLES = 6
 STROBE_NAMES = [f"beta{i}" for i in range(1, 6)] + [f"beta{i}_dot" for i in range(1, 6)]
-
-
-class _ShiftedClock:
-    """``torque(t, q, qd, z)`` of a controller whose clock starts at ``t0`` (the hybrid
-    simulator starts every run at t = 0); ``last`` passed through for the log."""
-
-    def __init__(self, ctrl, t0: float):
-        self.ctrl, self.t0 = ctrl, float(t0)
-
-    def __call__(self, t, q, qd, z):
-        return self.ctrl(t + self.t0, q, qd, z)
-
-    @property
-    def last(self):
-        return self.ctrl.last
 
 
 def _structure(tr) -> tuple:
@@ -135,7 +121,7 @@ class StroboscopicMap:
         ctrl = rollout.make_controller(self.m, self.scenario)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             return self.sim.simulate(
-                q, qd, periods * self.period, _ShiftedClock(ctrl, self.t_s), self.dt, 2
+                q, qd, periods * self.period, ShiftedClock(ctrl, self.t_s), self.dt, 2
             )
 
     def evaluate(self, x) -> tuple[np.ndarray, tuple]:
