@@ -41,6 +41,18 @@ def disable_cache() -> None:
         d._cache = NullCache()
 
 
+def preload(kernel, *args) -> None:
+    """Compile ``kernel`` for the types of ``args`` (or load it from the cache) without calling
+    it: a loop that times itself then starts with the compiled code at hand. After a
+    compiled-code cache error, compiled in memory."""
+    sig = tuple(numba.typeof(a) for a in args)
+    try:
+        kernel.compile(sig)
+    except CACHE_ERRORS:
+        disable_cache()
+        kernel.compile(sig)
+
+
 def call(kernel, *args):
     """``kernel(*args)``; after a compiled-code cache error, compiled in memory instead."""
     try:

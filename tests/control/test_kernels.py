@@ -357,6 +357,16 @@ print("ok", cl.classify(d).z)
     assert r.stdout.split()[0] == "ok"
 
 
+def test_preload_compiles_for_the_argument_types_without_calling():
+    ns = {}
+    exec("def f(a, x):\n    a[0] = x\n    return 1\n", ns)  # writes its argument when called
+    f = _compile.jit(ns["f"])
+    a = np.zeros(3)
+    _compile.preload(f, a, 2.5)
+    assert len(f.signatures) == 1 and a[0] == 0.0  # compiled, not called
+    assert f(a, 2.5) == 1 and len(f.signatures) == 1  # the call found that compilation
+
+
 def test_jit_without_a_cache_location_compiles_in_memory():
     ns = {}
     exec("def f(x):\n    return 2.0 * x + 1.0\n", ns)  # no source file: numba cannot cache it

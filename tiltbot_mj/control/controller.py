@@ -512,13 +512,16 @@ class ShiftedClock:
         return self.ctrl.last
 
 
-def compiled_call(torque, z):
+def compiled_call(torque, z, data=None):
     """The compiled form of ``torque(t, q, qd, z)`` (:meth:`Controller.__call__`, or a
     :class:`ShiftedClock`'s) for a loop that calls it at many states in one mode ``z`` (the
     hybrid engine's quiet rows, :mod:`tiltbot_mj.hybrid.quiet`): ``(ctrl, t_offset, kind,
     foot, stable, args)``: the controller, the offset of its clock, and the arguments of
     :func:`tiltbot_mj.control._kernels.state_torque` (at time ``t + t_offset``; ``args`` those
     after ``q, qd`` and before ``out``). The loop reports back through :func:`compiled_done`.
+    With ``data`` (an MjData of the controller's model), the arguments are those of
+    :meth:`Controller.step` on ``data`` (its address and arrays) instead of the scratch data's
+    (the MuJoCo loop, ``sim._kernels.control_row``).
 
     None where the compiled form does not apply: not a plain :class:`Controller` (a subclass
     may change the call), a trajectory that the kernel does not know (evaluated in Python), or
@@ -535,7 +538,7 @@ def compiled_call(torque, z):
     if ctrl._traj[0] == 0.0:
         return None
     foot, kind, stable, _ = ctrl._mode(z)
-    d = ctrl._scratch
+    d = ctrl._scratch if data is None else data
     views = ctrl._views
     if views is None or views[0] is not d:
         views = ctrl._bind(d)
@@ -544,17 +547,27 @@ def compiled_call(torque, z):
     return ctrl, t_offset, kind, foot, stable, args
 
 
-def compiled_done(ctrl, t, z, out, foot, n_saturated) -> None:
+def compiled_mode(ctrl: Controller, z) -> tuple[int, int, int]:
+    """``(kind, foot, stable)`` of mode ``z`` for the compiled step (``foot`` -1 in double
+    support with the "com" rule); also keeps the foot of a single-support mode as the one to
+    hold in double support, as a call in mode ``z`` does."""
+    foot, kind, stable, _ = ctrl._mode(z)
+    return kind, foot, stable
+
+
+def compiled_done(ctrl, t, z, out, foot, n_saturated, data=None) -> None:
     """After ``n`` compiled calls of :func:`compiled_call`'s form in mode ``z``, the last at
     time t (the controller's clock) with output ``out`` (OUT_SIZE,) and foot ``foot``,
     ``n_saturated`` of them saturated: the controller's state as ``n`` calls of
-    :meth:`Controller.__call__` leave it (``last``, the saturation count, the foot held in
-    double support, the scratch data's time)."""
+    :meth:`Controller.__call__` (with ``data``: of :meth:`Controller.step` on it) leave it
+    (``last``, the saturation count, the foot held in double support; without ``data``, the
+    scratch data's time)."""
     _, _, _, label = ctrl._mode(z)
     if label is None:
         ctrl._held_foot = int(foot)
         label = _LABELS[int(foot)] + "flat"
-    ctrl._scratch.time = t
+    if data is None:
+        ctrl._scratch.time = t
     ctrl.saturation_count += int(n_saturated)
     ctrl.last = _control_step(t, out, label)
 

@@ -9,6 +9,13 @@ MuJoCo loop, per control step k (time t_k = k * control_dt)::
     classify, measure ZMP          mode z_k and zmp_k of the state at t_k under tau_k
     (nstep - 1) x mj_step          only when control_dt > timestep, ctrl held
 
+For a plain ``Controller`` (and no ``watch`` or ``probes``), a row up to its classification
+(``mj_step1`` to ``mj_rnePostConstraint``, with the log's state, torque and filter flags and
+the divergence test) is one compiled call, :func:`tiltbot_mj.sim._kernels.control_row`, which
+calls MuJoCo's C functions itself (:mod:`tiltbot_mj._mjlib`): the same calls in the same order,
+so the same log bit for bit. The classification and the ZMP stay in Python, as they read
+MuJoCo's contacts, whose arrays move with every step.
+
 ``mj_step2`` integrates ``qpos``/``qvel`` but leaves the kinematics and contact data of t_k in
 ``d``; therefore row k of the log holds one consistent instant: (t_k, q_k, qd_k, tau_k, z_k,
 zmp_k). The last row (t = duration) is computed with ``mj_forward`` and not integrated.
@@ -39,9 +46,12 @@ import mujoco
 import numpy as np
 
 from tiltbot_mj import hybrid
+from tiltbot_mj._compile import preload
 from tiltbot_mj.contact.classifier import ContactClassifier
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 from tiltbot_mj.contact.zmp import ZmpMeter
+from tiltbot_mj.control._kernels import OUT_SIZE
+from tiltbot_mj.control.controller import compiled_call, compiled_done, compiled_mode
 from tiltbot_mj.model.mjcf import EDGE_SITES, check_model, set_contact
 from tiltbot_mj.sim import _kernels
 from tiltbot_mj.sim.log import RolloutLog, from_hybrid
@@ -50,6 +60,7 @@ from tiltbot_mj.sim.timing import resolve_timing
 
 ENGINES = ("mujoco", "hybrid")
 MAX_SPEED = 1e3  # |qd| in m/s or rad/s above which the run counts as diverged
+_MAX_SPEED2 = MAX_SPEED**2
 # MuJoCo's contact is soft: a sole exactly at z = 0 carries no force until it sinks in. A
 # "standing" start (place = "ref_flat", clearance 0) is therefore sunk by this much, about the
 # static penetration of the default contact (6e-6 m measured), so the first row is already in
@@ -333,13 +344,8 @@ def _closed_loop(
     z_prev = z0
     for w in _WARNINGS:
         d.warning[w].number = 0
-    step1, step2, step, post = (
-        mujoco.mj_step1,
-        mujoco.mj_step2,
-        mujoco.mj_step,
-        mujoco.mj_rnePostConstraint,
-    )
-    forward = mujoco.mj_forward
+    step1, step2, step = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step
+    post, forward = mujoco.mj_rnePostConstraint, mujoco.mj_forward
     classify = classifier.classify
     warn = [d.warning[w] for w in _WARNINGS]
     warnings = d.warning.number  # MuJoCo's warning counters (a view of mjData)
@@ -350,40 +356,48 @@ def _closed_loop(
     every = max(1, n_rows // 100)
     fell, fall_time, error, stopped = False, float("nan"), "", False
     rows, steps = n_rows, 0
+    # a plain Controller and no callbacks between MuJoCo's steps: the row up to the
+    # classification is one compiled call (_CompiledRow)
+    fast = (
+        None if (watch is not None or probe_fns) else _CompiledRow.of(m, d, ctrl, z_prev, rows_out)
+    )
     wall0 = time.perf_counter()
     for k in range(n_rows):
         tk = t[k]
         d.time = tk
-        step1(m, d)
-        if watch is not None and watch(k, tk, d):
-            rows, stopped = k, True
-            break
-        q[k] = qpos
-        qd[k] = qvel
-        for arr, fn in probe_fns:
-            arr[k] = fn(d)
-        u = ctrl_step(tk, d, z_prev)
-        if type(u) is not np.ndarray:  # a controller may return any (5,) sequence
-            u = np.asarray(u, dtype=float)
-        tau[k] = u
-        dctrl[:] = u
         last = forward_last and k == n_rows - 1
-        if last:
-            forward(m, d)
+        if fast is not None:
+            ok = fast(k, tk, z_prev, last)
+            u = tau[k]
         else:
-            step2(m, d)
-            steps += 1
-        post(m, d)
+            step1(m, d)
+            if watch is not None and watch(k, tk, d):
+                rows, stopped = k, True
+                break
+            q[k] = qpos
+            qd[k] = qvel
+            for arr, fn in probe_fns:
+                arr[k] = fn(d)
+            u = ctrl_step(tk, d, z_prev)
+            if type(u) is not np.ndarray:  # a controller may return any (5,) sequence
+                u = np.asarray(u, dtype=float)
+            tau[k] = u
+            dctrl[:] = u
+            (forward if last else step2)(m, d)
+            post(m, d)
+        steps += not last
         cs = classify(d)
         zk = cs.z
         z[k] = DOUBLE_SUPPORT if zk is None else zk
         p = measure(d, cs)
         zmp[k] = nan if p is None else p
-        info = ctrl.last
-        filt[k] = info.filter_active
-        bounds[k] = info.bounds
-        sat[k] = info.saturated
-        if not state_ok(qpos, qvel, u, max_speed2, warnings, _WATCHED):
+        if fast is None:
+            info = ctrl.last
+            filt[k] = info.filter_active
+            bounds[k] = info.bounds
+            sat[k] = info.saturated
+            ok = state_ok(qpos, qvel, u, max_speed2, warnings, _WATCHED)
+        if not ok:
             rows = k  # row k is not trustworthy
             error = (
                 f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
@@ -402,6 +416,8 @@ def _closed_loop(
         if progress is not None and k % every == 0:
             progress(k + 1, n_rows)
     wall = time.perf_counter() - wall0
+    if fast is not None:
+        fast.done()
     if progress is not None:
         progress(rows, n_rows)
 
@@ -409,6 +425,66 @@ def _closed_loop(
     return LoopRun(
         log, {name: arr[:rows] for name, (arr, _) in zip(probes, probe_fns)}, z_prev, stopped
     )
+
+
+class _CompiledRow:
+    """Row k of the loop up to its classification as one compiled call,
+    :func:`tiltbot_mj.sim._kernels.control_row` (``mj_step1``, the log's state, the controller,
+    ``mj_step2`` or ``mj_forward``, ``mj_rnePostConstraint``, the filter's flags, the divergence
+    test), for a plain ``Controller``: the same calls in the same order as the Python row, so
+    the same log bit for bit (the tests compare them). :meth:`done` leaves the controller as
+    its ``step`` calls would (``last``, saturation count, held foot)."""
+
+    @classmethod
+    def of(cls, m, d, ctrl, z, rows_out):
+        """The compiled row of ``ctrl`` on ``d``, or None where it does not apply (another
+        controller; see ``control.controller.compiled_call``)."""
+        got = compiled_call(ctrl, z, data=d)
+        return None if got is None else cls(m, d, got, rows_out)
+
+    def __init__(self, m, d, got, rows_out):
+        k = _kernels
+        self.ctrl, _, _, _, _, (mptr, dptr, M, cfg, traj, tbuf, views) = got
+        q, qd, tau, _, _, filt, bounds, sat = rows_out
+        warnings = d.warning.number  # (a strided view: int32 at a stride of 2)
+        assert warnings.strides == (8,) and warnings.dtype == np.int32
+        self.out, self.info, self.sat, self.d = np.empty(OUT_SIZE), np.zeros(1), sat, d
+        arrays = {
+            k.A_MASS: M, k.A_CFG: cfg, k.A_TRAJ: traj, k.A_TBUF: tbuf, k.A_BIAS: views[0],
+            k.A_QPOS: views[1], k.A_QVEL: views[2], k.A_XANCHOR: views[3], k.A_SITE: views[4],
+            k.A_SUBTREE: views[5], k.A_Q: q, k.A_QD: qd, k.A_TAU: tau, k.A_FILT: filt,
+            k.A_BOUNDS: bounds, k.A_SAT: sat, k.A_CTRL: d.ctrl, k.A_WARN: warnings,
+            k.A_WATCHED: _WATCHED, k.A_OUT: self.out,
+        }  # fmt: skip
+        for i, a in arrays.items():
+            assert a.flags.c_contiguous or i == k.A_WARN, i  # (views by address)
+        self.keep = arrays  # alive while the kernel reads them by address
+        adr = np.zeros(k.N_ADR, np.int64)
+        adr[k.A_LOOP_M], adr[k.A_CTRL_M], adr[k.A_DATA] = m._address, mptr, dptr
+        for i, a in arrays.items():
+            adr[i] = a.ctypes.data
+        dims = np.zeros(k.N_DIMS, np.int64)
+        dims[k.D_NQ], dims[k.D_NV], dims[k.D_NU], dims[k.D_ROWS] = m.nq, m.nv, m.nu, len(q)
+        dims[k.D_NJNT], dims[k.D_NSITE], dims[k.D_NBODY] = m.njnt, m.nsite, m.nbody
+        dims[k.D_NCFG], dims[k.D_NTRAJ] = len(cfg), len(traj)
+        dims[k.D_NWARN], dims[k.D_NWATCHED] = len(warnings), len(_WATCHED)
+        self.adr, self.dims = adr, dims
+        self.n_sat, self.used, self.t, self.z = 0, 0, None, None
+        # compiled (or loaded from the cache) before the loop's clock starts
+        preload(k.control_row, 0, 0.0, 0, 0, 0, False, 1.0, adr, dims, self.info)
+
+    def __call__(self, k, tk, z, last) -> bool:
+        """Row k at ``tk`` with the controller in mode ``z``; True if the state test passed."""
+        kind, foot, stable = compiled_mode(self.ctrl, z)
+        self.used = _kernels.control_row(k, tk, kind, foot, stable, last, _MAX_SPEED2, self.adr,
+                                         self.dims, self.info)  # fmt: skip
+        self.n_sat += self.sat[k]
+        self.t, self.z = tk, z
+        return self.info[0] != 0.0
+
+    def done(self) -> None:
+        if self.t is not None:
+            compiled_done(self.ctrl, self.t, self.z, self.out, self.used, self.n_sat, data=self.d)
 
 
 def _divergence(warn, qpos, qvel, u) -> str:
