@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from tiltbot_mj._compile import jit as _jit
-from tiltbot_mj.hybrid._kernels import NQ, TILTED_CODE, contact_rhs, rk_step
+from tiltbot_mj.hybrid._kernels import NQ, TILTED_CODE, contact_rhs, n_rows, rk_step
 from tiltbot_mj.model._generated import analytic_kernels as ak
 
 # ---------------------------------------------------------------------- a quiet interval
@@ -311,3 +311,128 @@ def consistent_as_is(q, qd, tau_full, coef, parts, settled, ja, mu, thr, cfg, ou
         elif not (slip * slip_velocity(q, qd, coef, parts[i, 1]) > cfg[3]):
             return 0
     return 1
+
+
+# ---------------------------------------------------------------------- locating an event
+@_jit
+def dense_state(tt, t_old, h, F, y_old, y):
+    """DOP853's dense output at ``tt`` into ``y`` (16,), as ``integrator.Tableau.dense``'s:
+    ``F`` (n, 16) its coefficients in evaluation order, on the step [t_old, t_old + h] from
+    ``y_old``; the same operations in the same order."""
+    x = (tt - t_old) / h
+    m = y_old.shape[0]
+    for j in range(m):
+        y[j] = 0.0
+    for i in range(F.shape[0]):
+        w = x if i % 2 == 0 else 1 - x
+        for j in range(m):
+            y[j] = (y[j] + F[i, j]) * w
+    for j in range(m):
+        y[j] = y[j] + y_old[j]
+
+
+@_jit
+def _event_at(tt, i, need_forces, t_old, h, F, y_old, tau_full, coef, parts, ja, mu, touch,
+              force, fric, fall_pts, cfg, d, y, out, f, raw):  # fmt: skip
+    """Event function i (the kernel's order, offset ``d``) on the dense output at ``tt``."""
+    dense_state(tt, t_old, h, F, y_old, y)
+    if need_forces:
+        k = contact_rhs(y[:NQ], y[NQ:], tau_full, coef, parts, ja, mu, out)
+    else:  # (no forces read)
+        k = n_rows(parts)
+        for j in range(out.shape[0]):
+            out[j] = 0.0
+    event_raw(y[:NQ], y[NQ:], out[2 * NQ : 2 * NQ + k], coef, parts, mu, touch, force, fric,
+              fall_pts, cfg, f, raw)  # fmt: skip
+    return raw[i] + d[i]
+
+
+@_jit
+def locate_roots(events, t_old, t_new, h, F, y_old, tau_full, coef, parts, ja, mu, touch, force,
+                 fric, fall_pts, cfg, d, xtol, rtol, roots):  # fmt: skip
+    """The roots in [t_old, t_new] of the event functions ``events`` (int64, the kernel's
+    order: :func:`event_raw` plus the offsets ``d``) on DOP853's dense output (``F``, ``h``,
+    ``y_old`` as :func:`dense_state`), into ``roots``, by Brent's method as
+    ``scipy.optimize.brentq`` runs it (its C loop, the same steps; at most 100 iterations).
+    Touchdowns and falls are evaluated without the KKT solve (``EventSurfaces.value``).
+
+    Returns 0, or 1 where scipy's ``brentq`` would not return a root (no sign change, a NaN,
+    no convergence): the caller then runs it and gets its error."""
+    m = y_old.shape[0]
+    y = np.empty(m)
+    out = np.empty(2 * NQ + 6)
+    f = np.zeros((4, 2))
+    ng = touch.shape[0] + force.shape[0] + fall_pts.shape[0] + 4 + fric.shape[0]
+    if cfg[CONE_ON] != 0.0:
+        ng += 1
+    raw = np.empty(ng)
+    n_plain_lo = touch.shape[0]  # touchdowns: [0, nt); falls: [nt + nf, nt + nf + nfall)
+    fall_lo = touch.shape[0] + force.shape[0]
+    fall_hi = fall_lo + fall_pts.shape[0] + 4
+    for r in range(events.shape[0]):
+        i = events[r]
+        nf = not (i < n_plain_lo or (fall_lo <= i < fall_hi))
+        args = (i, nf, t_old, h, F, y_old, tau_full, coef, parts, ja, mu, touch, force, fric,
+                fall_pts, cfg, d, y, out, f, raw)  # fmt: skip
+        xpre, xcur = t_old, t_new
+        xblk = 0.0
+        fblk = 0.0
+        spre = 0.0
+        scur = 0.0
+        fpre = _event_at(xpre, *args)
+        fcur = _event_at(xcur, *args)
+        if not (np.isfinite(fpre) and np.isfinite(fcur)) or fpre * fcur > 0:
+            return 1
+        if fpre == 0:
+            roots[r] = xpre
+            continue
+        if fcur == 0:
+            roots[r] = xcur
+            continue
+        done = False
+        for _ in range(100):
+            if fpre != 0 and fcur != 0 and (np.signbit(fpre) != np.signbit(fcur)):
+                xblk = xpre
+                fblk = fpre
+                spre = scur = xcur - xpre
+            if abs(fblk) < abs(fcur):
+                xpre = xcur
+                xcur = xblk
+                xblk = xpre
+                fpre = fcur
+                fcur = fblk
+                fblk = fpre
+            delta = (xtol + rtol * abs(xcur)) / 2
+            sbis = (xblk - xcur) / 2
+            if fcur == 0 or abs(sbis) < delta:
+                done = True
+                break
+            if abs(spre) > delta and abs(fcur) < abs(fpre):
+                if xpre == xblk:  # interpolate
+                    stry = -fcur * (xcur - xpre) / (fcur - fpre)
+                else:  # extrapolate
+                    dpre = (fpre - fcur) / (xpre - xcur)
+                    dblk = (fblk - fcur) / (xblk - xcur)
+                    stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+                if 2 * abs(stry) < min(abs(spre), 3 * abs(sbis) - delta):  # good short step
+                    spre = scur
+                    scur = stry
+                else:  # bisect
+                    spre = sbis
+                    scur = sbis
+            else:  # bisect
+                spre = sbis
+                scur = sbis
+            xpre = xcur
+            fpre = fcur
+            if abs(scur) > delta:
+                xcur += scur
+            else:
+                xcur += delta if sbis > 0 else -delta
+            fcur = _event_at(xcur, *args)
+            if not np.isfinite(fcur):
+                return 1
+        if not done:
+            return 1
+        roots[r] = xcur
+    return 0

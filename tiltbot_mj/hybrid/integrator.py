@@ -21,6 +21,7 @@ from scipy.integrate import DOP853, RK23, RK45, solve_ivp
 from scipy.optimize import brentq
 
 _EPS = np.finfo(float).eps
+XTOL = 4 * _EPS  # brentq's xtol and rtol for an event's time
 METHODS = {"RK23": RK23, "RK45": RK45, "DOP853": DOP853}
 
 
@@ -67,16 +68,7 @@ class Tableau:
             dy = y - y_old
             F = [dy, h * f_old - dy, 2 * dy - h * (f + f_old)] + list(h * (self.D @ Kx))
             F.reverse()
-
-            def sol(tt):
-                x = (tt - t_old) / h
-                out = np.zeros_like(y_old)
-                for i, fi in enumerate(F):
-                    out += fi
-                    out *= x if i % 2 == 0 else 1 - x
-                return out + y_old
-
-            return sol
+            return DopDense(F, t_old, h, y_old)
         Q = K.T @ self.P
 
         def sol(tt):
@@ -84,6 +76,25 @@ class Tableau:
             return y_old + h * (Q @ np.cumprod(np.full(Q.shape[1], x)))
 
         return sol
+
+
+class DopDense:
+    """DOP853's dense output on [t_old, t_old + h]: ``sol(t') -> y``. ``F`` its coefficients
+    (a list of (n,) arrays, in evaluation order); compiled code evaluates the same sum
+    (``hybrid._event_kernels.dense_state``, on ``np.array(F)``)."""
+
+    __slots__ = ("F", "t_old", "h", "y_old")
+
+    def __init__(self, F, t_old, h, y_old):
+        self.F, self.t_old, self.h, self.y_old = F, t_old, h, y_old
+
+    def __call__(self, tt):
+        x = (tt - self.t_old) / self.h
+        out = np.zeros_like(self.y_old)
+        for i, fi in enumerate(self.F):
+            out += fi
+            out *= x if i % 2 == 0 else 1 - x
+        return out + self.y_old
 
 
 _TABLEAUS: dict = {}
@@ -153,14 +164,18 @@ class _SolveIvpEvent:
 
 
 def integrate(
-    fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step, gone=None, step=None
-):
+    fun, gfun, t0, t1, y0, direction, terminal, tab, rtol, atol, first_step, gone=None, step=None,
+    locate=None,
+):  # fmt: skip
     """Integrate ``y' = fun(t, y)`` from t0 to t1, stopping at the first terminal event.
 
     ``gfun(t, y) -> (n_events,)``: all event functions together; ``gone(i, t, y)``
     (optional) is event i alone, used by the root refinement. ``step(t, y, f, h_abs, t1, snap,
     K)`` (optional): a compiled equivalent of the Runge-Kutta step of ``fun`` (the same
-    arguments and result as ``_step`` without ``fun`` and the tableau). ``direction`` (n_events,) as
+    arguments and result as ``_step`` without ``fun`` and the tableau). ``locate(active, t,
+    t_new, sol)`` (optional, DOP853): a compiled equivalent of the root refinement of the
+    events ``active`` on the dense output ``sol`` (a :class:`DopDense`), their roots (the same
+    as brentq's), or None to leave them to brentq. ``direction`` (n_events,) as
     solve_ivp's (-1: falling zero crossings only, 0: both), ``terminal`` (n_events,) bool.
 
     Returns ``(status, t, y, steps, t_events, y_events, message)``: status 0 (reached t1),
@@ -202,12 +217,14 @@ def integrate(
         )[0]
         if active.size:
             sol = tab.dense(fun, t, t_new, y, y_new, f, f_new, K, h)
-            roots = np.array(
-                [
-                    brentq(_on_dense, t, t_new, args=(gone, i, sol), xtol=4 * _EPS, rtol=4 * _EPS)
-                    for i in active
-                ]
-            )
+            roots = None if (locate is None or not tab.dop) else locate(active, t, t_new, sol)
+            if roots is None:
+                roots = np.array(
+                    [
+                        brentq(_on_dense, t, t_new, args=(gone, i, sol), xtol=XTOL, rtol=XTOL)
+                        for i in active
+                    ]
+                )
             term = terminal[active]
             stop = math.inf
             if term.any():

@@ -23,6 +23,7 @@ from tiltbot_mj.control.controller import compiled_call, compiled_done
 from tiltbot_mj.hybrid import _event_kernels, _kernels, _rows
 from tiltbot_mj.hybrid.dynamics import NQ, ContactDynamics, cached, generalized_torque
 from tiltbot_mj.hybrid.friction import Coulomb
+from tiltbot_mj.hybrid.integrator import XTOL
 from tiltbot_mj.hybrid.modes import DOUBLE, FLIGHT, TILTED, Mode, parts_of
 from tiltbot_mj.hybrid.options import HybridOptions
 
@@ -104,6 +105,79 @@ class QuietInterval:
         if call(_event_kernels.quiet_interval, *args) != 0:
             return None
         return y[:NQ].copy(), y[NQ:].copy(), int(info[0]), (float(info[1]) if cone_on else None)
+
+
+class EventLocator:
+    """The compiled root refinement of a segment's events
+    (:func:`tiltbot_mj.hybrid._event_kernels.locate_roots`), ``integrate``'s ``locate``: the
+    event functions of ``EventSurfaces`` (the kernel's, bit for bit) on DOP853's dense output,
+    Brent's method as ``scipy.optimize.brentq`` runs it, so the same roots.
+
+    Args: the run's :class:`QuietInterval`, the segment's mode, its start ``(q, qd)`` (8,) each,
+    the torque ``tau`` (5,) and its ``EventSurfaces`` (their order maps onto the kernel's).
+    Call ``locate(active, t_old, t_new, sol)``: the roots (len(active),), or None (brentq's
+    errors, or a layout the kernel does not have) to leave them to brentq.
+    """
+
+    def __init__(self, quiet: QuietInterval, mode: Mode, q, qd, tau, surfaces):
+        self.quiet, self.mode, self.n = quiet, mode, len(surfaces)
+        self.y0, self.tau_full = np.concatenate([q, qd]), generalized_torque(tau)
+        self.args = None
+
+    def _setup(self):
+        """The kernel's event layout and the offsets at the segment's start (as
+        ``QuietInterval``'s), and the map from ``EventSurfaces``' order to it; None if they
+        do not match."""
+        quiet, dyn, y0 = self.quiet, self.quiet.dyn, self.y0
+        touch, force, fric, cfg, _ = quiet._spec(self.mode)
+        parts, coef, ja, mu = dyn.parts(self.mode), dyn.fn.coef, dyn.ja, float(dyn.mu)
+        out = np.empty(2 * NQ + 6)
+        k = call(_kernels.contact_rhs, y0[:NQ], y0[NQ:], self.tau_full, coef, parts, ja, mu, out)
+        ng = (
+            len(touch)
+            + len(force)
+            + len(quiet.fall_pts)
+            + 4
+            + len(fric)
+            + int(cfg[_event_kernels.CONE_ON])
+        )
+        raw, d, on = np.empty(ng), np.zeros(ng), np.ones(ng, np.bool_)
+        f = np.zeros((4, 2))
+        call(_event_kernels.event_raw, y0[:NQ], y0[NQ:], out[2 * NQ : 2 * NQ + k], coef, parts, mu,
+             touch, force, fric, quiet.fall_pts, cfg, f, raw)  # fmt: skip
+        call(_event_kernels.event_offsets, raw, len(touch), len(force), len(quiet.fall_pts) + 4,
+             fric, cfg, d, on)  # fmt: skip
+        kmap = np.flatnonzero(on).astype(np.int64)
+        if len(kmap) != self.n:
+            return None
+        return kmap, (
+            self.tau_full,
+            coef,
+            parts,
+            ja,
+            mu,
+            touch,
+            force,
+            fric,
+            quiet.fall_pts,
+            cfg,
+            d,
+        )
+
+    def __call__(self, active, t_old, t_new, sol):
+        if self.args is None:
+            self.args = self._setup() or False
+        if self.args is False:
+            return None
+        kmap, args = self.args
+        roots = np.empty(len(active))
+        F = np.array(sol.F)
+        try:
+            bad = call(_event_kernels.locate_roots, kmap[active], float(t_old), float(t_new),
+                       float(sol.h), F, sol.y_old, *args, XTOL, XTOL, roots)  # fmt: skip
+        except np.linalg.LinAlgError:
+            return None  # (the Python refinement raises it with its message)
+        return None if bad else roots
 
 
 class QuietRows:

@@ -69,7 +69,7 @@ from tiltbot_mj.hybrid.modes import (
     release,
 )
 from tiltbot_mj.hybrid.options import HybridOptions
-from tiltbot_mj.hybrid.quiet import QuietInterval, QuietRows
+from tiltbot_mj.hybrid.quiet import EventLocator, QuietInterval, QuietRows
 from tiltbot_mj.hybrid.record import HybridTrajectory, RunRecord, SimulationStop
 from tiltbot_mj.hybrid.switching import SmoothSwitch
 from tiltbot_mj.model.analytic import AnalyticModel
@@ -546,7 +546,10 @@ class _Run:
         if self.sim.tableau is not None and len(ev):
             tab = self.sim.tableau
             step = flow.compiled_step(tab, opt.rtol, opt.atol)
-            out = integrate(*problem, tab, opt.rtol, opt.atol, first, ev.value, step)
+            locate = None  # the events' roots compiled (the same as brentq's)
+            if self.quiet.on and tab.dop and not self.coulomb.muted:
+                locate = EventLocator(self.quiet, mode, q, qd, tau, ev)
+            out = integrate(*problem, tab, opt.rtol, opt.atol, first, ev.value, step, locate)
         else:  # no events (cannot happen with fall events unless all points are down) or
             # an implicit method: scipy's solve_ivp
             out = integrate_solve_ivp(*problem, opt.method, opt.rtol, opt.atol, first)
