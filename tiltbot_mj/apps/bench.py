@@ -18,10 +18,10 @@ def main(args) -> int:
     return _bench.main(args, env_row=row_env_overhead)
 
 
-def _env_overhead(env, physics_steps: int, n: int, seed: int) -> dict:
-    """us per ``env.step`` over ``n`` steps of random actions (``ACTION_FRACTION`` of the
-    range), and the same actions replayed
-    through bare ``mj_step`` (``physics_steps`` per action) from the same start."""
+def _env_runs(env, physics_steps: int, n: int, seed: int):
+    """``(stepped, bare)``: ``n`` steps of random actions (``ACTION_FRACTION`` of the range)
+    through ``env.step``, and the same actions replayed through bare ``mj_step``
+    (``physics_steps`` per action) from the same start."""
     import mujoco
 
     spec = env.action_spec()
@@ -46,13 +46,7 @@ def _env_overhead(env, physics_steps: int, n: int, seed: int) -> dict:
             d.ctrl[:] = a
             mujoco.mj_step(m, d, physics_steps)
 
-    t_env, t_bare = best_pair(stepped, bare, 3)
-    return {
-        "step_us": t_env / n * 1e6,
-        "physics_us": t_bare / n * 1e6,
-        "overhead_us": (t_env - t_bare) / n * 1e6,
-        "physics_steps": physics_steps,
-    }
+    return stepped, bare
 
 
 def row_env_overhead(quick: bool) -> dict:
@@ -64,10 +58,23 @@ def row_env_overhead(quick: bool) -> dict:
     n = 200 if quick else 2000
     ours = tenv.load("walk")
     walker = suite.load("walker", "walk", task_kwargs={"random": 0})
-    rows = {}
+    runs, best = {}, {}
     for name, e in (("tiltbot_walk", ours), ("walker_walk", walker)):
         sub = int(round(e.control_timestep() / e.physics.model.opt.timestep))
-        rows[name] = _env_overhead(e, sub, n, 0)
+        runs[name] = (sub, *_env_runs(e, sub, n, 0))
+        best[name] = (float("inf"), float("inf"))
+    for _ in range(3):  # the two tasks alternately, so that a burst of load hits both alike
+        for name, (_, stepped, bare) in runs.items():
+            t_env, t_bare = best_pair(stepped, bare, 1)
+            best[name] = (min(best[name][0], t_env), min(best[name][1], t_bare))
+    rows = {}
+    for name, (t_env, t_bare) in best.items():
+        rows[name] = {
+            "step_us": t_env / n * 1e6,
+            "physics_us": t_bare / n * 1e6,
+            "overhead_us": (t_env - t_bare) / n * 1e6,
+            "physics_steps": runs[name][0],
+        }
     rows["ratio"] = rows["tiltbot_walk"]["overhead_us"] / rows["walker_walk"]["overhead_us"]
     rows["steps"] = n
     return rows

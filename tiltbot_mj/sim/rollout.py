@@ -433,7 +433,9 @@ class _CompiledRow:
     ``mj_step2`` or ``mj_forward``, ``mj_rnePostConstraint``, the filter's flags, the divergence
     test), for a plain ``Controller``: the same calls in the same order as the Python row, so
     the same log bit for bit (the tests compare them). :meth:`done` leaves the controller as
-    its ``step`` calls would (``last``, saturation count, held foot)."""
+    its ``step`` calls would (``last``, saturation count, held foot). The controller's settings
+    and trajectory are read as they are when the loop starts (``Controller.step`` would repack
+    them if they changed during the loop, e.g. from a ``progress`` callback)."""
 
     @classmethod
     def of(cls, m, d, ctrl, z, rows_out):
