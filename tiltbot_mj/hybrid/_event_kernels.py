@@ -148,6 +148,14 @@ def event_raw(q, qd, lam, coef, parts, mu, touch, force, fric, fall_pts, cfg, f,
 
 
 @_jit
+def n_events(touch, force, fall_pts, fric, cfg):
+    """The number of :func:`event_raw` values of a mode's layout (every fall point and the
+    four top corners of the feet counted, the cone if it is on)."""
+    n = touch.shape[0] + force.shape[0] + fall_pts.shape[0] + 4 + fric.shape[0]
+    return n + 1 if cfg[CONE_ON] != 0.0 else n
+
+
+@_jit
 def _offset(g0, slack):
     """``events._offset``."""
     return (slack - min(g0, 0.0)) if g0 < slack else 0.0
@@ -211,9 +219,7 @@ def quiet_from(
     f = np.zeros((4, 2))
     for j in range(m):
         K[0, j] = out[j]
-    ng = touch.shape[0] + force.shape[0] + fall_pts.shape[0] + 4 + fric.shape[0]
-    if cfg[CONE_ON] != 0.0:
-        ng += 1
+    ng = n_events(touch, force, fall_pts, fric, cfg)
     raw = np.empty(ng)
     event_raw(y0[:NQ], y0[NQ:], out[2 * NQ : 2 * NQ + k], coef, parts, mu, touch, force, fric,
               fall_pts, cfg, f, raw)  # fmt: skip
@@ -362,9 +368,7 @@ def locate_roots(events, t_old, t_new, h, F, y_old, tau_full, coef, parts, ja, m
     y = np.empty(m)
     out = np.empty(2 * NQ + 6)
     f = np.zeros((4, 2))
-    ng = touch.shape[0] + force.shape[0] + fall_pts.shape[0] + 4 + fric.shape[0]
-    if cfg[CONE_ON] != 0.0:
-        ng += 1
+    ng = n_events(touch, force, fall_pts, fric, cfg)
     raw = np.empty(ng)
     n_plain_lo = touch.shape[0]  # touchdowns: [0, nt); falls: [nt + nf, nt + nf + nfall)
     fall_lo = touch.shape[0] + force.shape[0]

@@ -133,14 +133,7 @@ class EventLocator:
         parts, coef, ja, mu = dyn.parts(self.mode), dyn.fn.coef, dyn.ja, float(dyn.mu)
         out = np.empty(2 * NQ + 6)
         k = call(_kernels.contact_rhs, y0[:NQ], y0[NQ:], self.tau_full, coef, parts, ja, mu, out)
-        ng = (
-            len(touch)
-            + len(force)
-            + len(quiet.fall_pts)
-            + 4
-            + len(fric)
-            + int(cfg[_event_kernels.CONE_ON])
-        )
+        ng = call(_event_kernels.n_events, touch, force, quiet.fall_pts, fric, cfg)
         raw, d, on = np.empty(ng), np.zeros(ng), np.ones(ng, np.bool_)
         f = np.zeros((4, 2))
         call(_event_kernels.event_raw, y0[:NQ], y0[NQ:], out[2 * NQ : 2 * NQ + k], coef, parts, mu,
@@ -150,19 +143,8 @@ class EventLocator:
         kmap = np.flatnonzero(on).astype(np.int64)
         if len(kmap) != self.n:
             return None
-        return kmap, (
-            self.tau_full,
-            coef,
-            parts,
-            ja,
-            mu,
-            touch,
-            force,
-            fric,
-            quiet.fall_pts,
-            cfg,
-            d,
-        )
+        args = (self.tau_full, coef, parts, ja, mu, touch, force, fric, quiet.fall_pts, cfg, d)
+        return kmap, args
 
     def __call__(self, active, t_old, t_new, sol):
         if self.args is None:
@@ -192,7 +174,7 @@ class QuietRows:
       (``switching.SmoothSwitch``); record: its ``RunRecord``; torque: its torque law (the
       compiled path needs a plain ``tiltbot_mj.control.Controller`` or a ``ShiftedClock`` of one).
 
-    Call ``rows_(k, T, mode, q, qd, rows)`` (T (n,) the control instants, ``rows`` the log's
+    Call ``quiet_rows(k, T, mode, q, qd, rows)`` (T (n,) the control instants, ``rows`` the log's
     arrays, ``(q, qd)`` (8,) each the state at ``T[k]``): None (row k is Python's), or
     ``(k1, stage, q, qd, tau, steps)``: rows before ``k1`` done; ``stage`` ``_rows.ROW_START``
     (``(q, qd)`` at ``T[k1]``, its row to be done), ``_rows.ROW_LOGGED`` (row ``k1`` logged,
