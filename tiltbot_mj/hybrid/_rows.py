@@ -28,8 +28,11 @@ from tiltbot_mj.model._generated import analytic_kernels as ak
 
 ROW_START, ROW_LOGGED, ROWS_DONE = 0, 1, 2
 # info (8,): row reached, its stage, accepted steps, saturated rows, rows done,
-# whether `prev` holds a done row's controller output, the foot of `cout` and of `prev`
-I_ROW, I_STAGE, I_STEPS, I_SAT, I_DONE, I_PREV, I_FOOT, I_PREV_FOOT = range(8)
+# whether `prev` holds a done row's controller output, the foot of `cout` and of `prev`, and
+# (stage ROW_LOGGED) whether the quiet interval declined (an event or a failed step: its
+# Python path would decline it too)
+I_ROW, I_STAGE, I_STEPS, I_SAT, I_DONE, I_PREV, I_FOOT, I_PREV_FOOT, I_NOT_QUIET = range(9)
+N_INFO = 9
 NQ = 8
 DOUBLE_CODE = 3  # the mode kinds: 0 flight, hk.TILTED_CODE, hk.FLAT_CODE, DOUBLE_CODE
 
@@ -145,11 +148,13 @@ def quiet_rows(k0, T, state, mode, t_offset, ctl, cons, quiet, anchors, rows, co
             y0[i] = q[i]
             y0[NQ + i] = qd[i]
         # the interval's first stage is the force check's solve (the same call at y0)
-        if hev.quiet_from(t, T[k + 1], y0, K, A, B, C, nst, expo, E, E3, E5, dop, rtol, atol,
-                          tau_full, coef, parts, ja, mu, touch, force, fric, fpts, qcfg, y,
-                          qinfo, out, nk) != 0 or (cone_on and (qinfo[1] < 0) != outside):  # fmt: skip
+        not_quiet = hev.quiet_from(t, T[k + 1], y0, K, A, B, C, nst, expo, E, E3, E5, dop, rtol,
+                                   atol, tau_full, coef, parts, ja, mu, touch, force, fric, fpts,
+                                   qcfg, y, qinfo, out, nk) != 0  # fmt: skip
+        if not_quiet or (cone_on and (qinfo[1] < 0) != outside):
             info[I_ROW], info[I_STAGE] = k, ROW_LOGGED
             info[I_SAT] += sat
+            info[I_NOT_QUIET] = 1.0 if not_quiet else 0.0
             return
         if kind != 0:
             if hk.project_as_is(y[:NQ], y[NQ:], coef, parts, anchors, ja, mu, pout) < 0:

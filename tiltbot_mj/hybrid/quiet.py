@@ -176,9 +176,11 @@ class QuietRows:
 
     Call ``quiet_rows(k, T, mode, q, qd, rows)`` (T (n,) the control instants, ``rows`` the log's
     arrays, ``(q, qd)`` (8,) each the state at ``T[k]``): None (row k is Python's), or
-    ``(k1, stage, q, qd, tau, steps)``: rows before ``k1`` done; ``stage`` ``_rows.ROW_START``
-    (``(q, qd)`` at ``T[k1]``, its row to be done), ``_rows.ROW_LOGGED`` (row ``k1`` logged,
-    its interval to run under ``tau`` (5,)) or ``_rows.ROWS_DONE`` (the last row logged).
+    ``(k1, stage, q, qd, tau, steps, declined)``: rows before ``k1`` done; ``stage``
+    ``_rows.ROW_START`` (``(q, qd)`` at ``T[k1]``, its row to be done), ``_rows.ROW_LOGGED``
+    (row ``k1`` logged, its interval to run under ``tau`` (5,); ``declined``: the quiet
+    interval declined it, so that its Python path need not try) or ``_rows.ROWS_DONE`` (the
+    last row logged).
     """
 
     def __init__(self, quiet: QuietInterval, switch, record, torque):
@@ -208,7 +210,7 @@ class QuietRows:
         anchors = dyn.anchors(mode) if mode.kind != FLIGHT else np.zeros((0, 3))
         state = np.concatenate([q, qd])
         cout, prev = np.empty(_ck.OUT_SIZE), np.empty(_ck.OUT_SIZE)
-        info = np.zeros(8)
+        info = np.zeros(_rows.N_INFO)
         table = tuple(rows[c] for c in _COLUMNS)
         try:
             call(_rows.quiet_rows, k, T, state, mode_args, t_offset, ctl,
@@ -227,7 +229,9 @@ class QuietRows:
         if out is not None:
             compiled_done(ctrl, t, mode.z, out, foot, sat)
         tau = cout[_ck.TAU : _ck.TAU + 5] if stage == _rows.ROW_LOGGED else None
-        return k1, stage, state[:NQ].copy(), state[NQ:].copy(), tau, int(info[_rows.I_STEPS])
+        quiet_declined = bool(info[_rows.I_NOT_QUIET])
+        return (k1, stage, state[:NQ].copy(), state[NQ:].copy(), tau, int(info[_rows.I_STEPS]),
+                quiet_declined)  # fmt: skip
 
 
 # the log's columns in the order of _rows.quiet_rows's ``rows``

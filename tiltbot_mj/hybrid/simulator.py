@@ -393,9 +393,9 @@ class _Run:
             while True:
                 # the common case, rows in one mode that nothing interrupts: compiled
                 done = None if self.fell else self.quiet_rows(k, T, self.mode, q, qd, rows)
-                logged = False
+                logged = declined = False
                 if done is not None:
-                    k, stage, q, qd, tau, steps = done
+                    k, stage, q, qd, tau, steps, declined = done
                     self.steps += steps
                     rows_done = k
                     if stage == ROWS_DONE:
@@ -412,7 +412,7 @@ class _Run:
                 rows_done = k + 1
                 if self.fell or k == n - 1:
                     break
-                q, qd = self._interval(tk, float(T[k + 1]), q, qd, tau)
+                q, qd = self._interval(tk, float(T[k + 1]), q, qd, tau, declined)
                 if self.fell:
                     # The row grid ends at the last control step before the fall.
                     break
@@ -438,9 +438,11 @@ class _Run:
             **{k: v[:m] for k, v in rows.items()},
         )
 
-    def _interval(self, t, t1, q, qd, tau):
+    def _interval(self, t, t1, q, qd, tau, declined=False):
         """One control interval [t, t1] under the held torque ``tau``: segments between events
-        until t1 or a fall; returns ``(q, qd)`` (``self.mode`` follows the switches)."""
+        until t1 or a fall; returns ``(q, qd)`` (``self.mode`` follows the switches).
+        ``declined``: the compiled rows' quiet interval declined it already (its first
+        segment goes to ``_segment`` at once)."""
         self.coulomb.muted = set()
         segments = 0
         while t1 - t > 1e-12:
@@ -454,7 +456,7 @@ class _Run:
             mode = self.mode = self.switch.consistent(t, self.mode, q, qd, tau)
             # the common case, an interval (or the rest of one after an event) that no event
             # interrupts: compiled
-            done = self.quiet(t, t1, mode, q, qd, tau)
+            done = None if (declined and segments == 1) else self.quiet(t, t1, mode, q, qd, tau)
             if done is not None:
                 q, qd, nsteps, cone = done
                 self.steps += nsteps
