@@ -86,6 +86,21 @@ def test_compiled_analytic_functions_equal_the_generated_ones(am):
             assert np.array_equal(np.asarray(a, float), np.asarray(b, float)), name
 
 
+def test_combined_right_hand_side_terms_equal_the_separate_functions(am):
+    """``dynamics_terms`` (each sine and cosine once, for the KKT solve's stages) gives the
+    generated M, bias, edge Jacobians and edge biases bit for bit, also at large angles."""
+    k = am._coef
+    fns = ("mass_matrix", "bias", "edge_jacobians", "edge_bias")
+    for q, qd, _ in [*_states(20), *_states(20, seed=8)]:
+        for scale in (1.0, 40.0):
+            got = analytic_kernels.dynamics_terms(scale * q, scale * qd, k)
+            assert len(got) == len(fns)
+            for name, a in zip(fns, got):
+                args = (scale * q, scale * qd) if name in ("bias", "edge_bias") else (scale * q,)
+                b = getattr(analytic_kernels, name)(*args, k)
+                assert np.array_equal(np.asarray(a, float), np.asarray(b, float)), name
+
+
 def test_committed_kernels_are_the_transform_of_the_committed_code():
     text = (GEN / "analytic_code.py").read_text()
     assert (GEN / "analytic_kernels.py").read_text() == kernel_source.kernel_source(text)

@@ -152,10 +152,7 @@ def contact_rhs(q, qd, tau_full, coef, parts, ja, mu, out):
     (``out[:16]`` is then the vector field y' of y = (q, qd)). Returns k."""
     for i in range(NQ):
         out[i] = qd[i]
-    m = ak.mass_matrix(q, coef)
-    b = ak.bias(q, qd, coef)
-    ej = ak.edge_jacobians(q, coef)
-    eb = ak.edge_bias(q, qd, coef)
+    m, b, ej, eb = ak.dynamics_terms(q, qd, coef)  # (each sine and cosine once)
     return kkt_solve(m, b, ej, eb, tau_full, parts, ja, mu, out)
 
 

@@ -6,7 +6,10 @@ only, so :func:`kernel_source` rewrites that text into ``_generated/analytic_ker
 
 - ``coefficients(link_length, ...)`` -> the coefficients ``k`` as a float array (``make``'s body);
 - each inner function ``name(q[, qd])`` becomes a compiled ``name(q[, qd], k)`` with the same
-  straight-line body, reading ``k_i = k[i]``; it returns the same flat tuple of floats.
+  straight-line body, reading ``k_i = k[i]``; it returns the same flat tuple of floats;
+- ``dynamics_terms(q, qd, k)`` is ``(mass_matrix, bias, edge_jacobians, edge_bias)`` in one
+  body, each sine and cosine of a joint angle evaluated once for all four (the hybrid engine's
+  KKT solve needs all four at every Runge-Kutta stage).
 
 The arithmetic is the generated code's, operation by operation (numba keeps IEEE semantics
 without fastmath), so both give the same numbers. ``scripts/derive_analytic.py`` writes the file
@@ -73,4 +76,62 @@ def kernel_source(text: str) -> str:
         out += [f"    k{n} = k[{knames.index(f'k{n}')}]" for n in used]
         out += rest
         i = j
+    out += _combined(out, "dynamics_terms", _TERMS)
     return "\n".join(out) + "\n"
+
+
+# dynamics_terms: the right-hand side's four functions in one (a stage of the hybrid engine
+# evaluates all of them at one state)
+_TERMS = ("mass_matrix", "bias", "edge_jacobians", "edge_bias")
+# the lines all the generated functions share: coefficient loads, the unpacking of q and qd,
+# the absolute and relative link angles and their rates
+_SHARED = re.compile(r"    (k\d+|theta\d+(?:_d)?|delta\d+_\d+|_, _, alpha\w*, .*) = ")
+_ANGLE = re.compile(r"\b(sin|cos)\((alpha|beta\d|theta\d|delta\d+_\d+)\)")
+
+
+def _combined(out: list, name: str, parts: tuple) -> list:
+    """A compiled function ``name(q, qd, k)`` returning the tuple of the results of the
+    functions ``parts`` (already in ``out``, taking ``q`` or ``q, qd``): their bodies one
+    after the other, each one's locals prefixed by its index, the shared lines once, and each
+    sine and cosine of a joint angle evaluated once for all of them. The same expressions, so
+    the same numbers."""
+    shared, shared_rhs, bodies, trig = [], {}, [], []
+    for n, part in enumerate(parts):
+        start = out.index(next(s for s in out if s.startswith(f"def {part}(")))
+        end = next(i for i in range(start + 2, len(out)) if out[i] == "@jit" or out[i] == "")
+        body = out[start + 2 : end]  # after the signature and the docstring
+        local = {}
+        lines = []
+        for s in body:
+            m = _SHARED.match(s)
+            if m:
+                lhs = s.split(" = ")[0].strip()
+                if lhs in shared_rhs:
+                    assert shared_rhs[lhs] == s, f"{part}: {lhs} differs between functions"
+                else:
+                    shared_rhs[lhs] = s
+                    shared.append(s)
+                continue
+            lines.append(s)
+            lhs = re.match(r"    (\w+) = ", s)
+            if lhs:
+                local[lhs.group(1)] = f"t{n}_{lhs.group(1)}"
+        word = re.compile(r"\b(" + "|".join(map(re.escape, local)) + r")\b") if local else None
+        for s in lines:
+            s = _ANGLE.sub(lambda m: f"{m.group(1)}_{m.group(2)}", s)
+            for m in re.finditer(r"\b(sin|cos)_(\w+)\b", s):
+                if m.group(0) not in trig:
+                    trig.append(m.group(0))
+            if word is not None:
+                s = word.sub(lambda m: local[m.group(1)], s)
+            if s.startswith("    return "):
+                s = f"    r{n} = " + s[len("    return ") :]
+            bodies.append(s)
+    ks = sorted(
+        (s for s in shared if re.match(r"    k\d+ = ", s)), key=lambda s: int(s[5:].split(" ")[0])
+    )
+    rest = [s for s in shared if not re.match(r"    k\d+ = ", s)]
+    trig_lines = [f"    {t} = {t[:3]}({t[4:]})" for t in trig]
+    doc = f'    """({", ".join(parts)}) at ``(q, qd)``, one evaluation of each sine and cosine."""'
+    ret = "    return (" + ", ".join(f"r{n}" for n in range(len(parts))) + ",)"
+    return ["", "", "@jit", f"def {name}(q, qd, k):", doc, *ks, *rest, *trig_lines, *bodies, ret]
