@@ -20,6 +20,7 @@ import contextlib
 
 import numpy as np
 import pytest
+from compare import assert_same_controller
 
 from tiltbot_mj import hybrid
 from tiltbot_mj.control import controller as ctl
@@ -80,23 +81,6 @@ def _assert_same(a, b):
     assert repr(a.warnings) == repr(b.warnings)
 
 
-def _assert_same_controller(c1, c2):
-    assert c1.saturation_count == c2.saturation_count
-    assert c1._held_foot == c2._held_foot
-    assert repr(c1._scratch.time) == repr(c2._scratch.time)
-    a, b = c1.last, c2.last
-    assert (a.t, a.filter_active, a.saturated, a.constraints) == (
-        b.t,
-        b.filter_active,
-        b.saturated,
-        b.constraints,
-    )
-    assert repr((a.zmp_predicted, a.error_norm)) == repr((b.zmp_predicted, b.error_norm))
-    for x, y in ((a.tau, b.tau), (a.beta_dd, b.beta_dd), (a.beta_dd_nominal, b.beta_dd_nominal),
-                 (a.bounds, b.bounds)):  # fmt: skip
-        np.testing.assert_array_equal(x, y)
-
-
 CASES = [
     ("stepover", ()),
     ("stepover", ("control.correction=false", "sim.friction='stick'")),
@@ -116,7 +100,7 @@ def test_whole_runs_with_and_without_the_compiled_rows_are_identical(model, name
     with _compiled_rows(False):
         b, cb = _hybrid_run(model, name, overrides)
     _assert_same(a, b)
-    _assert_same_controller(ca, cb)
+    assert_same_controller(ca, cb, scratch_time=True)
     assert stats["rows"] > 0.8 * len(a.t), stats
     if name == "walk":  # every kind of mode, and every hand-over
         for kind in ("tilted", "flat", "double", "flight"):
@@ -215,4 +199,4 @@ def test_a_singular_matrix_in_the_rows_is_the_python_paths_error(model, monkeypa
     a, ca = _hybrid_run(model, "drop_edge", ("sim.duration=0.05",))
     assert calls["n"] >= 2
     _assert_same(a, b)
-    _assert_same_controller(ca, cb)
+    assert_same_controller(ca, cb, scratch_time=True)

@@ -11,6 +11,7 @@ import contextlib
 import mujoco
 import numpy as np
 import pytest
+from compare import assert_same_controller
 
 from tiltbot_mj.control import controller as ctl
 from tiltbot_mj.sim import rollout
@@ -54,21 +55,6 @@ def _assert_same(a, b):
         assert repr(getattr(a, key)) == repr(getattr(b, key)), key
 
 
-def _assert_same_controller(ca, cb):
-    assert ca.saturation_count == cb.saturation_count
-    assert ca.held_foot == cb.held_foot
-    la, lb = ca.last, cb.last
-    assert (la.t, la.constraints, la.filter_active, la.saturated) == (
-        lb.t,
-        lb.constraints,
-        lb.filter_active,
-        lb.saturated,
-    )
-    assert repr((la.zmp_predicted, la.error_norm)) == repr((lb.zmp_predicted, lb.error_norm))
-    for x, y in ((la.tau, lb.tau), (la.beta_dd, lb.beta_dd), (la.bounds, lb.bounds)):
-        np.testing.assert_array_equal(x, y)
-
-
 CASES = [
     ("stepover", ()),
     ("stepover", ("control.correction=false",)),  # rocks and falls
@@ -87,7 +73,7 @@ def test_runs_with_and_without_the_compiled_row_are_identical(model, name, overr
     b, cb = _run(model, name, overrides, False)
     assert seen == [True]  # the compiled row ran
     _assert_same(a, b)
-    _assert_same_controller(ca, cb)
+    assert_same_controller(ca, cb)
     if "control.kp=1e9" in overrides:
         assert a.incomplete and "diverged at t = " in a.error
     if "control.torque_limit=0.5" in overrides:
