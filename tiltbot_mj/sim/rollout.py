@@ -368,7 +368,6 @@ def _closed_loop(
         last = forward_last and k == n_rows - 1
         if fast is not None:
             ok = fast(k, tk, z_prev, last)
-            u = tau[k]
         else:
             step1(m, d)
             if watch is not None and watch(k, tk, d):
@@ -401,7 +400,7 @@ def _closed_loop(
             rows = k  # row k is not trustworthy
             error = (
                 f"simulation diverged at t = {tk:.4f} s in mode {_mode_text(z_prev)} "
-                f"({_divergence(warn, qpos, qvel, u)}); lower sim.timestep or the control gains"
+                f"({_divergence(warn, qpos, qvel, tau[k])}); lower sim.timestep or the control gains"
             )
             break
         z_prev = zk
