@@ -1,9 +1,12 @@
 """Sweeps: parameter plans, metrics, equal tables on 1 / 2 workers and a dask cluster, resume."""
 
 import csv
+import functools
 import itertools
 import json
 import math
+import multiprocessing
+import time
 
 import numpy as np
 import pytest
@@ -193,6 +196,25 @@ def test_two_workers_give_the_same_table(one_worker, tmp_path):
     res2 = sweep.run_sweep("stand", _params(), tmp_path, overrides=BASE, workers=2)
     assert res2.workers == 2
     _same(_table(res2.rows), _table(res1.rows))
+
+
+def _staggered_warm_up(counter, step_s):
+    with counter.get_lock():
+        k = counter.value
+        counter.value += 1
+    time.sleep(step_s * k)
+
+
+def test_a_local_pool_is_ready_only_once_every_worker_is_warm():
+    """The jobs' clock starts after the slowest worker's start-up: each worker takes one ping,
+    even when one of them is ready a second before the other."""
+    counter = multiprocessing.get_context("spawn").Value("i", 0)
+    t0 = time.perf_counter()
+    with sweep._local_pool(2, functools.partial(_staggered_warm_up, counter, 1.0)) as (_, pids):
+        waited = time.perf_counter() - t0
+        warmed = counter.value
+    assert len(set(pids)) == 2
+    assert warmed == 2 and waited >= 1.0
 
 
 def test_dask_local_cluster_gives_the_same_table(one_worker, tmp_path):

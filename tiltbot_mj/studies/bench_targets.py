@@ -154,7 +154,7 @@ def row_sweep(quick: bool) -> dict:
     n = 4 if quick else 12
     params = [sweep.parse_param(f"control.kp=300:600:{n}")]
     overrides = ["sim.duration=0.3"] if quick else []
-    repeats = 1 if quick else 3
+    repeats = 1 if quick else 5  # this machine's speed drifts by up to 1.8x within seconds
     best = {1: float("inf"), 2: float("inf")}
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(repeats):  # alternately, so that load on the machine hits both alike

@@ -141,6 +141,9 @@ def _model(path: str | None):
     return load_model(path)
 
 
+_READY = None  # in a local pool's worker: the pool's barrier (see ``_ping``)
+
+
 def _init_worker() -> None:
     """Import the simulation stack, compile the default model and load the compiled control
     kernels once per worker process (a two-step rollout), so that no job pays for it."""
@@ -149,9 +152,34 @@ def _init_worker() -> None:
     rollout.run(_model(None), scenario.load("stand", ["sim.duration=0.002"]))
 
 
+def _start_worker(ready, warm) -> None:
+    global _READY
+    _READY = ready
+    warm()
+
+
 def _ping(_: int) -> int:
-    time.sleep(0.05)  # long enough that every worker takes one (they all start and import)
+    """Wait at the pool's barrier: a worker held there takes no second ping, so each worker
+    takes one, and the jobs' clock starts once all have started and warmed up. (A sleep
+    instead let the worker that was ready first take two pings while another still imported,
+    and that start-up was timed as the jobs'.)"""
+    if _READY is not None:
+        _READY.wait(timeout=600)
     return os.getpid()
+
+
+@contextlib.contextmanager
+def _local_pool(workers: int, warm=_init_worker):
+    """``(pool, pids)``: a pool of ``workers`` spawned processes, each warmed up by ``warm()``
+    (a picklable callable) before this yields; ``pids``, one per worker, all distinct."""
+    ctx = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_start_worker,
+        initargs=(ctx.Barrier(workers), warm),
+    ) as pool:
+        yield pool, list(pool.map(_ping, range(workers)))
 
 
 def metrics(model, log) -> dict:
@@ -274,11 +302,7 @@ class SweepResult:
 
 def _execute_local(todo, workers, on_row, fn=None):
     fn = run_job if fn is None else fn
-    ctx = multiprocessing.get_context("spawn")
-    with concurrent.futures.ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_init_worker
-    ) as pool:
-        list(pool.map(_ping, range(workers)))
+    with _local_pool(workers) as (pool, _):
         t0 = time.perf_counter()
         futures = {pool.submit(fn, job): job for job in todo}
         try:
