@@ -276,6 +276,40 @@ def test_measured_zmp_equals_the_centre_of_pressure_along_an_episode():
     assert compared > 10
 
 
+def test_accessors_follow_a_direct_write_of_the_state_and_return_copies(physics):
+    """Each derived quantity is read once per forward pass: a write to qpos starts a new pass,
+    and mutating what an accessor returned changes nothing."""
+    d = physics.data
+    getters = {
+        "edges": lambda: physics.edges(),
+        "com": lambda: physics.com(),
+        "com_velocity": lambda: physics.com_velocity(),
+        "sole_opp": lambda: physics.sole_centre("opp"),
+    }
+    before = {k: g() for k, g in getters.items()}
+    for v in before.values():
+        v += 1.0  # the caller's copy only
+    d.qpos[3:8] += 0.1
+    d.qvel[3] = 0.5
+    after = {k: g() for k, g in getters.items()}
+    fresh = mujoco.MjData(physics.model.ptr)
+    fresh.qpos[:], fresh.qvel[:], fresh.ctrl[:] = d.qpos, d.qvel, d.ctrl
+    mujoco.mj_forward(physics.model.ptr, fresh)
+    mujoco.mj_subtreeVel(physics.model.ptr, fresh)
+    sites = [physics.model.ptr.site(n).id for n in env.EDGE_SITES]
+    root = physics.model.ptr.body("foot_ref").id
+    np.testing.assert_array_equal(after["edges"], fresh.site_xpos[sites][:, [0, 2]])
+    np.testing.assert_array_equal(after["com"], fresh.subtree_com[root][[0, 2]])
+    np.testing.assert_array_equal(after["com_velocity"], fresh.subtree_linvel[root][[0, 2]])
+    opp = physics.model.ptr.body("foot_opp").id
+    np.testing.assert_array_equal(after["sole_opp"], fresh.xpos[opp][[0, 2]])
+    expected = {k: v.copy() for k, v in after.items()}
+    for v in after.values():
+        v += 1.0  # the caller's copies, from the same forward pass as the next reads
+    for k, g in getters.items():
+        np.testing.assert_array_equal(g(), expected[k], err_msg=k)
+
+
 def test_actions_are_bounded_and_checked():
     e = env.load("stand", task_kwargs={"time_limit": 0.1, "torque_limit": 2.0, "random": 0})
     spec = e.action_spec()
@@ -286,8 +320,11 @@ def test_actions_are_bounded_and_checked():
     np.testing.assert_array_equal(e.physics.data.ctrl, [2.0, -2.0, 1.0, 0.0, -1.0])
     with pytest.raises(ValueError, match="shape"):
         e.step(np.zeros(4))
-    with pytest.raises(ValueError, match="finite"):
-        e.step(np.array([np.nan, 0, 0, 0, 0]))
+    for bad in (np.nan, np.inf, -np.inf):
+        with pytest.raises(ValueError, match="finite"):
+            e.step(np.array([0, 0, bad, 0, 0]))
+    e.step(np.array([1e200, -1e200, 0.0, 0.0, 0.0]))  # finite, though its square overflows
+    np.testing.assert_array_equal(e.physics.data.ctrl, [2.0, -2.0, 0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="unknown task"):
         env.load("run")
     with pytest.raises(ValueError, match="torque_limit"):

@@ -99,6 +99,9 @@ def get_model_and_assets() -> tuple[str, dict]:
     return paths.default_model_path().read_text(), {}
 
 
+_UNREAD = object()
+
+
 def _wrap(angle: float) -> float:
     """``angle`` wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
@@ -110,7 +113,8 @@ class Physics(mujoco.Physics):
     Derived quantities (positions of edges and of the centre of mass, ``contact_state``,
     ``contact_mode``, ``zmp``, ``com_velocity``) are computed from a forward pass
     (``mj_forward``, then ``mj_subtreeVel`` and ``mj_rnePostConstraint``)
-    at the current ``qpos``, ``qvel`` and ``ctrl``; it is rerun only when these change. It
+    at the current ``qpos``, ``qvel`` and ``ctrl``; it is rerun only when these change, and
+    each derived quantity is read once per forward pass (an accessor returns a copy). It
     writes derived fields only (accelerations, contact forces), never the state, so calling an
     accessor does not change the simulation.
     """
@@ -148,6 +152,16 @@ class Physics(mujoco.Physics):
         self._synced_key = key
         self._synced_data = d
         self._synced_state = None  # the contact state of this forward pass, when asked for
+        self._derived = {}  # the other quantities read from this forward pass, by name
+
+    def _read(self, name: str, read):
+        """``read()`` of the current forward pass, computed once per pass (``_sync``)."""
+        self._sync()
+        value = self._derived.get(name, _UNREAD)
+        if value is _UNREAD:
+            self._classifier()
+            value = self._derived[name] = read(self.data.ptr)
+        return value
 
     def _classifier(self) -> ContactClassifier:
         m = self.model.ptr
@@ -195,41 +209,36 @@ class Physics(mujoco.Physics):
 
     def foot_angles(self) -> np.ndarray:
         """``(foot_angle("ref"), foot_angle("opp"))``, rad, shape (2,)."""
-        return np.array([self.foot_angle("ref"), self.foot_angle("opp")])
+        alpha, *beta = self.data.qpos[2:8].tolist()
+        return np.array([_wrap(alpha), _wrap(alpha + sum(beta) + math.pi)])
 
     def foot_angle_dots(self) -> np.ndarray:
         """Angular velocities of the reference and the opposite foot, rad/s, shape (2,)."""
-        qvel = self.data.qvel
-        return np.array([qvel[2], qvel[2] + sum(qvel[3:8].tolist())])
+        alpha_dot, *beta_dot = self.data.qvel[2:8].tolist()
+        return np.array([alpha_dot, alpha_dot + sum(beta_dot)])
 
     def edges(self) -> np.ndarray:
         """World (x, z) of the sole edges ``ref_edge_neg, ref_edge_pos, opp_edge_neg,
         opp_edge_pos``, m, shape (4, 2)."""
-        self._sync()
-        self._classifier()
-        return self.data.site_xpos[self._edge_ids][:, [0, 2]].copy()
+        return self._read("edges", lambda d: d.site_xpos[self._edge_ids, ::2]).copy()
 
     def sole_centre(self, foot: str = "ref") -> np.ndarray:
         """World (x, z) of a foot's sole centre (its body origin), m, shape (2,)."""
         self._classifier()
         if foot not in ("ref", "opp"):
             raise ValueError(f"foot must be 'ref' or 'opp', got {foot!r}")
-        self._sync()
         b = self._foot_ids[0 if foot == "ref" else 1]
-        return self.data.xpos[b][[0, 2]].copy()
+        return self._read(foot + "_sole", lambda d: d.xpos[b, ::2].copy()).copy()
 
     # --------------------------------------------------------------------- centre of mass
 
     def com(self) -> np.ndarray:
         """World (x, z) of the robot's centre of mass, m, shape (2,)."""
-        self._sync()
-        self._classifier()
-        return self.data.subtree_com[self._root][[0, 2]].copy()
+        return self._read("com", lambda d: d.subtree_com[self._root, ::2].copy()).copy()
 
     def com_velocity(self) -> np.ndarray:
         """World (x, z) velocity of the robot's centre of mass, m/s, shape (2,)."""
-        self._sync()
-        return self.data.subtree_linvel[self._root][[0, 2]].copy()
+        return self._read("com_velocity", lambda d: d.subtree_linvel[self._root, ::2].copy()).copy()
 
     # --------------------------------------------------------------------- contact and ZMP
 
@@ -282,8 +291,7 @@ class Physics(mujoco.Physics):
         the contact wrench has no moment.
         """
         state = self.contact_state()
-        self._classifier()
-        return self._zmp_meter.measure(self.data.ptr, state)
+        return self._read("zmp", lambda d: self._zmp_meter.measure(d, state))
 
     def center_of_pressure(self) -> float | None:
         """Centre of pressure of the stance foot's floor contacts, world x (m); else ``None``.
@@ -345,9 +353,11 @@ class _TiltbotTask(base.Task):
             raise ValueError(
                 f"action must have shape (5,) (torques on beta1..beta5), got {a.shape}"
             )
-        if not np.all(np.isfinite(a)):
+        # a @ a is finite only if every entry is (if not, it may still overflow: ask again)
+        if not math.isfinite(float(a @ a)) and not np.isfinite(a).all():
             raise ValueError(f"action must be finite, got {a}; replace nan/inf by torques")
-        physics.set_control(np.clip(a, -self._torque_limit, self._torque_limit))
+        lim = self._torque_limit
+        np.minimum(np.maximum(a, -lim), lim, out=physics.data.ctrl)  # np.clip, 1 us faster
 
     def initialize_episode(self, physics):
         """Straight chain on the reference foot, sole flat on the ground (assumption: the
