@@ -90,3 +90,6 @@ def test_bench_quick_json_runs_and_prints_every_section():
         assert abs(e["overhead_us"] - (e["step_us"] - e["physics_us"])) < 1e-6 * e["step_us"]
     assert env["tiltbot_walk"]["physics_steps"] == 5 and env["walker_walk"]["physics_steps"] == 10
     assert abs(t["sweep"]["ratio"] - t["sweep"]["elapsed_s_1"] / t["sweep"]["elapsed_s_2"]) < 1e-9
+    sw = t["sweep"]
+    assert sw["machine_ratio"] > 0  # the machine's own scaling, measured in the same rounds
+    assert abs(sw["of_machine"] - sw["ratio"] / sw["machine_ratio"]) < 1e-9 * sw["of_machine"]

@@ -141,6 +141,11 @@ _TARGET_TEXT = {
     "sweep": lambda s: (
         f"sweep of {s['jobs']} {'full-length ' if s['full_length'] else ''}walks: "
         f"{s['elapsed_s_1']:.2f} s on 1 worker, {s['elapsed_s_2']:.2f} s on 2 = {s['ratio']:.2f}x"
+        + (
+            f" (plain arithmetic on this machine: {s['machine_ratio']:.2f}x)"
+            if "machine_ratio" in s
+            else ""
+        )
     ),
 }
 

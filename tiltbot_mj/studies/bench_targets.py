@@ -28,7 +28,9 @@ the two sides of a ratio run alternately so that load on the machine hits both a
     Target: no more than the walker's; goal: half of it.
 ``sweep``
     A sweep of full-length walks on 2 workers ÷ on 1 (the jobs' phase). Target >= 1.9x, goal
-    >= 1.95x.
+    >= 1.95x. Beside it ``machine_ratio``: the same for plain arithmetic in the same pool
+    (:func:`machine_scaling`), measured in the same rounds: what the machine's two cores give
+    at best; ``of_machine``: the sweep's share of it.
 """
 
 from __future__ import annotations
@@ -146,16 +148,47 @@ def row_analyze_walk(model, sc, bare, repeats: int) -> dict:
     }
 
 
+def _spin(units: int) -> int:
+    """``units`` fixed amounts of plain integer arithmetic (no memory traffic, no imports): a
+    job that any machine runs on two cores at twice the rate of one, unless the cores share."""
+    s = 0
+    for _ in range(units):
+        for i in range(1_000_000):
+            s += i * i % 7
+    return s
+
+
+def _no_warm_up() -> None:
+    pass
+
+
+def machine_scaling(units: int = 4) -> tuple[float, float]:
+    """``(one, two)``: wall times (s) of ``2 * units`` of :func:`_spin` on one worker of a
+    started pool and of ``units`` on each of two at once; ``one / two`` is what this machine's
+    two cores give a job with no overhead at all."""
+    from tiltbot_mj.studies import sweep
+
+    with sweep._local_pool(2, _no_warm_up) as (pool, _):
+        t0 = time.perf_counter()
+        pool.submit(_spin, 2 * units).result()
+        one = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for f in [pool.submit(_spin, units) for _ in range(2)]:
+            f.result()
+        return one, time.perf_counter() - t0
+
+
 def row_sweep(quick: bool) -> dict:
     """The same sweep of full-length walks on 1 and 2 workers: the jobs' phase, best of
-    ``repeats``."""
+    ``repeats``; beside it, in the same rounds, the machine's own scaling
+    (:func:`machine_scaling`), the ceiling of any sweep here."""
     from tiltbot_mj.studies import sweep
 
     n = 4 if quick else 12
     params = [sweep.parse_param(f"control.kp=300:600:{n}")]
     overrides = ["sim.duration=0.3"] if quick else []
     repeats = 1 if quick else 5  # this machine's speed drifts by up to 1.8x within seconds
-    best = {1: float("inf"), 2: float("inf")}
+    best = {1: float("inf"), 2: float("inf"), "one": float("inf"), "two": float("inf")}
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(repeats):  # alternately, so that load on the machine hits both alike
             for w in (1, 2):
@@ -163,11 +196,16 @@ def row_sweep(quick: bool) -> dict:
                     "walk", params, os.path.join(tmp, f"w{w}-{rep}"), overrides=overrides, workers=w
                 )
                 best[w] = min(best[w], res.elapsed_s)
+            one, two = machine_scaling(1 if quick else 4)
+            best["one"], best["two"] = min(best["one"], one), min(best["two"], two)
+    ratio, machine = best[1] / best[2], best["one"] / best["two"]
     return {
         "jobs": n,
         "elapsed_s_1": best[1],
         "elapsed_s_2": best[2],
-        "ratio": best[1] / best[2],
+        "ratio": ratio,
+        "machine_ratio": machine,
+        "of_machine": ratio / machine,
         "full_length": not quick,
         "cpus": os.cpu_count(),
     }
