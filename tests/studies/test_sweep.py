@@ -210,7 +210,7 @@ def test_a_local_pool_is_ready_only_once_every_worker_is_warm():
     even when one of them is ready a second before the other."""
     counter = multiprocessing.get_context("spawn").Value("i", 0)
     t0 = time.perf_counter()
-    with sweep._local_pool(2, functools.partial(_staggered_warm_up, counter, 1.0)) as (_, pids):
+    with sweep.local_pool(2, functools.partial(_staggered_warm_up, counter, 1.0)) as (_, pids):
         waited = time.perf_counter() - t0
         warmed = counter.value
     assert len(set(pids)) == 2

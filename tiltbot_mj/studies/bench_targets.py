@@ -168,7 +168,7 @@ def machine_scaling(units: int = 4) -> tuple[float, float]:
     two cores give a job with no overhead at all."""
     from tiltbot_mj.studies import sweep
 
-    with sweep._local_pool(2, _no_warm_up) as (pool, _):
+    with sweep.local_pool(2, _no_warm_up) as (pool, _):
         t0 = time.perf_counter()
         pool.submit(_spin, 2 * units).result()
         one = time.perf_counter() - t0

@@ -169,7 +169,7 @@ def _ping(_: int) -> int:
 
 
 @contextlib.contextmanager
-def _local_pool(workers: int, warm=_init_worker):
+def local_pool(workers: int, warm=_init_worker):
     """``(pool, pids)``: a pool of ``workers`` spawned processes, each warmed up by ``warm()``
     (a picklable callable) before this yields; ``pids``, one per worker, all distinct."""
     ctx = multiprocessing.get_context("spawn")
@@ -302,7 +302,7 @@ class SweepResult:
 
 def _execute_local(todo, workers, on_row, fn=None):
     fn = run_job if fn is None else fn
-    with _local_pool(workers) as (pool, _):
+    with local_pool(workers) as (pool, _):
         t0 = time.perf_counter()
         futures = {pool.submit(fn, job): job for job in todo}
         try:
