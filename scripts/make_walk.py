@@ -1,9 +1,10 @@
-"""Write scenarios/walk.toml from the gait design of tiltbot_mj.gait.
+"""Write scenarios/walk.toml (or walk_flightless.toml) from the gait design of tiltbot_mj.gait.
 
-    python scripts/make_walk.py [--check] [--set NAME=VALUE ...]
+    python scripts/make_walk.py [--design walk|walk_flightless] [--check] [--set NAME=VALUE ...]
 
 The design parameters (``tiltbot_mj.motions.designs.WALK``) were found by
-research/search_walk.py (both engines);
+research/search_walk.py (both engines), those of ``WALK_FLIGHTLESS`` by
+research/search_walk_flightless.py;
 ``--set`` changes one of them (e.g. ``--set time_scale=1.5``) and ``--check`` prints the
 summary of the run with and without correction instead of writing the file.
 """
@@ -15,22 +16,31 @@ import pathlib
 from tiltbot_mj.model import paths
 from tiltbot_mj.motions import designs, gait
 
-WALK = designs.WALK
-walk_dict = designs.walk_dict
+DESIGNS = {"walk": designs.WALK, "walk_flightless": designs.WALK_FLIGHTLESS}
+DESCRIPTIONS = {
+    "walk_flightless": (
+        "Tilting walk without flight: shorter steps and a smaller tilt than walk.toml; the "
+        "swing foot is carried forward, the robot rolls over the stance foot's toe edge, lands, "
+        "shifts its weight; the stance foot alternates every step"
+    )
+}
 
 
 def main():
     ap = argparse.ArgumentParser()
+    ap.add_argument("--design", choices=sorted(DESIGNS), default="walk")
     ap.add_argument("--check", action="store_true")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--out", default=None)
     a = ap.parse_args()
-    kw = dict(WALK)
+    kw = dict(DESIGNS[a.design])
     for s in a.set:
         k, v = s.split("=", 1)
         kw[k] = float(v)
     p = gait.WalkParams(**kw)
-    d = walk_dict(kw)
+    d = designs.walk_dict(kw)
+    d["name"] = a.design
+    d["description"] = DESCRIPTIONS.get(a.design, d["description"])
     if a.check:
         from tiltbot_mj import load_model
         from tiltbot_mj.sim import rollout, scenario
@@ -60,7 +70,7 @@ def main():
             "control.correction_legs: the legs in which the ZMP filter may act (stable phases)."
         ),
     )
-    out = pathlib.Path(a.out) if a.out else paths.scenarios_dir() / "walk.toml"
+    out = pathlib.Path(a.out) if a.out else paths.scenarios_dir() / f"{a.design}.toml"
     out.write_text(text)
     print("wrote", out)
 

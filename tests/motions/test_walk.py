@@ -255,3 +255,39 @@ def test_shipped_walk_shows_the_paper_result_in_both_engines(model, walk_log):
     assert dist == pytest.approx(direct.q[-1, 0] - direct.q[0, 0], abs=1e-3)
     # the design is the shipped walk: as many steps as the shipped scenario's run
     assert steps == gait.real_steps(walk_log.t, walk_log.z)
+
+
+def _flights(t, z) -> np.ndarray:
+    """Durations (s) of the runs of z = 0 in a log, from its rows."""
+    dt = float(t[1] - t[0])
+    edges = np.diff(np.concatenate([[0], (np.asarray(z) == 0).astype(int), [0]]))
+    return (np.nonzero(edges == -1)[0] - np.nonzero(edges == 1)[0]) * dt
+
+
+@pytest.mark.slow
+def test_the_flightless_walk_has_no_flight_and_repeats_itself_in_mujoco(model):
+    """``walk_flightless`` (``designs.WALK_FLIGHTLESS``) is the committed file of its design;
+    with correction it walks 20 steps or more in both engines with no flight longer than 5 ms
+    (the shipped walk hops at every step), without correction it falls in both, and in MuJoCo
+    its joint and foot angles one period apart agree within 0.01 rad over the last 4 periods."""
+    from tiltbot_mj.motions import designs
+    from tiltbot_mj.studies import designs as evaluation
+
+    sc = scenario.load("walk_flightless")
+    d = designs.walk_dict(designs.WALK_FLIGHTLESS)
+    assert sc.trajectory.poses == pytest.approx(np.array(d["trajectory"]["poses"]), abs=1e-6)
+    assert sc.sim.duration == d["sim"]["duration"]
+    period = sum(d["trajectory"]["durations"])
+    for engine in evaluation.ENGINES:
+        log = rollout.run(model, sc, engine=engine)
+        assert not log.fell and gait.real_steps(log.t, log.z) >= 20, engine
+        assert np.all(_flights(log.t, log.z) <= 0.005 + 1e-9), engine
+        if engine == "mujoco":
+            k = int(round(period / (log.t[1] - log.t[0])))
+            last = np.nonzero(log.t >= log.t[-1] - 4 * period)[0]
+            drift = np.abs(log.q[last, 2:] - log.q[last - k, 2:])  # alpha and beta1..beta5
+            assert drift.max() < 0.01
+        uncorrected = scenario.load("walk_flightless", ["control.correction=false"])
+        assert rollout.run(model, uncorrected, engine=engine).fell, engine
+    shipped = rollout.run(model, scenario.load("walk"))
+    assert _flights(shipped.t, shipped.z).max() > 0.05  # the test's rule sees the walk's hops

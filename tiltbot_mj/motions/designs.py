@@ -56,6 +56,27 @@ WALK = dict(
     tilt_time=0.1815,
     start_guess=gait.KNEE_FORWARD,
 )
+# The walk without flight (scenario walk_flightless, research/search_walk_flightless.py, both
+# engines): a shorter step (0.186 m against 0.22) and a smaller tilt (0.20 rad against 0.25),
+# no flight at any step where WALK hops 75-95 ms, a period-1 orbit in MuJoCo too, and the
+# filter's contrast over the robustness family; its first exchange of feet is read
+# differently by the two engines (docs/motions.md), so it does not replace WALK.
+WALK_FLIGHTLESS = dict(
+    time_scale=1.3547,
+    swing_time=0.2254,
+    com_start=-0.0761,
+    back=0.1498,
+    lift=0.0212,
+    tilt_time=0.231,
+    step=0.1859,
+    com_land=0.1295,
+    tilt=-0.1996,
+    lift_mid=0.0473,
+    shift_time=0.1827,
+    lift_time=0.1503,
+    com_shift=-0.0455,
+    start_guess=gait.KNEE_FORWARD,
+)
 WALK_STEPS = 22
 LEG_RESOLUTION = 0.001  # s: legs in whole control steps (the stroboscopic map needs them)
 # ZMP filter: 2 cm security margin; never switched off by the control error (the tilting
@@ -97,9 +118,9 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
     }
 
 
-def walk_dict(params: dict | None = None) -> dict:
-    """The walk scenario dict of the design ``WALK`` updated by ``params``."""
-    p = gait.WalkParams(**{**WALK, **(params or {})})
+def walk_dict(params: dict | None = None, design: dict | None = None) -> dict:
+    """The walk scenario dict of the design ``design`` (default ``WALK``) updated by ``params``."""
+    p = gait.WalkParams(**{**(WALK if design is None else design), **(params or {})})
     return gait.scenario_dict(
         p,
         steps=WALK_STEPS,

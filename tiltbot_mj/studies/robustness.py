@@ -27,7 +27,7 @@ Each variant runs with the correction on and off (``--correction``) in each engi
 
 - ``stand-new`` (stepover): no fall, and flat on the other foot than the one it starts on
   over the last 0.5 s (contact flicker under 3 ms ignored);
-- ``steps:N`` (walk: ``steps:20``): no fall and at least N stance changes;
+- ``steps:N`` (the walks: ``steps:20``): no fall and at least N stance changes;
 - ``upright`` (every other scenario): no fall.
 
 A diverged run is a failure, not an error. The rates are stated with 95 % Wilson score
@@ -63,7 +63,7 @@ CORRECTIONS = {"both": (True, False), "on": (True,), "off": (False,)}
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 FLICKER = 0.003  # s: a run of another mode shorter than this is contact flicker
 STAND_TIME = 0.5  # s: "stand-new" holds over the last STAND_TIME of the run
-DEFAULT_RULES = {"stepover": "stand-new", "walk": "steps:20"}
+DEFAULT_RULES = {"stepover": "stand-new", "walk": "steps:20", "walk_flightless": "steps:20"}
 OUTPUTS = ("robustness.csv", "robustness.json", "robustness.png")
 
 
@@ -475,7 +475,7 @@ def add_arguments(p) -> None:
         "--success",
         metavar="RULE",
         help="stand-new, upright or steps:N (default: stand-new for the stepover, steps:20 "
-        "for the walk, upright otherwise)",
+        "for the walks, upright otherwise)",
     )
     p.add_argument(
         "--set",
