@@ -144,8 +144,13 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     assert all(len(r) <= FLICKER_ROWS for r in runs)
     assert (z[last] == 5).mean() > 0.95
     # the filter acts after the landing; where it acts the measured ZMP is held at the bound
+    # (rows whose step ends tilted, a flicker or a tilt the filter did not prevent, have the
+    # ZMP on the edge: few of them)
     fa = log.filter_active & (t > t_land)
     assert fa.mean() > 0.02
+    tilted = ~np.isin(z[fa], (2, 5))
+    assert tilted.mean() < 0.03
+    fa &= np.isin(z, (2, 5))
     p, b = log.zmp[fa], log.zmp_bounds[fa]
     ok = np.isfinite(p)
     assert ok.mean() > 0.95
@@ -186,6 +191,49 @@ def test_stepover_with_correction_ends_standing_on_the_new_foot_in_both_engines(
     assert (hy.z[last] == 5).all()
     da = hy.q[last, 2] - mj.q[last, 2]  # the swinging old foot's angle
     assert np.sqrt(np.mean(da * da)) < 0.01
+
+
+def test_stepover_table_leg_weights_share_the_leg_times():
+    """``shift_weights`` split ``shift_time`` in their proportions, ``osc_weights`` scale
+    ``osc_time`` per swing leg; the defaults are equal shift legs and a half leg into the swing;
+    wrong lengths are refused with a message naming both."""
+    poses = motions.dynamic_stepover_poses()
+    equal = motions.dynamic_stepover_table(poses, shift_time=0.3, osc_time=0.8)["durations"]
+    w = motions.dynamic_stepover_table(
+        poses, shift_time=0.3, osc_time=0.8, shift_weights=(3, 1), osc_weights=(1.0, 0.5, 2.0)
+    )["durations"]
+    n = len(poses["shift"])
+    i = len(equal) - 5 - n  # the shift legs come before lift, rise and the three swing legs
+    assert equal[i : i + n] == pytest.approx([0.15, 0.15]) and equal[-3:] == pytest.approx(
+        [0.4, 0.8, 0.8]
+    )
+    assert w[i : i + n] == pytest.approx([0.225, 0.075]) and w[-3:] == pytest.approx(
+        [0.8, 0.4, 1.6]
+    )
+    assert w[:i] == equal[:i] and w[i + n : -3] == equal[i + n : -3]
+    with pytest.raises(ValueError, match="shift_weights needs 2 numbers"):
+        motions.dynamic_stepover_table(poses, shift_weights=(1.0,))
+    with pytest.raises(ValueError, match="osc_weights 3"):
+        motions.dynamic_stepover_table(poses, osc_weights=(1.0, 1.0))
+
+
+def test_stepover_hold_after_sets_the_simulated_time_after_the_descent():
+    """``hold_after`` (a time parameter of ``stepover_dict``, not of the key-pose table) is the
+    time simulated after the descent's end, the end of the swing legs and the descent."""
+    from tiltbot_mj.motions import designs
+
+    times = designs.STEPOVER_TIMES
+    d = designs.stepover_dict(None, {"hold_after": 1.25})
+    tr = d["trajectory"]
+    swing_end = tr["t_start"] + sum(tr["durations"][:5])  # four swing legs and the descent
+    assert swing_end == pytest.approx(
+        times["t_start"] + times["swing_time"] + times["descent_time"]
+    )
+    assert d["sim"]["duration"] == pytest.approx(swing_end + 1.25, abs=1e-3)
+    assert tr == designs.stepover_dict()["trajectory"]  # the table itself is unchanged
+    default = designs.stepover_dict()["sim"]["duration"]
+    assert default == pytest.approx(swing_end + designs.STEPOVER_HOLD_AFTER, abs=1e-3)
+    assert "hold_after" not in designs.STEPOVER_TIMES
 
 
 def test_stepover_design_and_its_evaluation():

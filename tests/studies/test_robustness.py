@@ -192,6 +192,23 @@ def test_shipped_stepover_meets_its_rule_only_with_correction(model):
     assert rb.success(on, "stand-new") and not rb.success(off, "stand-new")
 
 
+@pytest.mark.slow
+def test_shipped_stepover_keeps_the_contrast_over_a_fresh_family(tmp_path, capsys):
+    """The robust stepover over 12 variants of the target family (a seed no design study used):
+    with correction it succeeds in 11 or more in each engine, without it fails in 10 or more,
+    and the engines agree on 10 or more outcomes each way (the design before the robust tuning
+    succeeded in about 70 % in MuJoCo: 8 of 12 expected)."""
+    args = ["robustness", "stepover", "--variants", "12", "--seed", "101", "--engine", "both"]
+    out = tmp_path / "study"
+    assert cli.main([*args, "--workers", "1", "--json", "--quiet", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    k = {(r["engine"], r["correction"]): r["k"] for r in summary["rates"]}
+    for engine in ("mujoco", "hybrid"):
+        assert k[engine, True] >= 11, k
+        assert 12 - k[engine, False] >= 10, k
+    assert all(a["k"] >= 10 and a["n"] == 12 for a in summary["agreement"]), summary["agreement"]
+
+
 @pytest.mark.parametrize(
     "extra, words",
     [

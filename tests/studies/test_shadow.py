@@ -8,6 +8,7 @@ predictions must then miss), and a time-shifted torque law for the hybrid engine
 
 import dataclasses
 import json
+import re
 
 import numpy as np
 import pytest
@@ -15,10 +16,13 @@ from cli_helpers import run_cli, snapshot
 
 import tiltbot_mj
 from tiltbot_mj import hybrid
+from tiltbot_mj.contact.classifier import Z_FEET
 from tiltbot_mj.control.controller import Controller
 from tiltbot_mj.model.analytic import AnalyticModel
 from tiltbot_mj.model.mjcf import FallGeometry, Params
 from tiltbot_mj.studies import shadow, shadow_outputs, validate
+
+EDGE_RE = r"(?:ref|opp)_edge_(?:neg|pos)"
 
 
 @pytest.fixture(scope="module")
@@ -223,7 +227,16 @@ def test_stepover_misses_carry_causes_that_the_states_bear_out(stepover_shadow):
                 a, b = (shadow.EDGE_NAMES.index(n) for n in names)
                 assert abs(mj["edge_z"][k, a] - mj["edge_z"][k, b]) < shadow.NEAR_M
             elif kind == "rocking impact":
-                assert x["z_to"] in (2, 5) and x["z_hybrid"] in (1, 3, 4, 6)
+                # "the rigid landing of A at v m/s releases B, which MuJoCo keeps down": B is
+                # A's foot's other edge, and MuJoCo's new mode has that foot flat
+                a, b = (shadow.EDGE_NAMES.index(n) for n in re.findall(EDGE_RE, x["cause"]))
+                assert a // 2 == b // 2 and a != b
+                later = np.flatnonzero(np.asarray(mj["z"])[k:] == x["z_to"])
+                k_to = k + int(later[0])
+                if x["z_to"] == -1:
+                    assert mj["edge_z"][k_to, b] <= shadow.TOUCH_M
+                else:
+                    assert Z_FEET[x["z_to"]][b // 2] == "flat"
             elif kind == "soft-contact release":
                 assert np.min(mj["edge_z"][k : k + 25]) < 0
             # the restarted run starts where MuJoCo's row is

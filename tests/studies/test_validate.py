@@ -257,11 +257,11 @@ def test_motions_in_both_engines_over_their_windows(motions):
         assert r["agrees"]
     # Pins (regression, not physics): the exact mode sequences of the shipped designs inside
     # their windows, so that a design or contact-setting change that moves them is noticed and
-    # re-judged. The stepover's window covers the swing foot's vertical landing (double support, -1),
-    # the swing foot lifting back off (2), the stance foot's tilt (3) and the hop (0); the
+    # re-judged. The stepover's window covers the swing foot's vertical landing (double support, -1)
+    # and the swing foot lifting back off (2), up to the stance foot's tilt before the hop; the
     # walk's the exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5)
     # and the toe tilt (4)
-    assert rows["stepover"]["modes_hybrid"] == [2, -1, 2, 3, 0]
+    assert rows["stepover"]["modes_hybrid"] == [2, -1, 2]
     assert rows["walk"]["modes_hybrid"] == [2, 6, 5, 4]
 
 
@@ -290,6 +290,36 @@ def test_command_line_json():
         assert key in r
     # The two engines, independently: a drop lands flat in both.
     assert r["modes_mujoco"] == r["modes_hybrid"] == [0, 2]
+
+
+@pytest.mark.slow
+def test_the_shortest_time_constant_leaves_out_the_variant_mujoco_cannot_take():
+    """At a 2 ms time constant and a 1 ms step the horizon's halved time constant (1 ms) would be
+    below two physics steps: that variant is left out, the others run, and the command line
+    compares the case."""
+    p = _cli("--json", "--case", "drop_flat", "--timeconst", "0.002")
+    assert p.returncode == 0, p.stderr
+    import json
+
+    r = json.loads(p.stdout)["scenarios"][0]
+    assert r["mujoco_timeconst"] == 0.002 and r["modes_mujoco"] == r["modes_hybrid"] == [0, 2]
+    model = validate.set_contact(tiltbot_mj.load_model(), timeconst=0.002)
+    case = validate.load_case(model, "drop_flat")
+    base = validate.run_mujoco(model, case)
+    ran = []
+    original = validate.run_mujoco
+
+    def counting(m, c, control_dt=0.001):
+        ran.append((float(m.geom_solref[0, 0]), float(m.opt.timestep)))
+        return original(m, c, control_dt)
+
+    validate.run_mujoco = counting
+    try:
+        t, label = validate.horizon(model, case, base)
+    finally:
+        validate.run_mujoco = original
+    assert ran == [(0.004, 0.001), (0.002, 0.0005)]  # doubled time constant, halved step
+    assert label != "timeconst x0.5"
 
 
 @pytest.mark.parametrize(

@@ -10,6 +10,9 @@ both engines in the loop), scored by the behaviour the paper reports (Figs. 3-4)
 ZMP filter the robot lands, rocks between tilted right and tilted left and falls; with it the
 new stance foot stays flat. The landing is vertical: the swing ends with the foot flat
 ``hover`` m above its landing spot and comes down in ``descent_time`` (docs/validation.md).
+The legs after the landing (their proportions :data:`STEPOVER_LEG_WEIGHTS`) and the filter's
+security margin (:data:`STEPOVER_MARGIN`) were then tuned for robustness over variants of the
+design and of the contact, in both engines (``research/tune_stepover.sh``, docs/motions.md).
 
 Walk (:func:`walk_dict`): :func:`tiltbot_mj.motions.gait.scenario_dict` of
 :class:`tiltbot_mj.motions.gait.WalkParams` with :data:`WALK` (found by
@@ -35,15 +38,25 @@ STEPOVER_POSES = dict(
     a_knee=-0.2748,
     hover=0.015,
 )
+# The legs after the landing (the weight shift, the old foot's lift and rise, its swing) and the
+# filter's security margin were tuned for robustness by `tiltbot tune stepover --robust 8
+# --engine both` (research/tune_stepover.sh, docs/motions.md); the descent was set to 0.18 s
+# (the tuner's 0.173 s gives a first touch whose double support lasts 20 ms, the filter's
+# threshold for an exchange of feet, so that MuJoCo read it differently at a 2 ms time constant).
 STEPOVER_TIMES = dict(
     swing_time=2.4742,
-    shift_time=0.3209,
-    lift_time=0.1481,
-    rise_time=0.1966,
-    osc_time=0.7144,
+    shift_time=0.316099,
+    lift_time=0.134373,
+    rise_time=0.158578,
+    osc_time=0.837736,
     t_start=0.2,
-    descent_time=0.2,
+    descent_time=0.18,
 )
+# proportions of the weight-shift legs and of the swing's legs (dynamic_stepover_table)
+STEPOVER_LEG_WEIGHTS = dict(
+    shift_weights=(0.619335, 0.380665), osc_weights=(0.490872, 1.0, 0.995918)
+)
+STEPOVER_MARGIN = 0.019366  # m, the ZMP filter's security margin (tuned with the legs above)
 STEPOVER_HOLD_AFTER = 2.4  # s simulated after the swing ends (the landing is just before it)
 STEPOVER_ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
 
@@ -94,7 +107,8 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
     """The stepover scenario dict of the design ``STEPOVER_POSES``, ``STEPOVER_TIMES`` updated
     by the given parameters."""
     pp = {**STEPOVER_POSES, **(pose_params or {})}
-    tp = {**STEPOVER_TIMES, **(time_params or {})}
+    tp = {**STEPOVER_TIMES, **STEPOVER_LEG_WEIGHTS, **(time_params or {})}
+    hold_after = tp.pop("hold_after", STEPOVER_HOLD_AFTER)
     poses = motions.dynamic_stepover_poses(**pp)
     tr = motions.dynamic_stepover_table(poses, **tp)
     t_swing_end = (
@@ -106,11 +120,11 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
             "Stepover: the swing foot passes over the stance foot through the "
             "stretched pose and lands; the old foot lifts and swings on"
         ),
-        "sim": {"duration": round(t_swing_end + STEPOVER_HOLD_AFTER, 3)},
+        "sim": {"duration": round(t_swing_end + hold_after, 3)},
         "initial": {"q0": [0.0, 0.0, 0.0, *map(float, poses["start"])], "place": "ref_flat"},
         "control": {
             "correction": True,
-            "margin": 0.02,
+            "margin": STEPOVER_MARGIN,
             "double_support": "com",
             "error_threshold": STEPOVER_ERROR_THRESHOLD,
         },

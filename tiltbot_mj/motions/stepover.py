@@ -257,12 +257,16 @@ def dynamic_stepover_table(
     osc_time: float = 0.71,
     t_start: float = 0.2,
     descent_time: float = 0.2,
+    shift_weights: tuple | None = None,
+    osc_weights: tuple = (0.5, 1.0, 1.0),
 ) -> dict:
     """The ``[trajectory]`` table of :func:`dynamic_stepover_poses`: swing legs sharing
     ``swing_time`` (ending at ``hover`` when the poses have it, then the descent onto the
-    landing pose in ``descent_time``), shift legs sharing ``shift_time``, the lift, the rise,
-    then the swing ``osc[0] -> osc[1] -> osc[0]`` (``osc_time`` each leg, the first half from
-    ``tall``) repeated for ever (``loop_from``). Times in s."""
+    landing pose in ``descent_time``), shift legs sharing ``shift_time`` (in the proportions
+    ``shift_weights``, one per shift pose; default equal), the lift, the rise, then the swing
+    ``tall -> osc[0] -> osc[1] -> osc[0]`` (legs of ``osc_time`` times ``osc_weights``: by
+    default a half leg from ``tall``, then full ones), the last two repeated for ever
+    (``loop_from``). Times in s."""
     hover = "hover" in poses
     legs = [poses["start"], *poses["swing"], poses["hover"] if hover else poses["land"]]
     n_sw = len(legs) - 1
@@ -273,11 +277,18 @@ def dynamic_stepover_table(
         + shift
         + [poses["end"], poses["tall"], poses["osc"][0], poses["osc"][1], poses["osc"][0]]
     )
+    w = [1.0] * len(shift) if shift_weights is None else [float(x) for x in shift_weights]
+    if len(w) != len(shift) or len(osc_weights) != 3:
+        raise ValueError(
+            f"shift_weights needs {len(shift)} numbers (one per shift pose) and osc_weights 3, "
+            f"got {len(w)} and {len(osc_weights)}"
+        )
     dur = (
         [swing_time / n_sw] * n_sw
         + ([descent_time] if hover else [])
-        + [shift_time / len(shift)] * len(shift)
-        + [lift_time, rise_time, osc_time / 2, osc_time, osc_time]
+        + [shift_time * x / sum(w) for x in w]
+        + [lift_time, rise_time]
+        + [osc_time * float(x) for x in osc_weights]
     )
     return {
         "poses": [list(map(float, p)) for p in allp],

@@ -259,7 +259,7 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
         j = landing[0]
         v = abs(float(ez[max(k - 1, 0), j] - ez[max(k - 2, 0), j]) / dt)
         landed, released = _instant_releases(traj, j, e_now)
-        old = [r for r in released if r != j and r // 2 == j // 2]
+        old = [r for r in released if r != j and r // 2 == j // 2 and r in after]
         if rec["z_hybrid"] is not None and not old:  # rocks over within the filter's window
             hyb = contact_edges(rec["z_hybrid"], e_now)
             old = [o for o in before & after if o // 2 == j // 2 and j in hyb and o not in hyb]

@@ -344,12 +344,17 @@ def horizon(
     ``base`` is the run of ``case`` in ``model`` (:func:`run_mujoco`); each variant reruns it
     with the model's solref time constant or timestep multiplied by a factor, and the horizon
     is the earliest :func:`divergence_time` against ``base`` (``inf`` and ``None`` when every
-    variant agrees over the whole run). ``variant`` names it, e.g. ``"timeconst x0.5"``.
+    variant agrees over the whole run). ``variant`` names it, e.g. ``"timeconst x0.5"``. A time
+    constant variant below two physics steps, which MuJoCo would raise silently (at a 2 ms time
+    constant and a 1 ms step: the halved one), is left out.
     """
     best, label = math.inf, None
     for what, factor in variants:
         if what == "timeconst":
-            m = set_contact(model, timeconst=float(model.geom_solref[0, 0]) * factor)
+            tc = float(model.geom_solref[0, 0]) * factor
+            if tc < 2 * float(model.opt.timestep) - 1e-12:
+                continue
+            m = set_contact(model, timeconst=tc)
         else:
             ts = float(model.opt.timestep) * factor
             m = set_contact(model, timestep=ts)
