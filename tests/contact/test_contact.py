@@ -126,3 +126,45 @@ def test_z_table_round_trip():
         assert mode_from_feet(*Z_FEET[z]) == z
     with pytest.raises(ValueError):
         mode_from_feet("tilted", "none")
+
+
+def test_force_less_penetration_reads_as_a_tilt_about_the_loaded_edge(model, data):
+    """The reading is by force (docs/validation.md, "Force-less penetration"): a flat foot 0.3 mm
+    inside the floor whose one edge rises fast (2 rad/s about the sole centre) has that edge's
+    contacts carry no force while the edge is still inside the floor; the classifier then reads
+    the foot tilted about the other edge, as it reads a real tilt with that edge 2 mm up. At
+    rest the same pose is flat."""
+    clf = ContactClassifier(model)
+    _place(model, data, BETA_REF, "ref", 0.0, "centre", depth=3e-4)
+    assert clf.classify(data).ref == "flat"
+    data.qvel[:] = 0.0
+    data.qvel[2] = -2.0
+    mujoco.mj_forward(model, data)
+    v = np.zeros(6)
+    rate = {}
+    for e in ("neg", "pos"):
+        mujoco.mj_objectVelocity(
+            model, data, mujoco.mjtObj.mjOBJ_SITE, model.site(f"ref_edge_{e}").id, v, 0
+        )
+        rate[e] = v[5]  # world z velocity of the edge
+    up, down = ("neg", "pos") if rate["neg"] > 0 else ("pos", "neg")
+    assert rate[up] > 0.1 and rate[down] < -0.1  # 2 rad/s times half the 0.2 m sole
+    assert data.site(f"ref_edge_{up}").xpos[2] < -2e-4  # still inside the floor
+    f = clf.normal_forces(data)
+    foot = model.body("foot_ref").id
+    along = [
+        (data.contact.pos[i] - data.xpos[foot]) @ data.xmat[foot].reshape(3, 3)[:, 0]
+        for i in range(data.ncon)
+    ]
+    on_up = [i for i in range(data.ncon) if (along[i] < 0) == (up == "neg")]
+    assert on_up and all(f[i] <= clf.force_threshold for i in on_up)
+    assert all(f[i] > clf.force_threshold for i in range(data.ncon) if i not in on_up)
+    x_down = data.site(f"ref_edge_{down}").xpos[0]
+    x_up = data.site(f"ref_edge_{up}").xpos[0]
+    tilted = "left" if x_down < x_up else "right"
+    assert clf.classify(data).ref == tilted
+    # the real tilt about the same edge: the other edge 2 mm clear of the floor
+    angle = np.arcsin(2e-3 / LF) * (1 if up == "pos" else -1)
+    _place(model, data, BETA_REF, "ref", angle, down)
+    assert data.site(f"ref_edge_{up}").xpos[2] > 1.5e-3
+    assert clf.classify(data).ref == tilted
