@@ -28,12 +28,10 @@ engines: successes with (+) and without (-) correction.
 import argparse
 import json
 import multiprocessing
-import os
 import sys
-import tempfile
 
 import numpy as np
-from search_walk_flightless import flights
+from search_walk_flightless import flights, study_successes
 
 from tiltbot_mj import load_model
 from tiltbot_mj.motions import designs
@@ -110,23 +108,7 @@ def _screen_job(pt):
 
 def score(pose: dict, time: dict, variants: int, seed: int) -> dict:
     """Successes with (+) and without (-) correction per engine over ``variants`` variants."""
-    with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "stepover.toml")
-        with open(path, "w") as f:
-            f.write(motions.to_toml(designs.stepover_dict(pose, time)))
-        res = robustness.run_study(
-            path,
-            os.path.join(tmp, "study"),
-            variants=variants,
-            seed=seed,
-            engines=("mujoco", "hybrid"),
-            workers=2,
-        )
-    out: dict = {}
-    for r in res.rows:
-        key = f"{r['engine']}{'+' if r['correction'] else '-'}"
-        out[key] = out.get(key, 0) + bool(r["success"])
-    return out
+    return study_successes(motions.to_toml(designs.stepover_dict(pose, time)), variants, seed)
 
 
 def _moved(base: dict, rng, rel: float) -> dict:

@@ -101,12 +101,13 @@ def _screen_job(params):
     return params, screen(params)
 
 
-def score(params: dict, variants: int, seed: int) -> dict:
-    """Successes with (+) and without (-) correction per engine over ``variants`` variants."""
+def study_successes(toml_text: str, variants: int, seed: int) -> dict:
+    """Successes with (+) and without (-) correction per engine (``"mujoco+"``, ...) of a
+    robustness study (``target`` family) of the scenario ``toml_text`` over ``variants``."""
     with tempfile.TemporaryDirectory() as tmp:
-        path = os.path.join(tmp, "walk.toml")
+        path = os.path.join(tmp, "design.toml")
         with open(path, "w") as f:
-            f.write(gait.to_toml(designs.walk_dict(params)))
+            f.write(toml_text)
         res = robustness.run_study(
             path,
             os.path.join(tmp, "study"),
@@ -120,6 +121,11 @@ def score(params: dict, variants: int, seed: int) -> dict:
         key = f"{r['engine']}{'+' if r['correction'] else '-'}"
         out[key] = out.get(key, 0) + bool(r["success"])
     return out
+
+
+def score(params: dict, variants: int, seed: int) -> dict:
+    """:func:`study_successes` of the walk design ``params``."""
+    return study_successes(gait.to_toml(designs.walk_dict(params)), variants, seed)
 
 
 # the order in which ``local`` draws the parameters
