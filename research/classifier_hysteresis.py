@@ -52,9 +52,23 @@ def _state(edges: set, pair, x) -> str:
     return "left" if next(iter(edges)) == (a if x[a] <= x[b] else b) else "right"
 
 
+def hold(states, prev: list, x, hz, h: float) -> tuple:
+    """One reading with the hysteresis: ``(feet, touching)``.
+
+    ``states``: the force reading's (reference, opposite) foot states; ``prev``: each foot's
+    touching edges at the previous reading (sets of indices into ``hybrid.EDGE_NAMES``);
+    ``x``, ``hz`` (4,): the edges' world x and z. An edge touches when the force reading says
+    so, or when it touched before and is at most ``h`` above the floor."""
+    feet, touching = [], []
+    for foot, pair in enumerate(EDGES_OF):
+        now = _touching(states[foot], pair, x) | {e for e in prev[foot] if hz[e] <= h}
+        touching.append(now)
+        feet.append(_state(now, pair, x))
+    return tuple(feet), touching
+
+
 def relabel(z, edge_x, edge_z, h: float) -> np.ndarray:
-    """The modes ``z`` (N,) read with the hysteresis: per row the edges the force reading
-    gives, plus those that touched at the previous row and are at most ``h`` above the floor.
+    """The modes ``z`` (N,) read with the hysteresis (:func:`hold`) row by row.
 
     ``edge_x``, ``edge_z`` (N, 4): the edges' world x and z (``hybrid.EDGE_NAMES``) of the
     state each mode was read in. Double support (-1) counts both feet flat."""
@@ -63,13 +77,7 @@ def relabel(z, edge_x, edge_z, h: float) -> np.ndarray:
         return z
     prev = [set(), set()]
     for k in range(len(z)):
-        x, hz = edge_x[k], edge_z[k]
-        feet = []
-        for foot, pair in enumerate(EDGES_OF):
-            now = _touching(_feet(z[k])[foot], pair, x)
-            now |= {e for e in prev[foot] if hz[e] <= h}
-            prev[foot] = now
-            feet.append(_state(now, pair, x))
+        feet, prev = hold(_feet(z[k]), prev, edge_x[k], edge_z[k], h)
         zk = contact.mode_from_feet(*feet)
         z[k] = DOUBLE_SUPPORT if zk is None else zk
     return z
@@ -129,19 +137,13 @@ class HysteresisClassifier(contact.ContactClassifier):
 
     def classify(self, data):
         cs = super().classify(data)
-        x, hz = data.site_xpos[:, 0], data.site_xpos[:, 2]
         sites = [s for pair in self.edge_sites for s in pair]
-        prev = getattr(self, "_prev", [set(), set()])
-        feet = []
-        for foot, pair in enumerate(((0, 1), (2, 3))):
-            xs = {i: x[sites[i]] for i in pair}
-            now = _touching((cs.ref, cs.opp)[foot], pair, xs)
-            if not cs.ground_contact:
-                now |= {e for e in prev[foot] if hz[sites[e]] <= self.H}
-            prev[foot] = now
-            feet.append(_state(now, pair, xs))
-        self._prev = prev
-        return self._states[(feet[0], feet[1], cs.ground_contact)]
+        xz = data.site_xpos[sites]
+        h = -math.inf if cs.ground_contact else self.H  # a fall is read as it is
+        feet, self._prev = hold(
+            (cs.ref, cs.opp), getattr(self, "_prev", [set(), set()]), xz[:, 0], xz[:, 2], h
+        )
+        return self._states[(*feet, cs.ground_contact)]
 
 
 def control_stage(h: float) -> None:

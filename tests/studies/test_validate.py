@@ -293,7 +293,7 @@ def test_command_line_json():
 
 
 @pytest.mark.slow
-def test_the_shortest_time_constant_leaves_out_the_variant_mujoco_cannot_take():
+def test_the_shortest_time_constant_leaves_out_the_variant_mujoco_cannot_take(monkeypatch):
     """At a 2 ms time constant and a 1 ms step the horizon's halved time constant (1 ms) would be
     below two physics steps: that variant is left out, the others run, and the command line
     compares the case."""
@@ -313,11 +313,8 @@ def test_the_shortest_time_constant_leaves_out_the_variant_mujoco_cannot_take():
         ran.append((float(m.geom_solref[0, 0]), float(m.opt.timestep)))
         return original(m, c, control_dt)
 
-    validate.run_mujoco = counting
-    try:
-        t, label = validate.horizon(model, case, base)
-    finally:
-        validate.run_mujoco = original
+    monkeypatch.setattr(validate, "run_mujoco", counting)
+    _, label = validate.horizon(model, case, base)
     assert ran == [(0.004, 0.001), (0.002, 0.0005)]  # doubled time constant, halved step
     assert label != "timeconst x0.5"
 
