@@ -48,6 +48,9 @@ def test_cases_contain_their_transitions(results):
     assert results["drop_flat"]["modes_hybrid"][:2] == [0, 2]
     assert results["drop_edge"]["modes_hybrid"][:2] == [0, 3]
     assert results["tilt_push"]["modes_hybrid"][:2] == [2, 3]
+    # the soft-gain drop: lands on its left edge, slaps flat and tilts back at once, bounces
+    # up (flight) and lands on the edge again, all inside MuJoCo's horizon
+    assert results["drop_edge_soft"]["modes_hybrid"][:6] == [0, 3, 2, 3, 0, 3]
 
 
 def test_segments_filters_flicker_and_short_double_support():
@@ -112,6 +115,63 @@ def test_main_json(capsys):
         assert key in row
 
 
+def test_a_short_run_that_the_other_run_shows_is_kept():
+    # A foot slapping flat (z = 2) and tilting back at once: MuJoCo holds the flat mode for
+    # 2 ms (as at a 2 ms contact time constant), the rigid run for no time at all. Alone, each
+    # filter drops it as flicker; against a run that shows the same mode within 5 ms it is
+    # kept, in both engines; 6 ms away, or a mode the other run does not show, it stays
+    # flicker; a short double support keeps its own rule (an exchange of feet).
+    t = np.arange(100) * 0.001
+    z = np.full(100, 3)
+    z[40:42] = 2
+    z[70:72] = 0
+    z[80:82] = -1
+
+    class Traj:
+        t = list(np.arange(100) * 0.001)
+
+        def modes(self):
+            return [[0.0, 3], [0.0435, 2], [0.0435, 3], [0.0805, -1], [0.0805, 3]]
+
+    def modes(seg):
+        return [zz for _, zz in seg]
+
+    assert modes(validate.segments(t, z)) == modes(validate.hybrid_segments(Traj())) == [3]
+    rigid = validate.hybrid_segments(Traj(), flicker=0, double_support=0)
+    seg = validate.segments(t, z, against=rigid)
+    assert modes(seg) == [3, 2, 3] and seg[1][0] == pytest.approx(0.040)
+    seg_h = validate.hybrid_segments(Traj(), against=validate.segments(t, z, flicker=0))
+    assert modes(seg_h) == [3, 2, 3] and seg_h[1][0] == seg_h[2][0] == pytest.approx(0.0435)
+    far = [(0.0, 3), (0.0465, 2), (0.0465, 3)]
+    assert modes(validate.segments(t, z, against=far)) == [3]
+    assert modes(validate.segments(t, z, against=[(0.0, 3), (0.071, 0), (0.081, -1)])) == [3, 0, 3]
+
+
+def test_the_rigid_slap_is_kept_where_mujoco_shows_it():
+    # The soft-gain drop's first 0.15 s in both engines: the rigid foot slaps flat for no
+    # time (a touchdown and the release at the same instant), MuJoCo's for about one contact
+    # time constant (4 ms); compared, both sequences have it, 2.5 ms apart at most.
+    model = tiltbot_mj.load_model()
+    case = validate.load_case(model, "drop_edge_soft", 0.15)
+    mj = validate.run_mujoco(model, case)
+    traj = tiltbot_mj.hybrid.simulate(
+        validate.dynamics_model(model)[0],
+        case.q0,
+        case.qd0,
+        case.make_torque(),
+        case.duration,
+        control_dt=0.001,
+        mu=tiltbot_mj.hybrid.friction_of(model),
+    )
+    s_mj = validate.segments(mj["t"], mj["z"], edge_z=mj["edge_z"])
+    assert [z for _, z in s_mj] == [0, 3, 2, 3] and 0.003 <= s_mj[3][0] - s_mj[2][0] <= 0.006
+    assert [z for _, z in validate.hybrid_segments(traj)] == [0, 3]
+    s_hy = validate.hybrid_segments(traj, against=s_mj)
+    assert [z for _, z in s_hy] == [0, 3, 2, 3] and s_hy[2][0] == s_hy[3][0]
+    r = validate.compare(mj, traj)
+    assert r["same_modes"] and r["max_transition_gap_s"] <= 0.0025
+
+
 def test_hybrid_segments_use_the_same_filter_as_mujoco():
     # A hybrid run with an exchange of stance feet through 5 ms of double support and a
     # 30 ms double support later: the first merges into the next mode, the second stays.
@@ -129,8 +189,11 @@ def test_hybrid_segments_use_the_same_filter_as_mujoco():
 
 @pytest.mark.slow
 def test_basic_cases_are_compared_over_their_whole_run(results):
-    # MuJoCo reproduces itself over each basic case (HORIZON_VARIANTS), so no case is cut.
-    for r in results.values():
+    # MuJoCo reproduces itself over each basic case (HORIZON_VARIANTS), so no case is cut;
+    # but for the soft-gain drop: at its second landing, 4 ms later with a doubled contact
+    # time constant, alpha parts by 0.015 rad during the fast roll-down.
+    assert 0.2 < results["drop_edge_soft"]["horizon_s"] < results["drop_edge_soft"]["duration_s"]
+    for r in (r for name, r in results.items() if name != "drop_edge_soft"):
         assert r["horizon_s"] == math.inf and r["horizon_variant"] is None
         assert r["window_s"] == r["duration_s"]
         assert r["rows_compared"] == int(round(r["duration_s"] / 0.001)) + 1

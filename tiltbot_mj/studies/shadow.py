@@ -86,10 +86,13 @@ def load_case(model, sc: ShadowCase) -> validate.Case:
     """The :class:`validate.Case` of ``sc`` over its scenario's whole duration."""
     from tiltbot_mj.sim import scenario
 
-    overrides = (
-        [] if sc.correction is None else [f"control.correction={str(sc.correction).lower()}"]
-    )
-    case = validate.load_case(model, scenario.load(sc.name, overrides))
+    if sc.correction is None and sc.name in validate.CASE_NAMES:
+        case = validate.load_case(model, sc.name)  # over its whole run (no CASE_DURATIONS)
+    else:
+        overrides = (
+            [] if sc.correction is None else [f"control.correction={str(sc.correction).lower()}"]
+        )
+        case = validate.load_case(model, scenario.load(sc.name, overrides))
     return dataclasses.replace(case, name=sc.label)
 
 
@@ -347,7 +350,7 @@ def shadow_case(
             t0=float(t[k0]),
             **opts,
         )
-        pred = prediction(validate.hybrid_segments(traj), z_from, t_i)
+        pred = prediction(validate.hybrid_segments(traj, against=segs), z_from, t_i)
         gap = None if pred is None else (pred[0] - t_i) * 1e3
         rec = dict(
             t_mujoco=round(float(t_i), 6),

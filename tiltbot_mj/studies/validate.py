@@ -18,10 +18,19 @@ Comparison rule (issue 5): MuJoCo's modes shorter than ``FLICKER_S`` (3 ms) are 
 and its double support shorter than ``DOUBLE_SUPPORT_S`` (20 ms) at a touchdown is the paper's
 instant exchange of stance feet. The hybrid simulator now has double support too (z = -1, an
 extension of the seven modes), so the same two rules are applied to its exact mode sequence:
-both engines are compared after the same filter.
+both engines are compared after the same filter. One exception (``against`` of :func:`segments`
+and :func:`hybrid_segments`): a run shorter than ``FLICKER_S`` that the other run of the
+comparison shows too (a segment of the same mode starting within ``TRANSITION_TOL_S`` of it) is
+the same event, not flicker, and is kept. The case for it: a foot that slaps flat and tilts back
+at once is a zero-length touch in the rigid model (a plastic impact, then the release at the
+same instant), and MuJoCo's soft contact stretches it over about one contact time constant
+(1 ms at a 2 ms time constant, 4 ms at the model's 4 ms, 6 ms at 8 ms), so a fixed flicker
+threshold alone keeps it in one run and drops it in the other. Double support keeps its own
+rule.
 
-Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` (``CASE_NAMES``,
-the contact-transition cases) and the motions ``stepover`` and ``walk`` (``MOTION_CASES``; run
+Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` and the soft-gain
+drop ``drop_edge_soft`` (``SOFT_CASE``, its PD law :func:`joint_pd`) (``CASE_NAMES``, the
+contact-transition cases) and the motions ``stepover`` and ``walk`` (``MOTION_CASES``; run
 on whatever the scenario files contain) with their ``control.Controller`` (one instance per
 engine; the controller reads only the state and z). ``CASE_DURATIONS`` sets the run time of a
 case where it differs from its scenario file (with the reason next to it).
@@ -67,7 +76,7 @@ DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchan
 
 # ============================================================================ cases
 
-CASE_NAMES = ("flight", "drop_flat", "drop_edge", "tilt_push")
+CASE_NAMES = ("flight", "drop_flat", "drop_edge", "drop_edge_soft", "tilt_push")
 MOTION_CASES = ("stepover", "walk")  # the paper's motions (scenario files tuned elsewhere)
 ALL_CASES = CASE_NAMES + MOTION_CASES
 # Compared durations (s) of cases run longer or shorter than their scenario file, with the
@@ -114,13 +123,46 @@ class Case:
     make_torque: typing.Callable[[], typing.Callable]
 
 
+# drop_edge_soft: the drop of scenario drop_edge with straight legs under a joint PD law of soft
+# gains (kp N m/rad, kd N m s/rad, about the initial joint angles) instead of the computed-torque
+# controller: the legs flex at the impacts, and the foot slaps flat twice and tilts back at once
+# before it settles flat and rocks onto its other edge.
+SOFT_CASE = ("drop_edge", ["initial.q0=[0, 0, 0.15, 0, 0, 0, 0, 0]"])
+SOFT_GAINS = (30.0, 0.1)
+
+
+def joint_pd(beta_ref, kp: float, kd: float):
+    """The torque law ``tau = kp (beta_ref - beta) - kd beta_dot`` (5,), N m, of joint
+    angles ``beta = q[3:]`` (rad) about ``beta_ref`` (5,), as ``torque(t, q, qd, z)``."""
+    beta_ref = np.array(beta_ref, float)
+
+    def torque(t, q, qd, z):
+        return kp * (beta_ref - q[3:]) - kd * qd[3:]
+
+    return torque
+
+
 def load_case(model: mujoco.MjModel, name, duration: float | None = None) -> Case:
     """The case of scenario ``name`` (``scenarios/NAME.toml``, or a ``scenario.Scenario``):
     its resolved initial state (placement applied, seed 0) and a fresh ``control.Controller``
-    per call of ``make_torque`` (the same law drives both engines)."""
+    per call of ``make_torque`` (the same law drives both engines); ``"drop_edge_soft"``: the
+    scenario ``SOFT_CASE`` with the law :func:`joint_pd` of ``SOFT_GAINS``."""
     from tiltbot_mj.control.controller import Controller
     from tiltbot_mj.sim import rollout, scenario
 
+    if name == "drop_edge_soft":
+        sc = scenario.load(*SOFT_CASE)
+        q0, qd0 = rollout.initial_state(model, sc, seed=0)
+        beta = q0[3:].copy()
+        dur = float(sc.sim.duration if duration is None else duration)
+        return Case(
+            name,
+            "drop_edge with straight legs under soft joint PD gains (kp 30 N m/rad, kd 0.1)",
+            q0,
+            qd0,
+            dur,
+            lambda: joint_pd(beta, *SOFT_GAINS),
+        )
     sc = scenario.load(name) if isinstance(name, str) else name
     q0, qd0 = rollout.initial_state(model, sc, seed=0)
     traj = sc.trajectory_obj()
@@ -209,7 +251,16 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
 # ============================================================================ comparison
 
 
-def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, edge_z=None):
+def segments(
+    t,
+    z,
+    *,
+    flicker=FLICKER_S,
+    double_support=DOUBLE_SUPPORT_S,
+    edge_z=None,
+    against=None,
+    tol=TRANSITION_TOL_S,
+):
     """Mode sequence ``[(t_start, z), ...]`` of a sampled run with short runs removed.
 
     A run of one mode shorter than ``flicker`` s, or of double support (z = -1) shorter than
@@ -223,6 +274,10 @@ def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, edge_z
     crosses height 0, linear between the two rows (the earliest such edge). Touchdowns are
     thus located as the hybrid simulator locates them (an edge reaching the ground); other
     changes (a tilt, a lift-off) keep the row time.
+
+    ``against`` (optional): the other run's filtered sequence in a comparison; a run shorter
+    than ``flicker`` (not double support) of a mode that ``against`` has starting within
+    ``tol`` s of it is kept (module docstring).
     """
     t, z = np.asarray(t, float), np.asarray(z, int)
     if len(t) == 0:
@@ -235,7 +290,7 @@ def segments(t, z, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, edge_z
     runs = [
         (_touchdown_time(t, ez, s), int(z[s]), float((e - s) * dt)) for s, e in zip(starts, ends)
     ]
-    return _filter_runs(runs, flicker, double_support)
+    return _filter_runs(runs, flicker, double_support, _shown(runs, against, flicker, tol))
 
 
 def _touchdown_time(t, edge_z, k) -> float:
@@ -252,14 +307,30 @@ def _touchdown_time(t, edge_z, k) -> float:
     return float(t[k - 1] + frac * (t[k] - t[k - 1]))
 
 
-def _filter_runs(runs, flicker, double_support):
+def _shown(runs, against, flicker, tol) -> frozenset:
+    """Indices of the runs ``(t_start, z, duration)`` shorter than ``flicker`` (not double
+    support) whose mode ``against`` (a filtered sequence ``[(t_start, z), ...]``) has starting
+    within ``tol`` s of them."""
+    if not against:
+        return frozenset()
+    return frozenset(
+        i
+        for i, (ts, zz, dur) in enumerate(runs)
+        if dur < flicker
+        and zz != DOUBLE_SUPPORT
+        and any(zm == zz and abs(tm - ts) <= tol for tm, zm in against)
+    )
+
+
+def _filter_runs(runs, flicker, double_support, keep=frozenset()):
     """``[(t_start, z), ...]`` from runs ``(t_start, z, duration)``: runs shorter than
-    ``flicker`` (double support: ``double_support``) merge into the mode that follows."""
+    ``flicker`` (double support: ``double_support``) merge into the mode that follows, except
+    the runs whose indices are in ``keep``."""
     out = []
     pending = None
     for i, (ts, zz, dur) in enumerate(runs):
         last = i == len(runs) - 1
-        short = dur < (double_support if zz == DOUBLE_SUPPORT else flicker)
+        short = i not in keep and dur < (double_support if zz == DOUBLE_SUPPORT else flicker)
         if short and not last:
             if pending is None:
                 pending = ts
@@ -272,17 +343,20 @@ def _filter_runs(runs, flicker, double_support):
     return out
 
 
-def hybrid_segments(traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S):
+def hybrid_segments(
+    traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, against=None, tol=TRANSITION_TOL_S
+):
     """Mode sequence of a hybrid run from its exact event times, with the same filter as
     :func:`segments` (runs shorter than ``flicker``, double support shorter than
-    ``double_support``, merged into the mode that follows)."""
+    ``double_support``, merged into the mode that follows; ``against``, ``tol``: as there, the
+    short runs that the other run shows are kept, e.g. a zero-length touch)."""
     seq = [(float(a), int(b)) for a, b in traj.modes()]
     end = float(traj.t[-1]) if len(traj.t) else 0.0
     runs = [
         (ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
         for i, (ts, zz) in enumerate(seq)
     ]
-    return _filter_runs(runs, flicker, double_support)
+    return _filter_runs(runs, flicker, double_support, _shown(runs, against, flicker, tol))
 
 
 def _rms(a):
@@ -316,10 +390,10 @@ def divergence_time(
     t = np.asarray(a["t"][:n], float)
     bad = np.flatnonzero(np.abs(np.asarray(a["q"][:n, 2]) - np.asarray(b["q"][:n, 2])) > alpha_tol)
     t_alpha = float(t[bad[0]]) if bad.size else math.inf
-    s_a, s_b = (
-        segments(t, r["z"][:n], edge_z=None if "edge_z" not in r else r["edge_z"][:n])
-        for r in (a, b)
-    )
+    ez = [None if "edge_z" not in r else r["edge_z"][:n] for r in (a, b)]
+    f_a, f_b = (segments(t, r["z"][:n], edge_z=e) for r, e in zip((a, b), ez))
+    s_a = segments(t, a["z"][:n], edge_z=ez[0], against=f_b, tol=transition_tol)
+    s_b = segments(t, b["z"][:n], edge_z=ez[1], against=f_a, tol=transition_tol)
     t_mode = math.inf
     for k in range(1, max(len(s_a), len(s_b))):
         if k >= len(s_a) or k >= len(s_b):
@@ -376,8 +450,12 @@ def compare(mj: dict, traj, window: float | None = None) -> dict:
     rows with t <= window, and ``fell`` means a fall within the window. ``agrees``: the
     same modes, transitions within ``TRANSITION_TOL_S`` and alpha within ``ALPHA_TOL`` RMS.
     """
+    ez = mj.get("edge_z")
+    s_mj, s_hy = segments(mj["t"], mj["z"], edge_z=ez), hybrid_segments(traj)
     s_mj, s_hy = _matched(
-        segments(mj["t"], mj["z"], edge_z=mj.get("edge_z")), hybrid_segments(traj), window
+        segments(mj["t"], mj["z"], edge_z=ez, against=s_hy),
+        hybrid_segments(traj, against=s_mj),
+        window,
     )
     modes_mj = [z for _, z in s_mj]
     modes_hy = [z for _, z in s_hy]
