@@ -3,6 +3,8 @@
     python research/search_walk_flightless.py box [--n 120] [--seed 1] [--workers 2]
     python research/search_walk_flightless.py local --around JSON [--n 14] [--seed 3]
                                              [--rel 0.04] [--variants 10] [--family-seed 7]
+                                             [--agree]
+    python research/search_walk_flightless.py chatter SCENARIO [SCENARIO ...]
 
 ``box``: every numeric ``tiltbot_mj.gait.WalkParams`` but ``lift_pass`` and ``reach_time``
 drawn uniformly from ``BOX`` (the knee-forward branch of the shipped design). A design is kept
@@ -17,6 +19,18 @@ kept as above, then scored by a robustness study (``tiltbot_mj.studies.robustnes
 ``target`` family: tempo and joint amplitudes +-2 %, contact time constant 2-8 ms, mu 0.7-2, a
 0.5 or 1 ms step) of ``--variants`` variants in both engines: successes (at least 20 steps, no
 fall) with and without correction, printed per design.
+
+``--agree`` (local): before the screening, ``tiltbot validate``'s comparison of the design's
+first 1.6 s (:func:`window_agreement`); a design is screened only when the engines agree over a
+window of at least ``AGREE_WINDOW_S`` (one that contains the first exchange of feet), the
+property that ``WALK_FLIGHTLESS`` lacks and ``WALK`` has (docs/motions.md). Each agreeing
+design's row also has ``defaults`` (:func:`default_runs`): its whole runs at the defaults in
+both engines, with and without correction.
+
+``chatter``: :func:`contact_quality` of the corrected runs of the given scenarios in both
+engines: how often MuJoCo's raw mode changes, how many of its runs are shorter than 3 ms
+(contact flicker, e.g. a swing foot bouncing on the floor), how long each engine is in double
+support, per gait cycle over the last four.
 
 ``tiltbot_mj.motions.designs.WALK_FLIGHTLESS`` (``scenarios/walk_flightless.toml``) is design 5
 of ``local --seed 3`` around the one design that ``box --seed 1`` kept (about 25 minutes in all
@@ -34,9 +48,10 @@ import tempfile
 import numpy as np
 
 from tiltbot_mj import load_model
+from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 from tiltbot_mj.motions import designs, gait
 from tiltbot_mj.sim import rollout, scenario
-from tiltbot_mj.studies import robustness
+from tiltbot_mj.studies import robustness, validate
 
 BOX = {
     "step": (0.17, 0.215),
@@ -54,6 +69,7 @@ BOX = {
     "com_shift": (-0.05, -0.03),
 }
 SCREEN_S = 15.0  # s of each screening run
+AGREE_WINDOW_S = 0.8  # s: a validation window that contains the first exchange of feet
 FLIGHT_S = 0.005  # flights up to this long are contact flicker, not a hop
 
 _MODEL = None
@@ -79,6 +95,73 @@ def outcome(params: dict, engine: str, correction: bool, duration: float) -> tup
     n, longest = flights(log.t, log.z)
     fall = float(log.fall_time) if log.fell else None
     return n, longest, gait.real_steps(log.t, log.z), bool(log.fell), fall
+
+
+def window_agreement(params: dict) -> dict:
+    """``tiltbot validate``'s comparison of the walk design ``params`` over its first 1.6 s
+    (up to MuJoCo's horizon): ``agrees``, ``window`` (s), both engines' modes, ``gap_ms``."""
+    global _MODEL
+    if _MODEL is None:
+        _MODEL = load_model()
+    d = designs.walk_dict(params)
+    d["sim"]["duration"] = 1.6
+    try:
+        r = validate.validate(_MODEL, [scenario.from_dict(d)])["scenarios"][0]
+    except ValueError as e:  # a key pose out of reach
+        return {"agrees": False, "error": str(e)[:80]}
+    gap = r["max_transition_gap_s"]
+    return {
+        "agrees": bool(r["agrees"]),
+        "window": round(r["window_s"], 3),
+        "mujoco": r["modes_mujoco"],
+        "hybrid": r["modes_hybrid"],
+        "gap_ms": None if not np.isfinite(gap) else round(gap * 1e3, 1),
+    }
+
+
+def contact_quality(log, period: float, cycles: int = 4) -> dict:
+    """Over the last ``cycles`` gait periods (``period`` s) of a log: mode changes, runs shorter
+    than 3 ms, and seconds of double support (z = -1), each per cycle."""
+    t, z = np.asarray(log.t), np.asarray(log.z)
+    zz = z[t >= t[-1] - cycles * period]
+    dt = float(t[1] - t[0])
+    ch = np.nonzero(np.diff(zz))[0]
+    runs = np.diff(np.concatenate([[0], ch + 1, [len(zz)]])) * dt
+    return {
+        "changes": round(len(ch) / cycles, 1),
+        "short": round(float(np.sum(runs < validate.FLICKER_S - 1e-9)) / cycles, 1),
+        "double_s": round(float(np.sum(zz == DOUBLE_SUPPORT)) * dt / cycles, 3),
+    }
+
+
+def default_runs(params: dict) -> dict:
+    """The design's whole runs at the defaults, per engine: with correction ``fell``,
+    ``steps``, the longest flight (s), :func:`contact_quality` and, in MuJoCo, ``drift`` (the
+    largest change of alpha and beta1..5 over one period in the last four, rad); without
+    correction the fall time (``None``: no fall)."""
+    global _MODEL
+    if _MODEL is None:
+        _MODEL = load_model()
+    d = designs.walk_dict(params)
+    period = float(sum(d["trajectory"]["durations"]))
+    out = {}
+    for engine in ("mujoco", "hybrid"):
+        log = rollout.run(_MODEL, scenario.from_dict(d), engine=engine)
+        r = {
+            "fell": bool(log.fell),
+            "steps": gait.real_steps(log.t, log.z),
+            "longest_flight": flights(log.t, log.z)[1],
+            **contact_quality(log, period),
+        }
+        if engine == "mujoco":
+            k = int(round(period / float(log.t[1] - log.t[0])))
+            last = np.nonzero(log.t >= log.t[-1] - 4 * period)[0]
+            r["drift"] = float(np.abs(log.q[last, 2:] - log.q[last - k, 2:]).max())
+        off = dict(d, control=dict(d["control"], correction=False))
+        un = rollout.run(_MODEL, scenario.from_dict(off), engine=engine)
+        r["uncorrected_fall"] = round(float(un.fall_time), 3) if un.fell else None
+        out[engine] = r
+    return out
 
 
 def screen(params: dict):
@@ -144,7 +227,8 @@ def local_designs(base: dict, n: int, rng, rel: float) -> list[dict]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("box", "local"))
+    ap.add_argument("stage", choices=("box", "local", "chatter"))
+    ap.add_argument("scenarios", nargs="*", help="chatter: scenario names or .toml paths")
     ap.add_argument("--n", type=int, default=None, help="designs (box 120, local 14)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the draws (box 1, local 3)")
     ap.add_argument("--workers", type=int, default=2)
@@ -152,7 +236,21 @@ def main(argv=None):
     ap.add_argument("--rel", type=float, default=0.04)
     ap.add_argument("--variants", type=int, default=10)
     ap.add_argument("--family-seed", type=int, default=7)
+    ap.add_argument(
+        "--agree",
+        action="store_true",
+        help="local: screen only designs whose first exchange of feet agrees in tiltbot validate",
+    )
     a = ap.parse_args(argv)
+    if a.stage == "chatter":
+        m = load_model()
+        for name in a.scenarios:
+            sc = scenario.load(name)
+            for engine in ("mujoco", "hybrid"):
+                log = rollout.run(m, sc, engine=engine)
+                q = contact_quality(log, sc.trajectory_obj().period())
+                print(json.dumps({"scenario": name, "engine": engine, **q}), flush=True)
+        return
     box = a.stage == "box"
     n = a.n if a.n is not None else (120 if box else 14)
     rng = np.random.default_rng(a.seed if a.seed is not None else (1 if box else 3))
@@ -169,8 +267,16 @@ def main(argv=None):
     if a.around is None:
         ap.error("local needs --around JSON (a design, e.g. the params of a box line)")
     for i, params in enumerate(local_designs(json.loads(a.around), n, rng, a.rel)):
+        row = {"design": i, "params": params}
+        if a.agree:
+            row["validate"] = window_agreement(params)
+            v = row["validate"]
+            if not (v["agrees"] and v.get("window", 0) >= AGREE_WINDOW_S):
+                print(json.dumps({**row, "kept": False}), flush=True)
+                continue
+            row["defaults"] = default_runs(params)
         runs = screen(params)
-        row = {"design": i, "params": params, "kept": runs is not None}
+        row["kept"] = runs is not None
         if runs is not None:
             row["successes"] = score(params, a.variants, a.family_seed)
         print(json.dumps(row), flush=True)
