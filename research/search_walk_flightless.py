@@ -5,6 +5,7 @@
                                              [--rel 0.04] [--variants 10] [--family-seed 7]
                                              [--agree]
     python research/search_walk_flightless.py chatter SCENARIO [SCENARIO ...]
+    python research/search_walk_flightless.py clean [--n 200] [--seed 23] [--workers 2]
 
 ``box``: every numeric ``tiltbot_mj.gait.WalkParams`` but ``lift_pass`` and ``reach_time``
 drawn uniformly from ``BOX`` (the knee-forward branch of the shipped design). A design is kept
@@ -31,6 +32,13 @@ both engines, with and without correction.
 engines: how often MuJoCo's raw mode changes, how many of its runs are shorter than 3 ms
 (contact flicker, e.g. a swing foot bouncing on the floor), how long each engine is in double
 support, per gait cycle over the last four.
+
+``clean``: designs drawn from ``CLEAN_BOX`` (``BOX`` with a higher swing foot: ``lift`` and
+``lift_mid``), each run for 15 s: kept when the corrected walk has no flight longer than 5 ms
+and does not fall in MuJoCo and does not fall in the hybrid engine; a kept row has both
+engines' :func:`contact_quality` over its last two cycles and whether MuJoCo's uncorrected run
+falls; a kept design that falls without correction also gets :func:`window_agreement`,
+:func:`default_runs` and its hybrid run with sticking friction (``stick``: fell, steps).
 
 ``tiltbot_mj.motions.designs.WALK_FLIGHTLESS`` (``scenarios/walk_flightless.toml``) is design 5
 of ``local --seed 3`` around the one design that ``box --seed 1`` kept (about 25 minutes in all
@@ -68,6 +76,7 @@ BOX = {
     "lift_time": (0.12, 0.2),
     "com_shift": (-0.05, -0.03),
 }
+CLEAN_BOX = {**BOX, "lift": (0.025, 0.05), "lift_mid": (0.045, 0.07)}
 SCREEN_S = 15.0  # s of each screening run
 AGREE_WINDOW_S = 0.8  # s: a validation window that contains the first exchange of feet
 FLIGHT_S = 0.005  # flights up to this long are contact flicker, not a hop
@@ -180,6 +189,53 @@ def screen(params: dict):
     return {"mujoco/corr": mc, "mujoco/no-corr": mu, "hybrid/corr": hc, "hybrid/no-corr": hu}
 
 
+def clean_row(params: dict) -> dict:
+    """The ``clean`` stage's row of one design (module docstring)."""
+    global _MODEL
+    if _MODEL is None:
+        _MODEL = load_model()
+    try:
+        d = designs.walk_dict(params)
+    except ValueError:  # a key pose out of reach
+        return {"kept": False, "why": "pose"}
+    period = float(sum(d["trajectory"]["durations"]))
+
+    def run(engine, correction, **sim):
+        dd = dict(d, sim=dict(d["sim"], duration=SCREEN_S, **sim))
+        dd["control"] = dict(d["control"], correction=correction)
+        return rollout.run(_MODEL, scenario.from_dict(dd), engine=engine)
+
+    mc = run("mujoco", True)
+    if mc.fell or flights(mc.t, mc.z)[0] > 0:
+        return {"kept": False, "why": "mujoco"}
+    hc = run("hybrid", True)
+    if hc.fell:
+        return {"kept": False, "why": "hybrid"}
+    row = {
+        "kept": True,
+        "mujoco": contact_quality(mc, period, cycles=2),
+        "hybrid": contact_quality(hc, period, cycles=2),
+        "uncorrected_falls": bool(run("mujoco", False).fell),
+    }
+    if row["uncorrected_falls"]:
+        row["validate"] = window_agreement(params)
+        row["defaults"] = default_runs(params)
+        try:
+            st = rollout.run(
+                _MODEL,
+                scenario.from_dict(dict(d, sim=dict(d["sim"], friction="stick"))),
+                engine="hybrid",
+            )
+            row["stick"] = [bool(st.fell), gait.real_steps(st.t, st.z)]
+        except rollout.SimulationDiverged as e:
+            row["stick"] = str(e)[:60]
+    return row
+
+
+def _clean_job(params):
+    return params, clean_row(params)
+
+
 def _screen_job(params):
     return params, screen(params)
 
@@ -227,7 +283,7 @@ def local_designs(base: dict, n: int, rng, rel: float) -> list[dict]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("box", "local", "chatter"))
+    ap.add_argument("stage", choices=("box", "local", "chatter", "clean"))
     ap.add_argument("scenarios", nargs="*", help="chatter: scenario names or .toml paths")
     ap.add_argument("--n", type=int, default=None, help="designs (box 120, local 14)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the draws (box 1, local 3)")
@@ -250,6 +306,16 @@ def main(argv=None):
                 log = rollout.run(m, sc, engine=engine)
                 q = contact_quality(log, sc.trajectory_obj().period())
                 print(json.dumps({"scenario": name, "engine": engine, **q}), flush=True)
+        return
+    if a.stage == "clean":
+        rng = np.random.default_rng(23 if a.seed is None else a.seed)
+        n = 200 if a.n is None else a.n
+        draws = [
+            {k: round(float(rng.uniform(*CLEAN_BOX[k])), 4) for k in CLEAN_BOX} for _ in range(n)
+        ]
+        with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
+            for i, (params, row) in enumerate(pool.imap(_clean_job, draws)):
+                print(json.dumps({"design": i, "params": params, **row}), flush=True)
         return
     box = a.stage == "box"
     n = a.n if a.n is not None else (120 if box else 14)
