@@ -84,6 +84,14 @@ FLIGHT_S = 0.005  # flights up to this long are contact flicker, not a hop
 _MODEL = None
 
 
+def _model():
+    """The packaged model, loaded once per process."""
+    global _MODEL
+    if _MODEL is None:
+        _MODEL = load_model()
+    return _MODEL
+
+
 def flights(t, z) -> tuple[int, float]:
     """``(number of flights longer than FLIGHT_S, the longest flight in s)`` of a log's modes."""
     dt = float(t[1] - t[0])
@@ -94,13 +102,10 @@ def flights(t, z) -> tuple[int, float]:
 
 def outcome(params: dict, engine: str, correction: bool, duration: float) -> tuple:
     """``(flights, longest flight, steps, fell, fall time)`` of one run of the design."""
-    global _MODEL
-    if _MODEL is None:
-        _MODEL = load_model()
     d = designs.walk_dict(params)
     d["sim"]["duration"] = float(duration)
     d["control"]["correction"] = bool(correction)
-    log = rollout.run(_MODEL, scenario.from_dict(d), engine=engine)
+    log = rollout.run(_model(), scenario.from_dict(d), engine=engine)
     n, longest = flights(log.t, log.z)
     fall = float(log.fall_time) if log.fell else None
     return n, longest, gait.real_steps(log.t, log.z), bool(log.fell), fall
@@ -109,13 +114,10 @@ def outcome(params: dict, engine: str, correction: bool, duration: float) -> tup
 def window_agreement(params: dict) -> dict:
     """``tiltbot validate``'s comparison of the walk design ``params`` over its first 1.6 s
     (up to MuJoCo's horizon): ``agrees``, ``window`` (s), both engines' modes, ``gap_ms``."""
-    global _MODEL
-    if _MODEL is None:
-        _MODEL = load_model()
     d = designs.walk_dict(params)
     d["sim"]["duration"] = 1.6
     try:
-        r = validate.validate(_MODEL, [scenario.from_dict(d)])["scenarios"][0]
+        r = validate.validate(_model(), [scenario.from_dict(d)])["scenarios"][0]
     except ValueError as e:  # a key pose out of reach
         return {"agrees": False, "error": str(e)[:80]}
     gap = r["max_transition_gap_s"]
@@ -148,14 +150,11 @@ def default_runs(params: dict) -> dict:
     ``steps``, the longest flight (s), :func:`contact_quality` and, in MuJoCo, ``drift`` (the
     largest change of alpha and beta1..5 over one period in the last four, rad); without
     correction the fall time (``None``: no fall)."""
-    global _MODEL
-    if _MODEL is None:
-        _MODEL = load_model()
     d = designs.walk_dict(params)
     period = float(sum(d["trajectory"]["durations"]))
     out = {}
     for engine in ("mujoco", "hybrid"):
-        log = rollout.run(_MODEL, scenario.from_dict(d), engine=engine)
+        log = rollout.run(_model(), scenario.from_dict(d), engine=engine)
         r = {
             "fell": bool(log.fell),
             "steps": gait.real_steps(log.t, log.z),
@@ -167,7 +166,7 @@ def default_runs(params: dict) -> dict:
             last = np.nonzero(log.t >= log.t[-1] - 4 * period)[0]
             r["drift"] = float(np.abs(log.q[last, 2:] - log.q[last - k, 2:]).max())
         off = dict(d, control=dict(d["control"], correction=False))
-        un = rollout.run(_MODEL, scenario.from_dict(off), engine=engine)
+        un = rollout.run(_model(), scenario.from_dict(off), engine=engine)
         r["uncorrected_fall"] = round(float(un.fall_time), 3) if un.fell else None
         out[engine] = r
     return out
@@ -191,19 +190,16 @@ def screen(params: dict):
 
 def clean_row(params: dict) -> dict:
     """The ``clean`` stage's row of one design (module docstring)."""
-    global _MODEL
-    if _MODEL is None:
-        _MODEL = load_model()
     try:
         d = designs.walk_dict(params)
     except ValueError:  # a key pose out of reach
         return {"kept": False, "why": "pose"}
     period = float(sum(d["trajectory"]["durations"]))
 
-    def run(engine, correction, **sim):
-        dd = dict(d, sim=dict(d["sim"], duration=SCREEN_S, **sim))
+    def run(engine, correction):
+        dd = dict(d, sim=dict(d["sim"], duration=SCREEN_S))
         dd["control"] = dict(d["control"], correction=correction)
-        return rollout.run(_MODEL, scenario.from_dict(dd), engine=engine)
+        return rollout.run(_model(), scenario.from_dict(dd), engine=engine)
 
     mc = run("mujoco", True)
     if mc.fell or flights(mc.t, mc.z)[0] > 0:
@@ -222,7 +218,7 @@ def clean_row(params: dict) -> dict:
         row["defaults"] = default_runs(params)
         try:
             st = rollout.run(
-                _MODEL,
+                _model(),
                 scenario.from_dict(dict(d, sim=dict(d["sim"], friction="stick"))),
                 engine="hybrid",
             )
@@ -299,7 +295,7 @@ def main(argv=None):
     )
     a = ap.parse_args(argv)
     if a.stage == "chatter":
-        m = load_model()
+        m = _model()
         for name in a.scenarios:
             sc = scenario.load(name)
             for engine in ("mujoco", "hybrid"):
