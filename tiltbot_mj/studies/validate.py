@@ -39,7 +39,8 @@ Compared window: each case is compared up to MuJoCo's *reproducibility horizon*
 (:func:`horizon`): the first time at which MuJoCo rerun with its contact time constant halved
 or doubled, or its timestep halved, disagrees with itself by the agreement tolerances. Past it
 the motion is decided by the soft contact's parameters, not by the rigid-body physics both
-engines share. The basic cases reproduce over their whole run; MuJoCo's motions stop
+engines share. The basic cases reproduce over their whole run (the soft-gain drop up to its
+second landing, 0.253 s); MuJoCo's motions stop
 reproducing themselves early, at a foot landing nearly flat after the stepover's hop and after
 the walk's first roll-down (docs/validation.md). ``use_horizon=False``
 (``--whole-run``) compares the whole run.
