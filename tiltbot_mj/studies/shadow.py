@@ -86,12 +86,10 @@ def load_case(model, sc: ShadowCase) -> validate.Case:
     """The :class:`validate.Case` of ``sc`` over its scenario's whole duration."""
     from tiltbot_mj.sim import scenario
 
-    if sc.correction is None and sc.name in validate.CASE_NAMES:
-        case = validate.load_case(model, sc.name)  # over its whole run (no CASE_DURATIONS)
+    if sc.correction is None:  # a basic case, by name (drop_edge_soft has no file of its own)
+        case = validate.load_case(model, sc.name)
     else:
-        overrides = (
-            [] if sc.correction is None else [f"control.correction={str(sc.correction).lower()}"]
-        )
+        overrides = [f"control.correction={str(sc.correction).lower()}"]
         case = validate.load_case(model, scenario.load(sc.name, overrides))
     return dataclasses.replace(case, name=sc.label)
 
