@@ -73,6 +73,22 @@ def test_step_poses_meet_their_design_constraints():
     assert gait.reach_com_margin(p) > 0
 
 
+@pytest.mark.parametrize("design", ["WALK", "WALK_FLIGHTLESS"])
+def test_reach_heel_clearance_is_the_heel_turned_back_about_the_toe(model, design):
+    """With X flat, the reach shape is the landing turned back by -tilt about X's toe edge:
+    Y's heel, step - l_f ahead of the toe, is at (step - l_f) sin(-tilt); MuJoCo's sole edge
+    sites at that pose say the same."""
+    from tiltbot_mj.motions import designs, feasibility
+
+    p = gait.WalkParams(**getattr(designs, design))
+    h = gait.reach_heel_clearance(p)
+    assert h == pytest.approx((p.step - motions.L_FOOT) * math.sin(-p.tilt), abs=2e-5)
+    planner = feasibility.Planner(model)
+    d = planner.set_state(gait.step_poses(p)["reach"], np.zeros(5), 0)
+    sites = [d.site_xpos[i][2] for i in planner.filter.sites.edges[1]]
+    assert min(sites) == pytest.approx(h, abs=1e-9)
+
+
 @pytest.mark.slow
 def test_cycle_is_closed_and_its_second_step_is_the_swapped_first():
     poses = gait.cycle_poses(gait.WalkParams())

@@ -345,3 +345,39 @@ def test_robust_bad_input_exits_2(tmp_path, capsys, extra, words):
     _, err = capsys.readouterr()
     assert rc == 2 and len(err.strip().splitlines()) == 1 and words in err, err
     assert not out.exists()
+
+
+def test_min_load_steers_the_search_to_a_plan_without_take_off(monkeypatch, tmp_path):
+    """With every rollout scored alike, --min-load is the only signal: the search slows the
+    stepover's second weight-shift and rise legs until no single-support leg asks for less
+    than 0.3 M g (read back from the written plan by tiltbot_mj.motions.feasibility)."""
+    monkeypatch.setattr(tune, "objective", lambda log, *a, **k: (0.0, {}))
+    model = load_model()
+    start = tune.least_load(model, S.load("stepover"))
+    assert start < 0  # the shipped stepover plans take-offs (docs/motions.md)
+    assert tune.plan_penalty(model, S.load("stepover"), 0.3) == pytest.approx(
+        tune.PLAN_WEIGHT * (0.3 - start)
+    )
+    out = tmp_path / "feasible.toml"
+    argv = ["tune", "stepover", "--min-load", "0.3", "--budget", "40", "--seed", "2"]
+    argv += ["--param", "trajectory.durations[6]=0.1:0.6"]
+    argv += ["--param", "trajectory.durations[8]=0.1:0.6", "--out", str(out), "--quiet"]
+    argv += ["--set", "sim.duration=3.2"]
+    assert cli.main(argv) == 0
+    tuned = S.load(str(out))
+    assert tune.least_load(model, tuned) >= 0.3
+    assert tune.plan_penalty(model, tuned, 0.3) == 0.0
+    assert "least single-support load 0.3 M g" in out.read_text()
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["stepover", "--min-load", "2"], "--min-load must be a share of the weight"),
+        (["stand", "--min-load", "0"], "--min-load reads a key-pose plan"),
+    ],
+)
+def test_min_load_bad_input(tmp_path, capsys, argv, words):
+    out = tmp_path / "x.toml"
+    assert cli.main(["tune", *argv, "--budget", "2", "--out", str(out), "--quiet"]) == 2
+    assert words in capsys.readouterr().err and not out.exists()

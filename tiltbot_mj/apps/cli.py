@@ -51,6 +51,7 @@ OUTPUT_FILES = (
 STUDIES = {
     "validate": "tiltbot_mj.studies.validate_cli",
     "analyze": "tiltbot_mj.studies.analyze",
+    "plan": "tiltbot_mj.studies.plan",
     "tune": "tiltbot_mj.studies.tune",
     "sweep": "tiltbot_mj.studies.sweep",
     "robustness": "tiltbot_mj.studies.robustness",

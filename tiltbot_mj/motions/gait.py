@@ -263,6 +263,16 @@ def reach_com_margin(p: WalkParams) -> float:
     return float(pose(np.concatenate([[0, 0, 0], b])).com[0] - L_FOOT / 2)
 
 
+def reach_heel_clearance(p: WalkParams) -> float:
+    """How far (m) the swing foot's lowest sole edge lies above the ground in the ``reach``
+    shape with X still flat. The roll over X's toe that the design intends (module docstring)
+    comes before Y's touchdown only if this is clearly positive; about
+    ``(step - l_f) sin(-tilt)``, the heel of Y being ``step - l_f`` ahead of X's toe. At or
+    below 0 the plan itself puts Y on the ground while X stands flat (docs/motions.md)."""
+    b = step_poses(p)["reach"]
+    return float(pose(np.concatenate([[0, 0, 0], b])).opp_edges[:, 1].min())
+
+
 def real_steps(t, z, min_stance: float = MIN_STANCE) -> int:
     """Steps in a mode sequence: changes of the stance foot between single-foot stances that
     last at least ``min_stance`` s (a touchdown of the swing foot followed by a stance on it;
@@ -333,6 +343,7 @@ __all__ = [
     "step_poses",
     "cycle_poses",
     "reach_com_margin",
+    "reach_heel_clearance",
     "scenario_dict",
     "real_steps",
     "touchdown_times",

@@ -38,6 +38,12 @@ share of uncorrected runs that succeed (the stepover's ``stand-new`` rule, else 
 It is low when the motion works with the filter over the family and fails without it, the
 paper's contrast. ``--budget`` counts candidates.
 
+Plan constraint (``--min-load F``): a candidate whose joint plan asks a single-support foot for
+less than ``F`` times the robot's weight somewhere (:mod:`tiltbot_mj.motions.feasibility`, a
+take-off planned for ``F = 0``) costs ``PLAN_WEIGHT`` (10) more per unit of the shortfall, so the
+search moves towards plans that the ground can carry (docs/motions.md: the stepover's hops after
+its landing are planned take-offs, and which edge they land on decides its failures).
+
 Reproducible: CMA-ES is seeded (``cma`` option ``seed = S + 1``; ``cma`` reads 0 as "from the
 clock") and a rollout is deterministic, and results are gathered in candidate order whatever
 the number of workers, so the same seed gives the same result file.
@@ -63,6 +69,8 @@ DIVERGED_COST = 30.0
 CONTRAST_WEIGHT = 4.0  # robust cost per unit share of uncorrected runs that succeed
 SETTLE_TIME = 0.5  # s after the landing before the final stable mode is required
 TAU_REF = 1.0  # N m, torque scale of the effort term
+PLAN_WEIGHT = 10.0  # cost per unit of M g by which a single-support load falls short of --min-load
+PLAN_SAMPLES = 15  # times per leg at which --min-load reads the plan
 
 
 # ----------------------------------------------------------------------------- objective
@@ -149,12 +157,30 @@ def objective(
 # ----------------------------------------------------------------------------- search
 
 
+def least_load(model, sc) -> float:
+    """The least vertical load (in units of the robot's weight) that the scenario's key-pose
+    plan asks of a foot in single support (:func:`tiltbot_mj.motions.feasibility.leg_table`;
+    legs in double support left out)."""
+    from tiltbot_mj.motions import feasibility
+
+    rows = feasibility.leg_table(model, sc.trajectory_obj(), samples=PLAN_SAMPLES)
+    loads = [r[r["stance"]]["min_load"] for r in rows if r["stance"] != "both"]
+    return float(min(loads)) if loads else math.inf
+
+
+def plan_penalty(model, sc, min_load: float | None) -> float:
+    """``PLAN_WEIGHT`` times the shortfall of :func:`least_load` below ``min_load`` (0 for
+    None)."""
+    if min_load is None:
+        return 0.0
+    return PLAN_WEIGHT * max(0.0, float(min_load) - least_load(model, sc))
+
+
 def _evaluate(job) -> float:
-    """One candidate: ``(data, [(path, value), ...], goal, robust)`` -> J (module-level:
-    picklable); ``robust`` is None or ``(variants, engines)`` (:func:`robust_objective`)."""
-    data, values, goal, robust = job
-    if robust is not None:
-        return robust_objective(data, values, goal, *robust)
+    """One candidate: ``(data, [(path, value), ...], goal, robust, min_load)`` -> J
+    (module-level: picklable); ``robust`` is None or ``(variants, engines)``
+    (:func:`robust_objective`), ``min_load`` None or the plan constraint's load."""
+    data, values, goal, robust, min_load = job
     import copy
 
     from tiltbot_mj.sim import rollout
@@ -168,11 +194,14 @@ def _evaluate(job) -> float:
     except ValueError:
         return DIVERGED_COST  # e.g. a loop that no longer closes: an infeasible candidate
     model = _model_cache(sc.sim.model)
+    penalty = plan_penalty(model, sc, min_load)
+    if robust is not None:
+        return robust_objective(data, values, goal, *robust) + penalty
     try:
         log = rollout.run(model, sc)
     except rollout.SimulationDiverged:
         return DIVERGED_COST
-    return objective(log, goal, duration=sc.sim.duration)[0]
+    return objective(log, goal, duration=sc.sim.duration)[0] + penalty
 
 
 def robust_objective(data, values, goal, variants, engines) -> float:
@@ -248,14 +277,15 @@ def tune(
     sigma0: float = 0.25,
     progress: typing.Callable[[int, int], None] | None = None,
     robust: tuple | None = None,
+    min_load: float | None = None,
 ) -> TuneResult:
     """CMA-ES over ``params`` of the scenario dict ``data``; at most ``budget`` candidates.
 
     The start (the scenario's own values) is evaluated first and counts against the budget;
     the result is never worse than it. A candidate is one rollout scored by
     :func:`objective`, or with ``robust = (variants, engines)`` the rollouts of
-    :func:`robust_objective` (each variant with and without correction in each engine).
-    Returns a :class:`TuneResult`.
+    :func:`robust_objective` (each variant with and without correction in each engine); with
+    ``min_load`` plus :func:`plan_penalty`. Returns a :class:`TuneResult`.
     """
     import copy
 
@@ -279,7 +309,10 @@ def tune(
 
     def evaluate(U):
         X = [lo + np.clip(u, 0.0, 1.0) * (hi - lo) for u in U]
-        jobs = [(data, [(p.path, float(v)) for p, v in zip(params, x)], goal, robust) for x in X]
+        jobs = [
+            (data, [(p.path, float(v)) for p, v in zip(params, x)], goal, robust, min_load)
+            for x in X
+        ]
         return X, list(mapper(_evaluate, jobs))
 
     done = 0
@@ -425,6 +458,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=("mujoco", "hybrid", "both"),
         help="with --robust: the engines each variant runs in (default mujoco)",
     )
+    p.add_argument(
+        "--min-load",
+        type=float,
+        default=None,
+        metavar="F",
+        help="plan constraint: cost a candidate more where its key-pose plan asks a foot in "
+        "single support for less than F times the robot's weight (0: no planned take-off; "
+        "see `tiltbot plan`)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
 
 
@@ -477,6 +519,15 @@ def main(args) -> int:
         robust = _robust_variants(args, sc, params)
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
+    if args.min_load is not None:
+        if not (math.isfinite(args.min_load) and -1.0 <= args.min_load <= 1.0):
+            raise cmdline.BadInput(
+                f"--min-load must be a share of the weight in [-1, 1], got {args.min_load}"
+            )
+        if sc.trajectory.poses is None:
+            raise cmdline.BadInput(
+                "--min-load reads a key-pose plan; the scenario has a cosine trajectory"
+            )
     goal = args.goal or ("stepover" if sc.name.startswith("stepover") else "stand")
     out = pathlib.Path(args.out) if args.out else pathlib.Path(f"tuned_{sc.name}.toml")
     if out.exists() and not args.force:
@@ -500,6 +551,7 @@ def main(args) -> int:
             sigma0=args.sigma,
             progress=bar,
             robust=robust,
+            min_load=args.min_load,
         )
     finally:
         bar.close()
@@ -511,6 +563,8 @@ def main(args) -> int:
         return cmdline.EXIT_DIVERGED
     values = ", ".join(f"{p.key} = {v:.6g}" for p, v in zip(res.params, res.x_best))
     how = f", robust over {args.robust} variants ({args.family})" if robust else ""
+    if args.min_load is not None:
+        how += f", least single-support load {args.min_load:g} M g"
     comment = (
         f"Tuned by `tiltbot tune {sc.name}` (CMA-ES, goal {goal}{how}, seed {args.seed}, "
         f"{res.evaluations} candidates)\nfrom {path.name}: objective {res.f_start:.6g} -> "

@@ -1,0 +1,159 @@
+"""What a plan asks of the ground (tiltbot_mj.motions.feasibility, `tiltbot plan`).
+
+The planned load and ZMP come from the ZMP filter's eq. (7) coefficients (the mass matrix, the
+bias forces and the foot's constraint Jacobian). They are checked against momentum balance,
+computed independently from MuJoCo's centre of mass and momenta along the planned motion: the
+vertical force is ``M (g + z_c'')`` and the ZMP follows from the rate of the angular momentum
+about the sole centre; at rest they are the weight and the centre of mass.
+"""
+
+import json
+
+import mujoco
+import numpy as np
+import pytest
+
+from tiltbot_mj import load_model
+from tiltbot_mj.apps import cli
+from tiltbot_mj.control.trajectories import CosineBlendTrajectory
+from tiltbot_mj.motions import feasibility, swap
+from tiltbot_mj.sim import scenario as S
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_model()
+
+
+@pytest.fixture(scope="module")
+def planner(model):
+    return feasibility.Planner(model)
+
+
+def _mass_gravity(model):
+    return float(np.sum(model.body_mass)), float(np.linalg.norm(model.opt.gravity))
+
+
+def _momenta(planner, trajectory, t, stance):
+    """Centre of mass (3,), its velocity (3,) and the CCW angular momentum about the world
+    origin (the stance sole centre) at the planned state, from MuJoCo's subtree momenta."""
+    m = planner.model
+    b, bd, _ = trajectory(t)
+    d = planner.set_state(b, bd, stance)
+    mujoco.mj_subtreeVel(m, d)
+    root = m.body("foot_ref").id
+    c, v = d.subtree_com[root].copy(), d.subtree_linvel[root].copy()
+    mass = _mass_gravity(m)[0]
+    L = d.subtree_angmom[root] + mass * np.cross(c, v)
+    return c, v, -float(L[1])  # CCW in the x-z plane is about world -y
+
+
+def test_set_state_holds_the_stance_foot_flat_and_still(model, planner):
+    tr = S.load("stepover").trajectory_obj()
+    for t, stance in ((1.0, 0), (3.4, 1), (4.2, 1)):
+        b, bd, _ = tr(t)
+        d = planner.set_state(b, bd, stance)
+        site = model.site(("ref_sole", "opp_sole")[stance]).id
+        v = np.zeros(6)
+        mujoco.mj_objectVelocity(model, d, mujoco.mjtObj.mjOBJ_SITE, site, v, 0)
+        R = d.site_xmat[site].reshape(3, 3)
+        np.testing.assert_allclose(d.site_xpos[site], 0.0, atol=1e-12)
+        assert abs(np.arctan2(R[2, 0], R[0, 0])) < 1e-12
+        np.testing.assert_allclose(v, 0.0, atol=1e-10)
+        np.testing.assert_allclose(d.qpos[3:], b, atol=0)
+
+
+def test_a_pose_at_rest_carries_the_weight_at_its_centre_of_mass(model, planner):
+    beta = np.asarray(S.load("stepover").trajectory.poses[9], float)
+    still = CosineBlendTrajectory(poses=[beta, beta], durations=[1.0])
+    mass, g = _mass_gravity(model)
+    for stance in feasibility.STANCES:
+        pc = planner.contact(still, [0.5], stance)
+        d = planner.set_state(beta, np.zeros(5), stance)
+        com_x = d.subtree_com[model.body("foot_ref").id][0]
+        assert pc.f_y[0] == pytest.approx(mass * g, rel=1e-12)
+        assert pc.load()[0] == pytest.approx(1.0, rel=1e-12)
+        assert pc.zmp[0] == pytest.approx(com_x, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    "name,t,stance",
+    [
+        ("stepover", 1.0, 0),
+        ("stepover", 3.4, 1),
+        ("stepover", 4.2, 1),
+        ("walk", 0.3, 0),
+        ("walk", 1.45, 1),
+    ],
+)
+def test_load_and_zmp_follow_momentum_balance(model, planner, name, t, stance):
+    tr = S.load(name).trajectory_obj()
+    mass, g = _mass_gravity(model)
+    h = 1e-5
+    c, _, _ = _momenta(planner, tr, t, stance)
+    _, v_plus, l_plus = _momenta(planner, tr, t + h, stance)
+    _, v_minus, l_minus = _momenta(planner, tr, t - h, stance)
+    f_y = mass * (g + (v_plus[2] - v_minus[2]) / (2 * h))
+    zmp = ((l_plus - l_minus) / (2 * h) + mass * g * c[0]) / f_y
+    pc = planner.contact(tr, [t], stance)
+    assert pc.f_y[0] == pytest.approx(f_y, rel=1e-6)
+    assert pc.zmp[0] == pytest.approx(zmp, abs=1e-6)
+
+
+def test_a_slower_leg_asks_less_by_the_square_of_its_slowdown(model):
+    """At a leg's start the plan's velocity is zero and its acceleration, hence the load's
+    deviation from the weight, scales with 1 / T^2 (a half-cosine leg of duration T)."""
+    sc = S.load("stepover")
+    poses = np.asarray(sc.trajectory.poses, float)[7:10]
+    planner = feasibility.Planner(model)
+    dev = []
+    for k in (1.0, 2.0):
+        tr = CosineBlendTrajectory(poses=poses, durations=[0.16 * k, 0.4])
+        dev.append(planner.contact(tr, [1e-9], 1).load()[0] - 1.0)
+    assert abs(dev[0]) > 0.1
+    assert dev[1] == pytest.approx(dev[0] / 4.0, rel=1e-6)
+
+
+def test_leg_table_flags_follow_its_figures(model):
+    rows = feasibility.leg_table(model, S.load("stepover").trajectory_obj(), samples=9)
+    assert len(rows) == len(S.load("stepover").trajectory.durations)
+    half = feasibility.Planner(model).half_foot
+    assert half == pytest.approx(0.1, abs=1e-9)  # the 0.2 m sole
+    for r in rows:
+        assert r["t0"] < r["t1"]
+        for f in feasibility.STANCE_NAMES:
+            x = r[f]
+            assert x["take_off"] == (x["min_load"] <= 0)
+            assert x["tilt"] == (x["zmp_min"] < -half or x["zmp_max"] > half)
+    assert [r["stance"] for r in rows][:5] == ["ref"] * 5  # the swing foot above the floor
+
+
+def test_stance_guess_reads_the_lifted_foot(model, planner):
+    start = np.asarray(S.load("stepover").trajectory.poses[0], float)  # swing foot lifted
+    assert planner.stance(start) == "ref"
+    assert planner.stance(swap(start)) == "opp"
+    landing = np.asarray(S.load("stepover").trajectory.poses[5], float)  # both feet down
+    assert planner.stance(landing) == "both"
+    with pytest.raises(ValueError, match="stance must be 0"):
+        planner.set_state(start, np.zeros(5), 2)
+
+
+def test_plan_command(capsys):
+    assert cli.main(["plan", "stepover", "--samples", "5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scenario"] == "stepover" and out["half_foot"] == pytest.approx(0.1)
+    assert len(out["legs"]) == 12
+    assert set(out["legs"][0]) == {"leg", "t0", "t1", "stance", "ref", "opp"}
+    assert cli.main(["plan", "stepover", "--samples", "5"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert sum(line[:3].strip().isdigit() for line in lines) == 12
+
+
+@pytest.mark.parametrize(
+    "argv,message",
+    [(["plan", "stand"], "has no key poses"), (["plan", "nope"], "unknown scenario")],
+)
+def test_plan_bad_input(capsys, argv, message):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1

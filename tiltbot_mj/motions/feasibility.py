@@ -1,0 +1,184 @@
+"""What a joint plan asks of the ground: the contact force and ZMP of exact tracking.
+
+A key-pose plan (:class:`tiltbot_mj.control.trajectories.CosineBlendTrajectory`) prescribes
+``beta_d(t)``; whether a stance foot can carry it is a question of dynamics, which the plan's
+kinematics do not answer. With the stance foot held flat and still (its three flat-foot
+constraints, eq. (4): sole centre fixed, sole angle 0) and the joints following the plan exactly
+(``beta = beta_d``, ``beta_dot = beta_dot_d``, ``beta_ddot = beta_ddot_d``), the unactuated rows
+of the equations of motion give the contact wrench, affine in the joint accelerations: the
+coefficients of the paper's eq. (7), computed by :class:`tiltbot_mj.control.zmp_filter.ZmpFilter`
+(the ZMP filter's own prediction). Evaluated at the plan's accelerations they give
+
+- ``f_y``: the vertical force the foot must carry, N. ``f_y <= 0`` means the plan itself asks
+  the ground to pull: a take-off is planned (the foot leaves the ground whatever the contact
+  model).
+- ``zmp``: where the ground's reaction must act, world x relative to the sole centre, m. Beyond
+  ``+-half_foot`` the plan needs a moment a flat foot cannot give: the foot tilts about that
+  edge unless the ZMP filter (sec. 3.2) changes the accelerations.
+
+Assumptions, where they are used: the other foot carries nothing (single support; in double
+support the figures describe the stance foot alone carrying everything); tracking is exact
+(the computed-torque law of sec. 3.1 achieves it while the foot stays flat); the stance foot's
+place on the floor does not matter (gravity is uniform, the floor flat), so the foot is put at
+the origin; half-cosine legs have their largest accelerations at the key poses (the
+acceleration jumps there), so a leg's extremes are sampled at its ends too.
+
+Frames: world (x, z), angles CCW in the x-z plane (docs/conventions.md); ``stance`` 0 is the
+reference foot, 1 the opposite foot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import mujoco
+import numpy as np
+
+from tiltbot_mj.control.zmp_filter import ZmpFilter
+
+STANCES = (0, 1)
+STANCE_NAMES = ("ref", "opp")
+_SOLES = ("ref_sole", "opp_sole")
+_SAMPLES_PER_LEG = 41
+# How far (m) the other foot's lowest sole edge must be above the floor for a leg to count as
+# single support in :meth:`Planner.stance` (below it: both feet down, double support).
+STANCE_CLEARANCE = 0.005
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannedContact:
+    """The stance foot's load along a plan (module docstring).
+
+    Attributes:
+      t: (N,) times, s.
+      f_y: (N,) vertical ground force on the stance foot, N.
+      zmp: (N,) ZMP, world x relative to the stance sole centre, m (NaN where ``f_y <= 0``).
+      weight: the robot's weight ``M g``, N.
+      half_foot: half the sole's length, m (the flat foot's ZMP must lie in ``+-half_foot``).
+    """
+
+    t: np.ndarray
+    f_y: np.ndarray
+    zmp: np.ndarray
+    weight: float
+    half_foot: float
+
+    def load(self) -> np.ndarray:
+        """(N,) ``f_y / (M g)``: 1 at rest, 0 at the edge of a take-off."""
+        return self.f_y / self.weight
+
+
+class Planner:
+    """Evaluates :class:`PlannedContact` for a model (one ``MjData`` reused; not thread-safe).
+
+    Args:
+      model: a compiled tiltbot model (docs/model.md): its masses, inertias and sole sites.
+    """
+
+    def __init__(self, model: mujoco.MjModel):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.filter = ZmpFilter(model, margin=0.0)
+        self._soles = tuple(model.site(n).id for n in _SOLES)
+        self.weight = float(np.sum(model.body_mass) * np.linalg.norm(model.opt.gravity))
+        d = self.data
+        self.set_state(np.zeros(5), np.zeros(5), 0)
+        e = [d.site_xpos[i] for i in self.filter.sites.edges[0]]
+        self.half_foot = 0.5 * float(np.linalg.norm(e[1] - e[0]))
+
+    def set_state(self, beta, beta_dot, stance: int) -> mujoco.MjData:
+        """Put the robot in joint state ``(beta, beta_dot)`` (each (5,), rad, rad/s) with foot
+        ``stance`` flat at the world origin and still; returns the (forwarded) ``MjData``."""
+        if stance not in STANCES:
+            raise ValueError(
+                f"stance must be 0 (reference foot) or 1 (opposite foot), got {stance!r}"
+            )
+        m, d = self.model, self.data
+        site = self._soles[stance]
+        d.qpos[:] = 0.0
+        d.qpos[3:] = beta
+        d.qvel[:] = 0.0
+        mujoco.mj_kinematics(m, d)
+        # the whole robot turns with alpha, so alpha = -(the foot's angle at alpha = 0) flattens it
+        R = d.site_xmat[site].reshape(3, 3)
+        d.qpos[2] = -np.arctan2(R[2, 0], R[0, 0])
+        mujoco.mj_kinematics(m, d)
+        d.qpos[:2] -= d.site_xpos[site][[0, 2]]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jp, jr, site)
+        J = np.vstack([jp[0], jp[2], jr[1]])  # sole centre x, z velocity and its angle rate
+        d.qvel[3:] = beta_dot
+        d.qvel[:3] = np.linalg.solve(J[:, :3], -J[:, 3:] @ np.asarray(beta_dot, float))
+        mujoco.mj_forward(m, d)
+        return d
+
+    def stance(self, beta) -> str:
+        """Which foot pose ``beta`` (5,) stands on: ``"ref"`` if, with the reference foot flat on
+        the floor, the opposite foot's lowest edge is more than :data:`STANCE_CLEARANCE` above
+        it; ``"opp"`` the same the other way round; ``"both"`` otherwise (double support, or
+        a foot on the floor but tilted)."""
+        for stance, name in zip(STANCES, STANCE_NAMES):
+            d = self.set_state(beta, np.zeros(5), stance)
+            other = self.filter.sites.edges[1 - stance]
+            if min(d.site_xpos[i][2] for i in other) > STANCE_CLEARANCE:
+                return name
+        return "both"
+
+    def contact(self, trajectory, t, stance: int) -> PlannedContact:
+        """The stance foot's :class:`PlannedContact` at the times ``t`` ((N,), s) of a plan
+        (any callable ``t -> (beta, beta_dot, beta_ddot)``, each (5,))."""
+        t = np.asarray(t, float).reshape(-1)
+        f_y, zmp = np.empty(len(t)), np.empty(len(t))
+        for i, ti in enumerate(t):
+            b, bd, bdd = trajectory(float(ti))
+            d = self.set_state(b, bd, stance)
+            c = self.filter.coefficients(d, stance=stance)
+            f_y[i] = c.normal_force(bdd)
+            zmp[i] = c.zmp(bdd) - d.site_xpos[self._soles[stance]][0]
+        return PlannedContact(t, f_y, zmp, self.weight, self.half_foot)
+
+
+def leg_times(trajectory, samples: int = _SAMPLES_PER_LEG) -> list[np.ndarray]:
+    """Sample times (s) of each leg of a key-pose plan, its ends included: a list of K arrays
+    of ``samples`` times. The ends are moved 1 us inside the leg, so that each belongs to it
+    (the acceleration jumps at a key pose). One cycle of a periodic plan."""
+    times = trajectory.t_start + np.concatenate([[0.0], np.cumsum(trajectory.durations)])
+    eps = 1e-6
+    return [np.linspace(a + eps, b - eps, samples) for a, b in zip(times[:-1], times[1:])]
+
+
+def leg_table(model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG) -> list[dict]:
+    """Per leg of a key-pose plan and per stance foot: the least load ``f_y / (M g)`` and the
+    ZMP's range relative to the sole centre (m), with ``take_off`` (least load <= 0) and
+    ``tilt`` (the ZMP beyond a sole edge where the foot is loaded).
+
+    Returns:
+      one dict per leg: ``leg``, ``t0``, ``t1`` (s), ``stance`` (:meth:`Planner.stance` at the
+      leg's middle: ``"ref"``, ``"opp"`` or ``"both"``) and, for ``"ref"`` and ``"opp"`` (the
+      foot standing), ``{"min_load", "zmp_min", "zmp_max", "take_off", "tilt"}``.
+    """
+    planner = Planner(model)
+    rows = []
+    for k, ts in enumerate(leg_times(trajectory, samples)):
+        row = {"leg": k, "t0": round(float(ts[0]), 6), "t1": round(float(ts[-1]), 6)}
+        row["stance"] = planner.stance(trajectory(float(ts[len(ts) // 2]))[0])
+        for stance, name in zip(STANCES, STANCE_NAMES):
+            pc = planner.contact(trajectory, ts, stance)
+            loaded = pc.f_y > 0
+            z = pc.zmp[loaded]
+            lo = float(z.min()) if z.size else float("nan")
+            hi = float(z.max()) if z.size else float("nan")
+            row[name] = {
+                "min_load": float(pc.load().min()),
+                "zmp_min": lo,
+                "zmp_max": hi,
+                "take_off": bool(not loaded.all()),
+                "tilt": bool(z.size and (lo < -pc.half_foot or hi > pc.half_foot)),
+            }
+        rows.append(row)
+    return rows
+
+
+__all__ = ["PlannedContact", "Planner", "leg_times", "leg_table", "STANCES", "STANCE_NAMES"]

@@ -1,0 +1,99 @@
+"""``tiltbot plan SCENARIO [--set KEY=VALUE] [--samples N] [--json]``: what a key-pose plan asks
+of the ground, leg by leg (:mod:`tiltbot_mj.motions.feasibility`).
+
+No simulation: for every leg of the scenario's trajectory (one cycle of a periodic one) and
+each foot held flat, the least vertical load ``f_y / (M g)`` and the ZMP's range relative to
+the sole centre under exact tracking. The line of a leg shows the foot it stands on (guessed
+from the plan's kinematics, ``both`` in double support) and flags a planned take-off (load
+<= 0: the foot leaves the ground whatever the contact model) or a planned tilt (the ZMP
+beyond a sole edge: the foot tilts unless the ZMP filter acts). ``--json`` prints every
+figure of both feet.
+"""
+
+from __future__ import annotations
+
+import json
+
+HELP = "what a scenario's joint plan asks of the stance foot, leg by leg (no simulation)"
+
+
+def add_arguments(p) -> None:
+    """Options of ``tiltbot plan``."""
+    from tiltbot_mj.studies.cmdline import integer
+
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario with key poses, e.g. stepover")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="override a scenario key (as for run)"
+    )
+    p.add_argument(
+        "--samples",
+        type=integer("--samples", positive=True),
+        default=41,
+        metavar="N",
+        help="times sampled per leg, its ends included (default 41)",
+    )
+    p.add_argument("--json", action="store_true", help="print the table as JSON")
+
+
+def _flags(r: dict) -> str:
+    return " ".join(w for w, on in (("take-off", r["take_off"]), ("tilt", r["tilt"])) if on)
+
+
+def _mm(x: float) -> str:
+    """A ZMP in mm; beyond a metre (a nearly unloaded foot) only its side."""
+    return f"{1e3 * x:+7.1f}" if abs(x) < 1.0 else ("  <-1 m" if x < 0 else "  >+1 m")
+
+
+def _line(row: dict) -> str:
+    feet = ("ref", "opp") if row["stance"] == "both" else (row["stance"],)
+    cells = []
+    for f in feet:
+        r = row[f]
+        cells.append(
+            f"{f}: load >= {r['min_load']:+5.2f}, ZMP {_mm(r['zmp_min'])} .. "
+            f"{_mm(r['zmp_max'])} mm {_flags(r)}".rstrip()
+        )
+    return f"{row['leg']:3d}  {row['t0']:7.3f} {row['t1']:7.3f}  {row['stance']:4s}  " + "; ".join(
+        cells
+    )
+
+
+def main(args) -> int:
+    """Run ``tiltbot plan``; bad input is :class:`tiltbot_mj.studies.cmdline.BadInput`."""
+    from tiltbot_mj.model.mjcf import load_model
+    from tiltbot_mj.motions import feasibility
+    from tiltbot_mj.sim import scenario as scn
+    from tiltbot_mj.studies import cmdline
+
+    try:
+        sc = scn.load(args.scenario, list(args.set or []))
+        if sc.trajectory.poses is None:
+            raise ValueError(
+                f"scenario {sc.name!r} has no key poses (a cosine trajectory); "
+                "`tiltbot plan` reads [trajectory] poses and durations"
+            )
+        model = load_model(sc.sim.model)
+        rows = feasibility.leg_table(model, sc.trajectory_obj(), samples=args.samples)
+    except ValueError as exc:
+        raise cmdline.BadInput(str(exc)) from None
+    half = feasibility.Planner(model).half_foot
+    if args.json:
+        print(json.dumps({"scenario": sc.name, "half_foot": half, "legs": rows}))
+        return cmdline.EXIT_OK
+    print(
+        f"{sc.name}: the stance foot's least load f_y / (M g) and ZMP (from the sole centre; "
+        f"edges at +-{1e3 * half:.0f} mm) per leg, exact tracking"
+    )
+    print("leg  t0 (s)  t1 (s)  foot")
+    for row in rows:
+        print(_line(row))
+    for what in ("take_off", "tilt"):
+        legs = [
+            r["leg"]
+            for r in rows
+            for f in (("ref", "opp") if r["stance"] == "both" else (r["stance"],))
+            if r[f][what] and r["stance"] != "both"
+        ]
+        if legs:
+            print(f"planned {what.replace('_', '-')} in single support: legs {sorted(set(legs))}")
+    return cmdline.EXIT_OK
