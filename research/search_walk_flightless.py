@@ -6,6 +6,7 @@
                                              [--agree]
     python research/search_walk_flightless.py chatter SCENARIO [SCENARIO ...]
     python research/search_walk_flightless.py clean [--n 200] [--seed 23] [--workers 2]
+    python research/search_walk_flightless.py planned [--n 300] [--seed 1] [--excess LO:HI]
 
 ``box``: every numeric ``tiltbot_mj.gait.WalkParams`` but ``lift_pass`` and ``reach_time``
 drawn uniformly from ``BOX`` (the knee-forward branch of the shipped design). A design is kept
@@ -39,6 +40,14 @@ and does not fall in MuJoCo and does not fall in the hybrid engine; a kept row h
 engines' :func:`contact_quality` over its last two cycles and whether MuJoCo's uncorrected run
 falls; a kept design that falls without correction also gets :func:`window_agreement`,
 :func:`default_runs` and its hybrid run with sticking friction (``stick``: fell, steps).
+
+``planned``: designs drawn from ``PLANNED_BOX`` (longer steps and slower legs than ``BOX``)
+read by their plan first (:func:`plan_row`, no simulation): kept for simulation only when the
+swing foot's heel is at least ``PLANNED_HEEL`` above the floor in the reach shape with the
+stance foot flat (so the intended roll can come before the touchdown), no single-support leg
+asks for less than ``PLANNED_LOAD`` of the weight (no planned take-off), and the ZMP of the
+stable single-support legs passes a sole edge by an amount in ``--excess`` (m; default
+``-1:0.04``); each kept design's four 12 s runs as in ``box``.
 
 ``tiltbot_mj.motions.designs.WALK_FLIGHTLESS`` (``scenarios/walk_flightless.toml``) is design 5
 of ``local --seed 3`` around the one design that ``box --seed 1`` kept (about 25 minutes in all
@@ -77,6 +86,24 @@ BOX = {
     "com_shift": (-0.05, -0.03),
 }
 CLEAN_BOX = {**BOX, "lift": (0.025, 0.05), "lift_mid": (0.045, 0.07)}
+PLANNED_BOX = {
+    **CLEAN_BOX,
+    "step": (0.19, 0.26),
+    "swing_time": (0.15, 0.3),
+    "com_start": (-0.075, -0.03),
+    "back": (0.12, 0.22),
+    "tilt_time": (0.12, 0.3),
+    "time_scale": (1.2, 1.7),
+    "com_land": (0.11, 0.17),
+    "tilt": (-0.35, -0.18),
+    "shift_time": (0.12, 0.35),
+    "lift_time": (0.15, 0.4),
+    "com_shift": (-0.06, -0.02),
+    "reach_time": (0.15, 0.35),
+}
+PLANNED_HEEL = 0.008  # m: the swing heel's least clearance in the reach shape
+PLANNED_LOAD = 0.2  # the least single-support load, in units of the weight
+PLANNED_S = 12.0  # s of each run of a kept design
 SCREEN_S = 15.0  # s of each screening run
 AGREE_WINDOW_S = 0.8  # s: a validation window that contains the first exchange of feet
 FLIGHT_S = 0.005  # flights up to this long are contact flicker, not a hop
@@ -228,6 +255,47 @@ def clean_row(params: dict) -> dict:
     return row
 
 
+def plan_row(params: dict) -> dict:
+    """What the design's plan asks of the ground over one step (legs 0-5;
+    :mod:`tiltbot_mj.motions.feasibility`): ``heel`` (m, :func:`gait.reach_heel_clearance`),
+    ``min_load`` (the least single-support load / (M g)) and ``excess`` (m: how far the ZMP of
+    the stable single-support legs 0, 1 and 5 passes a sole edge at most; < 0 inside)."""
+    from tiltbot_mj.motions import feasibility
+
+    d = designs.walk_dict(params)
+    sc = scenario.from_dict(d)
+    rows = feasibility.leg_table(_model(), sc.trajectory_obj(), samples=15)[: gait.LEGS_PER_STEP]
+    single = [r for r in rows if r["stance"] != "both"]
+    excess = [
+        max(-r[r["stance"]]["zmp_min"], r[r["stance"]]["zmp_max"]) - gait.L_FOOT / 2
+        for r in single
+        if r["leg"] in (0, 1, 5)
+    ]
+    p = gait.WalkParams(**{**designs.WALK, **params})
+    return {
+        "heel": round(gait.reach_heel_clearance(p), 4),
+        "min_load": round(min(r[r["stance"]]["min_load"] for r in single), 3),
+        "excess": round(max(excess), 3) if excess else None,
+    }
+
+
+def _planned_job(job):
+    params, lo, hi = job
+    try:
+        plan = plan_row(params)
+    except ValueError:  # a key pose out of reach
+        return params, {"error": "pose"}, None
+    ok = plan["heel"] >= PLANNED_HEEL and plan["min_load"] >= PLANNED_LOAD
+    if not (ok and plan["excess"] is not None and lo <= plan["excess"] <= hi):
+        return params, plan, None
+    runs = {
+        f"{engine}/{'corr' if corr else 'no-corr'}": outcome(params, engine, corr, PLANNED_S)
+        for engine in ("mujoco", "hybrid")
+        for corr in (True, False)
+    }
+    return params, plan, runs
+
+
 def _clean_job(params):
     return params, clean_row(params)
 
@@ -279,7 +347,7 @@ def local_designs(base: dict, n: int, rng, rel: float) -> list[dict]:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("box", "local", "chatter", "clean"))
+    ap.add_argument("stage", choices=("box", "local", "chatter", "clean", "planned"))
     ap.add_argument("scenarios", nargs="*", help="chatter: scenario names or .toml paths")
     ap.add_argument("--n", type=int, default=None, help="designs (box 120, local 14)")
     ap.add_argument("--seed", type=int, default=None, help="seed of the draws (box 1, local 3)")
@@ -293,7 +361,19 @@ def main(argv=None):
         action="store_true",
         help="local: screen only designs whose first exchange of feet agrees in tiltbot validate",
     )
+    ap.add_argument("--excess", default="-1:0.04", help="planned: LO:HI, m")
     a = ap.parse_args(argv)
+    if a.stage == "planned":
+        lo, hi = map(float, a.excess.split(":"))
+        rng = np.random.default_rng(1 if a.seed is None else a.seed)
+        n = 300 if a.n is None else a.n
+        draws = [
+            {k: round(float(rng.uniform(*v)), 4) for k, v in PLANNED_BOX.items()} for _ in range(n)
+        ]
+        with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
+            for params, plan, runs in pool.imap(_planned_job, [(d, lo, hi) for d in draws]):
+                print(json.dumps({"params": params, "plan": plan, "runs": runs}), flush=True)
+        return
     if a.stage == "chatter":
         m = _model()
         for name in a.scenarios:

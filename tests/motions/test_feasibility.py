@@ -136,6 +136,8 @@ def test_stance_guess_reads_the_lifted_foot(model, planner):
     assert planner.stance(landing) == "both"
     with pytest.raises(ValueError, match="stance must be 0"):
         planner.set_state(start, np.zeros(5), 2)
+    with pytest.raises(ValueError, match="must have shape"):
+        planner.set_state(start[:4], np.zeros(5), 0)
 
 
 def test_plan_command(capsys):

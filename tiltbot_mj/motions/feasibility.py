@@ -93,8 +93,15 @@ class Planner:
             raise ValueError(
                 f"stance must be 0 (reference foot) or 1 (opposite foot), got {stance!r}"
             )
+        beta, beta_dot = (np.asarray(a, dtype=float) for a in (beta, beta_dot))
+        if beta.shape != (5,) or beta_dot.shape != (5,):
+            raise ValueError(
+                f"beta and beta_dot must have shape (5,), got {beta.shape} and "
+                f"{beta_dot.shape}; pass the five joint angles and rates"
+            )
         m, d = self.model, self.data
         site = self._soles[stance]
+        # qpos = (x slide, z slide, hinge alpha, beta1..beta5) of the base on the reference foot
         d.qpos[:] = 0.0
         d.qpos[3:] = beta
         d.qvel[:] = 0.0
@@ -110,7 +117,7 @@ class Planner:
         mujoco.mj_jacSite(m, d, jp, jr, site)
         J = np.vstack([jp[0], jp[2], jr[1]])  # sole centre x, z velocity and its angle rate
         d.qvel[3:] = beta_dot
-        d.qvel[:3] = np.linalg.solve(J[:, :3], -J[:, 3:] @ np.asarray(beta_dot, float))
+        d.qvel[:3] = np.linalg.solve(J[:, :3], -J[:, 3:] @ beta_dot)
         mujoco.mj_forward(m, d)
         return d
 
