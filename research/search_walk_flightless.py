@@ -274,7 +274,7 @@ def plan_row(params: dict) -> dict:
     p = gait.WalkParams(**{**designs.WALK, **params})
     return {
         "heel": round(gait.reach_heel_clearance(p), 4),
-        "min_load": round(min(r[r["stance"]]["min_load"] for r in single), 3),
+        "min_load": round(feasibility.least_load(rows), 3),
         "excess": round(max(excess), 3) if excess else None,
     }
 

@@ -188,4 +188,20 @@ def leg_table(model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG
     return rows
 
 
-__all__ = ["PlannedContact", "Planner", "leg_times", "leg_table", "STANCES", "STANCE_NAMES"]
+def least_load(rows: list[dict]) -> float:
+    """The least load ``f_y / (M g)`` that the legs of :func:`leg_table` ``rows`` ask of the foot
+    they stand on, legs in double support (``stance == "both"``) left out; ``inf`` without
+    single-support legs. At or below 0: a take-off is planned."""
+    loads = [r[r["stance"]]["min_load"] for r in rows if r["stance"] != "both"]
+    return float(min(loads)) if loads else float("inf")
+
+
+__all__ = [
+    "PlannedContact",
+    "Planner",
+    "leg_times",
+    "leg_table",
+    "least_load",
+    "STANCES",
+    "STANCE_NAMES",
+]

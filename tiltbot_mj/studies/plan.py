@@ -88,12 +88,7 @@ def main(args) -> int:
     for row in rows:
         print(_line(row))
     for what in ("take_off", "tilt"):
-        legs = [
-            r["leg"]
-            for r in rows
-            for f in (("ref", "opp") if r["stance"] == "both" else (r["stance"],))
-            if r[f][what] and r["stance"] != "both"
-        ]
+        legs = [r["leg"] for r in rows if r["stance"] != "both" and r[r["stance"]][what]]
         if legs:
-            print(f"planned {what.replace('_', '-')} in single support: legs {sorted(set(legs))}")
+            print(f"planned {what.replace('_', '-')} in single support: legs {legs}")
     return cmdline.EXIT_OK

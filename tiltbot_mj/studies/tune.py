@@ -163,9 +163,9 @@ def least_load(model, sc) -> float:
     legs in double support left out)."""
     from tiltbot_mj.motions import feasibility
 
-    rows = feasibility.leg_table(model, sc.trajectory_obj(), samples=PLAN_SAMPLES)
-    loads = [r[r["stance"]]["min_load"] for r in rows if r["stance"] != "both"]
-    return float(min(loads)) if loads else math.inf
+    return feasibility.least_load(
+        feasibility.leg_table(model, sc.trajectory_obj(), samples=PLAN_SAMPLES)
+    )
 
 
 def plan_penalty(model, sc, min_load: float | None) -> float:
