@@ -2,8 +2,9 @@
 # The robust tuning of the stepover's legs after the landing with the plan constraint
 # (tiltbot tune --min-load 0.2: no single-support leg asks a foot for less than 0.2 M g), from
 # the shipped design; docs/motions.md ("The robust stepover") says what the two results do.
-# "all" tunes the legs 4-11 and the margin (about 23 minutes on two cores), "landing" the
-# legs 4-9 and the margin with the old foot's swing kept (about 10 minutes).
+# "all" tunes the legs 4-11 and the margin (about 23 minutes on two cores), "slow-swing" the
+# same with the swing's legs kept at 0.75-0.95 s (about 17 minutes), "landing" the legs 4-9
+# and the margin with the old foot's swing kept (about 10 minutes).
 set -euo pipefail
 which="${1:-all}"
 legs=(
@@ -18,13 +19,19 @@ case "$which" in
       --param "trajectory.durations[10]=0.5:0.95" --param "trajectory.durations[11]=0.5:0.95" \
       --param "control.margin=0.015:0.025"
     ;;
+  slow-swing)
+    tiltbot tune stepover --robust 8 --engine both --family target --seed 5 --budget 160 \
+      --workers 2 --sigma 0.25 --min-load 0.2 --out tuned_stepover_slow_swing.toml "${legs[@]}" \
+      --param "trajectory.durations[10]=0.75:0.95" --param "trajectory.durations[11]=0.75:0.95" \
+      --param "control.margin=0.015:0.025"
+    ;;
   landing)
     tiltbot tune stepover --robust 8 --engine both --family target --seed 5 --budget 120 \
       --workers 2 --sigma 0.25 --min-load 0.2 --out tuned_stepover_landing.toml "${legs[@]}" \
       --param "control.margin=0.015:0.025"
     ;;
   *)
-    echo "usage: $0 [all|landing]" >&2
+    echo "usage: $0 [all|slow-swing|landing]" >&2
     exit 2
     ;;
 esac
