@@ -159,3 +159,18 @@ def test_plan_bad_input(capsys, argv, message):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
+
+
+def test_plan_plot(tmp_path, capsys):
+    out = tmp_path / "plan.png"
+    assert cli.main(["plan", "stepover", "--samples", "5", "--plot", str(out)]) == 0
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    capsys.readouterr()
+    assert cli.main(["plan", "stepover", "--samples", "5", "--plot", str(out)]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert out.read_bytes() == data  # not overwritten
+    bad = tmp_path / "plan.jpg"
+    assert cli.main(["plan", "stepover", "--plot", str(bad)]) == 2
+    assert "must end in .png" in capsys.readouterr().err and not bad.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plan.png"]  # no temporary left

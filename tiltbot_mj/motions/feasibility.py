@@ -156,23 +156,43 @@ def leg_times(trajectory, samples: int = _SAMPLES_PER_LEG) -> list[np.ndarray]:
     return [np.linspace(a + eps, b - eps, samples) for a, b in zip(times[:-1], times[1:])]
 
 
-def leg_table(model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG) -> list[dict]:
+def leg_series(
+    model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG
+) -> list[tuple[str, dict]]:
+    """Per leg of a key-pose plan (:func:`leg_times`): ``(stance, {"ref": PlannedContact,
+    "opp": PlannedContact})``, ``stance`` being :meth:`Planner.stance` at the leg's middle
+    (``"ref"``, ``"opp"`` or ``"both"``) and each :class:`PlannedContact` that foot held flat."""
+    planner = Planner(model)
+    out = []
+    for ts in leg_times(trajectory, samples):
+        stance = planner.stance(trajectory(float(ts[len(ts) // 2]))[0])
+        feet = {n: planner.contact(trajectory, ts, s) for s, n in zip(STANCES, STANCE_NAMES)}
+        out.append((stance, feet))
+    return out
+
+
+def leg_table(
+    model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG, series=None
+) -> list[dict]:
     """Per leg of a key-pose plan and per stance foot: the least load ``f_y / (M g)`` and the
     ZMP's range relative to the sole centre (m), with ``take_off`` (least load <= 0) and
     ``tilt`` (the ZMP beyond a sole edge where the foot is loaded).
 
+    Args:
+      series: the plan's :func:`leg_series` if already computed (else computed here).
+
     Returns:
-      one dict per leg: ``leg``, ``t0``, ``t1`` (s), ``stance`` (:meth:`Planner.stance` at the
-      leg's middle: ``"ref"``, ``"opp"`` or ``"both"``) and, for ``"ref"`` and ``"opp"`` (the
-      foot standing), ``{"min_load", "zmp_min", "zmp_max", "take_off", "tilt"}``.
+      one dict per leg: ``leg``, ``t0``, ``t1`` (s), ``stance`` (``"ref"``, ``"opp"`` or
+      ``"both"``, :func:`leg_series`) and, for ``"ref"`` and ``"opp"`` (the foot standing),
+      ``{"min_load", "zmp_min", "zmp_max", "take_off", "tilt"}``.
     """
-    planner = Planner(model)
+    series = leg_series(model, trajectory, samples) if series is None else series
     rows = []
-    for k, ts in enumerate(leg_times(trajectory, samples)):
+    for k, (stance, feet) in enumerate(series):
+        ts = feet["ref"].t
         row = {"leg": k, "t0": round(float(ts[0]), 6), "t1": round(float(ts[-1]), 6)}
-        row["stance"] = planner.stance(trajectory(float(ts[len(ts) // 2]))[0])
-        for stance, name in zip(STANCES, STANCE_NAMES):
-            pc = planner.contact(trajectory, ts, stance)
+        row["stance"] = stance
+        for name, pc in feet.items():
             loaded = pc.f_y > 0
             z = pc.zmp[loaded]
             lo = float(z.min()) if z.size else float("nan")
@@ -200,6 +220,7 @@ __all__ = [
     "PlannedContact",
     "Planner",
     "leg_times",
+    "leg_series",
     "leg_table",
     "least_load",
     "STANCES",

@@ -4,6 +4,9 @@
   as coloured bands labelled with their number (Figs. 4, 6 top/middle); the measured ZMP with its
   security bounds [b_lower, b_upper] and the filter's activity shaded grey (Fig. 4 bottom); the
   joint angles beta against the desired beta_d (dashed).
+- :func:`plot_plan`: what a key-pose plan asks of the stance foot (``tiltbot plan --plot``):
+  the load f_y / (M g) and the ZMP over time, per leg the foot it stands on drawn solid and the
+  other dashed, with the take-off line (load 0) and the sole's edges.
 - :func:`plot_snapshots`: a pose series drawn from the logged q: stick figure of the four links,
   the black reference foot and the white opposite foot (Fig. 2), poses side by side along x
   with the later ones darker (Figs. 3, 5).
@@ -342,6 +345,43 @@ def plot_snapshots(
     )
     ax.set_ylabel("world z (m)")
     ax.set_title(title or "pose series (black: reference foot, white: opposite foot)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_plan(series, half_foot: float, title: str = ""):
+    """Two panels over time from :func:`tiltbot_mj.motions.feasibility.leg_series`: the load
+    ``f_y / (M g)`` and the ZMP relative to the sole centre (mm), the reference foot blue and the
+    opposite foot orange, solid where the leg stands on that foot (both in double support), with
+    the take-off line at 0, the sole's edges at ``+-half_foot`` (m) and the legs' ends."""
+    fig, (ax_l, ax_z) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    colors = {"ref": "tab:blue", "opp": "tab:orange"}
+    for stance, feet in series:
+        for name, pc in feet.items():
+            own = stance in (name, "both")
+            style = dict(
+                color=colors[name],
+                lw=1.6 if own else 0.8,
+                ls="-" if own else ":",
+                alpha=1.0 if own else 0.6,
+            )
+            ax_l.plot(pc.t, pc.load(), **style)
+            ax_z.plot(pc.t, np.clip(1e3 * pc.zmp, -400.0, 400.0), **style)
+        ax_l.axvline(pc.t[0], color="0.85", lw=0.6, zorder=0)
+    ax_l.axhline(0.0, color="k", lw=0.8)
+    ax_l.set_ylabel("load f_y / (M g)")
+    for b in (-half_foot, half_foot):
+        ax_z.axhline(1e3 * b, color="k", lw=0.8)
+    ax_z.set_ylim(-400.0, 400.0)
+    ax_z.set_ylabel("ZMP from sole centre (mm)")
+    ax_z.set_xlabel("t (s)")
+    handles = [
+        Line2D([], [], color=colors["ref"], label="reference foot held"),
+        Line2D([], [], color=colors["opp"], label="opposite foot held"),
+        Line2D([], [], color="0.3", ls=":", label="not the leg's stance foot"),
+    ]
+    ax_l.legend(handles=handles, loc="lower left", fontsize=8)
+    ax_l.set_title(title or "what the plan asks of the stance foot (exact tracking)")
     fig.tight_layout()
     return fig
 

@@ -1,4 +1,4 @@
-"""``tiltbot plan SCENARIO [--set KEY=VALUE] [--samples N] [--json]``: what a key-pose plan asks
+"""``tiltbot plan SCENARIO [--set KEY=VALUE] [--samples N] [--json] [--plot FILE]``: what a key-pose plan asks
 of the ground, leg by leg (:mod:`tiltbot_mj.motions.feasibility`).
 
 No simulation: for every leg of the scenario's trajectory (one cycle of a periodic one) and
@@ -7,7 +7,7 @@ the sole centre under exact tracking. The line of a leg shows the foot it stands
 from the plan's kinematics, ``both`` in double support) and flags a planned take-off (load
 <= 0: the foot leaves the ground whatever the contact model) or a planned tilt (the ZMP
 beyond a sole edge: the foot tilts unless the ZMP filter acts). ``--json`` prints every
-figure of both feet.
+figure of both feet; ``--plot FILE`` draws the load and the ZMP over time (a PNG).
 """
 
 from __future__ import annotations
@@ -33,6 +33,10 @@ def add_arguments(p) -> None:
         help="times sampled per leg, its ends included (default 41)",
     )
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.add_argument(
+        "--plot", metavar="FILE", help="also draw the load and the ZMP over time into FILE (PNG)"
+    )
+    p.add_argument("--force", action="store_true", help="overwrite an existing --plot file")
 
 
 def _flags(r: dict) -> str:
@@ -58,6 +62,24 @@ def _line(row: dict) -> str:
     )
 
 
+def _plot_path(args):
+    """``--plot`` as a path (None without it); ValueError when it cannot be written."""
+    import pathlib
+
+    if args.plot is None:
+        return None
+    path = pathlib.Path(args.plot)
+    if path.suffix.lower() != ".png":
+        raise ValueError(f"--plot {path} must end in .png; give a PNG file name")
+    if not path.parent.is_dir():
+        raise ValueError(
+            f"directory {path.parent} does not exist; create it or choose another --plot"
+        )
+    if path.exists() and not args.force:
+        raise ValueError(f"{path} exists; pass --force to overwrite it or choose another --plot")
+    return path
+
+
 def main(args) -> int:
     """Run ``tiltbot plan``; bad input is :class:`tiltbot_mj.studies.cmdline.BadInput`."""
     from tiltbot_mj.model.mjcf import load_model
@@ -72,11 +94,21 @@ def main(args) -> int:
                 f"scenario {sc.name!r} has no key poses (a cosine trajectory); "
                 "`tiltbot plan` reads [trajectory] poses and durations"
             )
+        plot = _plot_path(args)
         model = load_model(sc.sim.model)
-        rows = feasibility.leg_table(model, sc.trajectory_obj(), samples=args.samples)
+        series = feasibility.leg_series(model, sc.trajectory_obj(), samples=args.samples)
+        rows = feasibility.leg_table(model, None, series=series)
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
     half = feasibility.Planner(model).half_foot
+    if plot is not None:
+        from tiltbot_mj.sim import io, plots
+
+        with io.atomic_path(plot) as tmp:
+            plots.save(
+                plots.plot_plan(series, half, f"{sc.name}: what the plan asks of the stance foot"),
+                tmp,
+            )
     if args.json:
         print(json.dumps({"scenario": sc.name, "half_foot": half, "legs": rows}))
         return cmdline.EXIT_OK
