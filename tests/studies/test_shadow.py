@@ -166,6 +166,9 @@ def test_cli_json_schema_and_plot(tmp_path, capsys):
         (["--shadow", "--lead", "nan"], "--lead"),
         (["--shadow", "--whole-run"], "--whole-run"),
         (["--shadow", "--case", "nope"], "unknown case"),
+        (["--baseline", "0.002"], "--shadow"),
+        (["--shadow", "--baseline", "-1"], "--baseline must be a positive"),
+        (["--shadow", "--baseline", "0.001"], "below two physics steps"),
     ],
 )
 def test_cli_bad_input(args, words, capsys):
@@ -253,3 +256,39 @@ def test_plot_of_a_case_with_misses(stepover_shadow, tmp_path):
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
     lines = shadow.report_lines(stepover_shadow)
     assert lines[0].startswith("stepover ") and any(" miss t = " in s for s in lines)
+
+
+def test_mujoco_restarted_at_its_own_settings_predicts_its_own_run(model):
+    """The yardstick's restart machinery: MuJoCo restarted from its own rows at its own
+    settings has the reference's physics, so it predicts every filtered transition at its
+    time, also those out of a double support that a restart starts inside (the uncorrected
+    stepover has three; read without the reference's history, a restart there sees a double
+    support shorter than DOUBLE_SUPPORT_S and predicts the exchange of feet at the restart)."""
+    from tiltbot_mj.model.mjcf import set_contact
+    from tiltbot_mj.studies import shadow_self
+
+    case = shadow.load_case(model, shadow.ShadowCase("stepover", False))
+    mj = validate.run_mujoco(model, case)
+    segs = validate.segments(mj["t"], mj["z"], edge_z=mj["edge_z"])
+    from_ds = [i for i in range(1, len(segs)) if segs[i - 1][1] == -1]
+    assert from_ds
+    for i in from_ds:
+        assert shadow_self.predict(model, case, mj, segs, i) == pytest.approx(segs[i], abs=1e-9)
+    same = shadow_self.rates(model, case, mj)
+    assert same["predicted_2ms"] == same["predicted_5ms"] == 1.0
+    assert same["timeconst"] == pytest.approx(float(model.geom_solref[0, 0]))
+    soft = shadow_self.rates(set_contact(model, timeconst=0.008), case, mj)
+    assert soft["timeconst"] == pytest.approx(0.008) and soft["predicted_2ms"] < 1.0
+
+
+def test_cli_baseline_in_json_and_lines(capsys):
+    args = ["validate", "--shadow", "--case", "drop_edge", "--baseline", "0.004"]
+    rc, out, _ = run_cli([*args, "--json"], capsys)
+    (case,) = json.loads(out)["scenarios"]
+    b = case["baseline"]
+    assert rc == 0 and set(b) == {"timeconst", "timestep", "predicted_2ms", "predicted_5ms"}
+    assert b["timeconst"] == pytest.approx(0.004) and b["predicted_5ms"] == 1.0
+    rc, out, _ = run_cli(args, capsys)
+    assert rc == 0 and "MuJoCo at 4 ms as the predictor: 100 %, 100 %" in out
+    rc, out, _ = run_cli(["validate", "--shadow", "--case", "drop_edge", "--json"], capsys)
+    assert "baseline" not in json.loads(out)["scenarios"][0]

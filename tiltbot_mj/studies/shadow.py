@@ -392,29 +392,43 @@ def shadow(
     timeconst=None,
     am=None,
     hybrid_options=None,
+    baseline=None,
 ) -> dict:
     """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
     ``model`` (default: the packaged one) with its ``timestep`` and contact ``timeconst``
-    changed when given: ``{"scenarios": [shadow_case(...), ...]}``."""
+    changed when given: ``{"scenarios": [shadow_case(...), ...]}``. With ``baseline`` (a
+    contact time constant, s) each case also gets ``"baseline"``: the rates of MuJoCo at that
+    time constant as the predictor (:func:`tiltbot_mj.studies.shadow_self.rates`)."""
     from tiltbot_mj.model.mjcf import load_model, set_contact
+    from tiltbot_mj.studies import shadow_self
 
     validate.check_inputs(list(names or ()), timestep, timeconst)
     model = load_model() if model is None else model
     model = set_contact(model, timestep=timestep, timeconst=timeconst)
+    if baseline is not None:
+        validate.check_inputs([], None, baseline)
+        model_b = set_contact(model, timeconst=baseline)
     am = validate.dynamics_model(model)[0] if am is None else am
-    return {
-        "scenarios": [
-            shadow_case(
-                model, load_case(model, sc), am=am, lead=lead, hybrid_options=hybrid_options
-            )
-            for sc in cases(names)
-        ]
-    }
+    out = []
+    for sc in cases(names):
+        case = load_case(model, sc)
+        r = shadow_case(model, case, am=am, lead=lead, hybrid_options=hybrid_options)
+        if baseline is not None:
+            r["baseline"] = shadow_self.rates(model_b, case, r["_runs"][0], lead=lead)
+        out.append(r)
+    return {"scenarios": out}
 
 
 def public(res: dict) -> dict:
     """``res`` without the runs kept for the plots (the JSON of ``validate --shadow``)."""
     return {"scenarios": [{k: v for k, v in r.items() if k != "_runs"} for r in res["scenarios"]]}
+
+
+def _baseline_text(b: dict, rate) -> str:
+    return (
+        f"; MuJoCo at {b['timeconst'] * 1e3:g} ms as the predictor: "
+        f"{rate(b['predicted_5ms'])}, {rate(b['predicted_2ms'])}"
+    )
 
 
 def report_lines(res: dict) -> list[str]:
@@ -427,6 +441,7 @@ def report_lines(res: dict) -> list[str]:
             f"{r['case']:26s} {n:3d} transitions over {r['duration']:.3f} s: "
             f"{rate(r['predicted_5ms'])} within 5 ms, {rate(r['predicted_2ms'])} within 2 ms"
             + (", MuJoCo falls" if r["fell_mujoco"] else "")
+            + (_baseline_text(r["baseline"], rate) if "baseline" in r else "")
         )
         for x in r["transitions"]:
             if x["hit_5ms"]:
@@ -441,11 +456,26 @@ def report_lines(res: dict) -> list[str]:
 
 def check_args(args, names) -> None:
     """ValueError (one line) for options of ``validate --shadow`` that cannot be run: a lead
-    that is not a positive number of seconds, ``--whole-run`` (shadowing always covers the
+    that is not a positive number of seconds, a ``--baseline`` time constant that is not
+    positive or is below two physics steps, ``--whole-run`` (shadowing always covers the
     whole run), a ``--plot`` directory that is a file or already holds a plot of these cases
     (nothing is overwritten)."""
     if args.lead is not None and not (math.isfinite(args.lead) and args.lead > 0):
         raise ValueError(f"--lead must be a positive number of seconds, got {args.lead!r}")
+    if args.baseline is not None and not (math.isfinite(args.baseline) and args.baseline > 0):
+        raise ValueError(
+            f"--baseline must be a positive contact time constant in s, got {args.baseline!r}"
+        )
+    if args.baseline is not None:
+        from tiltbot_mj.model.mjcf import load_model, set_contact
+
+        m = set_contact(load_model(), timestep=args.timestep)
+        if args.baseline < 2 * m.opt.timestep * (1 - 1e-9):
+            raise ValueError(
+                f"--baseline {args.baseline:g} s is below two physics steps (2 x "
+                f"{m.opt.timestep:g} s); use --baseline >= {2 * m.opt.timestep:g} or a smaller "
+                "--timestep"
+            )
     if args.whole_run:
         raise ValueError("--whole-run does not apply to --shadow, which always covers whole runs")
     if args.plot is not None:
@@ -479,6 +509,7 @@ def run(args, names) -> int:
         lead=LEAD_S if args.lead is None else args.lead,
         timestep=args.timestep,
         timeconst=args.timeconst,
+        baseline=args.baseline,
     )
     if args.plot is not None:
         from tiltbot_mj.studies.shadow_outputs import write_plots
@@ -505,6 +536,13 @@ def add_arguments(p) -> None:
         type=float,
         metavar="S",
         help="with --shadow: restart this long before each transition, s (default 0.02)",
+    )
+    p.add_argument(
+        "--baseline",
+        type=float,
+        metavar="S",
+        help="with --shadow: also restart MuJoCo itself, at contact time constant S, as the "
+        "predictor (the yardstick of the rigid model's rates)",
     )
     p.add_argument(
         "--plot",

@@ -151,8 +151,10 @@ def main(args) -> int:
             from tiltbot_mj.studies import shadow
 
             shadow.check_args(args, names)
-        elif args.lead is not None or args.plot is not None:
-            raise ValueError("--lead and --plot belong to --shadow; add --shadow or drop them")
+        elif args.lead is not None or args.plot is not None or args.baseline is not None:
+            raise ValueError(
+                "--lead, --plot and --baseline belong to --shadow; add --shadow or drop them"
+            )
         out = out_dir(args)
         if out is not None:
             if args.shadow:

@@ -1,0 +1,83 @@
+"""MuJoCo shadowing itself: the yardstick of the rigid model's shadowing rates
+(``tiltbot validate --shadow --baseline S``).
+
+:mod:`tiltbot_mj.studies.shadow` restarts the hybrid engine from MuJoCo's rows before each of
+MuJoCo's filtered transitions and asks whether it predicts the same next mode within 2 and 5 ms.
+Here the predictor is MuJoCo itself at another contact setting (its ``solref`` time constant
+``S``), restarted from the same rows by the same rules (:func:`shadow.restart_row`, a fresh
+torque law told the held foot, :func:`shadow.prediction`, the filtered sequence with
+``against=`` the reference's). The rate MuJoCo reaches against itself when only its contact's
+stiffness changes says how much of a miss is the contact model's own spread rather than the
+rigid model's error.
+
+Each restarted run is filtered behind the reference's rows before its restart (module
+docstring of :mod:`tiltbot_mj.studies.validate`: flicker and a touchdown's short double support
+are read from a run's history), so that a mode the restart starts inside is read as it is in
+the reference: restarted at the reference's own settings, identical physics gives the
+reference's own sequence.
+
+Assumption: the restart state is MuJoCo's ``(qpos, qvel)``; the solver's warm start and the
+controller's internal state start fresh, as for the hybrid engine's restarts.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from tiltbot_mj import hybrid
+from tiltbot_mj.sim import rollout
+from tiltbot_mj.studies import shadow, validate
+
+
+def predict(model, case, mj: dict, segs, i: int, lead=shadow.LEAD_S, control_dt=0.001):
+    """MuJoCo ``model`` restarted before transition ``i`` of the reference run ``mj``
+    (:func:`validate.run_mujoco`, filtered into ``segs``): ``(t, z)`` of its predicted
+    transition, or None (:func:`shadow.prediction`)."""
+    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
+    t_i, z_from = segs[i][0], segs[i - 1][1]
+    k0 = shadow.restart_row(t, z, segs, i, lead)
+    d = mujoco.MjData(model)
+    d.qpos[:], d.qvel[:] = mj["q"][k0], mj["qd"][k0]
+    torque = case.make_torque()
+    if hasattr(torque, "held_foot"):
+        torque.held_foot = shadow._held_foot(z[: k0 + 1])
+    ctrl = torque if hasattr(torque, "step") else validate._TorqueLaw(torque)
+    t_end = t_i + shadow.WINDOW_S + validate.DOUBLE_SUPPORT_S + control_dt
+    n = max(2, int(round((t_end - t[k0]) / control_dt)) + 1)
+    sites = [model.site(e).id for e in hybrid.EDGE_NAMES]
+    run = rollout.closed_loop(
+        model,
+        d,
+        ctrl,
+        t[k0] + np.arange(n) * control_dt,
+        nstep=max(1, int(round(control_dt / model.opt.timestep))),
+        probes={"edge_z": ((4,), lambda d: d.site_xpos[sites, 2])},
+    )
+    t_c = np.concatenate([t[:k0], run.log.t])
+    z_c = np.concatenate([z[:k0], run.log.z.astype(int)])
+    e_c = np.concatenate([np.asarray(mj["edge_z"])[:k0], run.probes["edge_z"]])
+    segs_c = validate.segments(t_c, z_c, edge_z=e_c, against=segs)
+    j = max(k for k, sg in enumerate(segs_c) if sg[0] <= t[k0] + 1e-9)
+    return shadow.prediction([(float(t[k0]), segs_c[j][1]), *segs_c[j + 1 :]], z_from, t_i)
+
+
+def rates(model, case, mj: dict, lead=shadow.LEAD_S, control_dt=0.001) -> dict:
+    """The shares of the reference run's (``mj``) filtered transitions that MuJoCo ``model``
+    predicts (same next mode) within 2 and 5 ms: ``{"timeconst": s, "timestep": s,
+    "predicted_2ms", "predicted_5ms"}`` (NaN without transitions)."""
+    segs = validate.segments(np.asarray(mj["t"]), np.asarray(mj["z"]), edge_z=mj["edge_z"])
+    hits = {tol: 0 for tol in shadow.HIT_MS}
+    for i in range(1, len(segs)):
+        pred = predict(model, case, mj, segs, i, lead, control_dt)
+        for tol in hits:
+            ok = pred is not None and pred[1] == segs[i][1]
+            hits[tol] += bool(ok and abs(pred[0] - segs[i][0]) * 1e3 <= tol)
+    n = len(segs) - 1
+    out = {"timeconst": float(model.geom_solref[0, 0]), "timestep": float(model.opt.timestep)}
+    for tol, k in hits.items():
+        out[f"predicted_{tol:g}ms"] = k / n if n else float("nan")
+    return out
+
+
+__all__ = ["predict", "rates"]
