@@ -171,22 +171,19 @@ def leg_series(
     return out
 
 
-def leg_table(
-    model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG, series=None
-) -> list[dict]:
+def leg_table(model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG) -> list[dict]:
     """Per leg of a key-pose plan and per stance foot: the least load ``f_y / (M g)`` and the
     ZMP's range relative to the sole centre (m), with ``take_off`` (least load <= 0) and
-    ``tilt`` (the ZMP beyond a sole edge where the foot is loaded).
+    ``tilt`` (the ZMP beyond a sole edge where the foot is loaded): :func:`table_of` the
+    plan's :func:`leg_series`."""
+    return table_of(leg_series(model, trajectory, samples))
 
-    Args:
-      series: the plan's :func:`leg_series` if already computed (else computed here).
 
-    Returns:
-      one dict per leg: ``leg``, ``t0``, ``t1`` (s), ``stance`` (``"ref"``, ``"opp"`` or
-      ``"both"``, :func:`leg_series`) and, for ``"ref"`` and ``"opp"`` (the foot standing),
-      ``{"min_load", "zmp_min", "zmp_max", "take_off", "tilt"}``.
-    """
-    series = leg_series(model, trajectory, samples) if series is None else series
+def table_of(series: list[tuple[str, dict]]) -> list[dict]:
+    """The rows of :func:`leg_table` from a plan's :func:`leg_series`: one dict per leg with
+    ``leg``, ``t0``, ``t1`` (s), ``stance`` (``"ref"``, ``"opp"`` or ``"both"``) and, for
+    ``"ref"`` and ``"opp"`` (the foot standing), ``{"min_load", "zmp_min", "zmp_max",
+    "take_off", "tilt"}``."""
     rows = []
     for k, (stance, feet) in enumerate(series):
         ts = feet["ref"].t
@@ -222,6 +219,7 @@ __all__ = [
     "leg_times",
     "leg_series",
     "leg_table",
+    "table_of",
     "least_load",
     "STANCES",
     "STANCE_NAMES",

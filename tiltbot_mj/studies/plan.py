@@ -97,7 +97,7 @@ def main(args) -> int:
         plot = _plot_path(args)
         model = load_model(sc.sim.model)
         series = feasibility.leg_series(model, sc.trajectory_obj(), samples=args.samples)
-        rows = feasibility.leg_table(model, None, series=series)
+        rows = feasibility.table_of(series)
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
     half = feasibility.Planner(model).half_foot
