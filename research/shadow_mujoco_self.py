@@ -2,6 +2,7 @@
 rigid model, the yardstick for the rigid model's shadowing rates (docs/validation.md).
 
     python research/shadow_mujoco_self.py [--case NAME ...] [--json]
+    python research/shadow_mujoco_self.py --misses [--case NAME ...]
 
 The table of docs/validation.md: per motion case, the rates of
 :func:`tiltbot_mj.studies.shadow_self.rates` (``tiltbot validate --shadow --baseline S`` gives
@@ -9,10 +10,17 @@ one of its columns) for MuJoCo restarted at the reference's own settings (``same
 restart, a fresh ``MjData`` and controller), with the contact time constant halved and doubled
 (2 and 8 ms against the default 4 ms) and with half the timestep (0.5 ms). About 50 s for the
 four motion cases on two cores.
+
+``--misses``: the rigid model's misses (``tiltbot validate --shadow``) beside MuJoCo's at time
+constants of 2 and 8 ms: per case and time constant, the misses of both by the rigid model's
+cause, those of the rigid model only, and those of MuJoCo only by ``(z_from, z_to)``.
 """
 
 import argparse
+import collections
 import json
+
+import numpy as np
 
 from tiltbot_mj import load_model
 from tiltbot_mj.model.mjcf import set_contact
@@ -26,12 +34,41 @@ VARIANTS = {
 }
 
 
+def misses(base, names) -> None:
+    """Print the ``--misses`` table (module docstring)."""
+    res = shadow.shadow(base, names)
+    for sc, r in zip(shadow.cases(names), res["scenarios"]):
+        mj = r["_runs"][0]
+        case = shadow.load_case(base, sc)
+        segs = validate.segments(np.asarray(mj["t"]), np.asarray(mj["z"]), edge_z=mj["edge_z"])
+        for tc in (0.002, 0.008):
+            model = set_contact(base, timeconst=tc)
+            both, rigid, own = collections.Counter(), collections.Counter(), collections.Counter()
+            for i, rec in enumerate(r["transitions"], start=1):
+                pred = shadow_self.predict(model, case, mj, segs, i)
+                hit = pred is not None and pred[1] == segs[i][1]
+                hit = hit and abs(pred[0] - segs[i][0]) * 1e3 <= shadow.HIT_MS[1]
+                cause = rec["cause"].split(":")[0]
+                if not rec["hit_5ms"]:
+                    (rigid if hit else both)[cause] += 1
+                elif not hit:
+                    own[f"{rec['z_from']} -> {rec['z_to']}"] += 1
+            print(
+                f"{r['case']}, MuJoCo at {tc * 1e3:g} ms: missed by both {dict(both)}; by the "
+                f"rigid model only {dict(rigid)}; by MuJoCo only {dict(own)}"
+            )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", action="append", default=None, metavar="NAME")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--misses", action="store_true")
     a = ap.parse_args(argv)
     base = load_model()
+    if a.misses:
+        misses(base, a.case or list(validate.MOTION_CASES))
+        return
     for sc in shadow.cases(a.case or list(validate.MOTION_CASES)):
         case = shadow.load_case(base, sc)
         mj = validate.run_mujoco(base, case)
