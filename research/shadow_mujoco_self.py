@@ -3,6 +3,7 @@ rigid model, the yardstick for the rigid model's shadowing rates (docs/validatio
 
     python research/shadow_mujoco_self.py [--case NAME ...] [--json]
     python research/shadow_mujoco_self.py --misses [--case NAME ...]
+    python research/shadow_mujoco_self.py --solimp D0,D1 [--case NAME ...]
 
 The table of docs/validation.md: per motion case, the rates of
 :func:`tiltbot_mj.studies.shadow_self.rates` (``tiltbot validate --shadow --baseline S`` gives
@@ -14,10 +15,14 @@ four motion cases on two cores.
 ``--misses``: the rigid model's misses (``tiltbot validate --shadow``) beside MuJoCo's at time
 constants of 2 and 8 ms: per case and time constant, the misses of both by the rigid model's
 cause, those of the rigid model only, and those of MuJoCo only by ``(z_from, z_to)``.
+
+``--solimp D0,D1``: ``tiltbot validate --shadow`` of the cases with every geom's ``solimp``
+impedance set to ``D0`` (at the surface) and ``D1`` (from its width on); the model has 0.95, 0.99.
 """
 
 import argparse
 import collections
+import copy
 import json
 
 import numpy as np
@@ -64,8 +69,19 @@ def main(argv=None):
     ap.add_argument("--case", action="append", default=None, metavar="NAME")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--misses", action="store_true")
+    ap.add_argument("--solimp", default=None, metavar="D0,D1")
     a = ap.parse_args(argv)
     base = load_model()
+    if a.solimp is not None:
+        m = copy.deepcopy(base)
+        m.geom_solimp[:, 0], m.geom_solimp[:, 1] = map(float, a.solimp.split(","))
+        for r in shadow.shadow(m, a.case or list(validate.MOTION_CASES))["scenarios"]:
+            print(
+                f"{r['case']}: {len(r['transitions'])} transitions, "
+                f"{100 * r['predicted_5ms']:.0f} % within 5 ms, "
+                f"{100 * r['predicted_2ms']:.0f} % within 2 ms; misses {r['causes']}"
+            )
+        return
     if a.misses:
         misses(base, a.case or list(validate.MOTION_CASES))
         return
