@@ -292,3 +292,36 @@ def test_cli_baseline_in_json_and_lines(capsys):
     assert rc == 0 and "MuJoCo at 4 ms as the predictor: 100 %, 100 %" in out
     rc, out, _ = run_cli(["validate", "--shadow", "--case", "drop_edge", "--json"], capsys)
     assert "baseline" not in json.loads(out)["scenarios"][0]
+
+
+def test_walk_lift_off_misses_are_bouncing_releases_that_the_states_bear_out(model):
+    """The corrected walk's first hop (its first 1.6 s): where MuJoCo's stance edge bounces off
+    the floor before it leaves, the cause says so. Checked on the runs: MuJoCo's raw mode
+    returns to z_from after the transition, the rigid edge still carries the load the cause
+    names, and the rigid lift-off comes within 10 ms of MuJoCo's last return (the rigid edge
+    keeps its load until MuJoCo's stops coming back)."""
+    from tiltbot_mj.sim import scenario
+
+    sc = scenario.load("walk", ["sim.duration=1.6"])
+    case = dataclasses.replace(validate.load_case(model, sc), name="walk")
+    res = shadow.shadow_case(model, case)
+    mj, runs = res["_runs"]
+    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
+    bounces = [
+        (r, traj)
+        for r, traj in zip(res["transitions"], runs)
+        if r["cause"].startswith("bouncing release")
+    ]
+    assert bounces
+    for r, traj in bounces:
+        edge = shadow.EDGE_NAMES.index(re.search(EDGE_RE, r["cause"]).group(0))
+        k = int(np.searchsorted(t, r["t_mujoco"] - 1e-9))
+        window = z[k : int(np.searchsorted(t, r["t_mujoco"] + shadow.WINDOW_S))]
+        back = np.flatnonzero(window == r["z_from"])
+        assert back.size, r
+        load = float(re.search(r"carries ([\d.]+) N", r["cause"]).group(1))
+        row = int(np.searchsorted(traj.t, r["t_mujoco"]))
+        assert traj.lam[row][edge][1] == pytest.approx(load, abs=0.05) and load > 0
+        if r["z_hybrid"] is not None:
+            last = r["t_mujoco"] + back[-1] * (t[1] - t[0])
+            assert abs(r["t_mujoco"] + r["gap_ms"] / 1e3 - last) <= 0.010, r

@@ -148,6 +148,7 @@ CAUSES = (
     "grazing touch",
     "near-simultaneous edges",
     "slow tilt onset",
+    "bouncing release",
     "no transition",
     "other mode",
     "timing",
@@ -208,6 +209,27 @@ def _early_touch(rec: dict, mj: dict, traj) -> str:
     return ""
 
 
+def _bouncing_release(rec: dict, mj: dict, k_to: int, edge: int, traj) -> str:
+    """The *bouncing release* of :func:`miss_cause`, or ``""``: how often MuJoCo's raw mode
+    returns to ``z_from`` within ``WINDOW_S`` after row ``k_to``, and the rigid normal force
+    (N) on ``edge`` at MuJoCo's release time."""
+    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
+    rows = z[k_to : int(np.searchsorted(t, t[k_to] + WINDOW_S))]
+    returns = int(np.sum((rows[1:] == rec["z_from"]) & (rows[:-1] != rec["z_from"])))
+    if not returns or len(traj.t) == 0:
+        return ""
+    row = min(int(np.searchsorted(traj.t, rec["t_mujoco"])), len(traj.t) - 1)
+    load = float(traj.lam[row][edge][1])
+    if load <= 0.0:
+        return ""
+    back = np.flatnonzero(rows == rec["z_from"])
+    span = (back[-1] + 1) * (t[1] - t[0]) * 1e3
+    return (
+        f"bouncing release: {EDGE_NAMES[edge]} bounces back {returns} times in {span:.0f} ms "
+        f"in MuJoCo; the rigid edge still carries {load:.1f} N at its first release"
+    )
+
+
 def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
     """A short cause of a missed prediction, ``"KIND: detail"`` (``CAUSES``), from the states.
 
@@ -229,6 +251,10 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
       how far apart), or another edge is within ``NEAR_M`` of the landing one's height;
     - *slow tilt onset*: a tilt from a flat foot whose ZMP stayed within ``ZMP_NEAR_M`` of the
       edge for 5 ms or more before it (the onset is decided by a fraction of a millimetre);
+    - *bouncing release*: an edge leaves MuJoCo's contact and MuJoCo's raw mode comes back to
+      ``z_from`` within ``WINDOW_S`` (the edge bounces off the floor before it leaves for good),
+      while the rigid edge still carries a load at MuJoCo's first release (the rigid model
+      predicts the release late, or not in the window);
     - else *no transition* (none in the window), *other mode*, or *timing* (the gap).
     """
     if traj.error:
@@ -301,6 +327,10 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
                 f"slow tilt onset: the ZMP within {ZMP_NEAR_M * 1e3:g} mm of the edge for "
                 f"{near.sum() * dt * 1e3:.0f} ms"
             )
+    if leaving and not landing and rec["z_hybrid"] in (None, rec["z_to"]):
+        bounce = _bouncing_release(rec, mj, k_to, leaving[0], traj)
+        if bounce:
+            return bounce
     if rec["z_hybrid"] is None:
         return "no transition: none predicted within the window"
     if rec["z_hybrid"] != rec["z_to"]:
