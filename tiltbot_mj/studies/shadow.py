@@ -209,10 +209,29 @@ def _early_touch(rec: dict, mj: dict, traj) -> str:
     return ""
 
 
+def _slow_tilt_onset(mj: dict, k: int, e_now, before, after) -> str:
+    """The *slow tilt onset* of :func:`miss_cause`, or ``""``: a flat foot (two edges
+    ``before``) tilting onto one (``after``) whose measured ZMP stayed within ``ZMP_NEAR_M`` of
+    that edge (world x in ``e_now``) for 5 ms or more of the rows before ``k``."""
+    if len(before) != 2 or len(after) != 1:
+        return ""
+    dt = float(mj["t"][1] - mj["t"][0])
+    zmp = mj["zmp"][max(k - int(round(validate.DOUBLE_SUPPORT_S / dt)), 0) : k]
+    near = np.isfinite(zmp) & (np.abs(zmp - e_now[next(iter(after)), 0]) < ZMP_NEAR_M)
+    if near.sum() * dt < 0.005:
+        return ""
+    return (
+        f"slow tilt onset: the ZMP within {ZMP_NEAR_M * 1e3:g} mm of the edge for "
+        f"{near.sum() * dt * 1e3:.0f} ms"
+    )
+
+
 def _bouncing_release(rec: dict, mj: dict, k_to: int, edge: int, traj) -> str:
-    """The *bouncing release* of :func:`miss_cause`, or ``""``: how often MuJoCo's raw mode
-    returns to ``z_from`` within ``WINDOW_S`` after row ``k_to``, and the rigid normal force
-    (N) on ``edge`` at MuJoCo's release time."""
+    """The *bouncing release* of :func:`miss_cause`, or ``""``: an edge leaves MuJoCo's contact
+    and MuJoCo's raw mode comes back to ``z_from`` within ``WINDOW_S`` after row ``k_to`` (the
+    edge bounces off the floor before it leaves for good) while the rigid normal force on
+    ``edge`` is still positive at MuJoCo's first release (the rigid model then predicts the
+    release late, or not in the window). The detail gives the returns and that force (N)."""
     t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
     rows = z[k_to : int(np.searchsorted(t, t[k_to] + WINDOW_S))]
     returns = int(np.sum((rows[1:] == rec["z_from"]) & (rows[:-1] != rec["z_from"])))
@@ -251,10 +270,8 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
       how far apart), or another edge is within ``NEAR_M`` of the landing one's height;
     - *slow tilt onset*: a tilt from a flat foot whose ZMP stayed within ``ZMP_NEAR_M`` of the
       edge for 5 ms or more before it (the onset is decided by a fraction of a millimetre);
-    - *bouncing release*: an edge leaves MuJoCo's contact and MuJoCo's raw mode comes back to
-      ``z_from`` within ``WINDOW_S`` (the edge bounces off the floor before it leaves for good),
-      while the rigid edge still carries a load at MuJoCo's first release (the rigid model
-      predicts the release late, or not in the window);
+    - *bouncing release* (:func:`_bouncing_release`): MuJoCo's leaving edge bounces back
+      before it leaves for good, while the rigid edge still carries a load;
     - else *no transition* (none in the window), *other mode*, or *timing* (the gap).
     """
     if traj.error:
@@ -318,19 +335,14 @@ def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
                 f"near-simultaneous edges: {EDGE_NAMES[j]} lands with {EDGE_NAMES[near[0]]} "
                 f"within {NEAR_M * 1e3:g} mm of the floor"
             )
-    if leaving and not landing and len(before) == 2 and len(after) == 1:
-        rows = slice(max(k - int(round(validate.DOUBLE_SUPPORT_S / dt)), 0), k)
-        zmp = mj["zmp"][rows]
-        near = np.isfinite(zmp) & (np.abs(zmp - e_now[next(iter(after)), 0]) < ZMP_NEAR_M)
-        if near.sum() * dt >= 0.005:
-            return (
-                f"slow tilt onset: the ZMP within {ZMP_NEAR_M * 1e3:g} mm of the edge for "
-                f"{near.sum() * dt * 1e3:.0f} ms"
-            )
-    if leaving and not landing and rec["z_hybrid"] in (None, rec["z_to"]):
-        bounce = _bouncing_release(rec, mj, k_to, leaving[0], traj)
-        if bounce:
-            return bounce
+    if leaving and not landing:
+        slow = _slow_tilt_onset(mj, k, e_now, before, after)
+        if slow:
+            return slow
+        if rec["z_hybrid"] in (None, rec["z_to"]):
+            bounce = _bouncing_release(rec, mj, k_to, leaving[0], traj)
+            if bounce:
+                return bounce
     if rec["z_hybrid"] is None:
         return "no transition: none predicted within the window"
     if rec["z_hybrid"] != rec["z_to"]:
