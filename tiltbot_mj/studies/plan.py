@@ -100,7 +100,7 @@ def main(args) -> int:
         rows = feasibility.table_of(series)
     except ValueError as exc:
         raise cmdline.BadInput(str(exc)) from None
-    half = feasibility.Planner(model).half_foot
+    half = series[0][1]["ref"].half_foot  # the same for every leg and foot
     if plot is not None:
         from tiltbot_mj.sim import io, plots
 
@@ -110,7 +110,9 @@ def main(args) -> int:
                 tmp,
             )
     if args.json:
-        print(json.dumps({"scenario": sc.name, "half_foot": half, "legs": rows}))
+        from tiltbot_mj.sim.io import json_safe
+
+        print(json.dumps(json_safe({"scenario": sc.name, "half_foot": half, "legs": rows})))
         return cmdline.EXIT_OK
     print(
         f"{sc.name}: the stance foot's least load f_y / (M g) and ZMP (from the sole centre; "
