@@ -123,6 +123,19 @@ def restart_row(t, z, segs, i, lead) -> int:
     return k0 + int(same[0]) if same.size else min(k0, len(t) - 1)
 
 
+def restart(case, t, z, segs, i: int, lead=LEAD_S, control_dt=0.001) -> tuple:
+    """``(k0, torque, duration)`` of the restart before transition ``i`` (module docstring):
+    its row in MuJoCo's run (``t``, ``z``: rows and raw modes; ``segs``: their filtered
+    sequence), a fresh torque law of ``case`` told the foot MuJoCo's controller holds, and how
+    long to run (s) so that a prediction by ``t_i + WINDOW_S`` can be filtered."""
+    k0 = restart_row(t, z, segs, i, lead)
+    torque = case.make_torque()
+    if hasattr(torque, "held_foot"):
+        torque.held_foot = _held_foot(z[: k0 + 1])
+    t_end = segs[i][0] + WINDOW_S + validate.DOUBLE_SUPPORT_S + control_dt
+    return k0, torque, max(t_end - t[k0], control_dt)
+
+
 def _held_foot(z_rows) -> int:
     """The last single-support stance foot of raw modes ``z_rows`` (0 before any)."""
     single = [int(v) for v in z_rows if v in range(1, 7)]
@@ -374,17 +387,13 @@ def shadow_case(
     for i in range(1, len(segs)):
         t_i, z_to = segs[i]
         z_from = segs[i - 1][1]
-        k0 = restart_row(t, z, segs, i, lead)
-        torque = case.make_torque()
-        if hasattr(torque, "held_foot"):
-            torque.held_foot = _held_foot(z[: k0 + 1])
-        t_end = t_i + WINDOW_S + validate.DOUBLE_SUPPORT_S + control_dt
+        k0, torque, duration = restart(case, t, z, segs, i, lead, control_dt)
         traj = hybrid.simulate(
             am,
             mj["q"][k0],
             mj["qd"][k0],
             torque,
-            max(t_end - t[k0], control_dt),
+            duration,
             control_dt=control_dt,
             z0=z_from,
             t0=float(t[k0]),

@@ -22,44 +22,29 @@ controller's internal state start fresh, as for the hybrid engine's restarts.
 
 from __future__ import annotations
 
-import mujoco
 import numpy as np
 
-from tiltbot_mj import hybrid
-from tiltbot_mj.sim import rollout
 from tiltbot_mj.studies import shadow, validate
 
 
 def predict(model, case, mj: dict, segs, i: int, lead=shadow.LEAD_S, control_dt=0.001):
     """MuJoCo ``model`` restarted before transition ``i`` of the reference run ``mj``
-    (:func:`validate.run_mujoco`, filtered into ``segs``): ``(t, z)`` of its predicted
-    transition, or None (:func:`shadow.prediction`)."""
+    (:func:`validate.run_mujoco`, filtered into ``segs``; the restart of
+    :func:`shadow.restart`): ``(t, z)`` of its predicted transition, or None
+    (:func:`shadow.prediction`)."""
     t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
-    t_i, z_from = segs[i][0], segs[i - 1][1]
-    k0 = shadow.restart_row(t, z, segs, i, lead)
-    d = mujoco.MjData(model)
-    d.qpos[:], d.qvel[:] = mj["q"][k0], mj["qd"][k0]
-    torque = case.make_torque()
-    if hasattr(torque, "held_foot"):
-        torque.held_foot = shadow._held_foot(z[: k0 + 1])
-    ctrl = torque if hasattr(torque, "step") else validate._TorqueLaw(torque)
-    t_end = t_i + shadow.WINDOW_S + validate.DOUBLE_SUPPORT_S + control_dt
-    n = max(2, int(round((t_end - t[k0]) / control_dt)) + 1)
-    sites = [model.site(e).id for e in hybrid.EDGE_NAMES]
-    run = rollout.closed_loop(
-        model,
-        d,
-        ctrl,
-        t[k0] + np.arange(n) * control_dt,
-        nstep=max(1, int(round(control_dt / model.opt.timestep))),
-        probes={"edge_z": ((4,), lambda d: d.site_xpos[sites, 2])},
+    k0, torque, duration = shadow.restart(case, t, z, segs, i, lead, control_dt)
+    run = validate.run_mujoco(
+        model, case, control_dt, restart=(mj["q"][k0], mj["qd"][k0], t[k0], duration, torque)
     )
-    t_c = np.concatenate([t[:k0], run.log.t])
-    z_c = np.concatenate([z[:k0], run.log.z.astype(int)])
-    e_c = np.concatenate([np.asarray(mj["edge_z"])[:k0], run.probes["edge_z"]])
+    t_c = np.concatenate([t[:k0], run["t"]])
+    z_c = np.concatenate([z[:k0], run["z"]])
+    e_c = np.concatenate([np.asarray(mj["edge_z"])[:k0], run["edge_z"]])
     segs_c = validate.segments(t_c, z_c, edge_z=e_c, against=segs)
     j = max(k for k, sg in enumerate(segs_c) if sg[0] <= t[k0] + 1e-9)
-    return shadow.prediction([(float(t[k0]), segs_c[j][1]), *segs_c[j + 1 :]], z_from, t_i)
+    return shadow.prediction(
+        [(float(t[k0]), segs_c[j][1]), *segs_c[j + 1 :]], segs[i - 1][1], segs[i][0]
+    )
 
 
 def rates(model, case, mj: dict, lead=shadow.LEAD_S, control_dt=0.001) -> dict:

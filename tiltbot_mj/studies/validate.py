@@ -200,9 +200,13 @@ class _TorqueLaw:
         )
 
 
-def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> dict:
+def run_mujoco(
+    model: mujoco.MjModel, case: Case, control_dt: float = 0.001, *, restart=None
+) -> dict:
     """Run ``case`` in MuJoCo (:func:`tiltbot_mj.sim.rollout.closed_loop`, its measured ZMP);
-    rows every ``control_dt`` (a multiple of the timestep).
+    rows every ``control_dt`` (a multiple of the timestep). ``restart = (q, qd, t0, duration,
+    torque)`` runs from that state and clock time for that long with that torque law instead
+    of the case's start (a shadowing restart, :mod:`tiltbot_mj.studies.shadow_self`).
 
     Returns dict of arrays: t (N,), q, qd (N, 8), tau (N, 5), z (N,) (-1: double support),
     zmp (N,) (NaN without a stance foot), energy (N,), edge_z (N, 4) (world z of the sole
@@ -214,11 +218,11 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
     m = model
     d = mujoco.MjData(m)
     nstep = max(1, int(round(control_dt / m.opt.timestep)))
-    d.qpos[:] = case.q0
-    d.qvel[:] = case.qd0
-    torque = case.make_torque()
+    q0, qd0, t0, duration, torque = restart or (case.q0, case.qd0, 0.0, case.duration, None)
+    d.qpos[:], d.qvel[:] = q0, qd0
+    torque = case.make_torque() if torque is None else torque
     ctrl = torque if hasattr(torque, "step") else _TorqueLaw(torque)
-    n = int(round(case.duration / control_dt)) + 1
+    n = int(round(duration / control_dt)) + 1
     edge_sites = [m.site(e).id for e in hybrid.EDGE_NAMES]
     M = np.zeros((8, 8))
 
@@ -232,7 +236,7 @@ def run_mujoco(model: mujoco.MjModel, case: Case, control_dt: float = 0.001) -> 
         m,
         d,
         ctrl,
-        np.arange(n) * control_dt,
+        t0 + np.arange(n) * control_dt,
         nstep=nstep,
         probes={"energy": ((), energy), "edge_z": ((4,), lambda d: d.site_xpos[edge_sites, 2])},
     )
