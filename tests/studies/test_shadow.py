@@ -191,6 +191,29 @@ def test_plot_names():
     assert [c.label for c in shadow.cases(["walk"])] == ["walk", "walk (no correction)"]
 
 
+def check_light_edge(x: dict, tr, mj: dict, model) -> None:
+    """A *slow tilt onset* read from the rigid side, checked on the runs: the rigid edge it
+    names carries the load it gives at MuJoCo's transition (and that share of its foot's
+    load), the rigid model predicts the release late or not at all, and MuJoCo's edge is out
+    of contact in its new mode."""
+    name = re.search(EDGE_RE, x["cause"]).group(0)
+    edge = shadow.EDGE_NAMES.index(name)
+    load = float(re.search(r"carries ([\d.]+) N", x["cause"]).group(1))
+    share = float(re.search(r"\((\d+) % of", x["cause"]).group(1))
+    row = min(int(np.searchsorted(tr.t, x["t_mujoco"])), len(tr.t) - 1)
+    lam = np.asarray(tr.lam[row])[:, 1]
+    assert lam[edge] == pytest.approx(load, abs=0.005) and load > 0
+    assert 100 * load / (lam[2 * (edge // 2)] + lam[2 * (edge // 2) + 1]) == pytest.approx(
+        share, abs=0.5
+    )
+    assert x["z_hybrid"] is None or x["gap_ms"] > shadow.HIT_MS[1]
+    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
+    k = int(np.searchsorted(t, x["t_mujoco"] - 1e-9))
+    k_to = k + int(np.flatnonzero(z[k:] == x["z_to"])[0])
+    e = AnalyticModel(Params.from_mjmodel(model)).edge_positions(mj["q"][k_to])
+    assert edge not in shadow.contact_edges(x["z_to"], e)
+
+
 @pytest.fixture(scope="module")
 def stepover_shadow(model):
     """The whole stepover, with and without correction, shadowed (about 5 s)."""
@@ -198,7 +221,7 @@ def stepover_shadow(model):
 
 
 @pytest.mark.slow
-def test_stepover_misses_carry_causes_that_the_states_bear_out(stepover_shadow):
+def test_stepover_misses_carry_causes_that_the_states_bear_out(stepover_shadow, model):
     """Each miss's cause is checked on the runs themselves: in a near-simultaneous landing both
     named edges reach the floor in MuJoCo within the time it names (or are within 1 mm); a
     rocking impact ends in the rigid model on one edge (a tilt) where MuJoCo is flat; a
@@ -240,11 +263,27 @@ def test_stepover_misses_carry_causes_that_the_states_bear_out(stepover_shadow):
                     assert mj["edge_z"][k_to, b] <= shadow.TOUCH_M
                 else:
                     assert Z_FEET[x["z_to"]][b // 2] == "flat"
+            elif kind == "soft-contact release" and "lets it go" in x["cause"]:
+                # "A lands at v m/s and MuJoCo lets it go d mm inside the floor": A is out of
+                # contact in MuJoCo's new mode, that deep, and in contact in the rigid one's
+                a = shadow.EDGE_NAMES.index(re.search(EDGE_RE, x["cause"]).group(0))
+                depth = float(re.search(r"([\d.]+) mm inside", x["cause"]).group(1))
+                k_to = k + int(np.flatnonzero(np.asarray(mj["z"])[k:] == x["z_to"])[0])
+                e = AnalyticModel(Params.from_mjmodel(model)).edge_positions(mj["q"][k_to])
+                assert a not in shadow.contact_edges(x["z_to"], e)
+                assert a in shadow.contact_edges(x["z_hybrid"], e)
+                assert -mj["edge_z"][k_to, a] * 1e3 == pytest.approx(depth, abs=0.006)
             elif kind == "soft-contact release":
                 assert np.min(mj["edge_z"][k : k + 25]) < 0
+            elif x["cause"].startswith("slow tilt onset: MuJoCo's"):
+                check_light_edge(x, tr, mj, model)
             # the restarted run starts where MuJoCo's row is
             np.testing.assert_allclose(tr.t[0], x["t_restart"], atol=1e-9)
     assert seen  # the stepover's landing after the hop is missed (docs/validation.md)
+    # every miss of the corrected stepover is explained by the states (none is left to the
+    # fallbacks "no transition" or "other mode")
+    corrected = stepover_shadow["scenarios"][0]["transitions"]
+    assert not [x for x in corrected if x["cause"].split(":")[0] in ("no transition", "other mode")]
 
 
 @pytest.mark.slow
@@ -313,6 +352,14 @@ def test_walk_lift_off_misses_are_bouncing_releases_that_the_states_bear_out(mod
         if r["cause"].startswith("bouncing release")
     ]
     assert bounces
+    light = [
+        (r, traj)
+        for r, traj in zip(res["transitions"], runs)
+        if r["cause"].startswith("slow tilt onset: MuJoCo's")
+    ]
+    assert light  # the new foot's heel let go at the filter's bound (docs/validation.md)
+    for r, traj in light:
+        check_light_edge(r, traj, mj, model)
     for r, traj in bounces:
         edge = shadow.EDGE_NAMES.index(re.search(EDGE_RE, r["cause"]).group(0))
         k = int(np.searchsorted(t, r["t_mujoco"] - 1e-9))

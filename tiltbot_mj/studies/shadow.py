@@ -25,7 +25,7 @@ from ``z_from`` to ``z_to``:
    ``gap_ms = (t_hybrid - t_mujoco)`` in ms; ``None`` when it predicts none in the window.
 
 A transition is *predicted* within 2 (5) ms when ``z_hybrid == z_to`` and ``|gap| <= 2 (5)`` ms.
-A miss gets a cause read from the two runs' states (:func:`miss_cause`).
+A miss gets a cause read from the two runs' states (:mod:`tiltbot_mj.studies.shadow_causes`).
 
 Assumption (the restart state): MuJoCo's soft contact leaves a loaded edge up to about a
 millimetre inside the floor; the hybrid engine projects the state onto the constraints of
@@ -40,20 +40,19 @@ import math
 import numpy as np
 
 from tiltbot_mj import hybrid
-from tiltbot_mj.contact.classifier import Z_FEET
-from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
 from tiltbot_mj.studies import validate
+from tiltbot_mj.studies.shadow_causes import (  # noqa: F401 (names of this module as well)
+    CAUSES,
+    EDGE_NAMES,
+    NEAR_M,
+    TOUCH_M,
+    contact_edges,
+    miss_cause,
+)
 
 LEAD_S = 0.020  # default lead of a restart before MuJoCo's transition, s
 WINDOW_S = 0.025  # a hybrid transition later than this after MuJoCo's is no prediction, s
 HIT_MS = (2.0, 5.0)  # the two agreement tolerances reported, ms
-TOUCH_M = 1e-3  # an edge this close to the floor (m) is touching in double support
-INSIDE_M = 5e-5  # an edge deeper than this in the floor (m) after its release: soft release
-GRAZE_SPEED = 0.05  # m/s: a touchdown slower than this is a grazing touch
-NEAR_M = 1e-3  # two edges within this height (m) of each other land near-simultaneously
-ZMP_NEAR_M = 2e-3  # a ZMP within this of the tilting edge for a while: a slow tilt onset
-
-EDGE_NAMES = hybrid.EDGE_NAMES  # ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,23 +91,6 @@ def load_case(model, sc: ShadowCase) -> validate.Case:
         overrides = [f"control.correction={str(sc.correction).lower()}"]
         case = validate.load_case(model, scenario.load(sc.name, overrides))
     return dataclasses.replace(case, name=sc.label)
-
-
-def contact_edges(z: int, edges: np.ndarray) -> frozenset:
-    """Indices (into ``EDGE_NAMES``) of the sole edges in contact in mode ``z``.
-
-    ``edges`` (4, 2): the edges' world (x, z), m, at the instant. A tilted foot touches with its
-    left (smaller world x) or right edge; in double support (z = -1) the edges within
-    ``TOUCH_M`` of the floor count."""
-    e = np.asarray(edges, float)
-    if z == DOUBLE_SUPPORT:
-        return frozenset(int(k) for k in np.flatnonzero(e[:, 1] <= TOUCH_M))
-    out = set()
-    for foot, state in enumerate(Z_FEET[int(z)]):
-        a, b = 2 * foot, 2 * foot + 1
-        left, right = (a, b) if e[a, 0] <= e[b, 0] else (b, a)
-        out |= {"flat": {a, b}, "left": {left}, "right": {right}}.get(state, set())
-    return frozenset(out)
 
 
 def restart_row(t, z, segs, i, lead) -> int:
@@ -152,216 +134,6 @@ def prediction(segs_h, z_from, t_mujoco, window=WINDOW_S):
     if len(segs_h) > 1 and segs_h[1][0] <= t_mujoco + window + 1e-12:
         return segs_h[1]
     return None
-
-
-CAUSES = (
-    "hybrid stopped",
-    "soft-contact release",
-    "rocking impact",
-    "grazing touch",
-    "near-simultaneous edges",
-    "slow tilt onset",
-    "bouncing release",
-    "no transition",
-    "other mode",
-    "timing",
-)  # the kinds of a miss's cause (miss_cause)
-
-
-def _instant_releases(traj, edge: int, edges: np.ndarray) -> tuple[bool, list]:
-    """``(landed, released)`` at the hybrid's first touchdown of ``edge``: whether it landed,
-    and the edges (indices) in contact before it that are released at that same instant (by
-    the impact's choice of mode or by a release event at that time). ``edges`` (4, 2): the
-    edges' world (x, z) near the instant (which edge of a tilted foot is left)."""
-    name = EDGE_NAMES[edge]
-    for i, e in enumerate(traj.events):
-        if e["kind"] == "touchdown" and name in e.get("edges", ()):
-            rel = set(contact_edges(e["z_from"], edges)) - contact_edges(e["z_to"], edges)
-            z_last = e["z_to"]
-            for f in traj.events[i + 1 :]:
-                if f["t"] - e["t"] > 1e-9:
-                    break
-                if f["kind"] in ("tilt", "lift_off"):
-                    rel |= {EDGE_NAMES.index(n) for n in f.get("edges", ())}
-                    z_last = f["z_to"]
-            rel |= set(contact_edges(e["z_to"], edges)) - contact_edges(z_last, edges)
-            return True, sorted(rel)
-    return False, []
-
-
-def _early_touch(rec: dict, mj: dict, traj) -> str:
-    """``"grazing touch: ..."`` when the hybrid's prediction is more than the 5 ms tolerance
-    early and begins with the touchdown of an edge that in MuJoCo only grazes the floor at that
-    time (comes within ``TOUCH_M`` and leaves again); else ``""``."""
-    if rec["z_hybrid"] is None or rec["gap_ms"] >= -HIT_MS[1]:
-        return ""
-    t_h = rec["t_mujoco"] + rec["gap_ms"] * 1e-3
-    touch = next(
-        (e for e in traj.events if e["kind"] == "touchdown" and abs(e["t"] - t_h) <= 1e-6), None
-    )
-    if touch is None:
-        return ""
-    t = np.asarray(mj["t"])
-    rows = (t >= t_h - 0.003) & (t <= t_h + 0.003)
-    for name in touch.get("edges", ()):
-        h = mj["edge_z"][rows, EDGE_NAMES.index(name)]
-        if h.size and h.min() < TOUCH_M:
-            down = int(
-                np.sum(
-                    mj["edge_z"][(t >= t_h - 0.003) & (t < rec["t_mujoco"]), EDGE_NAMES.index(name)]
-                    <= 0
-                )
-            )
-            how = (
-                f"touches for {down} ms" if down else f"comes within {max(h.min(), 0) * 1e3:.2f} mm"
-            )
-            return (
-                f"grazing touch: {name} lands at {t_h:.3f} s in the rigid model and stays down; "
-                f"in MuJoCo it {how} and leaves"
-            )
-    return ""
-
-
-def _slow_tilt_onset(mj: dict, k: int, e_now, before, after) -> str:
-    """The *slow tilt onset* of :func:`miss_cause`, or ``""``: a flat foot (two edges
-    ``before``) tilting onto one (``after``) whose measured ZMP stayed within ``ZMP_NEAR_M`` of
-    that edge (world x in ``e_now``) for 5 ms or more of the rows before ``k``."""
-    if len(before) != 2 or len(after) != 1:
-        return ""
-    dt = float(mj["t"][1] - mj["t"][0])
-    zmp = mj["zmp"][max(k - int(round(validate.DOUBLE_SUPPORT_S / dt)), 0) : k]
-    near = np.isfinite(zmp) & (np.abs(zmp - e_now[next(iter(after)), 0]) < ZMP_NEAR_M)
-    if near.sum() * dt < 0.005:
-        return ""
-    return (
-        f"slow tilt onset: the ZMP within {ZMP_NEAR_M * 1e3:g} mm of the edge for "
-        f"{near.sum() * dt * 1e3:.0f} ms"
-    )
-
-
-def _bouncing_release(rec: dict, mj: dict, k_to: int, edge: int, traj) -> str:
-    """The *bouncing release* of :func:`miss_cause`, or ``""``: an edge leaves MuJoCo's contact
-    and MuJoCo's raw mode comes back to ``z_from`` within ``WINDOW_S`` after row ``k_to`` (the
-    edge bounces off the floor before it leaves for good) while the rigid normal force on
-    ``edge`` is still positive at MuJoCo's first release (the rigid model then predicts the
-    release late, or not in the window). The detail gives the returns and that force (N)."""
-    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
-    rows = z[k_to : int(np.searchsorted(t, t[k_to] + WINDOW_S))]
-    returns = int(np.sum((rows[1:] == rec["z_from"]) & (rows[:-1] != rec["z_from"])))
-    if not returns or len(traj.t) == 0:
-        return ""
-    row = min(int(np.searchsorted(traj.t, rec["t_mujoco"])), len(traj.t) - 1)
-    load = float(traj.lam[row][edge][1])
-    if load <= 0.0:
-        return ""
-    back = np.flatnonzero(rows == rec["z_from"])
-    span = (back[-1] + 1) * (t[1] - t[0]) * 1e3
-    return (
-        f"bouncing release: {EDGE_NAMES[edge]} bounces back {returns} times in {span:.0f} ms "
-        f"in MuJoCo; the rigid edge still carries {load:.1f} N at its first release"
-    )
-
-
-def miss_cause(rec: dict, mj: dict, k_i: int, am, traj) -> str:
-    """A short cause of a missed prediction, ``"KIND: detail"`` (``CAUSES``), from the states.
-
-    ``rec``: the transition record; ``mj``: MuJoCo's run (``validate.run_mujoco``); ``k_i``: the
-    first row of the transition in it; ``traj``: the restarted hybrid run. Tested in this order:
-
-    - *hybrid stopped*: the restarted run ended with an error;
-    - *grazing touch* (early): the hybrid's transition is more than 5 ms early and begins with
-      the touchdown of an edge that MuJoCo only grazes the floor with then (it lands and stays
-      down in the rigid model);
-    - *soft-contact release*: an edge leaves MuJoCo's contact while still deeper than
-      ``INSIDE_M`` in the floor (its force released by the soft contact, not by the motion);
-    - *rocking impact*: the rigid landing of an edge releases the foot's other edge, at that
-      instant or within the filter's window (the foot rocks over onto the landing edge), where
-      MuJoCo keeps both down;
-    - *grazing touch*: the rigid edge lands and leaves at one instant, or passes within
-      ``TOUCH_M`` of the floor, or MuJoCo's edge arrives slower than ``GRAZE_SPEED``;
-    - *near-simultaneous edges*: MuJoCo lands two edges in the one transition (the detail says
-      how far apart), or another edge is within ``NEAR_M`` of the landing one's height;
-    - *slow tilt onset*: a tilt from a flat foot whose ZMP stayed within ``ZMP_NEAR_M`` of the
-      edge for 5 ms or more before it (the onset is decided by a fraction of a millimetre);
-    - *bouncing release* (:func:`_bouncing_release`): MuJoCo's leaving edge bounces back
-      before it leaves for good, while the rigid edge still carries a load;
-    - else *no transition* (none in the window), *other mode*, or *timing* (the gap).
-    """
-    if traj.error:
-        return f"hybrid stopped: {traj.error.split(':')[0]}"
-    dt = float(mj["t"][1] - mj["t"][0])
-    ez = mj["edge_z"]
-    z = np.asarray(mj["z"])
-    k = min(k_i, len(ez) - 1)
-    # the filtered transition may begin with a merged short run (flicker, an exchange of
-    # feet): the edges that land are read where it begins (k), those that leave where z_to
-    # itself begins (k_to)
-    later = np.flatnonzero(z[k:] == rec["z_to"])
-    k_to = k + int(later[0]) if later.size else k
-    e_now = am.edge_positions(mj["q"][k])
-    before = contact_edges(rec["z_from"], am.edge_positions(mj["q"][max(k - 1, 0)]))
-    after = contact_edges(rec["z_to"], am.edge_positions(mj["q"][k_to]))
-    first = contact_edges(int(z[k]), e_now)
-    leaving = sorted(before - after)
-    landing = sorted((after | first) - before)
-    early = _early_touch(rec, mj, traj)
-    if early:
-        return early
-    if leaving and not landing:
-        depth = float(np.min(ez[k_to, leaving]))
-        if depth < -INSIDE_M:
-            names = ", ".join(EDGE_NAMES[j] for j in leaving)
-            return f"soft-contact release: {names} {-depth * 1e3:.2f} mm inside the floor"
-    if landing:
-        j = landing[0]
-        v = abs(float(ez[max(k - 1, 0), j] - ez[max(k - 2, 0), j]) / dt)
-        landed, released = _instant_releases(traj, j, e_now)
-        old = [r for r in released if r != j and r // 2 == j // 2 and r in after]
-        if rec["z_hybrid"] is not None and not old:  # rocks over within the filter's window
-            hyb = contact_edges(rec["z_hybrid"], e_now)
-            old = [o for o in before & after if o // 2 == j // 2 and j in hyb and o not in hyb]
-        if old:
-            return (
-                f"rocking impact: the rigid landing of {EDGE_NAMES[j]} at {v:.2f} m/s releases "
-                f"{EDGE_NAMES[old[0]]}, which MuJoCo keeps down"
-            )
-        h_min = min((am.edge_positions(qq)[j, 1] for qq in traj.q), default=math.inf)
-        if j in released or v < GRAZE_SPEED or (not landed and h_min < TOUCH_M):
-            how = (
-                "lands and leaves at once"
-                if j in released
-                else f"comes within {max(h_min, 0.0) * 1e3:.2f} mm"
-            )
-            return f"grazing touch: {EDGE_NAMES[j]} at {v:.3f} m/s, the rigid edge {how}"
-        near = [
-            o for o in range(4) if o not in before and o != j and abs(ez[k, o] - ez[k, j]) < NEAR_M
-        ]
-        if len(landing) > 1:
-            down = [k + int(np.argmax(ez[k:, o] <= 0)) for o in landing[:2]]
-            return (
-                f"near-simultaneous edges: {EDGE_NAMES[landing[0]]} and "
-                f"{EDGE_NAMES[landing[1]]} land {abs(down[1] - down[0]) * dt * 1e3:.0f} ms "
-                "apart in MuJoCo"
-            )
-        if near:
-            return (
-                f"near-simultaneous edges: {EDGE_NAMES[j]} lands with {EDGE_NAMES[near[0]]} "
-                f"within {NEAR_M * 1e3:g} mm of the floor"
-            )
-    if leaving and not landing:
-        slow = _slow_tilt_onset(mj, k, e_now, before, after)
-        if slow:
-            return slow
-        if rec["z_hybrid"] in (None, rec["z_to"]):
-            bounce = _bouncing_release(rec, mj, k_to, leaving[0], traj)
-            if bounce:
-                return bounce
-    if rec["z_hybrid"] is None:
-        return "no transition: none predicted within the window"
-    if rec["z_hybrid"] != rec["z_to"]:
-        return f"other mode: the hybrid goes to {rec['z_hybrid']}"
-    late = "late" if rec["gap_ms"] > 0 else "early"
-    return f"timing: the hybrid {late} by {abs(rec['gap_ms']):.1f} ms"
 
 
 def shadow_case(
@@ -412,7 +184,11 @@ def shadow_case(
         for tol in HIT_MS:
             rec[f"hit_{tol:g}ms"] = bool(pred is not None and pred[1] == z_to and abs(gap) <= tol)
         k_i = int(np.searchsorted(t, t_i - 1e-9))
-        rec["cause"] = "" if rec["hit_5ms"] else miss_cause(rec, mj, k_i, am, traj)
+        rec["cause"] = (
+            ""
+            if rec["hit_5ms"]
+            else miss_cause(rec, mj, k_i, am, traj, window=WINDOW_S, tolerance_ms=HIT_MS[1])
+        )
         records.append(rec)
         runs.append(traj)
     n = len(records)
