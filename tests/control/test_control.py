@@ -381,7 +381,8 @@ def test_opposite_foot_tilted_mode_aware_tracks(model, data):
 
 @pytest.mark.parametrize("foot", ["ref", "opp"])
 def test_zmp_coefficients_match_constrained_forward_dynamics(model, data, foot):
-    """lam from the held-foot KKT system with torques for random beta_dd gives the same ZMP."""
+    """lam from the held-foot KKT system with torques for random beta_dd gives the same ZMP,
+    and the held foot's wrench is that lam."""
     rng = np.random.default_rng(9)
     f = C.ZmpFilter(model)
     for _ in range(5):
@@ -401,6 +402,8 @@ def test_zmp_coefficients_match_constrained_forward_dynamics(model, data, foot):
         pure = R.zmp_coefficients(M, bias, Jc, jd, s[::2])
         np.testing.assert_allclose(pure.f_yi, coef.f_yi, rtol=1e-9, atol=1e-9)
         np.testing.assert_allclose(pure.mu_zi, coef.mu_zi, rtol=1e-9, atol=1e-9)
+        L, l0 = f.wrench(data, foot)  # the whole wrench: (f_x, f_y, moment about the sole)
+        np.testing.assert_allclose(L @ bdd + l0, lam, rtol=1e-9, atol=1e-9)
 
 
 @pytest.mark.parametrize("foot", ["ref", "opp"])

@@ -1,10 +1,11 @@
 """What a plan asks of the ground (tiltbot_mj.motions.feasibility, `tiltbot plan`).
 
-The planned load and ZMP come from the ZMP filter's eq. (7) coefficients (the mass matrix, the
-bias forces and the foot's constraint Jacobian). They are checked against momentum balance,
-computed independently from MuJoCo's centre of mass and momenta along the planned motion: the
-vertical force is ``M (g + z_c'')`` and the ZMP follows from the rate of the angular momentum
-about the sole centre; at rest they are the weight and the centre of mass.
+The planned load, ZMP and horizontal force come from the ZMP filter's eq. (7) coefficients and
+the held foot's contact wrench (the mass matrix, the bias forces and the foot's constraint
+Jacobian). They are checked against momentum balance, computed independently from MuJoCo's
+centre of mass and momenta along the planned motion: the forces are ``M (g + z_c'')`` and
+``M x_c''`` and the ZMP follows from the rate of the angular momentum about the sole centre;
+at rest they are the weight, no horizontal force and the centre of mass.
 """
 
 import json
@@ -74,6 +75,7 @@ def test_a_pose_at_rest_carries_the_weight_at_its_centre_of_mass(model, planner)
         assert pc.f_y[0] == pytest.approx(mass * g, rel=1e-12)
         assert pc.load()[0] == pytest.approx(1.0, rel=1e-12)
         assert pc.zmp[0] == pytest.approx(com_x, abs=1e-12)
+        assert pc.f_x[0] == pytest.approx(0.0, abs=1e-9) and pc.friction()[0] < 1e-10
 
 
 @pytest.mark.parametrize(
@@ -94,10 +96,13 @@ def test_load_and_zmp_follow_momentum_balance(model, planner, name, t, stance):
     _, v_plus, l_plus = _momenta(planner, tr, t + h, stance)
     _, v_minus, l_minus = _momenta(planner, tr, t - h, stance)
     f_y = mass * (g + (v_plus[2] - v_minus[2]) / (2 * h))
+    f_x = mass * (v_plus[0] - v_minus[0]) / (2 * h)
     zmp = ((l_plus - l_minus) / (2 * h) + mass * g * c[0]) / f_y
     pc = planner.contact(tr, [t], stance)
     assert pc.f_y[0] == pytest.approx(f_y, rel=1e-6)
+    assert pc.f_x[0] == pytest.approx(f_x, abs=1e-6 * mass * g)
     assert pc.zmp[0] == pytest.approx(zmp, abs=1e-6)
+    assert pc.friction()[0] == pytest.approx(abs(f_x) / f_y, abs=1e-6)
 
 
 def test_a_slower_leg_asks_less_by_the_square_of_its_slowdown(model):
@@ -125,7 +130,31 @@ def test_leg_table_flags_follow_its_figures(model):
             x = r[f]
             assert x["take_off"] == (x["min_load"] <= 0)
             assert x["tilt"] == (x["zmp_min"] < -half or x["zmp_max"] > half)
+            assert x["friction"] >= 0 and "slip" not in x  # no floor given
     assert [r["stance"] for r in rows][:5] == ["ref"] * 5  # the swing foot above the floor
+
+
+def test_slip_is_flagged_where_the_plan_needs_more_friction_than_the_floor_has(model):
+    """The friction a leg needs is the largest |f_x| / f_y of its loaded samples (recomputed
+    here from the series); a floor with less friction flags a slip, one with more does not."""
+    series = feasibility.leg_series(model, S.load("walk").trajectory_obj(), samples=9)
+    need = [
+        max(float(np.max(pc.friction()[pc.f_y > 0])) for pc in feet.values()) for _, feet in series
+    ]
+    mu = 0.5 * (min(need) + max(need))
+    rows = feasibility.table_of(series, mu=mu)
+    for r, (_, feet) in zip(rows, series):
+        for name, pc in feet.items():
+            loaded = pc.f_y > 0
+            assert r[name]["friction"] == pytest.approx(
+                np.max(np.abs(pc.f_x[loaded]) / pc.f_y[loaded])
+            )
+            assert r[name]["slip"] == (r[name]["friction"] > mu)
+    flagged = {r[f]["slip"] for r in rows for f in feasibility.STANCE_NAMES}
+    assert flagged == {True, False}
+    assert not any(
+        r[f]["slip"] for r in feasibility.table_of(series, mu=2 * max(need)) for f in ("ref", "opp")
+    )
 
 
 def test_stance_guess_reads_the_lifted_foot(model, planner):
@@ -146,9 +175,21 @@ def test_plan_command(capsys):
     assert out["scenario"] == "stepover" and out["half_foot"] == pytest.approx(0.1)
     assert len(out["legs"]) == 12
     assert set(out["legs"][0]) == {"leg", "t0", "t1", "stance", "ref", "opp"}
+    assert set(out["legs"][0]["ref"]) >= {"min_load", "friction", "slip"}
+    assert out["mu"] == pytest.approx(1.0)  # the model's floor
     assert cli.main(["plan", "stepover", "--samples", "5"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert sum(line[:3].strip().isdigit() for line in lines) == 12
+
+
+def test_plan_command_reads_the_scenarios_floor(capsys):
+    """``sim.mu`` is the floor the slip flags are judged against."""
+    for mu in (0.3, 3.0):
+        assert cli.main(["plan", "walk", "--samples", "9", "--json", "--set", f"sim.mu={mu}"]) == 0
+        out = json.loads(capsys.readouterr().out)
+        assert out["mu"] == pytest.approx(mu)
+        slips = [r[r["stance"]]["slip"] for r in out["legs"] if r["stance"] != "both"]
+        assert all(slips) if mu == 0.3 else not any(slips)
 
 
 @pytest.mark.parametrize(

@@ -204,15 +204,12 @@ def edge_rows(foot, i0, i1, left, qvel, xanchor, site_xpos, Jc, jd):
 
 
 @_jit
-def zmp_coefficients(foot, M, bias, Jc, jd, s_x, s_z, f_yi, mu_zi):
-    """Eq. (7) with the stance foot held by its flat rows ``Jc, jd``: ``f_yi``, ``mu_zi`` (5,)
-    written, ``(f_y0, mu_z0)`` returned (:class:`~tiltbot_mj.control.zmp_filter.ZmpCoefficients`).
-
-    ``lam = L beta_dd + l0`` with ``Ja = [[1, 0, u], [0, 1, w], [0, 0, 1]]`` inverted in closed
-    form (ref foot: ``Ja = I``, ``Jb = 0``, ``jd = 0``); ``(s_x, s_z)`` the sole centre.
-    """
-    L = np.empty((3, 5))
-    l0 = np.empty(3)
+def wrench_coefficients(foot, M, bias, Jc, jd, L, l0):
+    """The held foot's contact wrench, affine in the joint accelerations, into ``L`` (3, 5) and
+    ``l0`` (3,): ``lam = L beta_dd + l0`` with ``lam = (f_x, f_y, mu)``, the ground's force on
+    the foot (world x and z, N) and its CCW moment about the sole centre (N m), the foot held by
+    its flat rows ``Jc, jd``. ``Ja = [[1, 0, u], [0, 1, w], [0, 0, 1]]`` is inverted in closed
+    form (ref foot: ``Ja = I``, ``Jb = 0``, ``jd = 0``)."""
     if foot == 0:  # lam = M[:3, 3:] beta_dd + bias[:3]
         for r in range(3):
             for j in range(5):
@@ -239,11 +236,29 @@ def zmp_coefficients(foot, M, bias, Jc, jd, s_x, s_z, f_yi, mu_zi):
         for j in range(5):
             L[2, j] -= u * L[0, j] + w * L[1, j]
         l0[2] -= u * l0[0] + w * l0[1]
+
+
+@_jit
+def zmp_coefficients(foot, M, bias, Jc, jd, s_x, s_z, f_yi, mu_zi):
+    """Eq. (7) with the stance foot held by its flat rows ``Jc, jd``: ``f_yi``, ``mu_zi`` (5,)
+    written, ``(f_y0, mu_z0)`` returned (:class:`~tiltbot_mj.control.zmp_filter.ZmpCoefficients`),
+    from :func:`wrench_coefficients`; ``(s_x, s_z)`` the sole centre."""
+    L = np.empty((3, 5))
+    l0 = np.empty(3)
+    wrench_coefficients(foot, M, bias, Jc, jd, L, l0)
     # lam = (f_x, f_y, mu about the sole centre); moment about the origin: mu + s_x f_y - s_z f_x
     for j in range(5):
         f_yi[j] = L[1, j]
         mu_zi[j] = L[2, j] + s_x * L[1, j] - s_z * L[0, j]
     return l0[1], l0[2] + s_x * l0[1] - s_z * l0[0]
+
+
+@_jit
+def stance_wrench(foot, sole_site, M, bias, qvel, xanchor, site_xpos, L, l0):
+    """:func:`wrench_coefficients` of ``foot`` held flat, its rows built here."""
+    Jc, jd = new_rows()
+    flat_rows(foot, sole_site, qvel, xanchor, site_xpos, Jc, jd)
+    wrench_coefficients(foot, M, bias, Jc, jd, L, l0)
 
 
 @_jit

@@ -282,6 +282,31 @@ class ZmpFilter:
             return math.nan, math.nan
         return self._bounds(data, foot)
 
+    def wrench(self, data: mujoco.MjData, stance) -> tuple[np.ndarray, np.ndarray]:
+        """The held stance foot's contact wrench, affine in the joint accelerations:
+        ``lam = L @ beta_dd + l0`` with ``lam = (f_x, f_y, mu)``, the ground's force on the
+        foot (world x and z, N) and its CCW moment about the sole centre (N m), the foot held
+        flat as in :meth:`coefficients` (whose ``f_y`` is row 1). Returns ``(L (3, 5), l0
+        (3,))``. ``stance``: ``"ref"``/``"opp"`` or 0/1."""
+        if stance is None:
+            raise ValueError("wrench needs the held foot: stance 'ref' or 'opp' (0 or 1)")
+        M = self._prepare(data)
+        foot = _stance_index(stance)
+        L, l0 = np.empty((3, NU)), np.empty(3)
+        _kernels.call(
+            _kernels.stance_wrench,
+            foot,
+            self.sites.sole[foot],
+            M,
+            data.qfrc_bias,
+            data.qvel,
+            data.xanchor,
+            data.site_xpos,
+            L,
+            l0,
+        )
+        return L, l0
+
     def coefficients(self, data: mujoco.MjData, stance=None) -> ZmpCoefficients | None:
         """Eq. (7) coefficients with the stance foot held; ``None`` without a stance foot."""
         M = self._prepare(data)

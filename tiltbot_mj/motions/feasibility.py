@@ -55,6 +55,7 @@ class PlannedContact:
       zmp: (N,) ZMP, world x relative to the stance sole centre, m (NaN where ``f_y <= 0``).
       weight: the robot's weight ``M g``, N.
       half_foot: half the sole's length, m (the flat foot's ZMP must lie in ``+-half_foot``).
+      f_x: (N,) horizontal ground force on the stance foot (world +x), N.
     """
 
     t: np.ndarray
@@ -62,10 +63,17 @@ class PlannedContact:
     zmp: np.ndarray
     weight: float
     half_foot: float
+    f_x: np.ndarray
 
     def load(self) -> np.ndarray:
         """(N,) ``f_y / (M g)``: 1 at rest, 0 at the edge of a take-off."""
         return self.f_y / self.weight
+
+    def friction(self) -> np.ndarray:
+        """(N,) ``|f_x| / f_y``: the least friction coefficient with which the sole does not
+        slide (Coulomb); ``inf`` where the foot is unloaded (``f_y <= 0``)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.f_y > 0, np.abs(self.f_x) / self.f_y, np.inf)
 
 
 class Planner:
@@ -137,14 +145,16 @@ class Planner:
         """The stance foot's :class:`PlannedContact` at the times ``t`` ((N,), s) of a plan
         (any callable ``t -> (beta, beta_dot, beta_ddot)``, each (5,))."""
         t = np.asarray(t, float).reshape(-1)
-        f_y, zmp = np.empty(len(t)), np.empty(len(t))
+        f_x, f_y, zmp = np.empty(len(t)), np.empty(len(t)), np.empty(len(t))
         for i, ti in enumerate(t):
             b, bd, bdd = trajectory(float(ti))
             d = self.set_state(b, bd, stance)
             c = self.filter.coefficients(d, stance=stance)
             f_y[i] = c.normal_force(bdd)
             zmp[i] = c.zmp(bdd) - d.site_xpos[self._soles[stance]][0]
-        return PlannedContact(t, f_y, zmp, self.weight, self.half_foot)
+            L, l0 = self.filter.wrench(d, stance)
+            f_x[i] = L[0] @ bdd + l0[0]
+        return PlannedContact(t, f_y, zmp, self.weight, self.half_foot, f_x)
 
 
 def leg_times(trajectory, samples: int = _SAMPLES_PER_LEG) -> list[np.ndarray]:
@@ -179,11 +189,14 @@ def leg_table(model: mujoco.MjModel, trajectory, samples: int = _SAMPLES_PER_LEG
     return table_of(leg_series(model, trajectory, samples))
 
 
-def table_of(series: list[tuple[str, dict]]) -> list[dict]:
+def table_of(series: list[tuple[str, dict]], mu: float | None = None) -> list[dict]:
     """The rows of :func:`leg_table` from a plan's :func:`leg_series`: one dict per leg with
     ``leg``, ``t0``, ``t1`` (s), ``stance`` (``"ref"``, ``"opp"`` or ``"both"``) and, for
     ``"ref"`` and ``"opp"`` (the foot standing), ``{"min_load", "zmp_min", "zmp_max",
-    "take_off", "tilt"}``."""
+    "friction", "take_off", "tilt"}``; ``friction`` is the largest ``|f_x| / f_y`` where the foot
+    is loaded (the least friction coefficient that holds it; NaN if never loaded). With the
+    floor's friction coefficient ``mu`` each also gets ``slip``: ``friction > mu`` (the sole
+    slides unless the floor grips harder)."""
     rows = []
     for k, (stance, feet) in enumerate(series):
         ts = feet["ref"].t
@@ -194,13 +207,17 @@ def table_of(series: list[tuple[str, dict]]) -> list[dict]:
             z = pc.zmp[loaded]
             lo = float(z.min()) if z.size else float("nan")
             hi = float(z.max()) if z.size else float("nan")
+            need = pc.friction()[loaded]
             row[name] = {
                 "min_load": float(pc.load().min()),
                 "zmp_min": lo,
                 "zmp_max": hi,
+                "friction": float(need.max()) if need.size else float("nan"),
                 "take_off": bool(not loaded.all()),
                 "tilt": bool(z.size and (lo < -pc.half_foot or hi > pc.half_foot)),
             }
+            if mu is not None:
+                row[name]["slip"] = bool(need.size and need.max() > mu)
         rows.append(row)
     return rows
 

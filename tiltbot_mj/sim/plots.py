@@ -349,12 +349,15 @@ def plot_snapshots(
     return fig
 
 
-def plot_plan(series, half_foot: float, title: str = ""):
-    """Two panels over time from :func:`tiltbot_mj.motions.feasibility.leg_series`: the load
-    ``f_y / (M g)`` and the ZMP relative to the sole centre (mm), the reference foot blue and the
-    opposite foot orange, solid where the leg stands on that foot (both in double support), with
-    the take-off line at 0, the sole's edges at ``+-half_foot`` (m) and the legs' ends."""
-    fig, (ax_l, ax_z) = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+def plot_plan(series, half_foot: float, title: str = "", mu: float | None = None):
+    """Three panels over time from :func:`tiltbot_mj.motions.feasibility.leg_series`: the load
+    ``f_y / (M g)``, the ZMP relative to the sole centre (mm) and the friction the sole needs
+    ``|f_x| / f_y``, the reference foot blue and the opposite foot orange, solid where the leg
+    stands on that foot (both in double support), with the take-off line at 0, the sole's
+    edges at ``+-half_foot`` (m), the floor's friction coefficient ``mu`` (when given) and the
+    legs' ends."""
+    fig, (ax_l, ax_z, ax_f) = plt.subplots(3, 1, figsize=(9, 7.5), sharex=True)
+    top = 1.5 if mu is None else max(1.5, 1.5 * mu)  # friction drawn up to this (clipped)
     colors = {"ref": "tab:blue", "opp": "tab:orange"}
     for stance, feet in series:
         for name, pc in feet.items():
@@ -367,6 +370,7 @@ def plot_plan(series, half_foot: float, title: str = ""):
             )
             ax_l.plot(pc.t, pc.load(), **style)
             ax_z.plot(pc.t, np.clip(1e3 * pc.zmp, -400.0, 400.0), **style)
+            ax_f.plot(pc.t, np.minimum(pc.friction(), top), **style)
         ax_l.axvline(pc.t[0], color="0.85", lw=0.6, zorder=0)
     ax_l.axhline(0.0, color="k", lw=0.8)
     ax_l.set_ylabel("load f_y / (M g)")
@@ -374,7 +378,12 @@ def plot_plan(series, half_foot: float, title: str = ""):
         ax_z.axhline(1e3 * b, color="k", lw=0.8)
     ax_z.set_ylim(-400.0, 400.0)
     ax_z.set_ylabel("ZMP from sole centre (mm)")
-    ax_z.set_xlabel("t (s)")
+    if mu is not None:
+        ax_f.axhline(mu, color="k", lw=0.8)
+        ax_f.text(ax_f.get_xlim()[0], mu, f" floor mu = {mu:g}", va="bottom", fontsize=8)
+    ax_f.set_ylim(0.0, top)
+    ax_f.set_ylabel("friction needed |f_x| / f_y")
+    ax_f.set_xlabel("t (s)")
     handles = [
         Line2D([], [], color=colors["ref"], label="reference foot held"),
         Line2D([], [], color=colors["opp"], label="opposite foot held"),
