@@ -240,19 +240,15 @@ class ZmpFilter:
     def _coefficients(self, data, foot: int, M: np.ndarray) -> ZmpCoefficients:
         f_yi = np.empty(NU)
         mu_zi = np.empty(NU)
-        f_y0, mu_z0 = _kernels.call(
-            _kernels.stance_coefficients,
-            foot,
-            self.sites.sole[foot],
-            M,
-            data.qfrc_bias,
-            data.qvel,
-            data.xanchor,
-            data.site_xpos,
-            f_yi,
-            mu_zi,
-        )
+        held = self._held(data, foot, M)
+        f_y0, mu_z0 = _kernels.call(_kernels.stance_coefficients, *held, f_yi, mu_zi)
         return ZmpCoefficients(float(f_y0), f_yi, float(mu_z0), mu_zi)
+
+    def _held(self, data, foot: int, M: np.ndarray) -> tuple:
+        """The held-foot kernels' leading arguments (``stance_coefficients``,
+        ``stance_wrench``): the foot, its sole site, ``M`` and ``data``'s arrays."""
+        sole = self.sites.sole[foot]
+        return foot, sole, M, data.qfrc_bias, data.qvel, data.xanchor, data.site_xpos
 
     def _bounds(self, data, foot: int) -> tuple[float, float]:
         i0, i1 = self.sites.edges[foot]
@@ -293,18 +289,7 @@ class ZmpFilter:
         M = self._prepare(data)
         foot = _stance_index(stance)
         L, l0 = np.empty((3, NU)), np.empty(3)
-        _kernels.call(
-            _kernels.stance_wrench,
-            foot,
-            self.sites.sole[foot],
-            M,
-            data.qfrc_bias,
-            data.qvel,
-            data.xanchor,
-            data.site_xpos,
-            L,
-            l0,
-        )
+        _kernels.call(_kernels.stance_wrench, *self._held(data, foot, M), L, l0)
         return L, l0
 
     def coefficients(self, data: mujoco.MjData, stance=None) -> ZmpCoefficients | None:
