@@ -1,15 +1,16 @@
 """The walk's robustness split by the floor's friction against the friction its plan needs.
 
-    python research/walk_friction.py [--seeds 11,29,41,53,61] [--lift S] [--out DIR]
+    python research/walk_friction.py [--seeds 11,29,41,53,61] [--engine mujoco|hybrid] [--lift S]
+        [--out DIR]
 
 The plan's friction need is read first (``tiltbot plan walk --json``: the largest |f_x| / f_y of
-the single-support legs, docs/motions.md). Then ``tiltbot robustness walk --engine mujoco
---variants 30 --seed S`` runs for each seed into ``DIR/walk_S`` (resumed if there), and the
+the single-support legs, docs/motions.md). Then ``tiltbot robustness walk --engine ENGINE
+--variants 30 --seed S`` runs for each seed into ``DIR/walk_ENGINE_S`` (resumed if there), and the
 variants are counted, with and without correction, on either side of that need: a floor whose
 ``sim.mu`` is below it lets the stance foot slide where the plan pushes hardest. With ``--lift
 S`` the walk's lift legs (5 and 11) last S seconds (the run's duration stretched with the
 cycle) and the file is written to ``DIR/walk_lift_S.toml`` first. About 20 s per seed on two
-cores.
+cores in MuJoCo, 5 minutes in the hybrid engine.
 """
 
 import argparse
@@ -52,6 +53,7 @@ def friction_needed(path: str) -> float:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", default="11,29,41,53,61")
+    ap.add_argument("--engine", choices=("mujoco", "hybrid"), default="mujoco")
     ap.add_argument("--lift", type=float, default=None, metavar="S")
     ap.add_argument("--out", default="walk_friction", metavar="DIR")
     a = ap.parse_args(argv)
@@ -66,12 +68,12 @@ def main(argv=None):
     need = friction_needed(path)
     rows = []
     for seed in a.seeds.split(","):
-        res = out / f"{tag}_{seed}"
-        argv = ["robustness", path, "--engine", "mujoco", "--variants", "30", "--seed", seed]
+        res = out / f"{tag}_{a.engine}_{seed}"
+        argv = ["robustness", path, "--engine", a.engine, "--variants", "30", "--seed", seed]
         assert cli.main([*argv, "--out", str(res), "--quiet"]) == 0
         with open(res / "robustness.csv") as f:
             rows += list(csv.DictReader(f))
-    print(f"{tag}: the plan needs mu >= {need:.3f} in single support")
+    print(f"{tag} ({a.engine}): the plan needs mu >= {need:.3f} in single support")
     for corr in ("true", "false"):
         for name, keep in (
             (f"mu < {need:.3f}", lambda mu: mu < need),
