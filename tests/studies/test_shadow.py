@@ -333,42 +333,57 @@ def test_cli_baseline_in_json_and_lines(capsys):
     assert "baseline" not in json.loads(out)["scenarios"][0]
 
 
-def test_walk_lift_off_misses_are_bouncing_releases_that_the_states_bear_out(model):
-    """The corrected walk's first hop (its first 1.6 s): where MuJoCo's stance edge bounces off
-    the floor before it leaves, the cause says so. Checked on the runs: MuJoCo's raw mode
-    returns to z_from after the transition, the rigid edge still carries the load the cause
-    names, and the rigid lift-off comes within 10 ms of MuJoCo's last return (the rigid edge
-    keeps its load until MuJoCo's stops coming back)."""
+def test_walk_misses_carry_causes_that_the_states_bear_out(model):
+    """The corrected walk's first cycle (2.8 s). Every miss has a cause read from the states
+    (none is left to "no transition" or "other mode"), and the causes are checked on the runs:
+    - where MuJoCo's stance edge bounces off the floor before it leaves, MuJoCo's raw mode
+      returns to z_from after the transition, the rigid edge still carries the load the cause
+      names, and the rigid lift-off comes within 10 ms of MuJoCo's last return;
+    - where an edge the rigid model keeps leaves MuJoCo's contact and comes back, it comes
+      back within the time named, no higher than named, and the rigid edge carries the load;
+    - a light edge let go at the filter's bound: :func:`check_light_edge`."""
     from tiltbot_mj.sim import scenario
 
-    sc = scenario.load("walk", ["sim.duration=1.6"])
+    sc = scenario.load("walk", ["sim.duration=2.8"])
     case = dataclasses.replace(validate.load_case(model, sc), name="walk")
     res = shadow.shadow_case(model, case)
     mj, runs = res["_runs"]
     t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
-    bounces = [
-        (r, traj)
-        for r, traj in zip(res["transitions"], runs)
-        if r["cause"].startswith("bouncing release")
-    ]
-    assert bounces
-    light = [
-        (r, traj)
-        for r, traj in zip(res["transitions"], runs)
-        if r["cause"].startswith("slow tilt onset: MuJoCo's")
-    ]
-    assert light  # the new foot's heel let go at the filter's bound (docs/validation.md)
-    for r, traj in light:
-        check_light_edge(r, traj, mj, model)
-    for r, traj in bounces:
-        edge = shadow.EDGE_NAMES.index(re.search(EDGE_RE, r["cause"]).group(0))
+    dt = t[1] - t[0]
+    am = AnalyticModel(Params.from_mjmodel(model))
+    misses = [(r, traj) for r, traj in zip(res["transitions"], runs) if not r["hit_5ms"]]
+    kinds = {r["cause"].split(":")[0] for r, _ in misses}
+    assert kinds and not kinds & {"no transition", "other mode"}, kinds
+    seen = set()
+    for r, traj in misses:
         k = int(np.searchsorted(t, r["t_mujoco"] - 1e-9))
-        window = z[k : int(np.searchsorted(t, r["t_mujoco"] + shadow.WINDOW_S))]
-        back = np.flatnonzero(window == r["z_from"])
-        assert back.size, r
-        load = float(re.search(r"carries ([\d.]+) N", r["cause"]).group(1))
-        row = int(np.searchsorted(traj.t, r["t_mujoco"]))
-        assert traj.lam[row][edge][1] == pytest.approx(load, abs=0.05) and load > 0
-        if r["z_hybrid"] is not None:
-            last = r["t_mujoco"] + back[-1] * (t[1] - t[0])
-            assert abs(r["t_mujoco"] + r["gap_ms"] / 1e3 - last) <= 0.010, r
+        row = min(int(np.searchsorted(traj.t, r["t_mujoco"])), len(traj.t) - 1)
+        if r["cause"].startswith("slow tilt onset: MuJoCo's"):
+            check_light_edge(r, traj, mj, model)
+            seen.add("light edge")
+        elif " bounces back " in r["cause"]:
+            edge = shadow.EDGE_NAMES.index(re.search(EDGE_RE, r["cause"]).group(0))
+            window = z[k : int(np.searchsorted(t, r["t_mujoco"] + shadow.WINDOW_S))]
+            back = np.flatnonzero(window == r["z_from"])
+            assert back.size, r
+            load = float(re.search(r"carries ([\d.]+) N", r["cause"]).group(1))
+            assert traj.lam[row][edge][1] == pytest.approx(load, abs=0.05) and load > 0
+            if r["z_hybrid"] is not None:
+                last = r["t_mujoco"] + back[-1] * dt
+                assert abs(r["t_mujoco"] + r["gap_ms"] / 1e3 - last) <= 0.010, r
+            seen.add("bounces back")
+        elif " and comes back" in r["cause"]:
+            edge = shadow.EDGE_NAMES.index(re.search(EDGE_RE, r["cause"]).group(0))
+            off_ms = int(re.search(r"for (\d+) ms", r["cause"]).group(1))
+            rise = float(re.search(r"at most ([\d.]+) mm", r["cause"]).group(1))
+            load = float(re.search(r"with ([\d.]+) N", r["cause"]).group(1))
+            assert traj.lam[row][edge][1] == pytest.approx(load, abs=0.05) and load > 0
+            k_to = k + int(np.flatnonzero(z[k:] == r["z_to"])[0])
+            k_back = k_to + int(round(off_ms * 1e-3 / dt))
+            assert edge not in shadow.contact_edges(int(z[k_to]), am.edge_positions(mj["q"][k_to]))
+            e_back = am.edge_positions(mj["q"][k_back])
+            assert edge in shadow.contact_edges(int(z[k_back]), e_back)
+            assert np.max(mj["edge_z"][k_to:k_back, edge]) * 1e3 <= rise + 0.005
+            assert edge in shadow.contact_edges(r["z_hybrid"], am.edge_positions(mj["q"][k_to]))
+            seen.add("comes back")
+    assert seen == {"light edge", "bounces back", "comes back"}, seen

@@ -164,28 +164,63 @@ def _light_edge(rec: dict, mj: dict, k_to: int, edge: int, traj, tolerance_ms: f
     """The *slow tilt onset* of :func:`miss_cause` seen from the rigid side, or ``""``: where
     MuJoCo's ``edge`` leaves the floor (row ``k_to``, no deeper than ``INSIDE_M``) the rigid
     edge still carries a load, and at its rate over the last ``LOAD_RATE_S`` it would reach
-    zero only later than ``tolerance_ms``: the rigid model predicts the release late or not in
-    the window (its own tilt onset is slow). The detail gives that load (N), its share of the
-    foot's load and its rate (N/ms)."""
-    late = rec["z_hybrid"] == rec["z_to"] and rec["gap_ms"] > tolerance_ms
-    if not (rec["z_hybrid"] is None or late) or len(traj.t) < 2:
+    zero only later than ``tolerance_ms``: the rigid model predicts nothing within the
+    tolerance (no transition in the window, or a later one; its own tilt onset is slow). Only
+    for a foot that was flat (both its edges loaded in the rigid model). The detail gives that
+    load (N), its share of the foot's load and its rate (N/ms)."""
+    if not (rec["z_hybrid"] is None or rec["gap_ms"] > tolerance_ms) or len(traj.t) < 2:
         return ""
     t_h = np.asarray(traj.t)
     row = min(int(np.searchsorted(t_h, rec["t_mujoco"])), len(t_h) - 1)
     prev = min(int(np.searchsorted(t_h, rec["t_mujoco"] - LOAD_RATE_S)), row)
     load = float(traj.lam[row][edge][1])
-    foot = sum(float(traj.lam[row][2 * (edge // 2) + j][1]) for j in (0, 1))
-    if load <= 0.0 or foot <= 0.0 or mj["edge_z"][k_to, edge] < -INSIDE_M:
+    other = float(traj.lam[row][edge ^ 1][1])  # the foot's other edge (indices in pairs)
+    if load <= 0.0 or other <= 0.0 or mj["edge_z"][k_to, edge] < -INSIDE_M:
         return ""
     span = t_h[row] - t_h[prev]
     rate = (load - float(traj.lam[prev][edge][1])) / span if span > 0 else 0.0  # N/s
     if rate < 0 and load / -rate * 1e3 <= tolerance_ms:
         return ""
-    trend = f"falling {-rate * 1e-3:.2f} N/ms" if rate < 0 else "not falling"
+    trend = f"falling {-rate * 1e-3:.3f} N/ms" if rate < 0 else "not falling"
     return (
         f"slow tilt onset: MuJoCo's {EDGE_NAMES[edge]} leaves the floor where the rigid edge "
-        f"still carries {load:.2f} N ({100 * load / foot:.0f} % of its foot's load), {trend}"
+        f"still carries {load:.2f} N ({100 * load / (load + other):.0f} % of its foot's load), {trend}"
     )
+
+
+def _bounce_back(rec: dict, mj: dict, k_to: int, leaving, traj, am, window: float) -> str:
+    """The *bouncing release* of an edge the rigid model keeps, or ``""``: MuJoCo's leaving
+    edge (one of ``leaving``) that the hybrid's predicted mode keeps in contact comes back into
+    MuJoCo's contact within ``window`` (s) after row ``k_to``, having stayed within ``TOUCH_M``
+    of the floor, while the rigid edge carries a load at MuJoCo's transition: MuJoCo's mode in
+    between is a bounce of the soft contact. The detail gives how long the edge was off (ms),
+    how high it rose (mm) and the rigid load (N)."""
+    if rec["z_hybrid"] is None or rec["z_hybrid"] == rec["z_to"] or len(traj.t) == 0:
+        return ""
+    t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
+    end = int(np.searchsorted(t, t[k_to] + window))
+    row = min(int(np.searchsorted(traj.t, rec["t_mujoco"])), len(traj.t) - 1)
+    kept = contact_edges(rec["z_hybrid"], am.edge_positions(mj["q"][k_to]))
+    for j in sorted(set(leaving) & kept):
+        load = float(traj.lam[row][j][1])
+        back = next(
+            (
+                r
+                for r in range(k_to, end)
+                if j in contact_edges(int(z[r]), am.edge_positions(mj["q"][r]))
+            ),
+            None,
+        )
+        if back is None or load <= 0.0:
+            continue
+        rise = float(np.max(mj["edge_z"][k_to:back, j], initial=0.0))
+        if rise < TOUCH_M:
+            return (
+                f"bouncing release: {EDGE_NAMES[j]} leaves MuJoCo's contact for "
+                f"{(back - k_to) * (t[1] - t[0]) * 1e3:.0f} ms, at most {rise * 1e3:.2f} mm "
+                f"above the floor, and comes back; the rigid edge stays down with {load:.1f} N"
+            )
+    return ""
 
 
 def _near_simultaneous(ez, k: int, landing: list, before, dt: float) -> str:
@@ -240,21 +275,19 @@ def miss_cause(
       begins with a rigid touchdown (it stays down) of an edge that MuJoCo only grazes then;
     - *soft-contact release*: an edge leaves MuJoCo's contact while still deeper than
       ``INSIDE_M`` in the floor (its force released by the soft contact, not by the motion);
-    - *rocking impact*: the rigid landing of an edge releases the foot's other edge, at that
-      instant or within the filter's window (the foot rocks over onto the landing edge), where
-      MuJoCo keeps both down;
+    - *rocking impact*: the rigid landing of an edge releases the foot's other edge, at once or
+      within the filter's window (the foot rocks over onto it), where MuJoCo keeps both down;
     - *grazing touch*: the rigid edge lands and leaves at one instant, or passes within
       ``TOUCH_M`` of the floor, or MuJoCo's edge arrives slower than ``GRAZE_SPEED``;
     - *near-simultaneous edges*: MuJoCo lands two edges in the one transition (the detail says
       how far apart), or another edge is within ``NEAR_M`` of the landing one's height;
-    - *soft-contact release* of a landing (:func:`_let_go`): MuJoCo lets a landing edge go
-      again while it is inside the floor, where the rigid landing keeps it down;
+    - *soft-contact release* of a landing (:func:`_let_go`), inside the floor;
     - *slow tilt onset*: a tilt from a flat foot whose ZMP stayed within ``ZMP_NEAR_M`` of the
       edge for 5 ms or more before it (the onset is decided by a fraction of a millimetre);
     - *bouncing release* (:func:`_bouncing_release`): MuJoCo's leaving edge bounces back
       before it leaves for good, while the rigid edge still carries a load;
-    - *slow tilt onset* from the rigid side (:func:`_light_edge`): the rigid edge still
-      carries a load that its rate brings to zero only after the tolerance;
+    - *slow tilt onset* from the rigid side (:func:`_light_edge`), *bouncing release* of an
+      edge the rigid model keeps (:func:`_bounce_back`);
     - else *no transition* (none in the window), *other mode*, or *timing* (the gap).
     """
     if traj.error:
@@ -317,6 +350,7 @@ def miss_cause(
                 and _bouncing_release(rec, mj, k_to, leaving[0], traj, window)
             )
             or _light_edge(rec, mj, k_to, leaving[0], traj, tolerance_ms)
+            or _bounce_back(rec, mj, k_to, leaving, traj, am, window)
         )
         if onset:
             return onset
