@@ -5,12 +5,13 @@
 Each knob value changes one setting of the shipped design
 (``tiltbot_mj.motions.designs.stepover_dict``): the duration of leg 6 (the second weight
 shift) or leg 8 (the old foot's rise), both planned take-offs (``tiltbot plan stepover``); the
-filter's margin; the swing's amplitude (key poses 10 and 11 moved away from pose 9 by a factor,
-pose 12 following pose 10); the gains K_P and K_D. The file is written to
+new foot's ankle (beta5) at key pose 8 or 9, turned by a change in rad, so that the foot lands
+from the rise's hop differently; the filter's margin; the swing's amplitude (key poses 10 and
+11 moved away from pose 9 by a factor, pose 12 following pose 10); the gains K_P and K_D. The file is written to
 ``DIR/KNOB_VALUE.toml`` and studied by ``tiltbot robustness FILE --engine mujoco --variants 30
 --seed S`` for the seeds 11, 29, 41 and 53; prints the successes with and without correction
 out of 120 per value (docs/motions.md). The shipped design gives 114 and 8. About 35 s per
-value on two cores, 11 minutes in all.
+value on two cores, 15 minutes in all.
 """
 
 import argparse
@@ -27,6 +28,8 @@ SEEDS = (11, 29, 41, 53)
 KNOBS = {
     "leg6": (0.105, 0.135, 0.15),
     "leg8": (0.14, 0.175, 0.19, 0.21, 0.24),
+    "ankle8": (-0.1, -0.075, -0.05, -0.025),
+    "ankle9": (-0.1, -0.025),
     "margin": (0.016, 0.018, 0.021, 0.024),
     "swing": (0.8, 0.9, 1.1, 1.2),
     "kp": (300.0, 500.0, 600.0),
@@ -42,6 +45,10 @@ def turned(knob: str, value: float) -> dict:
         dur = list(tr["durations"])
         dur[int(knob[3:])] = value
         tr["durations"] = dur
+    elif knob in ("ankle8", "ankle9"):
+        poses = [list(r) for r in tr["poses"]]
+        poses[int(knob[5:])][4] += value
+        tr["poses"] = poses
     elif knob == "swing":
         poses = np.array(tr["poses"], float)
         for k in (10, 11):
