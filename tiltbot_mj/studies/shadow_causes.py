@@ -245,9 +245,9 @@ def _near_simultaneous(ez, k: int, landing: list, before, dt: float) -> str:
     return ""
 
 
-def _let_go(rec: dict, ez, k: int, k_to: int, edge: int, after, e_now, speed: float) -> str:
+def _let_go(rec: dict, ez, k_to: int, edge: int, after, e_now, speed: float) -> str:
     """The *soft-contact release* of a landing, or ``""``: MuJoCo's ``edge`` lands in the
-    transition (row ``k``) but is out of contact again in its new mode (row ``k_to``) while
+    transition but is out of contact again in its new mode (row ``k_to``) while
     still deeper than ``INSIDE_M`` in the floor (``ez``: the edges' heights per row), where the
     rigid landing keeps it down (it is in contact in ``z_hybrid``): the soft contact returns the
     edge, the plastic rigid impact does not. ``speed``: the edge's landing speed, m/s."""
@@ -339,7 +339,7 @@ def miss_cause(
         near = _near_simultaneous(ez, k, landing, before, dt)
         if near:
             return near
-        let_go = _let_go(rec, ez, k, k_to, j, after, e_now, v)
+        let_go = _let_go(rec, ez, k_to, j, after, e_now, v)
         if let_go:
             return let_go
     if leaving and not landing:
