@@ -6,7 +6,8 @@
 The plan's friction need is read first (``tiltbot plan walk --json``: the largest |f_x| / f_y of
 the single-support legs, docs/motions.md). Then ``tiltbot robustness walk --engine ENGINE
 --variants 30 --seed S`` runs for each seed into ``DIR/walk_ENGINE_S`` (resumed if there), and the
-variants are counted, with and without correction, on either side of that need: a floor whose
+variants are counted, with and without correction, on either side of that need
+(``robustness.split_summary``, as ``tiltbot robustness --split sim.mu=NEED``): a floor whose
 ``sim.mu`` is below it lets the stance foot slide where the plan pushes hardest. With ``--lift
 S`` the walk's lift legs (5 and 11) last S seconds (the run's duration stretched with the
 cycle) and the file is written to ``DIR/walk_lift_S.toml`` first. About 20 s per seed on two
@@ -74,19 +75,17 @@ def main(argv=None):
         with open(res / "robustness.csv") as f:
             rows += list(csv.DictReader(f))
     print(f"{tag} ({a.engine}): the plan needs mu >= {need:.3f} in single support")
-    for corr in ("true", "false"):
-        for name, keep in (
-            (f"mu < {need:.3f}", lambda mu: mu < need),
-            (f"mu >= {need:.3f}", lambda mu: mu >= need),
-            ("all", lambda mu: True),
-        ):
-            sub = [r for r in rows if r["correction"] == corr and keep(float(r["sim.mu"]))]
-            k = sum(r["success"] == "true" for r in sub)
-            k = k if corr == "true" else len(sub) - k
-            lo, hi = robustness.wilson(k, len(sub))
-            what = "succeeds with correction" if corr == "true" else "fails without correction"
+    for r in rows:  # the table's text cells as the summary reads them
+        r["correction"], r["success"] = r["correction"] == "true", r["success"] == "true"
+    split = robustness.split_summary(rows, "sim.mu", need)
+    parts = ((f"mu < {need:.3f}", split["below"]), (f"mu >= {need:.3f}", split["above"]))
+    for name, part in (*parts, ("all", robustness.summarize(rows))):
+        for r in part["rates"]:
+            k = r["k"] if r["correction"] else r["n"] - r["k"]  # failures without correction
+            lo, hi = robustness.wilson(k, r["n"])
+            what = "succeeds with correction" if r["correction"] else "fails without correction"
             print(
-                f"  {name:13s} {what}: {k} / {len(sub)} = {100 * k / max(len(sub), 1):.0f} % "
+                f"  {name:13s} {what}: {k} / {r['n']} = {100 * k / max(r['n'], 1):.0f} % "
                 f"[{100 * lo:.0f}, {100 * hi:.0f}]"
             )
 

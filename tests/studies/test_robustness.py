@@ -109,6 +109,43 @@ def test_agreement_counts_variants_with_the_same_outcome():
     assert agree["ci95"] == pytest.approx(list(rb.wilson(2, 4)))
 
 
+def test_split_counts_each_side_of_the_line():
+    """``split_summary``: the variants on either side of a drawn key's value, counted here by
+    hand; the sides add up to the whole study, and a side's agreement uses its variants only."""
+    rng = np.random.default_rng(4)
+    rows = []
+    for v in range(20):
+        mu = float(rng.uniform(0.7, 2.0))
+        for e in ("mujoco", "hybrid"):
+            ok = bool(rng.random() < (0.9 if mu < 1.2 else 0.4))
+            rows.append(
+                {"variant": v, "engine": e, "correction": True, "success": ok, "sim.mu": mu}
+            )
+    sp = rb.split_summary(rows, "sim.mu", 1.2)
+    assert (sp["key"], sp["at"]) == ("sim.mu", 1.2)
+    whole = rb.summarize(rows)
+    for i, r in enumerate(whole["rates"]):
+        parts = [sp[side]["rates"][i] for side in ("below", "above")]
+        assert sum(p["k"] for p in parts) == r["k"] and sum(p["n"] for p in parts) == r["n"]
+    for side, keep in (("below", lambda m: m < 1.2), ("above", lambda m: m >= 1.2)):
+        sel = [r for r in rows if keep(r["sim.mu"])]
+        assert sp[side]["variants"] == len({r["variant"] for r in sel})
+        m = [r["success"] for r in sel if r["engine"] == "mujoco"]
+        assert sp[side]["rates"][1]["k"] == sum(m)  # rates sorted: hybrid, then mujoco
+        by = {}
+        for r in sel:
+            by.setdefault(r["variant"], set()).add(r["success"])
+        assert sp[side]["agreement"][0]["k"] == sum(len(o) == 1 for o in by.values())
+
+
+def test_split_names_a_drawn_key_and_a_number():
+    fam = rb.family("target")
+    assert rb.parse_split("sim.mu=1.014", fam) == ("sim.mu", 1.014)
+    for bad in ("sim.mu", "control.kp=400", "sim.mu=x", "sim.mu=nan"):
+        with pytest.raises(ValueError, match="a drawn key of the family"):
+            rb.parse_split(bad, fam)
+
+
 def test_jobs_scale_the_duration_with_the_tempo():
     jobs, rule = rb.make_runs("walk", rb.family("design"), 3, seed=1, engines=("mujoco",))
     assert rule == "steps:20" and len(jobs) == 6
@@ -165,6 +202,12 @@ def test_command_end_to_end_resumes_and_is_reproducible(tmp_path, capsys):
     }
     assert {r["engine"]: r["k"] for r in summary["rates"]} == ok
     assert summary["agreement"][0]["n"] == 2
+    assert "split" not in summary
+    assert cli.main([*args, "--out", str(out), "--split", "sim.mu=1.3"]) == 0  # resumed
+    split = json.loads(capsys.readouterr().out)["split"]
+    below = [r for r in rows if float(r["sim.mu"]) < 1.3]
+    assert split["below"]["variants"] + split["above"]["variants"] == 2
+    assert sum(r["n"] for r in split["below"]["rates"]) == len(below)
     for f in ("robustness.json", "robustness.png", "robustness.parquet", "journal.jsonl"):
         assert (out / f).stat().st_size > 0
     assert cli.main([*args, "--out", str(out)]) == 0  # resumed: nothing rerun
@@ -218,6 +261,7 @@ def test_shipped_stepover_keeps_the_contrast_over_a_fresh_family(tmp_path, capsy
         (["--percent", "-1"], "--percent must be positive"),
         (["--family", "nope"], "invalid choice"),
         (["--set", "sim.mu=0"], "sim.mu"),
+        (["--split", "sim.muu=1"], "--split 'sim.muu=1'"),
     ],
 )
 def test_bad_input_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys, extra, words):

@@ -240,6 +240,33 @@ def summarize(rows: list[dict]) -> dict:
     return {"rates": rates, "agreement": agreement}
 
 
+def split_summary(rows: list[dict], key: str, at: float) -> dict:
+    """:func:`summarize` of the variants whose drawn ``key`` is below ``at`` and of those at or
+    above it: ``{"key", "at", "below": {...}, "above": {...}}``, each part with its number of
+    ``variants``. Pure; ``key`` must be a column of ``rows`` (a key of the family)."""
+    parts = {}
+    for name, keep in (("below", lambda v: v < at), ("above", lambda v: v >= at)):
+        sel = [r for r in rows if keep(float(r[key]))]
+        parts[name] = {"variants": len({r["variant"] for r in sel}), **summarize(sel)}
+    return {"key": key, "at": float(at), **parts}
+
+
+def parse_split(text: str, fam: Family) -> tuple[str, float]:
+    """``--split KEY=VALUE`` as ``(key, value)``: a key the family draws and a finite number;
+    ValueError naming the fix otherwise."""
+    key, sep, value = (text or "").partition("=")
+    try:
+        at = float(value)
+    except ValueError:
+        at = math.nan
+    if not sep or key not in fam.keys or not math.isfinite(at):
+        raise ValueError(
+            f"--split {text!r}: give KEY=VALUE with KEY a drawn key of the family "
+            f"({', '.join(fam.keys)}) and VALUE a number, e.g. sim.mu=1.0"
+        )
+    return key, at
+
+
 # ----------------------------------------------------------------------------- runs
 
 
@@ -504,28 +531,14 @@ def add_arguments(p) -> None:
         help="also write DIR/report.html: the outcome and the table as one page that opens "
         "offline in a browser",
     )
+    p.add_argument(
+        "--split",
+        metavar="KEY=VALUE",
+        help="also give the rates of the variants whose drawn KEY is below VALUE and of the "
+        "others, e.g. --split sim.mu=1.0",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-
-
-def _line(r: dict) -> str:
-    lo, hi = r["ci95"]
-    return f"{r['k']:3d}/{r['n']:<3d} = {100 * r['rate']:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]"
-
-
-def report(res: RobustnessResult, scenario: str, out) -> str:
-    """The human summary: one line per engine and correction, and the agreement."""
-    lines = [
-        f"robustness {scenario}: {len({r['variant'] for r in res.rows})} variants, success = "
-        f"{res.rule}; rates with 95 % Wilson intervals; outputs in {out}"
-    ]
-    for r in res.summary["rates"]:
-        on = "on " if r["correction"] else "off"
-        lines.append(f"  {r['engine']:<7} correction {on}: success {_line(r)}")
-    for r in res.summary["agreement"]:
-        on = "on " if r["correction"] else "off"
-        lines.append(f"  engines agree, correction {on}: {_line(r)}")
-    return "\n".join(lines)
 
 
 def main(args) -> int:
@@ -542,6 +555,7 @@ def main(args) -> int:
             overrides.append(f"initial.noise={args.noise!r}")
         if args.success is not None:
             check_rule(args.success)
+        split = None if args.split is None else parse_split(args.split, fam)
         if args.dask_scheduler:
             sweep.require_dask()
         name = pathlib.Path(args.scenario).stem
@@ -577,8 +591,13 @@ def main(args) -> int:
         from tiltbot_mj.studies import report as page
 
         page.write_report(out, force=True)
+    from tiltbot_mj.studies.robustness_outputs import report
+
+    summary = dict(res.summary)
+    if split is not None:
+        summary["split"] = split_summary(res.rows, *split)
     if args.json:
-        print(json.dumps(io.json_safe({"scenario": args.scenario, **res.summary}), indent=1))
+        print(json.dumps(io.json_safe({"scenario": args.scenario, **summary}), indent=1))
     elif not args.quiet:
-        print(report(res, args.scenario, out))
+        print(report(res, args.scenario, out, summary.get("split")))
     return cmdline.EXIT_OK

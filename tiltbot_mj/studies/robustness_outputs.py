@@ -136,3 +136,36 @@ def plot_rates(summary: dict, rows: list[dict], title: str = "", rule: str = "")
     else:
         ax2.axis("off")
     return fig
+
+
+def _line(r: dict) -> str:
+    lo, hi = r["ci95"]
+    return f"{r['k']:3d}/{r['n']:<3d} = {100 * r['rate']:5.1f} % [{100 * lo:5.1f}, {100 * hi:5.1f}]"
+
+
+def _rate_lines(summary: dict, indent: str = "  ") -> list[str]:
+    lines = []
+    for r in summary["rates"]:
+        on = "on " if r["correction"] else "off"
+        lines.append(f"{indent}{r['engine']:<7} correction {on}: success {_line(r)}")
+    for r in summary["agreement"]:
+        on = "on " if r["correction"] else "off"
+        lines.append(f"{indent}engines agree, correction {on}: {_line(r)}")
+    return lines
+
+
+def report(res, scenario: str, out, split: dict | None = None) -> str:
+    """The human summary of a :class:`~tiltbot_mj.studies.robustness.RobustnessResult`: one
+    line per engine and correction, and the agreement; with ``split``
+    (:func:`~tiltbot_mj.studies.robustness.split_summary`) the same for each side of it."""
+    lines = [
+        f"robustness {scenario}: {len({r['variant'] for r in res.rows})} variants, success = "
+        f"{res.rule}; rates with 95 % Wilson intervals; outputs in {out}"
+    ]
+    lines += _rate_lines(res.summary)
+    if split is not None:
+        for side, op in (("below", "<"), ("above", ">=")):
+            part = split[side]
+            lines.append(f"  {split['key']} {op} {split['at']:g} ({part['variants']} variants):")
+            lines += _rate_lines(part, "    ")
+    return "\n".join(lines)
