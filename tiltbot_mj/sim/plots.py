@@ -5,8 +5,9 @@
   security bounds [b_lower, b_upper] and the filter's activity shaded grey (Fig. 4 bottom); the
   joint angles beta against the desired beta_d (dashed).
 - :func:`plot_plan`: what a key-pose plan asks of the stance foot (``tiltbot plan --plot``):
-  the load f_y / (M g) and the ZMP over time, per leg the foot it stands on drawn solid and the
-  other dashed, with the take-off line (load 0) and the sole's edges.
+  the load f_y / (M g), the ZMP and the friction needed |f_x| / f_y over time, per leg the
+  foot it stands on drawn solid and the other dotted, with the take-off line (load 0), the
+  sole's edges and the floor's friction coefficient.
 - :func:`plot_snapshots`: a pose series drawn from the logged q: stick figure of the four links,
   the black reference foot and the white opposite foot (Fig. 2), poses side by side along x
   with the later ones darker (Figs. 3, 5).

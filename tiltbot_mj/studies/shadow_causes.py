@@ -66,6 +66,12 @@ CAUSES = (
 )  # the kinds of a miss's cause (miss_cause)
 
 
+def _rigid_row(traj, t: float) -> int:
+    """The restarted hybrid run's first row at or after time ``t`` (s), its last past the end:
+    where the rigid loads (``traj.lam[row][edge][1]``, N) are read at MuJoCo's transition."""
+    return min(int(np.searchsorted(traj.t, t)), len(traj.t) - 1)
+
+
 def _instant_releases(traj, edge: int, edges: np.ndarray) -> tuple[bool, list]:
     """``(landed, released)`` at the hybrid's first touchdown of ``edge``: whether it landed,
     and the edges (indices) in contact before it that are released at that same instant (by
@@ -148,7 +154,7 @@ def _bouncing_release(rec: dict, mj: dict, k_to: int, edge: int, traj, window: f
     returns = int(np.sum((rows[1:] == rec["z_from"]) & (rows[:-1] != rec["z_from"])))
     if not returns or len(traj.t) == 0:
         return ""
-    row = min(int(np.searchsorted(traj.t, rec["t_mujoco"])), len(traj.t) - 1)
+    row = _rigid_row(traj, rec["t_mujoco"])
     load = float(traj.lam[row][edge][1])
     if load <= 0.0:
         return ""
@@ -171,7 +177,7 @@ def _light_edge(rec: dict, mj: dict, k_to: int, edge: int, traj, tolerance_ms: f
     if not (rec["z_hybrid"] is None or rec["gap_ms"] > tolerance_ms) or len(traj.t) < 2:
         return ""
     t_h = np.asarray(traj.t)
-    row = min(int(np.searchsorted(t_h, rec["t_mujoco"])), len(t_h) - 1)
+    row = _rigid_row(traj, rec["t_mujoco"])
     prev = min(int(np.searchsorted(t_h, rec["t_mujoco"] - LOAD_RATE_S)), row)
     load = float(traj.lam[row][edge][1])
     other = float(traj.lam[row][edge ^ 1][1])  # the foot's other edge (indices in pairs)
@@ -199,7 +205,7 @@ def _bounce_back(rec: dict, mj: dict, k_to: int, leaving, traj, am, window: floa
         return ""
     t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
     end = int(np.searchsorted(t, t[k_to] + window))
-    row = min(int(np.searchsorted(traj.t, rec["t_mujoco"])), len(traj.t) - 1)
+    row = _rigid_row(traj, rec["t_mujoco"])
     kept = contact_edges(rec["z_hybrid"], am.edge_positions(mj["q"][k_to]))
     for j in sorted(set(leaving) & kept):
         load = float(traj.lam[row][j][1])
