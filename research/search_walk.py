@@ -24,6 +24,9 @@ Each kept design is printed as one JSON line: the parameters, the four outcomes 
 fall time, steps, distance), the count of perturbations that behaved the same, the section
 phase and the residual. Leg durations are rounded to whole milliseconds, so that the period
 is a whole number of control steps.
+
+The designs are built without the tilt recovery (``walk_dict(..., recovery=False)``), as
+they were when the search was run.
 """
 
 import argparse
@@ -57,7 +60,7 @@ paper_result = evaluation.walk_paper_result
 
 def design(params: dict, branch, duration=None) -> dict:
     """The walk scenario (a dict) of ``params`` on ``branch``, legs in whole milliseconds."""
-    d = designs.walk_dict(dict(params, start_guess=branch))
+    d = designs.walk_dict(dict(params, start_guess=branch), recovery=False)
     if duration is not None:
         d["sim"]["duration"] = float(duration)
     return d

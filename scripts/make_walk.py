@@ -38,7 +38,7 @@ def main():
         k, v = s.split("=", 1)
         kw[k] = float(v)
     p = gait.WalkParams(**kw)
-    d = designs.walk_dict(kw)
+    d = designs.walk_dict(kw, recovery=designs.WALK_RECOVERY[a.design])
     d["name"] = a.design
     d["description"] = DESCRIPTIONS.get(a.design, d["description"])
     if a.check:
@@ -67,7 +67,8 @@ def main():
             "the other foot (motions.swap). Per step: start (swing foot behind, lifted), pass, mid\n"
             "(swing foot over the stance foot), reach (held: the robot rolls over the stance\n"
             "foot's toe edge until the swing foot lands flat), shift (weight over the new foot).\n"
-            "control.correction_legs: the legs in which the ZMP filter may act (stable phases)."
+            "control.correction_legs: the legs in which the ZMP filter may act (stable phases);\n"
+            "control.recovery_legs (if any): those in which a tilt of the stance foot is undone."
         ),
     )
     out = pathlib.Path(a.out) if a.out else paths.scenarios_dir() / f"{a.design}.toml"

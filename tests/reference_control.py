@@ -137,6 +137,43 @@ def correct_zmp(coef, bn, b_lower, b_upper, free_joints=None):
     return Correction(bc, True, b, p_n, False)
 
 
+RECOVERY_OVERSHOOT = 0.02  # rad past flat (the kernel's constants, restated)
+RECOVERY_UNLOAD = 0.5  # the share of the edge's nominal load the recovery may take away
+
+
+def foot_tilt(data, sites, foot):
+    """(phi, phi') of ``foot``: the world angle of the line from its left to its right edge
+    (0 flat, CCW) and the foot's angular rate."""
+    pts = data.site_xpos[list(sites.edges[foot])][:, ::2]
+    left, right = pts[np.argsort(pts[:, 0])]
+    return math.atan2(right[1] - left[1], right[0] - left[0]), ANGLE_ROWS[foot] @ data.qvel
+
+
+def recover_tilt(M, bias, Jc, jd, foot, kind, phi, rate, kp, kd, v_n):
+    """(v (5,), active) of the tilt recovery: the foot's angular acceleration under the edge
+    rows, ``ANGLE_ROWS[foot] @ qdd``, from the general KKT solve at v = 0 and at each unit
+    vector (it is affine), then the least change of ``v_n`` that makes it
+    ``-kp (phi - phi_t) - kd phi'``, scaled back where it would take more than RECOVERY_UNLOAD
+    of the edge's vertical force away; passed unchanged if the nominal unloads the edge."""
+
+    def accel(v):
+        _, qdd, lam = inverse_dynamics(M, bias, Jc, jd, v)
+        return ANGLE_ROWS[foot] @ qdd, lam[1]
+
+    th0, _ = accel(np.zeros(5))
+    th = np.array([accel(e)[0] - th0 for e in np.eye(5)])
+    phi_t = RECOVERY_OVERSHOOT if kind == "edge_right" else -RECOVERY_OVERSHOOT
+    target = -kp * (phi - phi_t) - kd * rate
+    f_n = accel(v_n)[1]
+    if not (th @ th > 0.0 and f_n > 0.0):
+        return v_n, False
+    dv = th * (target - th0 - th @ v_n) / (th @ th)
+    f_c = accel(v_n + dv)[1]  # f_y is affine in v: dv scaled back to take RECOVERY_UNLOAD of f_n
+    if f_c < (1.0 - RECOVERY_UNLOAD) * f_n:
+        dv *= RECOVERY_UNLOAD * f_n / (f_n - f_c)
+    return v_n + dv, True
+
+
 class ReferenceController(Controller):
     """:class:`Controller` whose ``step`` is the numpy reference (same arguments, settings and
     ``last``; equal to the compiled step up to rounding)."""
@@ -183,6 +220,7 @@ class ReferenceController(Controller):
         mujoco.mj_fullM(self.model, data, M)
         bias = data.qfrc_bias
         v, active, zmp, bounds = v_n, False, math.nan, np.full(2, math.nan)
+        recovering = False
         if kind == "flight":
             Jc, jd = np.zeros((0, NQ)), np.zeros(0)
         elif kind == "flat":
@@ -193,6 +231,13 @@ class ReferenceController(Controller):
                 )
         else:
             Jc, jd = edge_rows(data, self.filter.sites, foot, kind)
+            leg = self.trajectory.leg_at(t)[0] if self.recovery_legs is not None else None
+            if (self.correction and error_norm <= self.error_threshold
+                    and leg in (self.recovery_legs or ())):  # fmt: skip
+                phi, rate = foot_tilt(data, self.filter.sites, foot)
+                v, active = recover_tilt(M, bias, Jc, jd, foot, kind, phi, rate,
+                                         self.recovery_kp, self.recovery_kd, v_n)  # fmt: skip
+                recovering = active
         if foot == 0 and kind == "flat":
             tau = M[3:, 3:] @ v + bias[3:]  # the paper's (5)-(6)
         else:
@@ -203,5 +248,7 @@ class ReferenceController(Controller):
             self.saturation_count += 1
             tau = np.clip(tau, -self.torque_limit, self.torque_limit)
         label = "flight" if kind == "flight" else ("ref_", "opp_")[foot] + kind
-        self.last = ControlStep(t, tau, v, v_n, active, saturated, zmp, bounds, error_norm, label)
+        self.last = ControlStep(
+            t, tau, v, v_n, active, saturated, zmp, bounds, error_norm, label, recovering
+        )
         return tau

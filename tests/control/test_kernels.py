@@ -98,6 +98,9 @@ CONFIGS = [
     dict(variant="ankle", margin=0.06, kp=[300.0, 400, 500, 400, 300], kd=35.0),
     dict(variant="all", correction_legs=[1], double_support="com"),
     dict(variant="all", error_threshold=30.0, double_support="com"),
+    dict(variant="all", recovery_legs=[0, 2], error_threshold=100.0),
+    dict(variant="ankle", recovery_legs=[1], recovery_kp=50.0, recovery_kd=5.0),
+    dict(variant="all", recovery_legs=[0, 1, 2], correction=False),
 ]
 
 
@@ -108,7 +111,7 @@ def test_step_matches_reference_in_every_mode(model, kw):
     traj = TableTrajectory()
     fast, ref = make_pair(model, traj, **kw)
     d = mujoco.MjData(model)
-    seen = set()
+    seen, recovered = set(), set()
     for t in times:
         random_state(model, d, rng)
         traj.set(t, d, rng)
@@ -126,7 +129,13 @@ def test_step_matches_reference_in_every_mode(model, kw):
                     if math.isnan(ref.last.zmp_predicted)
                     else "passed"
                 )
+            elif z in (1, 3, 4, 6):
+                assert fast.last.recovering == ref.last.recovering == ref.last.filter_active
+                recovered.add(ref.last.recovering)
     assert fast.saturation_count == ref.saturation_count
+    # the tilt recovery acted (and passed) where its legs and settings allow, and only there
+    rec_on = "recovery_legs" in kw and kw.get("correction", True)
+    assert recovered == ({True, False} if rec_on else {False}), recovered
     # every branch of the filter was compared
     expected = (
         {"active", "unloaded", "passed"} if kw.get("correction", True) else {"unloaded", "passed"}

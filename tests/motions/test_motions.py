@@ -143,10 +143,16 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     runs = np.split(bad, np.flatnonzero(np.diff(bad) > 1) + 1) if bad.size else []
     assert all(len(r) <= FLICKER_ROWS for r in runs)
     assert (z[last] == 5).mean() > 0.95
-    # the filter acts after the landing; where it acts the measured ZMP is held at the bound
-    # (rows whose step ends tilted, a flicker or a tilt the filter did not prevent, have the
-    # ZMP on the edge: few of them)
-    fa = log.filter_active & (t > t_land)
+    # the correction acts after the landing: the filter in the rows the controller starts in
+    # stable contact (it uses the mode of the row before), the tilt recovery in those it starts
+    # tilted, and only in the recovery's legs. Where the filter acts the measured ZMP is held at
+    # the bound (rows whose step ends tilted, a flicker or a tilt the filter did not prevent,
+    # have the ZMP on the edge: few of them)
+    z_ctrl = np.r_[z[0], z[:-1]]
+    fa = log.filter_active & (t > t_land) & np.isin(z_ctrl, (2, 5))
+    recovering = log.filter_active & ~np.isin(z_ctrl, (2, 5))
+    legs = sc.trajectory_obj().leg_at
+    assert all(legs(tk)[0] in sc.control.recovery_legs for tk in t[recovering])
     assert fa.mean() > 0.02
     tilted = ~np.isin(z[fa], (2, 5))
     assert tilted.mean() < 0.03

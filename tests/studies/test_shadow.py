@@ -344,7 +344,9 @@ def test_walk_misses_carry_causes_that_the_states_bear_out(model):
     - a light edge let go at the filter's bound: :func:`check_light_edge`."""
     from tiltbot_mj.sim import scenario
 
-    sc = scenario.load("walk", ["sim.duration=2.8"])
+    # the walk without its tilt recovery: its first 2.8 s have a miss of each kind (with the
+    # recovery, the whole corrected walk has no edge that leaves and comes back)
+    sc = scenario.load("walk", ["sim.duration=2.8", "control.recovery_legs=[]"])
     case = dataclasses.replace(validate.load_case(model, sc), name="walk")
     res = shadow.shadow_case(model, case)
     mj, runs = res["_runs"]

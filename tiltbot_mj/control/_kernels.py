@@ -18,12 +18,16 @@ Packed inputs of :func:`controller_step` (built by ``Controller``; offsets below
 - ``cfg`` float64: ``kp (5), kd (5), margin, error_threshold, correction (0/1), free joint
   (-1 all, 1 the stance ankle: beta1 / beta5), has_limit (0/1), torque_limit (5), site ids:
   ref_sole, opp_sole, ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos, the root body
-  (foot_ref) id, use_legs (0/1), n_mask, leg mask (n_mask: entry k + 1 for leg k = -1 .. K)``.
+  (foot_ref) id, the tilt recovery's gains (2: K_P, K_D; K_P = 0: off), use_legs (0/1),
+  n_mask, the filter's leg mask (n_mask: entry k + 1 for leg k = -1 .. K), the recovery's leg
+  mask (n_mask entries when the recovery is on)``.
 - ``traj`` float64: ``[0]`` code 0 (caller's values in ``tbuf``), 1 (key-pose blend), 2 (sum
   of cosines), then the trajectory's constants (``_trajectory_kernels.pack_blend``,
   ``pack_cosine``).
-- ``tbuf`` (16,): with code 0, ``beta_d, beta_d_dot, beta_d_ddot`` and ``legs_ok`` (0/1).
-- ``out`` (OUT_SIZE,): ``tau (5), beta_dd (5), beta_dd_nominal (5), filter_active, saturated,
+- ``tbuf`` (TBUF_SIZE,): with code 0, ``beta_d, beta_d_dot, beta_d_ddot``, ``legs_ok`` and
+  ``recovery_ok`` (0/1: the filter / the recovery may act now).
+- ``out`` (OUT_SIZE,): ``tau (5), beta_dd (5), beta_dd_nominal (5), active (0 none, 1 the
+  filter, 2 the tilt recovery), saturated,
   zmp_predicted, bounds (2: b_lower, b_upper), error_norm``.
 
 Kinds: 0 flight, 1 flat (the stance foot held), 2 edge_left, 3 edge_right; ``stable`` 1 in
@@ -41,10 +45,11 @@ import numpy as np
 from tiltbot_mj import _mjlib
 from tiltbot_mj._compile import CACHE_ERRORS, call, disable_cache  # noqa: F401 (used by the callers)
 from tiltbot_mj._compile import jit as _jit
+from tiltbot_mj.control._recovery_kernels import recover
 from tiltbot_mj.control._trajectory_kernels import eval_blend, eval_cosine
 
 # cfg offsets
-KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, USE_LEGS, N_MASK, MASK = (
+KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, REC, USE_LEGS, N_MASK, MASK = (
     0,
     5,
     10,
@@ -56,9 +61,11 @@ KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, USE_LEGS, N_MASK,
     20,
     26,
     27,
-    28,
     29,
+    30,
+    31,
 )
+TBUF_SIZE = 17
 # out offsets (BOUNDS: two entries)
 TAU, V, VN, ACTIVE, SAT, ZMP, BOUNDS, ERR = 0, 5, 10, 15, 16, 17, 18, 20
 OUT_SIZE = 21
@@ -100,13 +107,17 @@ def _solve3(A, b):
 @_jit
 def desired(t, traj, tbuf, cfg, bd, bdd, bddd):
     """``beta_d, beta_d', beta_d''`` (5,) each at ``t`` into ``bd, bdd, bddd``; returns whether
-    the filter may act in the current leg (``correction_legs``)."""
+    the filter may act in the current leg (``correction_legs``) and whether the tilt recovery
+    may (``recovery_legs``; never without legs or with its gain 0)."""
     code = int(traj[0])
     legs_ok = True
+    recovery_ok = False
     if code == 1:
         leg = eval_blend(t, traj, bd, bdd, bddd)
         if cfg[USE_LEGS] != 0.0:
             legs_ok = cfg[MASK + leg + 1] != 0.0
+        if cfg[REC] > 0.0:
+            recovery_ok = cfg[MASK + int(cfg[N_MASK]) + leg + 1] != 0.0
     elif code == 2:
         eval_cosine(t, traj, bd, bdd, bddd)
     else:
@@ -115,7 +126,8 @@ def desired(t, traj, tbuf, cfg, bd, bdd, bddd):
             bdd[i] = tbuf[5 + i]
             bddd[i] = tbuf[10 + i]
         legs_ok = tbuf[15] != 0.0
-    return legs_ok
+        recovery_ok = cfg[REC] > 0.0 and tbuf[16] != 0.0
+    return legs_ok, recovery_ok
 
 
 @_jit
@@ -490,7 +502,7 @@ def controller_step(
     bd = np.empty(5)
     bdd = np.empty(5)
     bddd = np.empty(5)
-    legs_ok = desired(t, traj, tbuf, cfg, bd, bdd, bddd)
+    legs_ok, recovery_ok = desired(t, traj, tbuf, cfg, bd, bdd, bddd)
     vn = np.empty(5)
     error_norm = nominal(cfg, bd, bdd, bddd, qpos, qvel, vn)
 
@@ -506,6 +518,7 @@ def controller_step(
 
     v = vn.copy()
     active = False
+    recovering = False
     zmp_pred = np.nan
     b_lower = np.nan
     b_upper = np.nan
@@ -520,6 +533,11 @@ def controller_step(
             zmp_pred = bound if active else p_n
         else:
             zmp_pred = predicted_zmp(f_y0, f_yi, mu_z0, mu_zi, v)
+    elif kind >= EDGE_LEFT and recovery_ok and cfg[CORR] != 0.0 and error_norm <= cfg[THRESH]:
+        if recover(foot, kind == EDGE_RIGHT, M, bias, Jc, jd, qvel, site_xpos, i0, i1, cfg[REC],
+                   cfg[REC + 1], vn, v):  # fmt: skip
+            active = True
+            recovering = True
 
     tau = np.empty(5)
     computed_torque(kind, foot, M, bias, Jc, jd, v, tau)
@@ -529,7 +547,7 @@ def controller_step(
         out[TAU + i] = tau[i]
         out[V + i] = v[i]
         out[VN + i] = vn[i]
-    out[ACTIVE] = 1.0 if active else 0.0
+    out[ACTIVE] = (2.0 if recovering else 1.0) if active else 0.0
     out[SAT] = 1.0 if saturated else 0.0
     out[ZMP] = zmp_pred
     out[BOUNDS] = b_lower

@@ -58,6 +58,9 @@ disturbance the PD rejects. The ZMP filter is off in double support (the ZMP is 
 The ZMP prediction (7) and the filter (8)-(10) used in z = 2 and 5 are those of
 :mod:`tiltbot_mj.control.zmp_filter`.
 
+The tilt recovery in tilted single-support modes (``recovery_legs``) is that of
+:mod:`tiltbot_mj.control.recovery`.
+
 Implementation. :meth:`Controller.step` (the per-step path of a MuJoCo loop) runs all of the
 above in one compiled kernel (:func:`tiltbot_mj.control._kernels.controller_step`), the one
 implementation of the law in the package; readable numpy references of each part live in the
@@ -77,6 +80,7 @@ import numpy as np
 
 from tiltbot_mj import _mjlib
 from tiltbot_mj.control import _kernels
+from tiltbot_mj.control.recovery import RECOVERY_KD, RECOVERY_KP, recovery_gain
 from tiltbot_mj.control.trajectories import CosineBlendTrajectory, CosineTrajectory, _check_time
 from tiltbot_mj.control.zmp_filter import (  # noqa: F401 (ZmpFilter et al.: names of this module)
     NQ,
@@ -122,7 +126,8 @@ class ControlStep:
       tau: (5,) joint torques sent, N m (after saturation).
       beta_dd: (5,) commanded joint accelerations ``v``, rad/s^2 (after the filter).
       beta_dd_nominal: (5,) the nominal law (6), rad/s^2.
-      filter_active: the ZMP filter replaced the nominal accelerations.
+      filter_active: the corrective controller replaced the nominal accelerations: the ZMP
+        filter in stable contact, or the tilt recovery in a tilted mode (``recovering``).
       saturated: a torque limit clipped at least one joint.
       zmp_predicted: ZMP the commanded accelerations give with the stance foot held (world x,
         m); NaN if not in stable contact or the foot is unloaded.
@@ -142,6 +147,7 @@ class ControlStep:
     bounds: np.ndarray
     error_norm: float
     constraints: str
+    recovering: bool = False
 
 
 def _gain(name, value) -> np.ndarray | float:
@@ -165,21 +171,22 @@ def _torque_limit(value) -> np.ndarray | None:
     return lim
 
 
-def _correction_legs(value, trajectory) -> frozenset | None:
+def _legs(name, value, trajectory) -> frozenset | None:
+    """``correction_legs`` / ``recovery_legs`` as a set of leg indices (``None`` kept)."""
     if value is None:
         return None
     if not hasattr(trajectory, "leg_at"):
         raise TypeError(
-            "correction_legs needs a key-pose trajectory with leg_at(t) "
-            "(CosineBlendTrajectory); drop correction_legs or give poses"
+            f"{name} needs a key-pose trajectory with leg_at(t) "
+            f"(CosineBlendTrajectory); drop {name} or give poses"
         )
     try:
         legs = np.asarray(value, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise TypeError("correction_legs must be a list of leg indices") from None
+        raise TypeError(f"{name} must be a list of leg indices") from None
     if not np.all(np.isfinite(legs)) or np.any(legs != np.round(legs)) or np.any(legs < 0):
         raise ValueError(
-            f"correction_legs must be non-negative integers, got {value}; give leg indices 0..K-1"
+            f"{name} must be non-negative integers, got {value}; give leg indices 0..K-1"
         )
     return frozenset(int(k) for k in legs)
 
@@ -227,6 +234,10 @@ class Controller:
         outside them it stays off, for gaits with intended tilting (paper, section 3.2: "activity
         of the tilting avoidance controller must be restricted to time ranges, where tilting is
         not wanted").
+      recovery_legs: ``None`` (no tilt recovery) or the legs of a key-pose trajectory in which
+        a tilt of the stance foot is undone (module docstring, "Tilt recovery"); like the
+        filter, it acts only with ``correction`` on and ``||e||`` under the threshold.
+      recovery_kp, recovery_kd: its gains on the foot's tilt, 1/s^2 and 1/s.
 
     Use ``ctrl(t, q, qd, z)`` from a state (it fills an internal scratch ``MjData``), or
     ``ctrl.step(t, data, z)`` inside a MuJoCo loop. ``z`` is the mode 0..6, or ``None`` (or -1)
@@ -249,6 +260,9 @@ class Controller:
         error_threshold: float = DEFAULT_ERROR_THRESHOLD,
         double_support: str = "last",
         correction_legs=None,
+        recovery_legs=None,
+        recovery_kp: float = RECOVERY_KP,
+        recovery_kd: float = RECOVERY_KD,
     ):
         check_model(model)
         if double_support not in DOUBLE_SUPPORT_RULES:
@@ -272,14 +286,17 @@ class Controller:
         self.kd = _gain("kd", kd)
         self.torque_limit = _torque_limit(torque_limit)
         self.correction = bool(correction)
-        self.correction_legs = _correction_legs(correction_legs, trajectory)
+        self.correction_legs = _legs("correction_legs", correction_legs, trajectory)
+        self.recovery_legs = _legs("recovery_legs", recovery_legs, trajectory)
+        self.recovery_kp = recovery_gain("recovery_kp", recovery_kp)
+        self.recovery_kd = recovery_gain("recovery_kd", recovery_kd)
         self.filter = ZmpFilter(model, margin=margin, variant=variant)
         self.error_threshold = _error_threshold(error_threshold)
         self._M = np.zeros((NQ, NQ))
         self._scratch = mujoco.MjData(model)
         self._held_foot = 0  # foot held in double support: the last single-support stance foot
         self._views = None  # (data, its arrays) of the last MjData stepped
-        self._tbuf = np.zeros(16)
+        self._tbuf = np.zeros(_kernels.TBUF_SIZE)
         self._packed_for = None  # the trajectory packed for the kernel (None: repack)
         self._packed_revision = -1  # the filter's revision packed
         self.saturation_count = 0
@@ -303,6 +320,9 @@ class Controller:
     torque_limit = _setting("torque_limit")
     correction = _setting("correction")
     correction_legs = _setting("correction_legs")
+    recovery_legs = _setting("recovery_legs")
+    recovery_kp = _setting("recovery_kp")
+    recovery_kd = _setting("recovery_kd")
     error_threshold = _setting("error_threshold")
     del _setting
 
@@ -397,11 +417,9 @@ class Controller:
         if self._traj[0] == 0.0:  # a trajectory the kernel does not know: evaluate it here
             tb = self._tbuf
             tb[0:5], tb[5:10], tb[10:15] = traj(t)
-            tb[15] = (
-                1.0
-                if (self.correction_legs is None or traj.leg_at(t)[0] in self.correction_legs)
-                else 0.0
-            )
+            leg = traj.leg_at(t)[0] if hasattr(traj, "leg_at") else None
+            tb[15] = float(self.correction_legs is None or leg in self.correction_legs)
+            tb[16] = float(self.recovery_legs is not None and leg in self.recovery_legs)
         M = self._M
         mujoco.mj_fullM(self.model, data, M)
         out = np.empty(_kernels.OUT_SIZE)
@@ -468,12 +486,19 @@ class Controller:
         sites = flt.sites
         cfg[k.SITES : k.SITES + 6] = (*sites.sole, *sites.edges[0], *sites.edges[1])
         cfg[k.ROOT] = self._root
-        mask = np.zeros(0)
-        if self.correction_legs is not None and n_legs is not None:
-            cfg[k.USE_LEGS] = 1.0
-            mask = np.array([float(j in self.correction_legs) for j in range(-1, n_legs + 1)])
-        cfg[k.N_MASK] = len(mask)
-        self._cfg = np.concatenate((cfg, mask))
+        if self.recovery_legs is not None:
+            cfg[k.REC : k.REC + 2] = self.recovery_kp, self.recovery_kd
+        masks = []  # the filter's, then the recovery's: entry j + 1 for leg j = -1 .. K
+        if n_legs is not None:
+            legs = range(-1, n_legs + 1)
+            if self.correction_legs is not None:
+                cfg[k.USE_LEGS] = 1.0
+            masks.append([float(self.correction_legs is None or j in self.correction_legs)
+                          for j in legs])  # fmt: skip
+            if self.recovery_legs is not None:
+                masks.append([float(j in self.recovery_legs) for j in legs])
+        cfg[k.N_MASK] = n_legs + 2 if n_legs is not None else 0
+        self._cfg = np.concatenate([cfg] + [np.asarray(m) for m in masks])
         self._traj = packed
         self._packed_for = traj
         self._packed_revision = flt.revision
@@ -493,6 +518,7 @@ def _control_step(t, out, label) -> ControlStep:
         out[k.BOUNDS : k.BOUNDS + 2],
         float(out[k.ERR]),
         label,
+        float(out[k.ACTIVE]) == 2.0,
     )
 
 

@@ -101,6 +101,12 @@ LEG_RESOLUTION = 0.001  # s: legs in whole control steps (the stroboscopic map n
 # unplanned heel tilts) although it still walked 22 steps in MuJoCo.
 WALK_MARGIN = 0.02
 WALK_ERROR_THRESHOLD = 1e6
+# The tilt recovery in the swing legs (gait.FLAT_LEGS), per shipped walk: WALK's corrected runs
+# succeed with it in 96 % of 150 MuJoCo variants (65-71 % without: docs/motions.md);
+# WALK_FLIGHTLESS keeps without it, because in MuJoCo it turns its period-1 orbit (angles one
+# period apart within 6e-14 rad) into a period-2 one (0.11 rad apart), for no robustness it
+# lacks (60 / 60 and 57 / 60 with correction, MuJoCo / hybrid).
+WALK_RECOVERY = {"walk": True, "walk_flightless": False}
 
 
 def stepover_dict(pose_params: dict | None = None, time_params: dict | None = None) -> dict:
@@ -127,13 +133,20 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
             "margin": STEPOVER_MARGIN,
             "double_support": "com",
             "error_threshold": STEPOVER_ERROR_THRESHOLD,
+            # the tilt recovery (control.Controller) in the swing of the old foot over the new
+            # one: the last three legs, after the rise, where the plan has the new foot flat
+            # and a landing on one of its edges is undone
+            "recovery_legs": list(range(len(tr["durations"]) - 3, len(tr["durations"]))),
         },
         "trajectory": tr,
     }
 
 
-def walk_dict(params: dict | None = None, design: dict | None = None) -> dict:
-    """The walk scenario dict of the design ``design`` (default ``WALK``) updated by ``params``."""
+def walk_dict(
+    params: dict | None = None, design: dict | None = None, recovery: bool = True
+) -> dict:
+    """The walk scenario dict of the design ``design`` (default ``WALK``) updated by ``params``;
+    ``recovery``: the tilt recovery in the swing legs (:data:`WALK_RECOVERY`)."""
     p = gait.WalkParams(**{**(WALK if design is None else design), **(params or {})})
     return gait.scenario_dict(
         p,
@@ -141,4 +154,5 @@ def walk_dict(params: dict | None = None, design: dict | None = None) -> dict:
         margin=WALK_MARGIN,
         error_threshold=WALK_ERROR_THRESHOLD,
         leg_resolution=LEG_RESOLUTION,
+        recovery=recovery,
     )

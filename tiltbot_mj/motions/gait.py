@@ -42,10 +42,18 @@ from tiltbot_mj.motions.stepover import H_FOOT, L_FOOT, pose, swap, to_toml
 
 LEGS_PER_STEP = 6
 # Leg indices (within one step) in which the ZMP filter may act: the swing with X flat (legs
-# 0, 1: start -> pass -> mid) and the lift of X with Y standing (leg 5: shift -> end). Off in
-# leg 2 (mid -> reach: the COM goes beyond X's toe on purpose), leg 3 (the held tilt) and leg
-# 4 (double support: the filter is off there anyway).
+# 0, 1: start -> pass -> mid), its reach (leg 2: mid -> reach, where the plan's ZMP passes X's
+# toe and the filter holds it), the landing (leg 4) and the lift of X with Y standing (leg 5:
+# shift -> end). Off in leg 3 (the held tilt).
 STABLE_LEGS = (0, 1, 2, 4, 5)
+# Leg indices (within one step) in which the tilt recovery acts (control.recovery_legs): the
+# start of the swing with X flat (leg 0: start -> pass), where the plan keeps X's ZMP inside
+# the foot and a tilt of X is never wanted. Not in the legs where the plan's ZMP leaves the
+# foot (2 and 5, which the filter corrects) or in the tilt and the landing (3, 4): there the
+# recovery took successes away. With leg 1 too the corrected walk did as well in MuJoCo, but
+# its hybrid orbit tilts within 1e-14 s of a control instant, which the stroboscopic map
+# cannot differentiate across (docs/motions.md).
+FLAT_LEGS = (0,)
 
 # Start guess of the key-pose solver: a zig-zag with the knees and the hip up, swing foot
 # behind (a standing pose of tiltbot_mj.motions).
@@ -296,9 +304,11 @@ def scenario_dict(
     margin: float = 0.02,
     error_threshold: float | None = None,
     leg_resolution: float | None = None,
+    recovery: bool = True,
 ) -> dict:
     """The walk scenario (a dict for :func:`tiltbot_mj.sim.scenario.from_dict`);
-    ``error_threshold`` None: the controller's default. ``leg_resolution`` (s): each leg
+    ``error_threshold`` None: the controller's default; ``recovery``: the tilt recovery in
+    the legs :data:`FLAT_LEGS` of each step. ``leg_resolution`` (s): each leg
     duration rounded to a multiple of it (0.001: whole 1 ms control steps, so that the period
     is a whole number of them, as the stroboscopic map of :mod:`tiltbot_mj.studies.stroboscopic` needs);
     None: the durations as designed."""
@@ -311,6 +321,7 @@ def scenario_dict(
             )
         dur = [round(round(x / leg_resolution) * leg_resolution, 9) for x in dur]
     legs = [k for k in STABLE_LEGS] + [k + LEGS_PER_STEP for k in STABLE_LEGS]
+    flat = [k for k in FLAT_LEGS] + [k + LEGS_PER_STEP for k in FLAT_LEGS]
     return {
         "name": "walk",
         "description": (
@@ -326,6 +337,7 @@ def scenario_dict(
             "double_support": "com",
             "correction_legs": sorted(legs),
             "error_threshold": error_threshold,
+            "recovery_legs": sorted(flat) if recovery else None,
         },
         "trajectory": {
             "poses": [list(map(float, b)) for b in poses],
@@ -349,6 +361,7 @@ __all__ = [
     "touchdown_times",
     "MIN_STANCE",
     "STABLE_LEGS",
+    "FLAT_LEGS",
     "LEGS_PER_STEP",
     "to_toml",
     "H_FOOT",

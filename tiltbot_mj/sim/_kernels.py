@@ -69,7 +69,7 @@ def control_row(k, tk, kind, foot, stable, last, max_speed2, adr, dims, info):
     M = _f8(adr, A_MASS, (nv, nv))
     cfg = _f8(adr, A_CFG, (dims[D_NCFG],))
     traj = _f8(adr, A_TRAJ, (dims[D_NTRAJ],))
-    tbuf = _f8(adr, A_TBUF, (16,))
+    tbuf = _f8(adr, A_TBUF, (ck.TBUF_SIZE,))
     bias = _f8(adr, A_BIAS, (nv,))
     qpos = _f8(adr, A_QPOS, (nq,))
     qvel = _f8(adr, A_QVEL, (nv,))

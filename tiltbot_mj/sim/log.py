@@ -9,7 +9,8 @@ One row per control step (at most 1 ms apart). Arrays:
 ``tau``            (N, 5)    joint torques applied from this row until the next, N m
 ``z``              (N,)      contact mode 0..6; -1 for double support (both feet touch)
 ``zmp``            (N,)      measured ZMP, world x in m; NaN where undefined
-``filter_active``  (N,)      the ZMP filter replaced the nominal accelerations
+``filter_active``  (N,)      the correction replaced the nominal accelerations: the ZMP
+                             filter (z = 2, 5) or the tilt recovery (a tilted mode)
 ``zmp_bounds``     (N, 2)    security interval [b_lower, b_upper], world x; NaN where undefined
 =================  ========  ==========================================================
 """

@@ -231,7 +231,7 @@ def _zmp_panel(ax_z, log, t):
         ax_z.plot(t, bounds[:, 1], color="tab:blue", lw=1.0, ls="--", label="b^* (upper bound)")
         ax_z.plot(t, zmp, color="k", lw=1.2, label="ZMP (measured)")
     handles, labels = ax_z.get_legend_handles_labels()
-    handles.append(Patch(color="0.6", alpha=0.35, label="filter active"))
+    handles.append(Patch(color="0.6", alpha=0.35, label="correction active"))
     ax_z.legend(
         handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False
     )

@@ -19,7 +19,8 @@ Sections (SI units, angles in rad)::
                   noise, noise_qd: std of Gaussian perturbations of beta and beta_dot, drawn
                   from ``numpy.random.default_rng(seed)`` (``--seed``)
     [control]     kp, kd, torque_limit, correction, margin, variant ("all" | "ankle"),
-                  error_threshold (the keyword arguments of ``control.Controller``)
+                  error_threshold, double_support, correction_legs, recovery_legs,
+                  recovery_kp, recovery_kd (the keyword arguments of ``control.Controller``)
     [trajectory]  offset (5), amplitude, frequency, phase ((5,) or (5, K); frequency and
                   phase also a scalar), t_start, t_end (a ``CosineTrajectory``); or key poses:
                   poses (K+1, 5), durations (K,), loop_from (a ``CosineBlendTrajectory``)
@@ -129,6 +130,17 @@ class ControlConfig:
     correction_legs: list | None = _f(
         None, shape=((None,),), doc="key-pose legs in which the filter may act (none: all)"
     )
+    recovery_legs: list | None = _f(
+        None,
+        shape=((None,),),
+        doc="key-pose legs in which a tilt of the stance foot is undone (none: nowhere)",
+    )
+    recovery_kp: float | None = _f(
+        None, positive=True, doc="tilt recovery's gain on the tilt, 1/s^2 (none: the default)"
+    )
+    recovery_kd: float | None = _f(
+        None, positive=True, doc="tilt recovery's gain on its rate, 1/s (none: the default)"
+    )
 
 
 @dataclasses.dataclass
@@ -234,8 +246,10 @@ class Scenario:
             kw["error_threshold"] = c.error_threshold
         if c.double_support != "last":
             kw["double_support"] = c.double_support
-        if c.correction_legs is not None:
-            kw["correction_legs"] = [int(k) for k in c.correction_legs]
+        # leg lists as given: the controller rejects what is not a leg index (e.g. 0.5)
+        for key in ("correction_legs", "recovery_legs", "recovery_kp", "recovery_kd"):
+            if getattr(c, key) is not None:
+                kw[key] = getattr(c, key)
         return kw
 
 

@@ -197,7 +197,7 @@ def run_page(directory: pathlib.Path) -> str:
             ("simulated time (s)", s.get("simulated_time")),
             ("stance changes (steps)", s.get("stance_changes")),
             ("distance of the hip (m)", s.get("distance")),
-            ("ZMP filter active (share of steps)", s.get("filter_active_fraction")),
+            ("correction active (share of steps)", s.get("filter_active_fraction")),
             ("final mode z", MODE_LABELS.get(s.get("final_z"), s.get("final_z"))),
             ("seed", s.get("seed")),
             ("physics steps", s.get("steps")),

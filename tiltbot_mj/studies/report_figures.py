@@ -245,7 +245,7 @@ def _zmp_panel(fig: go.Figure, log: RolloutLog, t: np.ndarray) -> None:
             y=_f32(np.asarray(log.zmp)[active]),
             mode="markers",
             marker=dict(color="#999999", size=3),
-            name="filter active",
+            name="correction active",
         ),
         row=2,
         col=1,

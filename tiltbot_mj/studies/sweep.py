@@ -47,7 +47,8 @@ Metrics of a rollout (:func:`metrics`):
 - ``zmp_margin``: the smallest distance of the ZMP inside the security interval
   [b_lower, b_upper] over the rows where both are defined, m; negative when the ZMP left it,
   NaN when there was no stable contact;
-- ``filter_active_fraction``: share of control steps in which the ZMP filter acted;
+- ``filter_active_fraction``: share of control steps in which the correction acted (the ZMP
+  filter, or the tilt recovery where the scenario has one);
 - ``wall_s``: wall-clock seconds of the rollout in its worker.
 """
 
