@@ -47,6 +47,26 @@ def _files(tmp: pathlib.Path) -> dict:
 
 # (id, argv after the command with {tmp} for the case directory, words in the message)
 RUN_EXTRA = [
+    (
+        "recovery-leg-fraction",
+        ["stepover", "--set", "control.recovery_legs=[9.5]"],
+        "recovery_legs must be non-negative integers",
+    ),
+    (
+        "correction-leg-fraction",
+        ["walk", "--set", "control.correction_legs=[1.5]"],
+        "correction_legs must be non-negative integers",
+    ),
+    (
+        "recovery-kp-zero",
+        ["stepover", "--set", "control.recovery_kp=0"],
+        "control.recovery_kp must be positive",
+    ),
+    (
+        "recovery-without-legs",
+        ["stand", "--set", "control.recovery_legs=[0]"],
+        "recovery_legs needs a key-pose trajectory",
+    ),
     ("model-fifo", ["stand", "--model", "{tmp}/fifo.xml"], "is not a file"),
     ("model-missing-site", ["stand", "--model", "{tmp}/nosite.xml"], "missing sites opp_edge_pos"),
     ("model-via-set", ["stand", "--set", "sim.model={tmp}/notxml.xml"], "is not XML"),

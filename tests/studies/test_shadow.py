@@ -342,11 +342,14 @@ def test_walk_misses_carry_causes_that_the_states_bear_out(model):
     - where an edge the rigid model keeps leaves MuJoCo's contact and comes back, it comes
       back within the time named, no higher than named, and the rigid edge carries the load;
     - a light edge let go at the filter's bound: :func:`check_light_edge`."""
+    from tiltbot_mj.motions import designs
     from tiltbot_mj.sim import scenario
 
-    # the walk without its tilt recovery: its first 2.8 s have a miss of each kind (with the
-    # recovery, the whole corrected walk has no edge that leaves and comes back)
-    sc = scenario.load("walk", ["sim.duration=2.8", "control.recovery_legs=[]"])
+    # the walk without its tilt recovery (lift in 0.22 s): its first 2.8 s have a miss of each
+    # kind (the shipped walk, with it, has no edge that leaves and comes back)
+    d = designs.walk_dict(dict(lift_time=0.15), recovery=False)
+    d["sim"]["duration"] = 2.8
+    sc = scenario.from_dict(d)
     case = dataclasses.replace(validate.load_case(model, sc), name="walk")
     res = shadow.shadow_case(model, case)
     mj, runs = res["_runs"]
