@@ -92,9 +92,8 @@ def foot_tilt(foot, qvel, site_xpos, i0, i1):
 def recover(foot, right, M, bias, Jc, jd, qvel, site_xpos, i0, i1, kp, kd, vn, v):
     """The tilt recovery into ``v`` (5,): the joint accelerations closest to ``vn`` (5,) that
     give the foot tilted on its edge (``right``: the one with the larger world x; rows
-    ``Jc, jd``) the
-    angular acceleration ``-kp (phi - phi_t) - kd phi'`` back to flat, ``phi_t`` the flat pose
-    passed by RECOVERY_OVERSHOOT, so that the foot lands (:func:`foot_tilt`,
+    ``Jc, jd``) the angular acceleration ``-kp (phi - phi_t) - kd phi'`` back to flat,
+    ``phi_t`` the flat pose passed by RECOVERY_OVERSHOOT, so that the foot lands (:func:`foot_tilt`,
     :func:`edge_coefficients`; the pseudoinverse of one row, as the filter's (10)). A
     correction that would take more than RECOVERY_UNLOAD of the edge's vertical force ``f_y``
     away is scaled back to that. Returns whether it acted: not when the nominal accelerations

@@ -235,7 +235,7 @@ class Controller:
         of the tilting avoidance controller must be restricted to time ranges, where tilting is
         not wanted").
       recovery_legs: ``None`` (no tilt recovery) or the legs of a key-pose trajectory in which
-        a tilt of the stance foot is undone (module docstring, "Tilt recovery"); like the
+        a tilt of the stance foot is undone (:mod:`tiltbot_mj.control.recovery`); like the
         filter, it acts only with ``correction`` on and ``||e||`` under the threshold.
       recovery_kp, recovery_kd: its gains on the foot's tilt, 1/s^2 and 1/s.
 
@@ -417,7 +417,8 @@ class Controller:
         if self._traj[0] == 0.0:  # a trajectory the kernel does not know: evaluate it here
             tb = self._tbuf
             tb[0:5], tb[5:10], tb[10:15] = traj(t)
-            leg = traj.leg_at(t)[0] if hasattr(traj, "leg_at") else None
+            listed = self.correction_legs is not None or self.recovery_legs is not None
+            leg = traj.leg_at(t)[0] if listed else None
             tb[15] = float(self.correction_legs is None or leg in self.correction_legs)
             tb[16] = float(self.recovery_legs is not None and leg in self.recovery_legs)
         M = self._M
