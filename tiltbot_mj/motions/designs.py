@@ -102,7 +102,7 @@ LEG_RESOLUTION = 0.001  # s: legs in whole control steps (the stroboscopic map n
 WALK_MARGIN = 0.02
 WALK_ERROR_THRESHOLD = 1e6
 # The tilt recovery in the swing legs (gait.FLAT_LEGS), per shipped walk: WALK's corrected runs
-# succeed with it in 96 % of 150 MuJoCo variants (65-71 % without: docs/motions.md);
+# succeed with it in 142 of 150 MuJoCo variants (106 without: docs/motions.md);
 # WALK_FLIGHTLESS keeps without it, because in MuJoCo it turns its period-1 orbit (angles one
 # period apart within 6e-14 rad) into a period-2 one (0.11 rad apart), for no robustness it
 # lacks (60 / 60 and 57 / 60 with correction, MuJoCo / hybrid).
