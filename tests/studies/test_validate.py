@@ -382,6 +382,26 @@ def test_the_shortest_time_constant_leaves_out_the_variant_mujoco_cannot_take(mo
     assert label != "timeconst x0.5"
 
 
+def test_a_longer_timestep_runs_the_controller_at_that_step():
+    """At a 2 ms step the controller runs every 2 ms (``control_step``), so that each row is
+    at its own clock time: the flight's rows lie on the 1 ms run's at the same times (MuJoCo's
+    first-order integrator parts them by ~1e-3); a control step that is no whole number of
+    timesteps, which would put 2 ms of physics on a 1 ms clock, is an error."""
+    model = tiltbot_mj.load_model()
+    coarse = validate.set_contact(model, timestep=0.002)
+    assert validate.control_step(coarse) == 0.002 and validate.control_step(model) == 0.001
+    case = validate.load_case(model, "flight")
+    fine = validate.run_mujoco(model, case, validate.control_step(model))
+    run = validate.run_mujoco(coarse, case, validate.control_step(coarse))
+    assert np.allclose(np.diff(run["t"]), 0.002)
+    k = np.searchsorted(fine["t"], run["t"] - 1e-9)
+    assert np.abs(run["q"] - fine["q"][k]).max() < 0.01
+    with pytest.raises(ValueError, match="no multiple"):
+        validate.run_mujoco(coarse, case, 0.001)
+    r = validate.validate(model, ["flight"], timestep=0.002)["scenarios"][0]
+    assert r["agrees"] and r["q_rms"] < 0.01
+
+
 @pytest.mark.parametrize(
     "args, word",
     [

@@ -223,7 +223,8 @@ def shadow(
 ) -> dict:
     """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
     ``model`` (default: the packaged one) with its ``timestep`` and contact ``timeconst``
-    changed when given: ``{"scenarios": [shadow_case(...), ...]}``. With ``baseline`` (a
+    changed when given, the controller every :func:`validate.control_step`:
+    ``{"scenarios": [shadow_case(...), ...]}``. With ``baseline`` (a
     contact time constant, s) each case also gets ``"baseline"``: the rates of MuJoCo at that
     time constant as the predictor (:func:`tiltbot_mj.studies.shadow_self.rates`)."""
     from tiltbot_mj.model.mjcf import load_model, set_contact
@@ -236,12 +237,17 @@ def shadow(
         validate.check_inputs([], None, baseline)
         model_b = set_contact(model, timeconst=baseline)
     am = validate.dynamics_model(model)[0] if am is None else am
+    cdt = validate.control_step(model)
     out = []
     for sc in cases(names):
         case = load_case(model, sc)
-        r = shadow_case(model, case, am=am, lead=lead, hybrid_options=hybrid_options)
+        r = shadow_case(
+            model, case, am=am, lead=lead, control_dt=cdt, hybrid_options=hybrid_options
+        )
         if baseline is not None:
-            r["baseline"] = shadow_self.rates(model_b, case, r["_runs"][0], lead=lead)
+            r["baseline"] = shadow_self.rates(
+                model_b, case, r["_runs"][0], lead=lead, control_dt=cdt
+            )
         out.append(r)
     return {"scenarios": out}
 

@@ -28,22 +28,21 @@ same instant), and MuJoCo's soft contact stretches it over about one contact tim
 threshold alone keeps it in one run and drops it in the other. Double support keeps its own
 rule.
 
-Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` and the soft-gain
-drop ``drop_edge_soft`` (``SOFT_CASE``, its PD law :func:`joint_pd`) (``CASE_NAMES``, the
-contact-transition cases) and the motions ``stepover`` and ``walk`` (``MOTION_CASES``; run
-on whatever the scenario files contain) with their ``control.Controller`` (one instance per
-engine; the controller reads only the state and z). ``CASE_DURATIONS`` sets the run time of a
-case where it differs from its scenario file (with the reason next to it).
+Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` and the
+soft-gain drop ``drop_edge_soft`` (``SOFT_CASE``, its PD law :func:`joint_pd`) (``CASE_NAMES``),
+and the motions ``stepover`` and ``walk`` (``MOTION_CASES``, as the scenario files have them)
+with their ``control.Controller`` (one per engine; it reads only the state and z).
+``CASE_DURATIONS``: a case's run time where it differs from its scenario file (and why).
 
 Compared window: each case is compared up to MuJoCo's *reproducibility horizon*
 (:func:`horizon`): the first time at which MuJoCo rerun with its contact time constant halved
 or doubled, or its timestep halved, disagrees with itself by the agreement tolerances. Past it
 the motion is decided by the soft contact's parameters, not by the rigid-body physics both
 engines share. The basic cases reproduce over their whole run (the soft-gain drop up to its
-second landing, 0.253 s); MuJoCo's motions stop
-reproducing themselves early, at a foot landing nearly flat after the stepover's hop and after
-the walk's first roll-down (docs/validation.md). ``use_horizon=False``
-(``--whole-run``) compares the whole run.
+second landing, 0.253 s); MuJoCo's motions stop reproducing themselves early, at a foot
+landing nearly flat after the stepover's hop and after the walk's first roll-down
+(docs/validation.md). ``use_horizon=False`` (``--whole-run``) compares the whole run. The
+controller runs every :func:`control_step` in both engines (every 2 ms at a 2 ms step).
 
 Transition times: the hybrid's are exact event times; MuJoCo's are row times, except that a
 touchdown is located between rows by the landing edge's height (:func:`segments`).
@@ -217,7 +216,9 @@ def run_mujoco(
 
     m = model
     d = mujoco.MjData(m)
-    nstep = max(1, int(round(control_dt / m.opt.timestep)))
+    nstep = int(round(control_dt / m.opt.timestep))
+    if nstep < 1 or abs(nstep * m.opt.timestep - control_dt) > 1e-9:  # rows on the clock
+        raise ValueError(f"control step {control_dt:g} s is no multiple of {m.opt.timestep:g} s")
     q0, qd0, t0, duration, torque = restart or (case.q0, case.qd0, 0.0, case.duration, None)
     d.qpos[:], d.qvel[:] = q0, qd0
     torque = case.make_torque() if torque is None else torque
@@ -512,7 +513,7 @@ def validate(
     *,
     timestep=None,
     timeconst=None,
-    control_dt=0.001,
+    control_dt=None,
     am=None,
     hybrid_options=None,
     durations=None,
@@ -525,6 +526,7 @@ def validate(
       model: compiled tiltbot model (default: the packaged one).
       names: case names (``ALL_CASES``) or ``scenario.Scenario`` objects.
       timestep, timeconst: MuJoCo timestep and contact solref time constant (default: model's).
+      control_dt: the controller's step in both engines, s (default :func:`control_step`).
       am: rigid-body model for the hybrid engine (default: :func:`dynamics_model`).
       durations: optional ``{name: seconds}`` overriding the scenarios' durations.
       use_horizon: compare each case up to MuJoCo's reproducibility horizon (:func:`horizon`)
@@ -550,6 +552,7 @@ def validate(
     if am is None:
         am, dyn = dynamics_model(model)
     m = set_contact(model, timestep=timestep, timeconst=timeconst)
+    control_dt = control_step(m, control_dt)
     opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
     out, kept = [], {}
     for name in names:
@@ -595,6 +598,11 @@ def validate(
     return {"scenarios": out, "traces": kept} if traces else {"scenarios": out}
 
 
+def control_step(model: mujoco.MjModel, control_dt: float | None = None) -> float:
+    """The controller's step, s: ``control_dt``, else 1 ms or the timestep if longer."""
+    return float(control_dt) if control_dt is not None else max(0.001, float(model.opt.timestep))
+
+
 def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None:
     """Raise ValueError (one line naming the problem and the fix) for an unknown case name or a
     timestep, time constant or control step that is not a positive finite number of seconds."""
@@ -606,7 +614,7 @@ def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None
         ("--timeconst", timeconst),
         ("control_dt", control_dt),
     ):
-        if v is None and label != "control_dt":
+        if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
             raise ValueError(f"{label} must be a positive number of seconds, got {v!r}")
