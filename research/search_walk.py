@@ -4,7 +4,8 @@
                                   [--branch knee-forward|default] [--perturb 4] [--scale S]
 
 For each design (six ``tiltbot_mj.gait.WalkParams`` drawn uniformly from the box ``BOX``; with
-``--scale S`` instead every numeric parameter of the shipped design, ``tiltbot_mj.motions.designs.WALK``,
+``--scale S`` instead every numeric parameter of the design it found,
+``tiltbot_mj.motions.designs.WALK_SLOW_LIFT`` (the walk shipped before the quicker lift),
 moved by a uniform factor in ``1 +- S``), it
 runs the walk in MuJoCo and in the hybrid engine, with and without correction, for
 ``--duration`` s. The paper's result is kept when:
@@ -25,7 +26,8 @@ fall time, steps, distance), the count of perturbations that behaved the same, t
 phase and the residual. Leg durations are rounded to whole milliseconds, so that the period
 is a whole number of control steps.
 
-The designs are built without the tilt recovery (``walk_dict(..., recovery=False)``), as
+The designs are built on ``WALK_SLOW_LIFT`` (parameters not drawn come from it) without the
+tilt recovery (``walk_dict(..., recovery=False)``), as
 they were when the search was run.
 """
 
@@ -60,7 +62,7 @@ paper_result = evaluation.walk_paper_result
 
 def design(params: dict, branch, duration=None) -> dict:
     """The walk scenario (a dict) of ``params`` on ``branch``, legs in whole milliseconds."""
-    d = designs.walk_dict(dict(params, start_guess=branch), recovery=False)
+    d = designs.walk_dict(dict(params, start_guess=branch), designs.WALK_SLOW_LIFT, recovery=False)
     if duration is not None:
         d["sim"]["duration"] = float(duration)
     return d
@@ -143,7 +145,7 @@ def main(argv=None):
         ]
     else:
         base = {
-            f.name: getattr(gait.WalkParams(**designs.WALK), f.name)
+            f.name: getattr(gait.WalkParams(**designs.WALK_SLOW_LIFT), f.name)
             for f in dataclasses.fields(gait.WalkParams)
             if f.name != "start_guess"
         }

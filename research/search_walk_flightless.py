@@ -54,7 +54,8 @@ of ``local --seed 3`` around the one design that ``box --seed 1`` kept (about 25
 on 2 cores); fresh studies with other seeds (``tiltbot robustness walk_flightless --engine both
 --variants 30 --seed 11``) measure it (docs/motions.md).
 
-The designs are built without the tilt recovery (``walk_dict(..., recovery=False)``), as
+The designs are built on ``designs.WALK_SLOW_LIFT`` (the walk shipped when the searches ran;
+parameters not drawn come from it) without the tilt recovery (``walk_dict(..., recovery=False)``), as
 they were when the search was run.
 """
 
@@ -132,7 +133,7 @@ def flights(t, z) -> tuple[int, float]:
 
 def outcome(params: dict, engine: str, correction: bool, duration: float) -> tuple:
     """``(flights, longest flight, steps, fell, fall time)`` of one run of the design."""
-    d = designs.walk_dict(params, recovery=False)
+    d = designs.walk_dict(params, designs.WALK_SLOW_LIFT, recovery=False)
     d["sim"]["duration"] = float(duration)
     d["control"]["correction"] = bool(correction)
     log = rollout.run(_model(), scenario.from_dict(d), engine=engine)
@@ -144,7 +145,7 @@ def outcome(params: dict, engine: str, correction: bool, duration: float) -> tup
 def window_agreement(params: dict) -> dict:
     """``tiltbot validate``'s comparison of the walk design ``params`` over its first 1.6 s
     (up to MuJoCo's horizon): ``agrees``, ``window`` (s), both engines' modes, ``gap_ms``."""
-    d = designs.walk_dict(params, recovery=False)
+    d = designs.walk_dict(params, designs.WALK_SLOW_LIFT, recovery=False)
     d["sim"]["duration"] = 1.6
     try:
         r = validate.validate(_model(), [scenario.from_dict(d)])["scenarios"][0]
@@ -180,7 +181,7 @@ def default_runs(params: dict) -> dict:
     ``steps``, the longest flight (s), :func:`contact_quality` and, in MuJoCo, ``drift`` (the
     largest change of alpha and beta1..5 over one period in the last four, rad); without
     correction the fall time (``None``: no fall)."""
-    d = designs.walk_dict(params, recovery=False)
+    d = designs.walk_dict(params, designs.WALK_SLOW_LIFT, recovery=False)
     period = float(sum(d["trajectory"]["durations"]))
     out = {}
     for engine in ("mujoco", "hybrid"):
@@ -221,7 +222,7 @@ def screen(params: dict):
 def clean_row(params: dict) -> dict:
     """The ``clean`` stage's row of one design (module docstring)."""
     try:
-        d = designs.walk_dict(params, recovery=False)
+        d = designs.walk_dict(params, designs.WALK_SLOW_LIFT, recovery=False)
     except ValueError:  # a key pose out of reach
         return {"kept": False, "why": "pose"}
     period = float(sum(d["trajectory"]["durations"]))
@@ -265,7 +266,7 @@ def plan_row(params: dict) -> dict:
     the stable single-support legs 0, 1 and 5 passes a sole edge at most; < 0 inside)."""
     from tiltbot_mj.motions import feasibility
 
-    d = designs.walk_dict(params, recovery=False)
+    d = designs.walk_dict(params, designs.WALK_SLOW_LIFT, recovery=False)
     sc = scenario.from_dict(d)
     rows = feasibility.leg_table(_model(), sc.trajectory_obj(), samples=15)[: gait.LEGS_PER_STEP]
     single = [r for r in rows if r["stance"] != "both"]
@@ -274,7 +275,7 @@ def plan_row(params: dict) -> dict:
         for r in single
         if r["leg"] in (0, 1, 5)
     ]
-    p = gait.WalkParams(**{**designs.WALK, **params})
+    p = gait.WalkParams(**{**designs.WALK_SLOW_LIFT, **params})
     return {
         "heel": round(gait.reach_heel_clearance(p), 4),
         "min_load": round(feasibility.least_load(rows), 3),
@@ -331,7 +332,11 @@ def study_successes(toml_text: str, variants: int, seed: int) -> dict:
 
 def score(params: dict, variants: int, seed: int) -> dict:
     """:func:`study_successes` of the walk design ``params``."""
-    return study_successes(gait.to_toml(designs.walk_dict(params, recovery=False)), variants, seed)
+    return study_successes(
+        gait.to_toml(designs.walk_dict(params, designs.WALK_SLOW_LIFT, recovery=False)),
+        variants,
+        seed,
+    )
 
 
 # the order in which ``local`` draws the parameters

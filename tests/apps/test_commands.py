@@ -400,13 +400,16 @@ def test_analyze_walk_finds_a_converged_stable_fixed_point(walk_analysis, model)
     assert r["engine"] == "hybrid" and r["converged"] is True and r["stable"] is True
     assert r["residual"] < 1e-9
     assert r["newton"] and r["newton"][-1][1] == r["residual"]  # refined by Newton
-    assert r["residual"] < 1e-3 * r["approach"][-1]
+    # Newton shrinks the approach's residual a thousandfold, or down to round-off (1e-13)
+    assert r["residual"] < r["approach"][-1]
+    assert r["residual"] < max(1e-3 * r["approach"][-1], 1e-13)
     # the verdict from the numbers: |lambda| < 1, and the moduli at eps and eps/4 agree
     lam = np.array(r["floquet_multipliers"])
     moduli = np.hypot(lam[:, 0], lam[:, 1])
     np.testing.assert_allclose(moduli, r["moduli"], rtol=1e-12, atol=0)
     assert moduli.max() < 1.0
-    np.testing.assert_allclose(r["moduli_eps4"][0], moduli[0], rtol=1e-3)
+    # (the finite differences' noise is ~1e-7 of the Jacobian's unit scale)
+    np.testing.assert_allclose(r["moduli_eps4"][0], moduli[0], rtol=1e-3, atol=1e-6)
     # P(x*) = x*: one period of the hybrid closed loop from the reported fixed point
     sc = scenario.load("walk")
     sm = stroboscopic.StroboscopicMap(model, sc, r["phase"], cycle=r["cycles"])

@@ -345,9 +345,9 @@ def test_walk_misses_carry_causes_that_the_states_bear_out(model):
     from tiltbot_mj.motions import designs
     from tiltbot_mj.sim import scenario
 
-    # the walk without its tilt recovery (lift in 0.22 s): its first 2.8 s have a miss of each
-    # kind (the shipped walk, with it, has no edge that leaves and comes back)
-    d = designs.walk_dict(dict(lift_time=0.15), recovery=False)
+    # the walk shipped before, without its tilt recovery (lift in 0.22 s): its first 2.8 s have
+    # a miss of each kind (the shipped walk has no edge that leaves and comes back)
+    d = designs.walk_dict(design=designs.WALK_SLOW_LIFT, recovery=False)
     d["sim"]["duration"] = 2.8
     sc = scenario.from_dict(d)
     case = dataclasses.replace(validate.load_case(model, sc), name="walk")

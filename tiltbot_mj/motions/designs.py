@@ -60,13 +60,30 @@ STEPOVER_MARGIN = 0.019366  # m, the ZMP filter's security margin (tuned with th
 STEPOVER_HOLD_AFTER = 2.4  # s simulated after the swing ends (the landing is just before it)
 STEPOVER_ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
 
+# The hopping walk (scenario walk), found by research/search_walk_lift.py around WALK_SLOW_LIFT
+# with the lift of the old foot (legs 5 and 11) in 0.207 s instead of 0.22: the quicker lift
+# makes the uncorrected walk fall on floors where the slower one slides and keeps walking, and
+# of the designs drawn it is one whose hybrid orbit stays period-1 (docs/motions.md).
 WALK = dict(
+    time_scale=1.4882,
+    swing_time=0.2215,
+    com_start=-0.0587,
+    back=0.1721,
+    lift=0.0378,
+    tilt_time=0.1882,
+    lift_time=0.1391,
+    start_guess=gait.KNEE_FORWARD,
+)
+# The hopping walk shipped before (research/search_walk.py; lift legs 0.22 s): the search's
+# centre, and the walk of the shadowing test that needs each kind of miss.
+WALK_SLOW_LIFT = dict(
     time_scale=1.4682,
     swing_time=0.2181,
     com_start=-0.0603,
     back=0.1789,
     lift=0.0392,
     tilt_time=0.1815,
+    lift_time=0.15,
     start_guess=gait.KNEE_FORWARD,
 )
 # The walk without flight (scenario walk_flightless, research/search_walk_flightless.py, both
@@ -96,13 +113,14 @@ LEG_RESOLUTION = 0.001  # s: legs in whole control steps (the stroboscopic map n
 # legs are excluded by control.correction_legs instead, and the landing's error spikes would
 # otherwise switch it off exactly when the stance foot starts to tilt unintentionally).
 # The margin can decide the walk's periodic orbit: with 2 cm the corrected walk settles onto
-# a period-1 orbit (hybrid stroboscopic map: largest Floquet multiplier 6e-3); an earlier
+# a period-1 orbit (hybrid stroboscopic map: largest Floquet multiplier 9e-5); an earlier
 # design with 5 cm never settled (one multiplier 9.4, the stance ankle rate, growing through
 # unplanned heel tilts) although it still walked 22 steps in MuJoCo.
 WALK_MARGIN = 0.02
 WALK_ERROR_THRESHOLD = 1e6
-# The tilt recovery in the swing legs (gait.FLAT_LEGS), per shipped walk: WALK's corrected runs
-# succeed with it in 142 of 150 MuJoCo variants (106 without: docs/motions.md);
+# The tilt recovery in the swing legs (gait.FLAT_LEGS), per shipped walk: WALK_SLOW_LIFT's
+# corrected runs succeeded with it in 142 of 150 MuJoCo variants (106 without), WALK's in 148
+# (docs/motions.md);
 # WALK_FLIGHTLESS keeps without it, because in MuJoCo it turns its period-1 orbit (angles one
 # period apart within 6e-14 rad) into a period-2 one (0.11 rad apart), for no robustness it
 # lacks (60 / 60 and 57 / 60 with correction, MuJoCo / hybrid).

@@ -48,12 +48,12 @@ step where a perturbed run changes the event structure; ``converged``: the modul
 and at ``eps / 4`` agree (:mod:`tiltbot_mj.studies.floquet`).
 
 Measured (walk.toml, hybrid engine, ``tiltbot analyze walk --json``): the corrected walk
-settles onto a period-1 orbit about five cycles after the standing start (section residuals
-0.53, 0.013, 0.022, 0.021, 0.0068, 4e-5, 2.5e-7), so the default section is that of the
+settles onto a period-1 orbit about four cycles after the standing start (section residuals
+0.57, 0.24, 1.3e-4, 4.5e-5, 4.1e-9, 3.9e-13, 2.2e-13); the default section is that of the
 seventh cycle (``cycles = HYBRID_CYCLES = 6``), its phase the middle of the longest flat
-stance of the reference foot (0.485 s). There the residual is 2.5e-7 before and 1.6e-13 after
-two chord-Newton steps; one multiplier is 6.0e-3 (mostly the stance ankle rate beta1_dot), the other
-nine are below 1.8e-8 (below 8.4e-8 at ``eps / 4``): stable. They are ~0 because the orbit
+stance of the reference foot (0.487 s). There the residual is 2.2e-13 before and 9.5e-15 after
+a chord-Newton step; one multiplier is 9.2e-5 (mostly the stance ankle rate beta1_dot), the
+other nine are below 2.4e-8 (below 3.7e-8 at ``eps / 4``): stable. They are ~0 because the orbit
 resets each period: the joints contract through the PD gains and the flat stance at the
 section leaves no free tilt. (An earlier gait, with a 5 cm margin, had one converged
 multiplier of 9.42, the ankle rate carried from step to step by unplanned heel tilts, and

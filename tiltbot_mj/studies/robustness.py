@@ -33,7 +33,7 @@ Each variant runs with the correction on and off (``--correction``) in each engi
 A diverged run is a failure, not an error. The rates are stated with 95 % Wilson score
 intervals, and with both engines the share of variants on whose outcome they agree.
 ``--split KEY=VALUE`` states them also for the variants whose drawn KEY is below VALUE and for
-the others (:func:`split_summary`; e.g. ``--split sim.mu=1.014``: floors that let the walk's
+the others (:func:`split_summary`; e.g. ``--split sim.mu=1.27``: floors that let the walk's
 lift slide, and those that do not).
 
 Outputs in ``--out`` (default ``runs/robustness-SCENARIO``): ``journal.jsonl`` (resumable
