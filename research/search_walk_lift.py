@@ -4,10 +4,10 @@
         [--workers 2]
 
 Each design moves the six parameters ``KEYS`` of ``designs.WALK_SLOW_LIFT`` (the walk shipped
-before, found by research/search_walk.py) by a uniform factor in ``1 +- rel``, and then sets ``lift_time`` so
-that the lift of the old foot (legs 5 and 11) lasts ``--lift`` seconds (the design before: 0.22
-s; research/walk_friction.py measured that a quicker lift makes the uncorrected walk fall on
-more floors). It runs the design's whole walk (``designs.walk_dict``, with the tilt recovery)
+before, found by research/search_walk.py) by a uniform factor in ``1 +- rel``, then sets
+``lift_time`` so that the lift of the old foot (legs 5 and 11) lasts ``--lift`` seconds (the
+design before: 0.22 s; research/walk_friction.py measured that a quicker lift makes the
+uncorrected walk fall on more floors). It runs the design's whole walk (``designs.walk_dict``, with the tilt recovery)
 in MuJoCo and in the hybrid engine, with and without correction, and keeps it when:
 
 - the corrected walk does not fall in either engine,
