@@ -61,8 +61,7 @@ def main(argv=None):
                 names,
                 timestep=ts,
                 timeconst=tc,
-                am=am,
-                control_dt=max(ts, 0.001),
+                am=am,  # the controller every validate.control_step: 1 ms, 2 ms at a 2 ms step
                 use_horizon=not args.whole,
             )
             for r in res["scenarios"]:
