@@ -115,7 +115,7 @@ def log_stage(h: float, cases) -> None:
                 f"MuJoCo {r['modes_mujoco']} rigid {r['modes_hybrid']}, largest gap {gap}"
             )
         model = load_model()
-        for name in ("stepover", "walk"):
+        for name in ("stepover_hopping", "walk"):
             sc = shadow.ShadowCase(name, True)
             try:
                 res = shadow.shadow_case(model, shadow.load_case(model, sc))
@@ -154,7 +154,8 @@ def control_stage(h: float) -> None:
         model = load_model()
         for corr in (True, False):
             log = rollout.run(
-                model, scenario.load("stepover", [f"control.correction={str(corr).lower()}"])
+                model,
+                scenario.load("stepover_hopping", [f"control.correction={str(corr).lower()}"]),
             )
             fall = f"falls at {log.fall_time:.3f} s" if log.fell else "no fall"
             print(f"h={h:g} stepover, correction {corr}: {fall}, final mode {int(log.z[-1])}")
@@ -166,7 +167,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("stage", choices=("log", "control"))
     ap.add_argument("--h", type=float, nargs="+", default=[math.nan, 0.0, 1e-4])
-    ap.add_argument("--cases", nargs="+", default=["stepover", "walk", "walk_flightless"])
+    ap.add_argument("--cases", nargs="+", default=["stepover_hopping", "walk", "walk_flightless"])
     a = ap.parse_args(argv)
     for h in a.h:
         if a.stage == "log":

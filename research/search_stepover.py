@@ -23,6 +23,7 @@ count on standard error.
 """
 
 import argparse
+import functools
 import json
 import multiprocessing
 import sys
@@ -34,8 +35,8 @@ from tiltbot_mj.sim import rollout
 from tiltbot_mj.studies import designs as evaluation
 
 FIXED = {"n_shift", "t_start"}
-POSES, TIMES = designs.STEPOVER_POSES, designs.STEPOVER_TIMES
-design = designs.stepover_dict
+POSES, TIMES = designs.STEPOVER_HOPPING["poses"], designs.STEPOVER_HOPPING["times"]
+design = functools.partial(designs.stepover_dict, design=designs.STEPOVER_HOPPING)
 outcomes = evaluation.stepover_outcomes
 paper_result = evaluation.stepover_paper_result
 agreement = evaluation.stepover_agreement

@@ -1,12 +1,13 @@
 """Seeded search for a stepover that shows the paper's result over the robustness family.
 
-    python research/search_stepover_robust.py box [--n 300] [--seed 1]
+    python research/search_stepover_robust.py box [--n 300] [--seed 1] [--agree MS]
     python research/search_stepover_robust.py local --around JSON [--n 14] [--seed 3]
                                            [--rel 0.04] [--variants 10] [--family-seed 7]
 
-``box``: the parameters of ``tiltbot_mj.motions.designs.STEPOVER_POSES`` and
-``STEPOVER_TIMES`` drawn uniformly from ``BOX`` (``hold_after``, the time simulated after the
-descent, set to 3 s there: the slower shift leaves less of the default 2.4 s), the others
+Both stages build on ``tiltbot_mj.motions.designs.STEPOVER_HOPPING`` (the design shipped before
+the one found from this box by ``research/search_stepover_wholerun.py``).
+``box``: the parameters of its poses and times drawn uniformly from ``BOX`` (``hold_after``, the
+time simulated after the descent, set to 3 s there: the slower shift leaves less of the default 2.4 s), the others
 (``n_shift``, ``t_start``, ``swing_time``, ``swing_lam``) kept. The box is the family of a slow
 weight shift (0.7-1.3 s in double support, where the shipped design shifts in 0.32 s and hops
 onto the new foot) and a slower lift and rise of the old foot.
@@ -14,9 +15,12 @@ A design is kept when at the model's defaults, in both engines, the corrected
 stepover succeeds by ``tiltbot robustness``'s rule (``stand-new``: flat on the new foot over the
 last 0.5 s, no fall) and the uncorrected one does not. Each kept design is one JSON line
 ``{"pose": ..., "time": ..., "flights": [MuJoCo, hybrid], "same_modes": [with, without],
-"gap_ms": [with, without]}``: the corrected runs' flights longer than 5 ms after the landing,
-whether the filtered mode sequences (``validate.segments``) are equal in the two engines and
-the largest transition gap between them (ms, ``null`` when the sequences differ).
+"gap_ms": [with, without], "fall": [MuJoCo, hybrid]}``: the corrected runs' flights longer than
+5 ms after the landing, whether the filtered mode sequences (``validate.segments``) are equal in
+the two engines and the largest transition gap between them (ms, ``null`` when the sequences
+differ), and the uncorrected runs' fall times (s, ``null``: no fall). ``--agree MS`` keeps only
+the designs whose uncorrected runs fall in both engines and whose sequences are equal with
+and without correction, every transition within MS ms (issue 16's whole-run target is 10).
 
 ``local``: ``--n`` designs around ``--around`` (a JSON object ``{"pose": ..., "time": ...}``,
 e.g. a line of ``box``; each parameter times ``1 + rel * U(-1, 1)``; the first design is
@@ -76,7 +80,7 @@ def _gap_ms(a, b):
 def screen(pose: dict, time: dict):
     """The kept design's JSON row (module docstring), or None."""
     try:
-        d = designs.stepover_dict(pose, time)
+        d = designs.stepover_dict(pose, time, design=designs.STEPOVER_HOPPING)
         logs = {}
         for engine, corr in (
             ("mujoco", True),
@@ -99,7 +103,23 @@ def screen(pose: dict, time: dict):
         g = _gap_ms(a, b)
         same.append(g is not None)
         gaps.append(g)
-    return {"pose": pose, "time": time, "flights": fl, "same_modes": same, "gap_ms": gaps}
+    falls = [
+        float(logs[e, False].fall_time) if logs[e, False].fell else None
+        for e in ("mujoco", "hybrid")
+    ]
+    return {
+        "pose": pose,
+        "time": time,
+        "flights": fl,
+        "same_modes": same,
+        "gap_ms": gaps,
+        "fall": falls,
+    }
+
+
+def agrees(row: dict, ms: float) -> bool:
+    """The uncorrected runs fall in both engines and the sequences agree within ``ms``."""
+    return None not in row["fall"] and all(g is not None and g <= ms for g in row["gap_ms"])
 
 
 def _screen_job(pt):
@@ -108,7 +128,8 @@ def _screen_job(pt):
 
 def score(pose: dict, time: dict, variants: int, seed: int) -> dict:
     """Successes with (+) and without (-) correction per engine over ``variants`` variants."""
-    return study_successes(motions.to_toml(designs.stepover_dict(pose, time)), variants, seed)
+    d = designs.stepover_dict(pose, time, design=designs.STEPOVER_HOPPING)
+    return study_successes(motions.to_toml(d), variants, seed)
 
 
 def _moved(base: dict, rng, rel: float) -> dict:
@@ -128,6 +149,9 @@ def main(argv=None):
     ap.add_argument("--rel", type=float, default=0.04)
     ap.add_argument("--variants", type=int, default=10)
     ap.add_argument("--family-seed", type=int, default=7)
+    ap.add_argument(
+        "--agree", type=float, default=None, metavar="MS", help="box: keep whole-run agreement"
+    )
     a = ap.parse_args(argv)
     box = a.stage == "box"
     n = a.n if a.n is not None else (300 if box else 14)
@@ -136,12 +160,12 @@ def main(argv=None):
         draws = []
         for _ in range(n):
             x = {k: round(float(rng.uniform(*BOX[k])), 4) for k in BOX}
-            pose = {k: v for k, v in x.items() if k in designs.STEPOVER_POSES}
+            pose = {k: v for k, v in x.items() if k in designs.STEPOVER_HOPPING["poses"]}
             draws.append((pose, {k: v for k, v in x.items() if k not in pose}))
         kept = 0
         with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
             for row in pool.imap(_screen_job, draws):
-                if row is not None:
+                if row is not None and (a.agree is None or agrees(row, a.agree)):
                     kept += 1
                     print(json.dumps(row), flush=True)
         print(f"{kept} of {n} designs kept", file=sys.stderr)
@@ -149,10 +173,10 @@ def main(argv=None):
     if a.around is None:
         ap.error('local needs --around JSON ({"pose": {...}, "time": {...}}, e.g. a box line)')
     base = json.loads(a.around)
-    pose0 = {**designs.STEPOVER_POSES, **base.get("pose", {})}
+    pose0 = {**designs.STEPOVER_HOPPING["poses"], **base.get("pose", {})}
     time0 = {
-        "hold_after": designs.STEPOVER_HOLD_AFTER,
-        **designs.STEPOVER_TIMES,
+        "hold_after": designs.STEPOVER_HOPPING["hold_after"],
+        **designs.STEPOVER_HOPPING["times"],
         **base.get("time", {}),
     }
     for i in range(n):

@@ -56,7 +56,7 @@ def main():
     model = tiltbot_mj.load_model()
     am = hybrid.analytic_model(model)
     mu = hybrid.friction_of(model)
-    case = validate.load_case(model, "stepover")
+    case = validate.load_case(model, "stepover_hopping")
     base = validate.run_mujoco(model, case)
     window, variant = validate.horizon(model, case, base)
     print(f"Reproducibility horizon: {window:.3f} s (MuJoCo with its {variant} differs)\n")

@@ -54,11 +54,11 @@ def random_designs(n: int, scale: float, seed: int) -> list:
     out = [[{}, {}]]
     for _ in range(n - 1):
         time = {
-            k: round(designs.STEPOVER_TIMES[k] * (1 + scale * rng.uniform(-1, 1)), 4)
+            k: round(designs.STEPOVER_HOPPING["times"][k] * (1 + scale * rng.uniform(-1, 1)), 4)
             for k in POST_LANDING_TIMES
         }
         pose = {
-            k: round(designs.STEPOVER_POSES[k] * (1 + scale * rng.uniform(-1, 1)), 4)
+            k: round(designs.STEPOVER_HOPPING["poses"][k] * (1 + scale * rng.uniform(-1, 1)), 4)
             for k in POST_LANDING_POSES
         }
         out.append([pose, time])
@@ -86,7 +86,7 @@ def main():
     fam = robustness.family("target", 2.0)
     with multiprocessing.get_context("spawn").Pool(a.workers) as pool:
         for pose, time in specs:
-            data = designs.stepover_dict(pose, time)
+            data = designs.stepover_dict(pose, time, design=designs.STEPOVER_HOPPING)
             variants = robustness.variant_assignments(
                 fam, a.variants, a.seed, data["sim"]["duration"]
             )

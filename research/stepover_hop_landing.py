@@ -63,7 +63,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dirs", nargs="+", metavar="DIR")
     ap.add_argument("--every", type=int, default=8, metavar="K")
-    ap.add_argument("--scenario", default="stepover", metavar="FILE")
+    ap.add_argument("--scenario", default="stepover_hopping", metavar="FILE")
     a = ap.parse_args(argv)
     rows = []
     for d in a.dirs:

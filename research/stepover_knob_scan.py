@@ -39,7 +39,7 @@ KNOBS = {
 
 def turned(knob: str, value: float) -> dict:
     """The shipped design's dict with ``knob`` set to ``value`` (module docstring)."""
-    d = designs.stepover_dict()
+    d = designs.stepover_dict(design=designs.STEPOVER_HOPPING)
     tr = d["trajectory"]
     if knob in ("leg6", "leg8"):
         dur = list(tr["durations"])

@@ -39,7 +39,7 @@ def overrides(p: dict) -> list[str]:
     """The ``--set`` assignments of design ``p`` (module docstring)."""
     from tiltbot_mj.sim import scenario
 
-    base = scenario.load("stepover")
+    base = scenario.load("stepover_hopping")
     poses = np.array(base.trajectory.poses, float)
     dur = list(base.trajectory.durations)
     for k in ("5", "6", "7", "8", "9"):
@@ -67,14 +67,14 @@ def evaluate(p: dict) -> dict:
     if _MODEL is None:
         _MODEL = load_model()
     ov = overrides(p)
-    sc = scenario.load("stepover", ov)
+    sc = scenario.load("stepover_hopping", ov)
     rows = feasibility.leg_table(_MODEL, sc.trajectory_obj(), samples=41)[7:12]
     out = {"least_load": round(min(r["opp"]["min_load"] for r in rows), 3)}
     if out["least_load"] < MIN_LOAD:
         return out
     for engine in ("mujoco", "hybrid"):
         for corr in (True, False):
-            s = scenario.load("stepover", ov + [f"control.correction={str(corr).lower()}"])
+            s = scenario.load("stepover_hopping", ov + [f"control.correction={str(corr).lower()}"])
             log = rollout.run(_MODEL, s, engine=engine)
             t, z = np.asarray(log.t), np.asarray(log.z)
             key = f"{engine}/{'corr' if corr else 'no-corr'}"

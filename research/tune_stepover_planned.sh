@@ -14,19 +14,19 @@ legs=(
 )
 case "$which" in
   all)
-    tiltbot tune stepover --robust 8 --engine both --family target --seed 5 --budget 160 \
+    tiltbot tune stepover_hopping --robust 8 --engine both --family target --seed 5 --budget 160 \
       --workers 2 --sigma 0.25 --min-load 0.2 --out tuned_stepover_planned.toml "${legs[@]}" \
       --param "trajectory.durations[10]=0.5:0.95" --param "trajectory.durations[11]=0.5:0.95" \
       --param "control.margin=0.015:0.025"
     ;;
   slow-swing)
-    tiltbot tune stepover --robust 8 --engine both --family target --seed 5 --budget 160 \
+    tiltbot tune stepover_hopping --robust 8 --engine both --family target --seed 5 --budget 160 \
       --workers 2 --sigma 0.25 --min-load 0.2 --out tuned_stepover_slow_swing.toml "${legs[@]}" \
       --param "trajectory.durations[10]=0.75:0.95" --param "trajectory.durations[11]=0.75:0.95" \
       --param "control.margin=0.015:0.025"
     ;;
   landing)
-    tiltbot tune stepover --robust 8 --engine both --family target --seed 5 --budget 120 \
+    tiltbot tune stepover_hopping --robust 8 --engine both --family target --seed 5 --budget 120 \
       --workers 2 --sigma 0.25 --min-load 0.2 --out tuned_stepover_landing.toml "${legs[@]}" \
       --param "control.margin=0.015:0.025"
     ;;

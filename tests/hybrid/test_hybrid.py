@@ -510,16 +510,16 @@ def test_sliding_sole_obeys_coulomb_and_sticks_at_rest(v0):
 
 @pytest.mark.slow
 def test_scenario_friction_setting_selects_sliding_or_sticking_contacts():
-    # sim.friction = "coulomb" (default): the stepover's landing on the new foot after its
-    # hop (3.06 s) has stick/slip switches; "stick" (the paper's assumption): none, the cone
-    # exits are only reported.
+    # sim.friction = "coulomb" (default): the hopping stepover's landing on the new foot after
+    # its hop (3.06 s) has stick/slip switches; "stick" (the paper's assumption): none, the
+    # cone exits are only reported.
     from tiltbot_mj.sim import rollout, scenario
 
     model = tiltbot_mj.load_model()
     logs = {
         f: rollout.run(
             model,
-            scenario.load("stepover", ["sim.duration=3.5", f'sim.friction="{f}"']),
+            scenario.load("stepover_hopping", ["sim.duration=3.5", f'sim.friction="{f}"']),
             engine="hybrid",
         )
         for f in ("coulomb", "stick")

@@ -216,8 +216,16 @@ def check_light_edge(x: dict, tr, mj: dict, model) -> None:
 
 @pytest.fixture(scope="module")
 def stepover_shadow(model):
-    """The whole stepover, with and without correction, shadowed (about 5 s)."""
-    return shadow.shadow(model, ["stepover"])
+    """The whole hopping stepover (``stepover_hopping``, the design shipped before, whose misses
+    are of every kind the causes name), with and without correction, shadowed (about 5 s)."""
+    am, cdt = validate.dynamics_model(model)[0], validate.control_step(model)
+    cases = [shadow.ShadowCase("stepover_hopping", c) for c in (True, False)]
+    return {
+        "scenarios": [
+            shadow.shadow_case(model, shadow.load_case(model, c), am=am, control_dt=cdt)
+            for c in cases
+        ]
+    }
 
 
 @pytest.mark.slow
@@ -290,11 +298,14 @@ def test_stepover_misses_carry_causes_that_the_states_bear_out(stepover_shadow, 
 def test_plot_of_a_case_with_misses(stepover_shadow, tmp_path):
     """The plot's panels around the misses are drawn (a PNG per case, not overwritten)."""
     paths = shadow_outputs.write_plots(tmp_path, stepover_shadow)
-    assert [p.name for p in paths] == ["shadow_stepover.png", "shadow_stepover_no-correction.png"]
+    assert [p.name for p in paths] == [
+        "shadow_stepover_hopping.png",
+        "shadow_stepover_hopping_no-correction.png",
+    ]
     for p in paths:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 20_000
     lines = shadow.report_lines(stepover_shadow)
-    assert lines[0].startswith("stepover ") and any(" miss t = " in s for s in lines)
+    assert lines[0].startswith("stepover_hopping ") and any(" miss t = " in s for s in lines)
 
 
 def test_mujoco_restarted_at_its_own_settings_predicts_its_own_run(model):
@@ -302,11 +313,12 @@ def test_mujoco_restarted_at_its_own_settings_predicts_its_own_run(model):
     settings has the reference's physics, so it predicts every filtered transition at its
     time, also those out of a double support that a restart starts inside (the uncorrected
     stepover has three; read without the reference's history, a restart there sees a double
-    support shorter than DOUBLE_SUPPORT_S and predicts the exchange of feet at the restart)."""
+    support shorter than DOUBLE_SUPPORT_S and predicts the exchange of feet at the restart;
+    the hopping stepover, the design shipped before)."""
     from tiltbot_mj.model.mjcf import set_contact
     from tiltbot_mj.studies import shadow_self
 
-    case = shadow.load_case(model, shadow.ShadowCase("stepover", False))
+    case = shadow.load_case(model, shadow.ShadowCase("stepover_hopping", False))
     mj = validate.run_mujoco(model, case)
     segs = validate.segments(mj["t"], mj["z"], edge_z=mj["edge_z"])
     from_ds = [i for i in range(1, len(segs)) if segs[i - 1][1] == -1]

@@ -349,17 +349,17 @@ def test_robust_bad_input_exits_2(tmp_path, capsys, extra, words):
 
 def test_min_load_steers_the_search_to_a_plan_without_take_off(monkeypatch, tmp_path):
     """With every rollout scored alike, --min-load is the only signal: the search slows the
-    stepover's second weight-shift and rise legs until no single-support leg asks for less
-    than 0.3 M g (read back from the written plan by tiltbot_mj.motions.feasibility)."""
+    hopping stepover's second weight-shift and rise legs until no single-support leg asks for
+    less than 0.3 M g (read back from the written plan by tiltbot_mj.motions.feasibility)."""
     monkeypatch.setattr(tune, "objective", lambda log, *a, **k: (0.0, {}))
     model = load_model()
-    start = tune.least_load(model, S.load("stepover"))
-    assert start < 0  # the shipped stepover plans take-offs (docs/motions.md)
-    assert tune.plan_penalty(model, S.load("stepover"), 0.3) == pytest.approx(
+    start = tune.least_load(model, S.load("stepover_hopping"))
+    assert start < 0  # the hopping stepover plans take-offs (docs/motions.md)
+    assert tune.plan_penalty(model, S.load("stepover_hopping"), 0.3) == pytest.approx(
         tune.PLAN_WEIGHT * (0.3 - start)
     )
     out = tmp_path / "feasible.toml"
-    argv = ["tune", "stepover", "--min-load", "0.3", "--budget", "40", "--seed", "2"]
+    argv = ["tune", "stepover_hopping", "--min-load", "0.3", "--budget", "40", "--seed", "2"]
     argv += ["--param", "trajectory.durations[6]=0.1:0.6"]
     argv += ["--param", "trajectory.durations[8]=0.1:0.6", "--out", str(out), "--quiet"]
     argv += ["--set", "sim.duration=3.2"]

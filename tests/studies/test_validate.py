@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 import tiltbot_mj
+from tiltbot_mj.sim import scenario
 from tiltbot_mj.studies import validate
 
 
@@ -320,12 +321,30 @@ def test_motions_in_both_engines_over_their_windows(motions):
         assert r["agrees"]
     # Pins (regression, not physics): the exact mode sequences of the shipped designs inside
     # their windows, so that a design or contact-setting change that moves them is noticed and
-    # re-judged. The stepover's window covers the swing foot's vertical landing (double support, -1)
-    # and the swing foot lifting back off (2), up to the stance foot's tilt before the hop; the
-    # walk's the exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5)
-    # and the toe tilt (4)
-    assert rows["stepover"]["modes_hybrid"] == [2, -1, 2]
+    # re-judged. The stepover's window covers the swing foot's landing (double support, -1) and
+    # the old foot's lift (5), up to the new foot's tilt before the take-off; the walk's the
+    # exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5) and the toe
+    # tilt (4)
+    assert rows["stepover"]["modes_hybrid"] == [2, -1, 5]
     assert rows["walk"]["modes_hybrid"] == [2, 6, 5, 4]
+
+
+@pytest.mark.slow  # the stepover in both engines
+@pytest.mark.parametrize("correction", [True, False])
+def test_the_stepover_has_the_same_modes_in_both_engines_over_its_whole_run(correction):
+    # Issue 16's target: at the model's defaults the shipped stepover goes through the same
+    # filtered modes in both engines over its whole run (no horizon), with and without
+    # correction, its transitions within 10 ms; with correction both stand, without it both
+    # fall.
+    sc = scenario.load("stepover", [f"control.correction={str(correction).lower()}"])
+    (r,) = validate.validate(names=[sc], use_horizon=False)["scenarios"]
+    assert r["window_s"] == pytest.approx(r["duration_s"])
+    both = (r["transitions_mujoco"], r["transitions_hybrid"])
+    assert r["modes_mujoco"] == r["modes_hybrid"], both
+    assert r["max_transition_gap_s"] <= 0.010, both
+    assert r["fell_mujoco"] == r["fell_hybrid"] == (not correction)
+    # the landing, the old foot's lift, the new foot's tilt, the take-off and its landing
+    assert len(r["modes_mujoco"]) >= 6
 
 
 def _cli(*args):

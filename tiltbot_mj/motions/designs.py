@@ -27,37 +27,79 @@ from __future__ import annotations
 from tiltbot_mj.motions import gait
 from tiltbot_mj.motions import stepover as motions
 
+# The shipped stepover: a slow weight shift in double support (1.59 s) onto a short step, the
+# landing foot pressed 6 mm into its plan so that it carries load from the touchdown, and one
+# planned take-off (the rise of the old foot, leg 8) before its swing. Found by
+# research/search_stepover_wholerun.py from a design of research/search_stepover_robust.py's
+# box: whole-run agreement of the two engines, then robustness too, in the objective; the tilt
+# recovery's gain (STEPOVER_RECOVERY_KP) and the swing's amplitude (a_hip, a_knee: x 0.7) set
+# by hand after it (docs/motions.md).
 STEPOVER_POSES = dict(
-    step=0.1148,
-    lift=0.0132,
-    press=0.0021,
+    step=0.0828,
+    lift=0.0204,
+    press=0.0061,
     swing_lam=0.7298,
     n_shift=2,
-    lam_tall=0.7793,
-    a_hip=0.0848,
-    a_knee=-0.2748,
-    hover=0.015,
+    lam_tall=0.7488,
+    a_hip=0.1455,
+    a_knee=-0.1223,
+    hover=0.0133,
 )
-# The legs after the landing (the weight shift, the old foot's lift and rise, its swing) and the
-# filter's security margin were tuned for robustness by `tiltbot tune stepover --robust 8
-# --engine both` (research/tune_stepover.sh, docs/motions.md); the descent was set to 0.18 s
-# (the tuner's 0.173 s gives a first touch whose double support lasts 20 ms, the filter's
-# threshold for an exchange of feet, so that MuJoCo read it differently at a 2 ms time constant).
 STEPOVER_TIMES = dict(
     swing_time=2.4742,
-    shift_time=0.316099,
-    lift_time=0.134373,
-    rise_time=0.158578,
-    osc_time=0.837736,
+    shift_time=1.5918,
+    lift_time=0.3315,
+    rise_time=0.1979,
+    osc_time=0.5235,
     t_start=0.2,
-    descent_time=0.18,
+    descent_time=0.2405,
 )
 # proportions of the weight-shift legs and of the swing's legs (dynamic_stepover_table)
-STEPOVER_LEG_WEIGHTS = dict(
-    shift_weights=(0.619335, 0.380665), osc_weights=(0.490872, 1.0, 0.995918)
+STEPOVER_LEG_WEIGHTS = dict(shift_weights=(0.4596, 0.5404), osc_weights=(0.490872, 1.0, 0.995918))
+STEPOVER_MARGIN = 0.019366  # m, the ZMP filter's security margin
+STEPOVER_HOLD_AFTER = 3.0  # s simulated after the swing ends (the landing is just before it)
+# 1/s^2, the tilt recovery's gain on the foot's tilt (control.recovery: 1600 by default): the
+# landing after the take-off rolls down flat within 3 ms in both engines (11 ms at 1600)
+STEPOVER_RECOVERY_KP = 2400.0
+STEPOVER = dict(
+    poses=STEPOVER_POSES,
+    times=STEPOVER_TIMES,
+    leg_weights=STEPOVER_LEG_WEIGHTS,
+    margin=STEPOVER_MARGIN,
+    hold_after=STEPOVER_HOLD_AFTER,
+    recovery_kp=STEPOVER_RECOVERY_KP,
 )
-STEPOVER_MARGIN = 0.019366  # m, the ZMP filter's security margin (tuned with the legs above)
-STEPOVER_HOLD_AFTER = 2.4  # s simulated after the swing ends (the landing is just before it)
+# The stepover shipped before (up to commit 8f55ab9; research/search_stepover.py, then its legs
+# after the landing and the margin tuned by research/tune_stepover.sh): a weight shift of
+# 0.32 s that hops onto the new foot, then rocking. Robust over the family too, but its
+# sequence of modes parts between the engines after 3.0 s; the studies that ran on it
+# (research/stepover_*.py, search_stepover.py) build on it, so that they reproduce.
+STEPOVER_HOPPING = dict(
+    poses=dict(
+        step=0.1148,
+        lift=0.0132,
+        press=0.0021,
+        swing_lam=0.7298,
+        n_shift=2,
+        lam_tall=0.7793,
+        a_hip=0.0848,
+        a_knee=-0.2748,
+        hover=0.015,
+    ),
+    times=dict(
+        swing_time=2.4742,
+        shift_time=0.316099,
+        lift_time=0.134373,
+        rise_time=0.158578,
+        osc_time=0.837736,
+        t_start=0.2,
+        descent_time=0.18,
+    ),
+    leg_weights=dict(shift_weights=(0.619335, 0.380665), osc_weights=(0.490872, 1.0, 0.995918)),
+    margin=0.019366,
+    hold_after=2.4,
+    recovery_kp=None,
+)
 STEPOVER_ERROR_THRESHOLD = 5000.0  # rad/s^2: the filter acts whenever in stable contact
 
 # The hopping walk (scenario walk), found by research/search_walk_lift.py around WALK_SLOW_LIFT
@@ -127,17 +169,32 @@ WALK_ERROR_THRESHOLD = 1e6
 WALK_RECOVERY = {"walk": True, "walk_flightless": False}
 
 
-def stepover_dict(pose_params: dict | None = None, time_params: dict | None = None) -> dict:
-    """The stepover scenario dict of the design ``STEPOVER_POSES``, ``STEPOVER_TIMES`` updated
-    by the given parameters."""
-    pp = {**STEPOVER_POSES, **(pose_params or {})}
-    tp = {**STEPOVER_TIMES, **STEPOVER_LEG_WEIGHTS, **(time_params or {})}
-    hold_after = tp.pop("hold_after", STEPOVER_HOLD_AFTER)
+def stepover_dict(
+    pose_params: dict | None = None, time_params: dict | None = None, design: dict | None = None
+) -> dict:
+    """The stepover scenario dict of ``design`` (default :data:`STEPOVER`; or
+    :data:`STEPOVER_HOPPING`) with its poses and times updated by the given parameters."""
+    des = STEPOVER if design is None else design
+    pp = {**des["poses"], **(pose_params or {})}
+    tp = {**des["times"], **des["leg_weights"], **(time_params or {})}
+    hold_after = tp.pop("hold_after", des["hold_after"])
     poses = motions.dynamic_stepover_poses(**pp)
     tr = motions.dynamic_stepover_table(poses, **tp)
     t_swing_end = (
         tp["t_start"] + tp["swing_time"] + (tp["descent_time"] if "hover" in poses else 0.0)
     )  # the table's own rule
+    control = {
+        "correction": True,
+        "margin": des["margin"],
+        "double_support": "com",
+        "error_threshold": STEPOVER_ERROR_THRESHOLD,
+        # the tilt recovery (control.Controller) in the swing of the old foot over the new
+        # one: the last three legs, after the rise, where the plan has the new foot flat
+        # and a landing on one of its edges is undone
+        "recovery_legs": list(range(len(tr["durations"]) - 3, len(tr["durations"]))),
+    }
+    if des.get("recovery_kp") is not None:
+        control["recovery_kp"] = float(des["recovery_kp"])
     return {
         "name": "stepover",
         "description": (
@@ -146,16 +203,7 @@ def stepover_dict(pose_params: dict | None = None, time_params: dict | None = No
         ),
         "sim": {"duration": round(t_swing_end + hold_after, 3)},
         "initial": {"q0": [0.0, 0.0, 0.0, *map(float, poses["start"])], "place": "ref_flat"},
-        "control": {
-            "correction": True,
-            "margin": STEPOVER_MARGIN,
-            "double_support": "com",
-            "error_threshold": STEPOVER_ERROR_THRESHOLD,
-            # the tilt recovery (control.Controller) in the swing of the old foot over the new
-            # one: the last three legs, after the rise, where the plan has the new foot flat
-            # and a landing on one of its edges is undone
-            "recovery_legs": list(range(len(tr["durations"]) - 3, len(tr["durations"]))),
-        },
+        "control": control,
         "trajectory": tr,
     }
 

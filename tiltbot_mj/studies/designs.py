@@ -44,9 +44,9 @@ def four_runs(d: dict, model=None):
         d["control"]["correction"] = True
 
 
-def stepover_outcomes(d: dict, model=None) -> dict:
+def stepover_outcomes(d: dict, model=None, stand_s: float = STAND_S) -> dict:
     """Per ``(engine, correction)``: ``fell``, ``fall_time``, ``alternations`` (tilt side
-    changes after the landing), ``stands`` (on the new foot over the last :data:`STAND_S`),
+    changes after the landing), ``stands`` (on the new foot over the last ``stand_s``, s),
     ``segments`` (the filtered mode sequence) and ``alpha`` (N,) of the four runs."""
     from tiltbot_mj.motions import stepover as motions
     from tiltbot_mj.studies import validate
@@ -60,20 +60,22 @@ def stepover_outcomes(d: dict, model=None) -> dict:
             fell=bool(log.fell),
             fall_time=float(log.fall_time) if log.fell else None,
             alternations=alt,
-            stands=bool(seg[-1][1] == 5 and seg[-1][0] <= log.t[-1] - STAND_S),
+            stands=bool(seg[-1][1] == 5 and seg[-1][0] <= log.t[-1] - stand_s),
             segments=seg,
             alpha=log.q[:, 2].copy(),
         )
     return out
 
 
-def stepover_paper_result(out: dict) -> bool:
-    """The stepover outcomes ``out`` (:func:`stepover_outcomes`) show the paper's result."""
+def stepover_paper_result(out: dict, alternations: int = 2) -> bool:
+    """The stepover outcomes ``out`` (:func:`stepover_outcomes`) show the paper's result: in
+    both engines the corrected run stands on the new foot, the uncorrected one falls after at
+    least ``alternations`` changes of the tilted side (the paper's Fig. 4 rocks: 2)."""
     return all(
         not out[(e, True)]["fell"]
         and out[(e, True)]["stands"]
         and out[(e, False)]["fell"]
-        and out[(e, False)]["alternations"] >= 2
+        and out[(e, False)]["alternations"] >= alternations
         for e in ENGINES
     )
 

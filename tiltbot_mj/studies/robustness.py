@@ -66,7 +66,12 @@ CORRECTIONS = {"both": (True, False), "on": (True,), "off": (False,)}
 Z95 = 1.959963984540054  # the standard normal's 97.5 % quantile
 FLICKER = 0.003  # s: a run of another mode shorter than this is contact flicker
 STAND_TIME = 0.5  # s: "stand-new" holds over the last STAND_TIME of the run
-DEFAULT_RULES = {"stepover": "stand-new", "walk": "steps:20", "walk_flightless": "steps:20"}
+DEFAULT_RULES = {
+    "stepover": "stand-new",
+    "stepover_hopping": "stand-new",
+    "walk": "steps:20",
+    "walk_flightless": "steps:20",
+}
 OUTPUTS = ("robustness.csv", "robustness.json", "robustness.png")
 
 
