@@ -1,5 +1,6 @@
-"""Where and why MuJoCo and the hybrid simulator part on the stepover (the evidence behind its
-comparison window, MuJoCo's reproducibility horizon ``validate.horizon``).
+"""Where and why MuJoCo and the hybrid simulator part on the hopping stepover (``stepover_hopping``,
+the design shipped before; the evidence behind its comparison window, MuJoCo's reproducibility
+horizon ``validate.horizon``).
 
 Prints three tables (about a minute):
 

@@ -1,10 +1,10 @@
-"""The shipped stepover with one knob turned at a time, over the robustness family in MuJoCo.
+"""The hopping stepover with one knob turned at a time, over the robustness family in MuJoCo.
 
     python research/stepover_knob_scan.py [--only KNOB] [--out DIR]
 
-Each knob value changes one setting of the shipped design
-(``tiltbot_mj.motions.designs.stepover_dict``): the duration of leg 6 (the second weight
-shift) or leg 8 (the old foot's rise), both planned take-offs (``tiltbot plan stepover``); the
+Each knob value changes one setting of the hopping design shipped before
+(``designs.stepover_dict(design=designs.STEPOVER_HOPPING)``): the duration of leg 6 (the second weight
+shift) or leg 8 (the old foot's rise), both planned take-offs (``tiltbot plan stepover_hopping``); the
 new foot's ankle (beta5) at key pose 8 or 9, turned by a change in rad, so that the foot lands
 from the rise's hop differently; the filter's margin; the swing's amplitude (key poses 10 and
 11 moved away from pose 9 by a factor, pose 12 following pose 10); the gains K_P and K_D. The file is written to

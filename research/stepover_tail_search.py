@@ -3,7 +3,7 @@ survives them (docs/motions.md, "What a plan asks of the ground").
 
     python research/stepover_tail_search.py [--n 200] [--seed 1] [--workers 2]
 
-Each design is the shipped stepover (``scenarios/stepover.toml``) with the legs 5-11 (the weight
+Each design is the hopping stepover shipped before (``scenarios/stepover_hopping.toml``) with the legs 5-11 (the weight
 shift, the old foot's lift and rise, its swing; legs 10 and 11 the same duration) drawn from
 ``BOX``, the swing's key poses 10 and 11 moved away from pose 9 by the factor ``A`` and the
 filter's margin drawn too. Its plan is read first (:mod:`tiltbot_mj.motions.feasibility`, the
