@@ -3,16 +3,16 @@ scenario dicts they generate (``scenarios/stepover.toml``, ``scenarios/walk.toml
 ``scripts/make_motions.py`` and ``scripts/make_walk.py``).
 
 Stepover (:func:`stepover_dict`): :func:`tiltbot_mj.motions.stepover.dynamic_stepover_poses`
-with :data:`STEPOVER_POSES` and the key-pose table of
-:func:`tiltbot_mj.motions.stepover.dynamic_stepover_table` with :data:`STEPOVER_TIMES`. The
-parameters were found by seeded random searches over them (``research/search_stepover.py``,
-both engines in the loop), scored by the behaviour the paper reports (Figs. 3-4): without the
-ZMP filter the robot lands, rocks between tilted right and tilted left and falls; with it the
-new stance foot stays flat. The landing is vertical: the swing ends with the foot flat
-``hover`` m above its landing spot and comes down in ``descent_time`` (docs/validation.md).
-The legs after the landing (their proportions :data:`STEPOVER_LEG_WEIGHTS`) and the filter's
-security margin (:data:`STEPOVER_MARGIN`) were then tuned for robustness over variants of the
-design and of the contact, in both engines (``research/tune_stepover.sh``, docs/motions.md).
+with a design's poses and the key-pose table of
+:func:`tiltbot_mj.motions.stepover.dynamic_stepover_table` with its times. The shipped design
+:data:`STEPOVER` shows the paper's result (without the ZMP filter the robot falls after the
+landing, with it the new stance foot stays flat) in both engines, and their modes agree over
+the whole run (``research/search_stepover_wholerun.py``, docs/motions.md). The design shipped
+before, :data:`STEPOVER_HOPPING`, was found by seeded random searches
+(``research/search_stepover.py``) with its legs after the landing and the filter's margin
+tuned for robustness (``research/tune_stepover.sh``). Both land vertically: the swing ends
+with the foot flat ``hover`` m above its landing spot and comes down in ``descent_time``
+(docs/validation.md).
 
 Walk (:func:`walk_dict`): :func:`tiltbot_mj.motions.gait.scenario_dict` of
 :class:`tiltbot_mj.motions.gait.WalkParams` with :data:`WALK` (found by
@@ -59,7 +59,8 @@ STEPOVER_LEG_WEIGHTS = dict(shift_weights=(0.4596, 0.5404), osc_weights=(0.49087
 STEPOVER_MARGIN = 0.019366  # m, the ZMP filter's security margin
 STEPOVER_HOLD_AFTER = 3.0  # s simulated after the swing ends (the landing is just before it)
 # 1/s^2, the tilt recovery's gain on the foot's tilt (control.recovery: 1600 by default): the
-# landing after the take-off rolls down flat within 3 ms in both engines (11 ms at 1600)
+# foot landed on its edge after the take-off rolls down flat 7.3 ms apart in the two engines
+# (41 ms at 1600)
 STEPOVER_RECOVERY_KP = 2400.0
 STEPOVER = dict(
     poses=STEPOVER_POSES,
