@@ -218,14 +218,7 @@ def check_light_edge(x: dict, tr, mj: dict, model) -> None:
 def stepover_shadow(model):
     """The whole hopping stepover (``stepover_hopping``, the design shipped before, whose misses
     are of every kind the causes name), with and without correction, shadowed (about 5 s)."""
-    am, cdt = validate.dynamics_model(model)[0], validate.control_step(model)
-    cases = [shadow.ShadowCase("stepover_hopping", c) for c in (True, False)]
-    return {
-        "scenarios": [
-            shadow.shadow_case(model, shadow.load_case(model, c), am=am, control_dt=cdt)
-            for c in cases
-        ]
-    }
+    return shadow.shadow(model, [shadow.ShadowCase("stepover_hopping", c) for c in (True, False)])
 
 
 @pytest.mark.slow

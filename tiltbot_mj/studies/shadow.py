@@ -71,10 +71,13 @@ class ShadowCase:
 
 def cases(names=None) -> list[ShadowCase]:
     """The shadowed cases of ``names`` (default: every validation case): the basic cases as in
-    their files, the motions (``validate.MOTION_CASES``) with and without correction."""
+    their files, the motions (``validate.MOTION_CASES``) with and without correction; a
+    :class:`ShadowCase` as it is (any scenario, e.g. ``ShadowCase("stepover_hopping", False)``)."""
     out = []
     for n in validate.ALL_CASES if names is None else names:
-        if n in validate.MOTION_CASES:
+        if isinstance(n, ShadowCase):
+            out.append(n)
+        elif n in validate.MOTION_CASES:
             out += [ShadowCase(n, True), ShadowCase(n, False)]
         else:
             out.append(ShadowCase(n))
@@ -230,7 +233,7 @@ def shadow(
     from tiltbot_mj.model.mjcf import load_model, set_contact
     from tiltbot_mj.studies import shadow_self
 
-    validate.check_inputs(list(names or ()), timestep, timeconst)
+    validate.check_inputs([n for n in names or () if isinstance(n, str)], timestep, timeconst)
     model = load_model() if model is None else model
     model = set_contact(model, timestep=timestep, timeconst=timeconst)
     if baseline is not None:
