@@ -421,6 +421,22 @@ def test_a_longer_timestep_runs_the_controller_at_that_step():
     assert r["agrees"] and r["q_rms"] < 0.01
 
 
+def test_a_friction_coefficient_reaches_both_engines():
+    """``mu`` sets the floor-sole friction of MuJoCo and of the rigid model alike: at 0.2 the
+    pushed foot slides further back in both, its mode sequence is not the one at the model's
+    1.0, and the two engines still agree (were it MuJoCo's alone, the rigid model would keep
+    the sticking foot's sequence)."""
+    model = tiltbot_mj.load_model()
+    res = {mu: validate.validate(model, ["tilt_push"], mu=mu, traces=True) for mu in (None, 0.2)}
+    base, low = (res[mu]["scenarios"][0] for mu in (None, 0.2))
+    assert base["mu"] == pytest.approx(1.0) and low["mu"] == pytest.approx(0.2)
+    for engine in ("mujoco", "hybrid"):  # the foot slides back further (xi, m) in both
+        xi = {mu: res[mu]["traces"]["tilt_push"][engine]["q"][:, 0].min() for mu in res}
+        assert xi[0.2] < xi[None] - 1e-3, (engine, xi)
+    assert low["modes_mujoco"] != base["modes_mujoco"]
+    assert low["agrees"] and low["modes_mujoco"] == low["modes_hybrid"]
+
+
 @pytest.mark.parametrize(
     "args, word",
     [
@@ -429,6 +445,8 @@ def test_a_longer_timestep_runs_the_controller_at_that_step():
         (("--timestep", "-0.001"), "--timestep"),
         (("--timeconst", "nan"), "--timeconst"),
         (("--timestep", "abc"), "--timestep"),
+        (("--mu", "0"), "--mu"),
+        (("--shadow", "--mu", "-1"), "--mu"),
     ],
 )
 def test_command_line_bad_input(args, word, capsys):

@@ -220,22 +220,25 @@ def shadow(
     lead=LEAD_S,
     timestep=None,
     timeconst=None,
+    mu=None,
     am=None,
     hybrid_options=None,
     baseline=None,
 ) -> dict:
     """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
-    ``model`` (default: the packaged one) with its ``timestep`` and contact ``timeconst``
-    changed when given, the controller every :func:`validate.control_step`:
+    ``model`` (default: the packaged one) with its ``timestep``, contact ``timeconst`` and
+    friction ``mu`` (both engines) changed when given, the controller every
+    :func:`validate.control_step`:
     ``{"scenarios": [shadow_case(...), ...]}``. With ``baseline`` (a
     contact time constant, s) each case also gets ``"baseline"``: the rates of MuJoCo at that
     time constant as the predictor (:func:`tiltbot_mj.studies.shadow_self.rates`)."""
     from tiltbot_mj.model.mjcf import load_model, set_contact
     from tiltbot_mj.studies import shadow_self
 
-    validate.check_inputs([n for n in names or () if isinstance(n, str)], timestep, timeconst)
+    named = [n for n in names or () if isinstance(n, str)]
+    validate.check_inputs(named, timestep, timeconst, mu=mu)
     model = load_model() if model is None else model
-    model = set_contact(model, timestep=timestep, timeconst=timeconst)
+    model = set_contact(model, timestep=timestep, timeconst=timeconst, mu=mu)
     if baseline is not None:
         validate.check_inputs([], None, baseline)
         model_b = set_contact(model, timeconst=baseline)
@@ -345,6 +348,7 @@ def run(args, names) -> int:
         lead=LEAD_S if args.lead is None else args.lead,
         timestep=args.timestep,
         timeconst=args.timeconst,
+        mu=args.mu,
         baseline=args.baseline,
     )
     if args.plot is not None:

@@ -48,11 +48,10 @@ Transition times: the hybrid's are exact event times; MuJoCo's are row times, ex
 touchdown is located between rows by the landing edge's height (:func:`segments`).
 
 Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
-[--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`); ``--shadow [--lead S] [--plot
-DIR]`` restarts the hybrid engine before each of MuJoCo's transitions instead
-(:mod:`tiltbot_mj.studies.shadow`).
-Bad input (an unknown case, a non-positive timestep or time constant) is one line on stderr and
-exit status 2.
+[--mu MU] [--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`); ``--shadow [--lead S]
+[--plot DIR]`` restarts the hybrid engine before each of MuJoCo's transitions instead
+(:mod:`tiltbot_mj.studies.shadow`). Bad input (an unknown case, a non-positive timestep, time
+constant or friction coefficient) is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -95,15 +94,10 @@ TRANSITION_TOL_S = 0.005  # s, matched transition times
 TRACE_FIELDS = ("t", "q", "z", "zmp")
 DEFAULT_OUT = "runs/validate"
 
-# MuJoCo's own reproducibility. A case is compared up to its *horizon*: the first time at
-# which MuJoCo, run again with its contact time constant halved or doubled or its timestep
-# halved, disagrees with itself by the same tolerances (alpha by more than ALPHA_TOL, or a
-# filtered mode or a transition time by more than TRANSITION_TOL_S). Beyond it the motion
-# depends on the contact model's parameters (grazing touches, a ZMP lingering on an edge,
-# landings with both feet near the ground), so no rigid-contact engine can be held to MuJoCo
-# there. The basic cases reproduce over their whole duration; the motions part at their
-# first contact event that the soft contact's parameters decide
-# (``python research/stepover_divergence.py`` shows it for the stepover).
+# MuJoCo's own reproducibility (the *horizon*, module docstring): MuJoCo run again with these
+# changes, judged by the same tolerances (ALPHA_TOL, TRANSITION_TOL_S). Beyond the first
+# disagreement the motion depends on the contact model's parameters (grazing touches, a ZMP
+# lingering on an edge, near-flat landings; ``python research/stepover_divergence.py``).
 HORIZON_VARIANTS = (("timeconst", 0.5), ("timeconst", 2.0), ("timestep", 0.5))
 
 
@@ -513,6 +507,7 @@ def validate(
     *,
     timestep=None,
     timeconst=None,
+    mu=None,
     control_dt=None,
     am=None,
     hybrid_options=None,
@@ -526,6 +521,7 @@ def validate(
       model: compiled tiltbot model (default: the packaged one).
       names: case names (``ALL_CASES``) or ``scenario.Scenario`` objects.
       timestep, timeconst: MuJoCo timestep and contact solref time constant (default: model's).
+      mu: the floor-sole friction coefficient of both engines (default: the model's).
       control_dt: the controller's step in both engines, s (default :func:`control_step`).
       am: rigid-body model for the hybrid engine (default: :func:`dynamics_model`).
       durations: optional ``{name: seconds}`` overriding the scenarios' durations.
@@ -534,8 +530,8 @@ def validate(
       traces: also return both engines' rows, under ``"traces"``: ``{name: {"mujoco": {...},
         "hybrid": {...}}}``, each with t (N,), q (N, 8), z (N,) and zmp (N,) (world x, m).
     Raises:
-      ValueError: an unknown case name, a non-positive or non-finite timestep, time constant
-        or control step.
+      ValueError: an unknown case name, a non-positive or non-finite timestep, time constant,
+        control step or friction coefficient.
     Returns:
       ``{"scenarios": [{"name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s",
       "alpha_rms", "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final",
@@ -544,16 +540,16 @@ def validate(
       ``inf`` when MuJoCo reproduces the whole run; ``agrees`` as in :func:`compare`.
     """
     names = list(ALL_CASES) if names is None else list(names)
-    check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, control_dt)
+    check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, control_dt, mu)
     from tiltbot_mj.model.mjcf import load_model
 
     model = load_model() if model is None else model
     dyn = "given"
     if am is None:
         am, dyn = dynamics_model(model)
-    m = set_contact(model, timestep=timestep, timeconst=timeconst)
+    m = set_contact(model, timestep=timestep, timeconst=timeconst, mu=mu)
     control_dt = control_step(m, control_dt)
-    opts = dict(mu=hybrid.friction_of(model), **(hybrid_options or {}))
+    opts = dict(mu=hybrid.friction_of(m), **(hybrid_options or {}))
     out, kept = [], {}
     for name in names:
         key = name if isinstance(name, str) else name.name
@@ -588,6 +584,7 @@ def validate(
             dynamics=dyn,
             mujoco_timestep=float(m.opt.timestep),
             mujoco_timeconst=float(m.geom_solref[0, 0]),
+            mu=opts["mu"],
         )
         out.append(row)
         if traces:
@@ -603,18 +600,20 @@ def control_step(model: mujoco.MjModel, control_dt: float | None = None) -> floa
     return float(control_dt) if control_dt is not None else max(0.001, float(model.opt.timestep))
 
 
-def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001) -> None:
-    """Raise ValueError (one line naming the problem and the fix) for an unknown case name or a
-    timestep, time constant or control step that is not a positive finite number of seconds."""
+def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001, mu=None) -> None:
+    """Raise ValueError (one line naming the problem and the fix) for an unknown case name, a
+    timestep, time constant or control step that is not a positive finite number of seconds, or
+    a friction coefficient ``mu`` that is not a positive finite number."""
     for n in names:
         if n not in ALL_CASES:
             raise ValueError(f"unknown case {n!r}; choose from {', '.join(ALL_CASES)}")
-    for label, v in (
-        ("--timestep", timestep),
-        ("--timeconst", timeconst),
-        ("control_dt", control_dt),
+    for label, v, unit in (
+        ("--timestep", timestep, " of seconds"),
+        ("--timeconst", timeconst, " of seconds"),
+        ("control_dt", control_dt, " of seconds"),
+        ("--mu", mu, " (the floor-sole friction coefficient)"),
     ):
         if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            raise ValueError(f"{label} must be a positive number of seconds, got {v!r}")
+            raise ValueError(f"{label} must be a positive number{unit}, got {v!r}")

@@ -23,6 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--timestep", type=float, help="MuJoCo timestep, s (> 0)")
     p.add_argument("--timeconst", type=float, help="MuJoCo contact solref time constant, s (> 0)")
+    p.add_argument("--mu", type=float, help="floor-sole friction coefficient of both engines (> 0)")
     p.add_argument(
         "--whole-run",
         action="store_true",
@@ -92,7 +93,7 @@ def run(args) -> int:
     from tiltbot_mj.studies.cmdline import note
 
     names = list(validate.ALL_CASES) if args.case is None else list(args.case)
-    validate.check_inputs(names, args.timestep, args.timeconst)
+    validate.check_inputs(names, args.timestep, args.timeconst, mu=args.mu)
     if getattr(args, "shadow", False):
         from tiltbot_mj.studies import shadow
 
@@ -102,6 +103,7 @@ def run(args) -> int:
         names=names,
         timestep=args.timestep,
         timeconst=args.timeconst,
+        mu=args.mu,
         use_horizon=not args.whole_run,
         traces=out is not None,
     )
@@ -146,7 +148,7 @@ def main(args) -> int:
 
     try:
         names = list(validate.ALL_CASES) if args.case is None else list(args.case)
-        validate.check_inputs(names, args.timestep, args.timeconst)
+        validate.check_inputs(names, args.timestep, args.timeconst, mu=args.mu)
         if args.shadow:
             from tiltbot_mj.studies import shadow
 
