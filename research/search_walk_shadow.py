@@ -15,10 +15,10 @@ and moving the fifteen numbers of ``gait.WalkParams`` by uniform factors in ``1 
 A candidate replaces the current design only when it scores higher and keeps what the shipped
 walk has (:func:`acceptable`, checked only for the candidates that would be accepted): the
 paper's result over the whole walk in both engines, a period-1 hybrid orbit and the horizon
-comparison's agreement. One JSON line
-per stage: its best design, score and shares (``--verbose``: also every candidate's score and
-each one rejected); the last line also has the whole run's shadowing of the final design (both
-shares, its misses by cause). About 2 s per candidate and period on two cores.
+comparison's agreement. One JSON line per stage: its best design, score and shares
+(``--verbose``: also every candidate's score and each one rejected); the last line also has
+the whole run's shadowing of the final design (both shares, its misses by cause). About 2 s
+per candidate and period on one core, the candidates on ``--workers`` processes.
 
 ``--sample N`` draws N designs around the start instead and prints, per design, its score and
 every criterion of :func:`criteria` separately (about 10 s per design on two cores), to see
