@@ -166,6 +166,7 @@ def test_cli_json_schema_and_plot(tmp_path, capsys):
         (["--shadow", "--lead", "nan"], "--lead"),
         (["--shadow", "--whole-run"], "--whole-run"),
         (["--shadow", "--case", "nope"], "unknown case"),
+        (["--shadow", "--case", "nope.toml"], "does not exist"),
         (["--baseline", "0.002"], "--shadow"),
         (["--shadow", "--baseline", "-1"], "--baseline must be a positive"),
         (["--shadow", "--baseline", "0.001"], "below two physics steps"),
@@ -174,6 +175,31 @@ def test_cli_json_schema_and_plot(tmp_path, capsys):
 def test_cli_bad_input(args, words, capsys):
     rc, out, err = run_cli(["validate", *args], capsys)
     assert rc == 2 and words in err and err.count("\n") == 1 and out == ""
+
+
+def test_a_scenario_file_is_shadowed_as_its_case_is(tmp_path, capsys):
+    """``--case`` takes any scenario by name or file: a copy of ``drop_edge``'s file under
+    another name gives the same transitions as the case, shadowed and compared within the
+    horizon, and a file that does not parse is bad input before anything runs."""
+    from tiltbot_mj.model import paths
+
+    f = tmp_path / "my_drop.toml"
+    f.write_text((paths.scenarios_dir() / "drop_edge.toml").read_text())
+    rows = {}
+    for case in ("drop_edge", str(f)):
+        rc, text, err = run_cli(["validate", "--shadow", "--case", case, "--json"], capsys)
+        assert rc == 0, err
+        (rows[case],) = json.loads(text)["scenarios"]
+    assert rows[str(f)]["case"] == str(f) and rows[str(f)]["transitions"]
+    assert rows[str(f)]["transitions"] == rows["drop_edge"]["transitions"]
+    both = validate.validate(names=["drop_edge", str(f)])["scenarios"]  # the horizon comparison
+    assert both[1]["name"] == str(f) and both[1]["agrees"]
+    for k in ("modes_mujoco", "modes_hybrid", "transitions_mujoco", "transitions_hybrid"):
+        assert both[1][k] == both[0][k]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("sim = [")
+    rc, out, err = run_cli(["validate", "--shadow", "--case", str(bad)], capsys)
+    assert rc == 2 and "not valid TOML" in err and err.count("\n") == 1 and out == ""
 
 
 def test_cli_plot_path_is_a_file(tmp_path, capsys):

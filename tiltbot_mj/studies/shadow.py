@@ -70,9 +70,10 @@ class ShadowCase:
 
 
 def cases(names=None) -> list[ShadowCase]:
-    """The shadowed cases of ``names`` (default: every validation case): the basic cases as in
-    their files, the motions (``validate.MOTION_CASES``) with and without correction; a
-    :class:`ShadowCase` as it is (any scenario, e.g. ``ShadowCase("stepover_hopping", False)``)."""
+    """The shadowed cases of ``names`` (default: every validation case): the basic cases and any
+    other scenario (by name or file) as in their files, the motions (``validate.MOTION_CASES``)
+    with and without correction; a :class:`ShadowCase` as it is (any scenario, e.g.
+    ``ShadowCase("stepover_hopping", False)``)."""
     out = []
     for n in validate.ALL_CASES if names is None else names:
         if isinstance(n, ShadowCase):

@@ -9,10 +9,9 @@ Each validation case is one initial state ``(q0, qd0)`` and one torque law
 - in :func:`tiltbot_mj.hybrid.simulate` on the analytic model (or, while it is missing, on
   :class:`tiltbot_mj.mjdynamics.MujocoDynamics`, reported as ``"dynamics"``).
 
-Compared per case: the mode sequences (after removing MuJoCo's contact flicker: runs shorter than
-``FLICKER_S``; and its double support shorter than ``DOUBLE_SUPPORT_S``, the paper's instant
-exchange of stance feet), the transition times (largest gap between matched transitions), RMS
-differences of q, of alpha and of the ZMP (where both define it), and the final energies.
+Compared per case: the mode sequences, the transition times (largest gap between matched
+transitions), RMS differences of q, of alpha and of the ZMP (where both define it), and the
+final energies.
 
 Comparison rule (issue 5): MuJoCo's modes shorter than ``FLICKER_S`` (3 ms) are contact flicker,
 and its double support shorter than ``DOUBLE_SUPPORT_S`` (20 ms) at a touchdown is the paper's
@@ -21,27 +20,24 @@ extension of the seven modes), so the same two rules are applied to its exact mo
 both engines are compared after the same filter. One exception (``against`` of :func:`segments`
 and :func:`hybrid_segments`): a run shorter than ``FLICKER_S`` that the other run of the
 comparison shows too (a segment of the same mode starting within ``TRANSITION_TOL_S`` of it) is
-the same event, not flicker, and is kept. The case for it: a foot that slaps flat and tilts back
-at once is a zero-length touch in the rigid model (a plastic impact, then the release at the
-same instant), and MuJoCo's soft contact stretches it over about one contact time constant
-(1 ms at a 2 ms time constant, 4 ms at the model's 4 ms, 6 ms at 8 ms), so a fixed flicker
-threshold alone keeps it in one run and drops it in the other. Double support keeps its own
-rule.
+the same event, not flicker, and is kept: a foot that slaps flat and tilts back at once is a
+zero-length touch in the rigid model, which MuJoCo's soft contact stretches over about one
+contact time constant (docs/validation.md). Double support keeps its own rule.
 
 Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` and the
 soft-gain drop ``drop_edge_soft`` (``SOFT_CASE``, its PD law :func:`joint_pd`) (``CASE_NAMES``),
 and the motions ``stepover`` and ``walk`` (``MOTION_CASES``, as the scenario files have them)
-with their ``control.Controller`` (one per engine; it reads only the state and z).
-``CASE_DURATIONS``: a case's run time where it differs from its scenario file (and why).
+with their ``control.Controller`` (one per engine; it reads only the state and z); any other
+scenario by name or file, as its file has it. ``CASE_DURATIONS``: run times that differ from
+the scenario file's (and why).
 
 Compared window: each case is compared up to MuJoCo's *reproducibility horizon*
 (:func:`horizon`): the first time at which MuJoCo rerun with its contact time constant halved
 or doubled, or its timestep halved, disagrees with itself by the agreement tolerances. Past it
 the motion is decided by the soft contact's parameters, not by the rigid-body physics both
 engines share. The basic cases reproduce over their whole run (the soft-gain drop up to its
-second landing, 0.253 s); MuJoCo's motions stop reproducing themselves early, at a foot
-landing nearly flat after the stepover's hop and after the walk's first roll-down
-(docs/validation.md). ``use_horizon=False`` (``--whole-run``) compares the whole run. The
+second landing, 0.253 s), the motions up to their first contact event that the soft contact's
+parameters decide (docs/validation.md). ``use_horizon=False`` (``--whole-run``) compares the whole run. The
 controller runs every :func:`control_step` in both engines (every 2 ms at a 2 ms step).
 
 Transition times: the hybrid's are exact event times; MuJoCo's are row times, except that a
@@ -50,8 +46,8 @@ touchdown is located between rows by the landing edge's height (:func:`segments`
 Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
 [--mu MU] [--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`); ``--shadow [--lead S]
 [--plot DIR]`` restarts the hybrid engine before each of MuJoCo's transitions instead
-(:mod:`tiltbot_mj.studies.shadow`). Bad input (an unknown case, a non-positive timestep, time
-constant or friction coefficient) is one line on stderr and exit status 2.
+(:mod:`tiltbot_mj.studies.shadow`). Bad input (an unknown case or scenario, a non-positive
+timestep, time constant or friction coefficient) is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -78,13 +74,11 @@ DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchan
 CASE_NAMES = ("flight", "drop_flat", "drop_edge", "drop_edge_soft", "tilt_push")
 MOTION_CASES = ("stepover", "walk")  # the paper's motions (scenario files tuned elsewhere)
 ALL_CASES = CASE_NAMES + MOTION_CASES
-# Compared durations (s) of cases run longer or shorter than their scenario file, with the
-# reason: in tilt_push the foot rolls back onto its sole (~0.69 s with the current controller)
-# and rocks over onto its other edge; the rigid plastic impact there leaves a faster rocking
-# than MuJoCo's soft contact (alpha rate about -3.0 against -2.2 rad/s), so alpha differs by
-# 0.05 rad within 70 ms although the mode sequence and the transition times still agree. Up to
-# 0.69 s the case tests what it is for: the onset of tilting when the ZMP leaves the sole, and
-# the tilted phase.
+# Compared durations (s) of cases run shorter than their scenario file, and why: in tilt_push
+# the foot rolls back onto its sole (~0.69 s) and rocks onto its other edge, where the rigid
+# plastic impact leaves a faster rocking than MuJoCo's soft contact (alpha rate -3.0 against
+# -2.2 rad/s; alpha 0.05 rad apart within 70 ms, modes and transition times still agreeing).
+# Up to 0.69 s the case tests what it is for: the tilt onset as the ZMP leaves the sole.
 CASE_DURATIONS = {"tilt_push": 0.69}
 
 # Tolerances of the agreement (issue 5), also used for MuJoCo against itself.
@@ -601,12 +595,18 @@ def control_step(model: mujoco.MjModel, control_dt: float | None = None) -> floa
 
 
 def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001, mu=None) -> None:
-    """Raise ValueError (one line naming the problem and the fix) for an unknown case name, a
-    timestep, time constant or control step that is not a positive finite number of seconds, or
-    a friction coefficient ``mu`` that is not a positive finite number."""
-    for n in names:
-        if n not in ALL_CASES:
-            raise ValueError(f"unknown case {n!r}; choose from {', '.join(ALL_CASES)}")
+    """Raise ValueError (one line naming the problem and the fix) for a name neither a case nor
+    a scenario that loads, a timestep, time constant or control step that is no positive finite
+    number of seconds, or a friction coefficient ``mu`` that is no positive finite number."""
+    from tiltbot_mj.sim import scenario
+
+    for n in (n for n in names if n not in ALL_CASES):
+        try:
+            scenario.load(n)  # a scenario by name or file
+        except ValueError as exc:
+            raise ValueError(
+                f"unknown case {n!r}: not one of {', '.join(ALL_CASES)}, and {exc}"
+            ) from None
     for label, v, unit in (
         ("--timestep", timestep, " of seconds"),
         ("--timeconst", timeconst, " of seconds"),

@@ -19,7 +19,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--case",
         action="append",
         metavar="NAME",
-        help=f"run only this case (repeatable; one of {', '.join(validate.ALL_CASES)})",
+        help=f"run only this case (repeatable; one of {', '.join(validate.ALL_CASES)}, or "
+        "any scenario by name or .toml file)",
     )
     p.add_argument("--timestep", type=float, help="MuJoCo timestep, s (> 0)")
     p.add_argument("--timeconst", type=float, help="MuJoCo contact solref time constant, s (> 0)")
