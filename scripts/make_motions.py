@@ -2,21 +2,11 @@
 
     python scripts/make_motions.py [--design stepover|stepover_hopping] [--check]
 
-The design's parameters live in ``tiltbot_mj.motions.designs`` (``STEPOVER_POSES``,
-``STEPOVER_TIMES``, ``stepover_dict``). They were found by seeded random searches over them, scored by the behaviour
-the paper reports (Figs. 3-4): without the ZMP filter the robot lands, rocks between tilted
-right and tilted left and falls; with it the new stance foot stays flat. The last search,
-``python research/search_stepover.py --n 400 --seed 3 --scale 0.06 --all``, ran every
-candidate in MuJoCo and in the hybrid engine and kept those with that behaviour in both
-(docs/motions.md). The landing was then made vertical: the swing ends with the foot
-flat ``hover`` m above its landing spot and comes down in ``descent_time`` (a foot arriving
-sliding on its heel grazes the ground, and the rigid and the soft contact part there;
-docs/validation.md). Last, the legs after the landing and the filter's security margin were
-tuned for robustness over variants of the design and the contact, in both engines
-(``research/tune_stepover.sh``). That design is kept as ``designs.STEPOVER_HOPPING``
-(``--design stepover_hopping``, for the studies that ran on it); the shipped one, a slow weight
-shift whose modes agree in both engines over the whole run, was found by
-``research/search_stepover_wholerun.py`` (docs/motions.md).
+The designs live in ``tiltbot_mj.motions.designs`` (``STEPOVER``, ``STEPOVER_HOPPING``,
+``stepover_dict``); its module docstring and docs/motions.md say how each was found: the shipped
+one, a slow weight shift whose modes agree in both engines over the whole run, by
+``research/search_stepover_wholerun.py``; the one shipped before, kept for the studies that ran
+on it, by ``research/search_stepover.py`` and ``research/tune_stepover.sh``.
 --check prints the mode summary of both MuJoCo runs.
 """
 
