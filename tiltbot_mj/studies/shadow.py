@@ -318,6 +318,18 @@ def check_args(args, names) -> None:
             )
     if args.whole_run:
         raise ValueError("--whole-run does not apply to --shadow, which always covers whole runs")
+    if args.variants is None and any(
+        getattr(args, k) is not None for k in ("seed", "family", "percent")
+    ):
+        raise ValueError("--seed, --family and --percent belong to --variants; add it or drop them")
+    if args.variants is not None:
+        from tiltbot_mj.studies import shadow_family
+
+        if args.plot is not None or args.baseline is not None:
+            raise ValueError("--plot and --baseline draw one run; drop them or --variants")
+        fam = family_args(args)["family"]
+        drawn = list(validate.MOTION_CASES) if args.case is None else names
+        shadow_family.check_inputs(drawn, fam, args.timestep, args.timeconst, args.mu)
     if args.plot is not None:
         import pathlib
 
@@ -335,6 +347,15 @@ def check_args(args, names) -> None:
             )
 
 
+def family_args(args) -> dict:
+    """``seed``, ``family`` and ``percent`` of ``--variants`` (defaults 0, target, 2 %)."""
+    return dict(
+        seed=0 if args.seed is None else args.seed,
+        family="target" if args.family is None else args.family,
+        percent=2.0 if args.percent is None else args.percent,
+    )
+
+
 def run(args, names) -> int:
     """``tiltbot validate --shadow``: shadow the cases, print one line per case and its misses
     (or ``--json``), write ``--plot`` timelines; returns 0."""
@@ -344,6 +365,10 @@ def run(args, names) -> int:
     from tiltbot_mj.sim.io import json_safe
 
     check_args(args, names)
+    if args.variants is not None:
+        from tiltbot_mj.studies import shadow_family
+
+        return shadow_family.run(args, names)
     res = shadow(
         names=names,
         lead=LEAD_S if args.lead is None else args.lead,
@@ -384,6 +409,32 @@ def add_arguments(p) -> None:
         metavar="S",
         help="with --shadow: also restart MuJoCo itself, at contact time constant S, as the "
         "predictor (the yardstick of the rigid model's rates)",
+    )
+    from tiltbot_mj.studies import cmdline, robustness
+
+    p.add_argument(
+        "--variants",
+        type=cmdline.integer("--variants"),
+        metavar="N",
+        help="with --shadow: shadow N variants of each case (default: the motions) drawn as "
+        "tiltbot robustness draws them, and give the pooled shares with 95 %% intervals",
+    )
+    p.add_argument(
+        "--seed",
+        type=cmdline.integer("--seed", positive=False),
+        metavar="S",
+        help="with --variants: seed of the draws (default 0)",
+    )
+    p.add_argument(
+        "--family",
+        choices=robustness.FAMILIES,
+        help="with --variants: the keys drawn (default target)",
+    )
+    p.add_argument(
+        "--percent",
+        type=cmdline.positive_float("--percent"),
+        metavar="P",
+        help="with --variants: design perturbations of +-P %% (default 2)",
     )
     p.add_argument(
         "--plot",

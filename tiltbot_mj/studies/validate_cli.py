@@ -140,6 +140,7 @@ def run(args) -> int:
     return 0
 
 
+SHADOW_ONLY = ("lead", "plot", "baseline", "variants", "seed", "family", "percent")
 HELP = "compare the hybrid simulator with MuJoCo on the validation cases"
 
 
@@ -154,9 +155,10 @@ def main(args) -> int:
             from tiltbot_mj.studies import shadow
 
             shadow.check_args(args, names)
-        elif args.lead is not None or args.plot is not None or args.baseline is not None:
+        elif any(getattr(args, k) is not None for k in SHADOW_ONLY):
             raise ValueError(
-                "--lead, --plot and --baseline belong to --shadow; add --shadow or drop them"
+                f"{', '.join('--' + k for k in SHADOW_ONLY)} belong to --shadow; add --shadow or "
+                "drop them"
             )
         out = out_dir(args)
         if out is not None:
