@@ -21,6 +21,7 @@ from tiltbot_mj.control.controller import Controller, ControlStep
 from tiltbot_mj.control.zmp_filter import Correction, ZmpCoefficients
 
 NQ = 8
+WEIGHT = 1.026 * 9.81  # N: the paper's total mass under the model's gravity (min_load's unit)
 # mode z -> (stance foot 0 ref / 1 opp, kind)
 MODE_CONSTRAINTS = {
     1: (0, "edge_right"),
@@ -108,11 +109,12 @@ def zmp_coefficients(M, bias, Jc, jd, sole):
     )
 
 
-def correct_zmp(coef, bn, b_lower, b_upper, free_joints=None):
+def correct_zmp(coef, bn, b_lower, b_upper, free_joints=None, f_min=0.0):
     """The filter (8)-(10), (9) corrected, as a :class:`Correction`; ``free_joints`` the
-    joints it may change (``None``: all five, the pseudoinverse form (10))."""
+    joints it may change (``None``: all five, the pseudoinverse form (10)); it acts only while
+    the predicted normal force, nominal and corrected, exceeds ``f_min`` (N)."""
     f_n = coef.f_y0 + coef.f_yi @ bn
-    if not f_n > 0.0:
+    if not f_n > f_min:
         return Correction(bn, False, math.nan, math.nan, True)
     p_n = (coef.mu_z0 + coef.mu_zi @ bn) / f_n
     if b_lower <= p_n <= b_upper:
@@ -132,7 +134,7 @@ def correct_zmp(coef, bn, b_lower, b_upper, free_joints=None):
             return Correction(bn, False, math.nan, p_n, False)
         bc = bn.copy()
         bc[sel] += As * ((rhs - A @ bn) / (As @ As))
-    if not coef.f_y0 + coef.f_yi @ bc > 0.0:
+    if not coef.f_y0 + coef.f_yi @ bc > f_min:
         return Correction(bn, False, math.nan, p_n, True)
     return Correction(bc, True, b, p_n, False)
 
@@ -204,7 +206,8 @@ class ReferenceController(Controller):
         )
         if self.correction and error_norm <= self.error_threshold and legs_ok:
             free = None if self.filter.variant == "all" else [(0, 4)[foot]]
-            c = correct_zmp(coef, v_n, bounds[0], bounds[1], free)
+            f_min = self.filter.min_load * WEIGHT
+            c = correct_zmp(coef, v_n, bounds[0], bounds[1], free, f_min)
             return c.beta_dd, c.active, c.bound if c.active else c.zmp_nominal, bounds
         f = coef.f_y0 + coef.f_yi @ v_n
         zmp = (coef.mu_z0 + coef.mu_zi @ v_n) / f if f > 0.0 else math.nan

@@ -457,18 +457,23 @@ def _kkt_projection(A, rhs, bn, free):
     return out
 
 
-def kernel_correct(coef, bn, b_lower, b_upper, sel):
+def kernel_correct(coef, bn, b_lower, b_upper, sel, f_min=0.0):
     """The compiled filter (8)-(10) as a Correction."""
     v = np.empty(5)
     active, bound, p_n, unloading = K.correct(
-        coef.f_y0, coef.f_yi, coef.mu_z0, coef.mu_zi, bn, b_lower, b_upper, sel, v
+        coef.f_y0, coef.f_yi, coef.mu_z0, coef.mu_zi, bn, b_lower, b_upper, sel, f_min, v
     )
     return C.Correction(v if active else bn, active, bound, p_n, unloading)
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.sampled_from(["all", "ref_ankle", "opp_ankle"]))
-def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant):
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["all", "ref_ankle", "opp_ankle"]),
+    st.sampled_from([0.0, 4.0, 9.0]),
+)
+def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant, f_min):
+    """... and acts only while the predicted normal force exceeds ``f_min`` (N)."""
     rng = np.random.default_rng(seed)
     coef = C.ZmpCoefficients(
         f_y0=float(rng.uniform(5, 15)),
@@ -479,14 +484,15 @@ def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant):
     bn = rng.normal(scale=3.0, size=5)
     b_lower, b_upper = -0.08 + rng.normal(scale=0.01), 0.08 + rng.normal(scale=0.01)
     free = {"all": None, "ref_ankle": [0], "opp_ankle": [4]}[variant]
-    c = kernel_correct(coef, bn, b_lower, b_upper, K.NO_SELECTION if free is None else free[0])
+    sel = K.NO_SELECTION if free is None else free[0]
+    c = kernel_correct(coef, bn, b_lower, b_upper, sel, f_min)
     # the numpy reference decides the same
-    r = R.correct_zmp(coef, bn, b_lower, b_upper, free)
+    r = R.correct_zmp(coef, bn, b_lower, b_upper, free, f_min)
     assert (c.active, c.unloading) == (r.active, r.unloading)
     np.testing.assert_allclose((c.bound, c.zmp_nominal), (r.bound, r.zmp_nominal), rtol=1e-12)
     np.testing.assert_allclose(c.beta_dd, r.beta_dd, rtol=1e-12, atol=1e-12)
     f_n = coef.normal_force(bn)
-    if f_n <= 0:
+    if f_n <= f_min:
         assert not c.active and c.unloading and np.array_equal(c.beta_dd, bn)
         return
     p_n = coef.zmp(bn)
@@ -495,7 +501,10 @@ def test_correct_zmp_lands_on_bound_with_minimum_norm(seed, variant):
         return
     if not c.active:  # only when the correction itself would unload the foot
         assert c.unloading
+        c0 = kernel_correct(coef, bn, b_lower, b_upper, sel)  # the same without the floor
+        assert c0.unloading or coef.normal_force(c0.beta_dd) <= f_min
         return
+    assert coef.normal_force(c.beta_dd) > f_min
     b = b_lower if p_n < b_lower else b_upper
     assert c.bound == b
     assert coef.zmp(c.beta_dd) == pytest.approx(b, abs=1e-9)
@@ -607,6 +616,42 @@ def test_error_threshold_keeps_filter_off(model, data):
     assert not off.last.filter_active
     on.step(0.0, data, 2)
     assert on.last.filter_active
+
+
+def test_min_load_stands_the_filter_aside_on_a_fading_load(model, data):
+    """The filter acts only while the predicted normal force exceeds ``min_load`` times the
+    weight (the paper's mass under the model's gravity): a share just under the pushed pose's
+    predicted load keeps it acting, one just over it passes the nominal accelerations as an
+    unloading, in the filter and in the controller's compiled step alike."""
+    f, coef, push, _ = pushed_standing(model, data)
+    # the push with half the weight taken off the foot and its moment kept: the ZMP further out
+    d = coef.f_yi - (coef.f_yi @ coef.mu_zi) / (coef.mu_zi @ coef.mu_zi) * coef.mu_zi
+    push = push - (coef.normal_force(push) - 0.5 * R.WEIGHT) / (d @ coef.f_yi) * d
+    share = coef.normal_force(push) / R.WEIGHT
+    assert share == pytest.approx(0.5) and coef.zmp(push) > f.bounds(data, stance="ref")[1]
+    beta, beta_dot = data.qpos[3:].copy(), data.qvel[3:].copy()
+
+    def traj(t):
+        return beta, beta_dot, push
+
+    ctrl = C.Controller(model, traj, error_threshold=math.inf, min_load=0.98 * share)
+    ctrl.step(0.0, data, 2)
+    assert ctrl.last.filter_active and ctrl.filter.f_min == pytest.approx(0.98 * share * R.WEIGHT)
+    ctrl.min_load = 1.02 * share  # the controller's name for the filter's setting
+    ctrl.step(0.0, data, 2)
+    assert not ctrl.last.filter_active and np.array_equal(ctrl.last.beta_dd, push)
+    f.min_load = 1.02 * share
+    c = f.correct_full(data, push, stance="ref")
+    assert not c.active and c.unloading and np.array_equal(c.beta_dd, push)
+    for bad, kind in (
+        (1.0, ValueError),
+        (-0.1, ValueError),
+        (math.nan, ValueError),
+        ("x", TypeError),
+    ):
+        with pytest.raises(kind, match="min_load"):
+            f.min_load = bad
+    assert f.min_load == 1.02 * share
 
 
 def test_margin_and_variant_changed_after_construction_are_used(model, data):

@@ -19,8 +19,9 @@ Packed inputs of :func:`controller_step` (built by ``Controller``; offsets below
   (-1 all, 1 the stance ankle: beta1 / beta5), has_limit (0/1), torque_limit (5), site ids:
   ref_sole, opp_sole, ref_edge_neg, ref_edge_pos, opp_edge_neg, opp_edge_pos, the root body
   (foot_ref) id, the tilt recovery's gains (2: K_P, K_D; K_P = 0: off), use_legs (0/1),
-  n_mask, the filter's leg mask (n_mask: entry k + 1 for leg k = -1 .. K), the recovery's leg
-  mask (n_mask entries when the recovery is on)``.
+  n_mask, the filter's least normal force f_min (N), the filter's leg mask (n_mask: entry
+  k + 1 for leg k = -1 .. K), the recovery's leg mask (n_mask entries when the recovery is
+  on)``.
 - ``traj`` float64: ``[0]`` code 0 (caller's values in ``tbuf``), 1 (key-pose blend), 2 (sum
   of cosines), then the trajectory's constants (``_trajectory_kernels.pack_blend``,
   ``pack_cosine``).
@@ -49,7 +50,7 @@ from tiltbot_mj.control._recovery_kernels import recover
 from tiltbot_mj.control._trajectory_kernels import eval_blend, eval_cosine
 
 # cfg offsets
-KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, REC, USE_LEGS, N_MASK, MASK = (
+KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, REC, USE_LEGS, N_MASK, F_MIN = (
     0,
     5,
     10,
@@ -65,6 +66,7 @@ KP, KD, MARGIN, THRESH, CORR, FREE, HAS_LIM, LIM, SITES, ROOT, REC, USE_LEGS, N_
     30,
     31,
 )
+MASK = 32
 TBUF_SIZE = 17
 # out offsets (BOUNDS: two entries)
 TAU, V, VN, ACTIVE, SAT, ZMP, BOUNDS, ERR = 0, 5, 10, 15, 16, 17, 18, 20
@@ -310,18 +312,19 @@ def foot_bounds(site_xpos, i0, i1, margin):
 
 
 @_jit
-def correct(f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper, sel, v):
+def correct(f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper, sel, f_min, v):
     """The filter (8)-(10), (9) corrected: the accelerations to command into ``v`` (5,).
 
     ``sel`` the one joint the correction may change (0 / 4: the stance ankle) or
-    ``NO_SELECTION`` (all five, the minimum-norm change ``A^# rhs + (I - A^# A) vn``). Returns
-    ``(active, bound, zmp_nominal, unloading)``
-    (:class:`~tiltbot_mj.control.zmp_filter.Correction`); ``v = vn`` unless active.
+    ``NO_SELECTION`` (all five, the minimum-norm change ``A^# rhs + (I - A^# A) vn``);
+    ``f_min`` (N, >= 0) the least predicted normal force at which the filter acts (below it,
+    nominal or corrected, the foot is unloading). Returns ``(active, bound, zmp_nominal,
+    unloading)`` (:class:`~tiltbot_mj.control.zmp_filter.Correction`); ``v = vn`` unless active.
     """
     for j in range(5):
         v[j] = vn[j]
     f_n = affine(f_y0, f_yi, vn)
-    if not f_n > 0.0:
+    if not f_n > f_min:
         return False, np.nan, np.nan, True
     p_n = affine(mu_z0, mu_zi, vn) / f_n
     if b_lower <= p_n <= b_upper:
@@ -348,7 +351,7 @@ def correct(f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper, sel, v):
         if not aas > 1e-12 * aa:
             return False, np.nan, p_n, False
         bc[sel] += As * ((rhs - abn) / aas)
-    if not affine(f_y0, f_yi, bc) > 0.0:
+    if not affine(f_y0, f_yi, bc) > f_min:
         return False, np.nan, p_n, True
     for j in range(5):
         v[j] = bc[j]
@@ -529,7 +532,9 @@ def controller_step(
         b_lower, b_upper = foot_bounds(site_xpos, i0, i1, cfg[MARGIN])
         if cfg[CORR] != 0.0 and error_norm <= cfg[THRESH] and legs_ok:
             sel = NO_SELECTION if cfg[FREE] < 0.0 else (0 if foot == 0 else 4)
-            active, bound, p_n, _ = correct(f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper, sel, v)
+            active, bound, p_n, _ = correct(
+                f_y0, f_yi, mu_z0, mu_zi, vn, b_lower, b_upper, sel, cfg[F_MIN], v
+            )
             zmp_pred = bound if active else p_n
         else:
             zmp_pred = predicted_zmp(f_y0, f_yi, mu_z0, mu_zi, v)

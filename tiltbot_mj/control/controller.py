@@ -222,8 +222,8 @@ class Controller:
       torque_limit: ``None`` (no limit), or a positive scalar / (5,) bound on ``|tau|``, N m;
         torques beyond it are clipped and ``last.saturated`` is set.
       correction: use the ZMP filter in stable contact (z = 2 or 5).
-      margin, variant: of the :class:`ZmpFilter` (``ctrl.filter``; also settable as
-        ``ctrl.margin`` and ``ctrl.variant``).
+      margin, variant, min_load: of the :class:`ZmpFilter` (``ctrl.filter``; also settable as
+        ``ctrl.margin``, ``ctrl.variant`` and ``ctrl.min_load``).
       error_threshold: the filter stays off while ``||e||`` exceeds this (rad/s^2), i.e. after
         a collision (paper, section 3.2); ``math.inf`` never switches it off.
       double_support: which foot is held in double support: ``"last"`` (the last
@@ -243,8 +243,8 @@ class Controller:
     ``ctrl.step(t, data, z)`` inside a MuJoCo loop. ``z`` is the mode 0..6, or ``None`` (or -1)
     for double support. ``ctrl.last`` is the :class:`ControlStep` of the last call and
     ``ctrl.saturation_count`` counts the calls in which a limit clipped. Settings changed after
-    construction (gains, limit, correction, threshold, legs, trajectory, the filter's margin
-    and variant) are used from the next step on.
+    construction (gains, limit, correction, threshold, legs, trajectory, the filter's margin,
+    variant and min_load) are used from the next step on.
     """
 
     def __init__(
@@ -257,6 +257,7 @@ class Controller:
         correction: bool = True,
         margin: float = 0.02,
         variant: str = "all",
+        min_load: float = 0.0,
         error_threshold: float = DEFAULT_ERROR_THRESHOLD,
         double_support: str = "last",
         correction_legs=None,
@@ -290,7 +291,7 @@ class Controller:
         self.recovery_legs = _legs("recovery_legs", recovery_legs, trajectory)
         self.recovery_kp = recovery_gain("recovery_kp", recovery_kp)
         self.recovery_kd = recovery_gain("recovery_kd", recovery_kd)
-        self.filter = ZmpFilter(model, margin=margin, variant=variant)
+        self.filter = ZmpFilter(model, margin=margin, variant=variant, min_load=min_load)
         self.error_threshold = _error_threshold(error_threshold)
         self._M = np.zeros((NQ, NQ))
         self._scratch = mujoco.MjData(model)
@@ -349,6 +350,7 @@ class Controller:
 
     margin = _filter_setting("margin")
     variant = _filter_setting("variant")
+    min_load = _filter_setting("min_load")
     del _filter_setting
 
     @property
@@ -478,6 +480,7 @@ class Controller:
         cfg[k.KP : k.KP + NU] = self.kp
         cfg[k.KD : k.KD + NU] = self.kd
         cfg[k.MARGIN] = flt.margin
+        cfg[k.F_MIN] = flt.f_min
         cfg[k.THRESH] = self.error_threshold
         cfg[k.CORR] = float(self.correction)
         cfg[k.FREE] = -1.0 if flt.variant == "all" else 1.0  # all / the stance ankle

@@ -27,6 +27,14 @@ has a ballistic phase). The filter therefore passes the nominal accelerations un
 a correction would itself unload the foot, or when the free joints cannot move the ZMP
 (``A`` restricted to them is zero).
 
+``min_load`` (a share of the robot's weight, default 0) raises that threshold: the filter acts
+only while the predicted normal force exceeds ``min_load * M g``. Held on its bound while the
+load fades to zero, the ZMP stays inside the sole and both edges unload together, so that the
+take-off is a simultaneous release of two edges, which a rigid and a soft contact resolve
+differently (the rigid foot tilts onto one edge first, MuJoCo's lifts flat; docs/validation.md).
+Below ``min_load`` the nominal accelerations take the ZMP to the edge first: the foot tilts, then
+takes off from that edge.
+
 Implementation: the formulas are compiled once, in :mod:`tiltbot_mj.control._kernels`
 (``stance_coefficients``, ``foot_bounds``, ``predicted_zmp``, ``correct``), which the
 controller's per-step kernel uses too; :class:`ZmpFilter` validates its arguments and calls them.
@@ -140,7 +148,7 @@ class Correction:
       active: the nominal accelerations were replaced.
       bound: the bound the ZMP was put on (world x, m), NaN if not active.
       zmp_nominal: predicted ZMP of the nominal accelerations, NaN if undefined.
-      unloading: the nominal (or corrected) accelerations give ``f_y <= 0``.
+      unloading: the nominal (or corrected) accelerations give ``f_y <= min_load * M g``.
     """
 
     beta_dd: np.ndarray
@@ -173,8 +181,10 @@ class ZmpFilter:
       variant: ``"all"`` (minimum-norm change of all five joint accelerations, eq. (10)) or
         ``"ankle"`` (only the stance ankle: beta1 when the reference foot stands, beta5 when the
         opposite one does).
+      min_load: the filter acts only while the predicted normal force exceeds this share of the
+        robot's weight, ``0 <= min_load < 1`` (module docstring, "Unloading").
 
-    ``margin`` and ``variant`` may be set later (validated the same way); a
+    ``margin``, ``variant`` and ``min_load`` may be set later (validated the same way); a
     :class:`~tiltbot_mj.control.Controller` using this filter follows the change from its next
     step on.
 
@@ -186,16 +196,25 @@ class ZmpFilter:
     accelerations through.
     """
 
-    def __init__(self, model: mujoco.MjModel, margin: float = 0.02, variant: str = "all"):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        margin: float = 0.02,
+        variant: str = "all",
+        min_load: float = 0.0,
+    ):
         check_model(model)
         self.model = model
         self.sites = FootSites.of(model)
         self._half_foot = 0.5 * float(
             np.linalg.norm(model.site("ref_edge_pos").pos - model.site("ref_edge_neg").pos)
         )
-        self.revision = 0  # counts the changes of margin / variant (a controller repacks)
+        # N: the robot's weight M g (the world body has no mass)
+        self._weight = float(model.body_mass.sum() * np.linalg.norm(model.opt.gravity))
+        self.revision = 0  # counts the changes of the settings (a controller repacks)
         self.margin = margin
         self.variant = variant
+        self.min_load = min_load
         self._classifier = None
         self._M = np.zeros((NQ, NQ))
 
@@ -204,6 +223,16 @@ class ZmpFilter:
             if value not in VARIANTS:
                 raise ValueError(f"variant must be one of {VARIANTS}, got {value!r}")
             return value
+        if name == "min_load":
+            try:
+                share = float(value)
+            except (TypeError, ValueError):
+                raise TypeError(
+                    f"min_load must be a number (a share of the weight), got {type(value).__name__}"
+                ) from None
+            if not (math.isfinite(share) and 0.0 <= share < 1.0):
+                raise ValueError(f"min_load must be in [0, 1) (a share of the weight), got {value}")
+            return share
         try:
             margin = float(value)
         except (TypeError, ValueError):
@@ -228,7 +257,13 @@ class ZmpFilter:
 
     margin = _setting("margin", "Distance (m) of [b_*, b^*] inside the stance foot's edges.")
     variant = _setting("variant", '``"all"`` or ``"ankle"``: the joints the correction may change.')
+    min_load = _setting("min_load", "Share of the weight below which the filter does not act.")
     del _setting
+
+    @property
+    def f_min(self) -> float:
+        """The least predicted normal force (N) at which the filter acts: ``min_load * M g``."""
+        return self._min_load * self._weight
 
     def selection(self, foot: int) -> int:
         """The joint the correction may change with ``foot`` (0 ref / 1 opp) standing, or
@@ -331,6 +366,7 @@ class ZmpFilter:
             b_lower,
             b_upper,
             self.selection(foot),
+            self.f_min,
             v,
         )
         return Correction(

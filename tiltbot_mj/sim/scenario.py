@@ -19,7 +19,7 @@ Sections (SI units, angles in rad)::
                   noise, noise_qd: std of Gaussian perturbations of beta and beta_dot, drawn
                   from ``numpy.random.default_rng(seed)`` (``--seed``)
     [control]     kp, kd, torque_limit, correction, margin, variant ("all" | "ankle"),
-                  error_threshold, double_support, correction_legs, recovery_legs,
+                  min_load, error_threshold, double_support, correction_legs, recovery_legs,
                   recovery_kp, recovery_kd (the keyword arguments of ``control.Controller``)
     [trajectory]  offset (5), amplitude, frequency, phase ((5,) or (5, K); frequency and
                   phase also a scalar), t_start, t_end (a ``CosineTrajectory``); or key poses:
@@ -119,6 +119,9 @@ class ControlConfig:
     correction: bool = _f(True, doc="ZMP-correcting filter on (paper sec. 3.2)")
     margin: float = _f(0.02, nonneg=True, doc="security margin inside the support, m")
     variant: str = _f("all", choices=VARIANTS, doc="filter corrects all joints or the ankle")
+    min_load: float = _f(
+        0.0, nonneg=True, doc="filter acts only above this share of the weight (below 1)"
+    )
     error_threshold: float | None = _f(
         None, positive=True, doc="filter off while |e| exceeds this (none: always on)"
     )
@@ -241,6 +244,7 @@ class Scenario:
             correction=c.correction,
             margin=c.margin,
             variant=c.variant,
+            min_load=c.min_load,
         )
         if c.error_threshold is not None:
             kw["error_threshold"] = c.error_threshold
