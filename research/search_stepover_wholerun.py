@@ -22,7 +22,9 @@ stays down (docs/motions.md). This script replays the search from that box's des
 3. By hand, measured one at a time: the tilt recovery's gain raised to 2400 1/s^2 (the last
    roll-down 11 ms apart at 1600, 3 ms at 2400) and the swing's amplitude (``a_hip``,
    ``a_knee``) scaled by 0.7 (MuJoCo read 4-6 ms tilts of the new foot, its ZMP held at the
-   filter's bound, late in the swing of 5 of 150 variants).
+   filter's bound, late in the swing of 5 of 150 variants); later the filter's least load
+   ``min_load`` 0.5 with the gain at 2000 and 3.5 s after the swing (the take-off from an
+   edge in both engines, shadowed over the design family; docs/motions.md).
 
 Each stage prints its best design as one JSON line; the last line is the final design, and
 the script says whether it is ``designs.STEPOVER`` (about 10 minutes on two cores).
@@ -62,12 +64,12 @@ FREE = set(START) - {"hold_after"}
 # (generations, lambda, seed, relative step, robustness variants or 0)
 STAGES = ((12, 10, 3, 0.08, 0), (20, 10, 4, 0.05, 0), (20, 10, 5, 0.04, 0),
           (25, 12, 6, 0.12, 0), (25, 12, 8, 0.05, 0), (20, 10, 11, 0.05, 10))  # fmt: skip
-BY_HAND = {"recovery_kp": 2400.0, "amplitude": 0.7}
+BY_HAND = {"recovery_kp": 2000.0, "amplitude": 0.7, "min_load": 0.5, "hold_after": 3.5}
 TOL_S = 0.01  # s, the whole-run target's transition tolerance
 _MODEL = None
 
 
-def design(p: dict, recovery_kp=None) -> dict:
+def design(p: dict, recovery_kp=None, min_load=None) -> dict:
     """The scenario dict of the flat parameter dict ``p`` (poses, times, ``w1`` the first
     weight-shift leg's share) on ``designs.STEPOVER_HOPPING``'s other parameters."""
     p = dict(p)
@@ -75,7 +77,7 @@ def design(p: dict, recovery_kp=None) -> dict:
     pose = {k: v for k, v in p.items() if k in designs.STEPOVER_HOPPING["poses"]}
     time = {k: v for k, v in p.items() if k not in pose}
     time["shift_weights"] = (w1, 1 - w1)
-    base = {**designs.STEPOVER_HOPPING, "recovery_kp": recovery_kp}
+    base = {**designs.STEPOVER_HOPPING, "recovery_kp": recovery_kp, "min_load": min_load}
     return designs.stepover_dict(pose, time, design=base)
 
 
@@ -176,7 +178,8 @@ def main(argv=None):
         return
     f = BY_HAND["amplitude"]
     final = {**p, "a_hip": round(p["a_hip"] * f, 4), "a_knee": round(p["a_knee"] * f, 4)}
-    d = design(final, BY_HAND["recovery_kp"])
+    final["hold_after"] = BY_HAND["hold_after"]
+    d = design(final, BY_HAND["recovery_kp"], BY_HAND["min_load"])
     print(json.dumps({"final": final, **BY_HAND}))
     same = motions.to_toml(d) == motions.to_toml(designs.stepover_dict())
     print(f"the final design {'is' if same else 'is not'} designs.STEPOVER", file=sys.stderr)

@@ -154,7 +154,7 @@ def test_stepover_with_correction_lands_on_the_other_side_and_stays_flat(model):
     recovering = log.filter_active & ~np.isin(z_ctrl, (2, 5))
     legs = sc.trajectory_obj().leg_at
     assert all(legs(tk)[0] in sc.control.recovery_legs for tk in t[recovering])
-    assert fa.mean() > 0.02
+    assert fa.sum() > 100  # rows of 1 ms: the filter holds the ZMP for more than 0.1 s
     tilted = ~np.isin(z[fa], (2, 5))
     assert tilted.mean() < 0.03
     fa &= np.isin(z, (2, 5))

@@ -321,11 +321,11 @@ def test_motions_in_both_engines_over_their_windows(motions):
         assert r["agrees"]
     # Pins (regression, not physics): the exact mode sequences of the shipped designs inside
     # their windows, so that a design or contact-setting change that moves them is noticed and
-    # re-judged. The stepover's window covers the swing foot's landing (double support, -1) and
-    # the old foot's lift (5), up to the new foot's tilt before the take-off; the walk's the
-    # exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5) and the toe
-    # tilt (4)
-    assert rows["stepover"]["modes_hybrid"] == [2, -1, 5]
+    # re-judged. The stepover's window covers the swing foot's landing (double support, -1),
+    # the old foot's lift (5), the new foot's tilt onto its left edge (6) and its take-off (0);
+    # the walk's the exchange of stance feet (the swing foot's heel, z = 6), its roll-down (5)
+    # and the toe tilt (4)
+    assert rows["stepover"]["modes_hybrid"] == [2, -1, 5, 6, 0]
     assert rows["walk"]["modes_hybrid"] == [2, 6, 5, 4]
 
 

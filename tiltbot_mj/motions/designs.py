@@ -57,11 +57,21 @@ STEPOVER_TIMES = dict(
 # proportions of the weight-shift legs and of the swing's legs (dynamic_stepover_table)
 STEPOVER_LEG_WEIGHTS = dict(shift_weights=(0.4596, 0.5404), osc_weights=(0.490872, 1.0, 0.995918))
 STEPOVER_MARGIN = 0.019366  # m, the ZMP filter's security margin
-STEPOVER_HOLD_AFTER = 3.0  # s simulated after the swing ends (the landing is just before it)
+# The filter acts only while the foot's predicted load exceeds this share of the weight
+# (control.zmp_filter, "Unloading"): at the planned take-off (the rise of the old foot, leg 8)
+# the foot then tilts onto its left edge and takes off from it in both engines, where a ZMP held
+# on its bound to the end unloaded both edges together and MuJoCo's foot lifted flat while the
+# rigid one tilted (docs/validation.md; 0.3-0.5 give the same shadowing over the design family,
+# 0.5 with the recovery gain below the closest whole-run agreement)
+STEPOVER_MIN_LOAD = 0.5
+# s simulated after the swing ends (the landing is just before it); with the min_load the roll
+# down from the take-off's landing comes 0.2 s later than without (5.5 s), and "stand-new" asks
+# for 0.5 s flat at the end
+STEPOVER_HOLD_AFTER = 3.5
 # 1/s^2, the tilt recovery's gain on the foot's tilt (control.recovery: 1600 by default): the
-# foot landed on its edge after the take-off rolls down flat 7.3 ms apart in the two engines
-# (41 ms at 1600)
-STEPOVER_RECOVERY_KP = 2400.0
+# foot landed on its edge after the take-off rolls down flat 5.5 ms apart in the two engines
+# (15 ms at 2400, the gain before STEPOVER_MIN_LOAD, where it gave 7.3 ms and 41 at 1600)
+STEPOVER_RECOVERY_KP = 2000.0
 STEPOVER = dict(
     poses=STEPOVER_POSES,
     times=STEPOVER_TIMES,
@@ -69,6 +79,7 @@ STEPOVER = dict(
     margin=STEPOVER_MARGIN,
     hold_after=STEPOVER_HOLD_AFTER,
     recovery_kp=STEPOVER_RECOVERY_KP,
+    min_load=STEPOVER_MIN_LOAD,
 )
 # The stepover shipped before (up to commit 8f55ab9; research/search_stepover.py, then its legs
 # after the landing and the margin tuned by research/tune_stepover.sh): a weight shift of
@@ -196,6 +207,8 @@ def stepover_dict(
     }
     if des.get("recovery_kp") is not None:
         control["recovery_kp"] = float(des["recovery_kp"])
+    if des.get("min_load"):
+        control["min_load"] = float(des["min_load"])
     return {
         "name": "stepover",
         "description": (
