@@ -6,7 +6,7 @@ over their design family.
 
 The stepover before the filter's least load (:data:`BEFORE`: ``designs.STEPOVER`` without
 ``min_load``, with the recovery's gain at 2400 and 3 s after the swing) had 6 of 6 transitions
-predicted within 5 ms in its own run but only 70 % over its design family (``tiltbot validate
+predicted within 5 ms in its own run but only 75 % over its design family (``tiltbot validate
 --shadow --variants 30 --family design --seed 1``): in nearly every variant MuJoCo lifts the
 new foot flat off the floor at the planned take-off (5 -> 0) where the rigid foot tilts onto
 its left edge first (docs/validation.md). This (1 + lambda) search asks whether the design's
@@ -20,9 +20,11 @@ a candidate when
   corrected run.
 
 Each generation prints one JSON line (``--verbose``: one per candidate); the last line is the
-best design with its score. With the defaults (5 minutes on two cores) the best scores 0.80
-over its 8 variants from 0.675, but 71 % within 5 ms over a fresh family of 30 (seed 1): no
-better than where it started. The shipped stepover takes the filter's least load instead.
+best design with its score. With the defaults (5 minutes on two cores; run before the
+restart's first mode was counted from where it began, docs/validation.md) the best scored 0.80
+over its 8 variants from 0.675; over a fresh family of 30 (seed 1) it has 78 % [70, 84] within
+5 ms against the start's 75 % [67, 81], its take-off still missed in 28 of them. The shipped
+stepover takes the filter's least load instead.
 """
 
 import argparse

@@ -16,7 +16,7 @@ from scipy import stats
 
 import tiltbot_mj
 from tiltbot_mj.sim import scenario
-from tiltbot_mj.studies import robustness, shadow, shadow_family
+from tiltbot_mj.studies import robustness, shadow, shadow_family, validate
 
 
 @pytest.fixture(scope="module")
@@ -141,3 +141,25 @@ def test_cli_variants_json_is_reproducible(capsys):
 def test_cli_variants_bad_input(args, words, capsys):
     rc, out, err = run_cli(["validate", *args], capsys)
     assert rc == 2 and words in err and err.count("\n") == 1 and out == ""
+
+
+def test_a_restart_in_double_support_is_not_read_as_an_exchange_of_feet(model):
+    """Variant 0 of the stepover's design family (seed 1): restarted 20 ms before MuJoCo lifts
+    the old foot, the rigid run lifts it a few ms early, so that the double support it shows
+    after the restart is shorter than the 20 ms of an exchange of feet. Counted from where the
+    double support began (after the landing), the lift is predicted within 5 ms; counted from
+    the restart, the run would read as lifting at once, 20 ms early."""
+    fam = robustness.family("design")
+    (values, assignments), *_ = shadow_family.variants(
+        fam, 1, 1, scenario.load("stepover").sim.duration
+    )
+    m, case = shadow_family.variant_case(
+        model, shadow.ShadowCase("stepover", True), values, assignments
+    )
+    r = shadow.shadow_case(m, case)
+    i = next(k for k, x in enumerate(r["transitions"]) if x["z_from"] == -1)
+    rec, traj = r["transitions"][i], r["_runs"][1][i]
+    assert rec["z_to"] == 5 and rec["t_mujoco"] - rec["t_restart"] == pytest.approx(0.020)
+    assert rec["z_hybrid"] == 5 and abs(rec["gap_ms"]) <= 5 and rec["hit_5ms"]
+    from_restart = validate.hybrid_segments(traj)
+    assert from_restart[0] == (pytest.approx(rec["t_restart"]), 5)

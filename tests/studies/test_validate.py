@@ -188,6 +188,40 @@ def test_hybrid_segments_use_the_same_filter_as_mujoco():
     assert [z for _, z in validate.hybrid_segments(Traj(), double_support=0)] == [2, -1, 5, -1, 2]
 
 
+def test_a_restarted_run_counts_its_first_mode_from_where_it_began():
+    # A run restarted 10 ms before its double support ends (shadowing's restart): seen from the
+    # restart the double support is 10 ms long and would read as an exchange of feet, merged
+    # into the next mode from the restart on; begun 40 ms before the restart, it is 50 ms of
+    # double support and ends where the run says.
+    class Traj:
+        t = [1.0 + i * 0.001 for i in range(61)]
+
+        def modes(self):
+            return [[1.0, -1], [1.010, 5]]
+
+    assert validate.hybrid_segments(Traj()) == [(1.0, 5)]
+    seg = validate.hybrid_segments(Traj(), continues=(-1, 0.96))
+    assert seg == [(1.0, -1), (pytest.approx(1.010), 5)]
+
+    # a flicker-short first run likewise: 1 ms seen, 31 ms in all
+    class Quick(Traj):
+        def modes(self):
+            return [[1.0, 5], [1.001, 6]]
+
+    assert [z for _, z in validate.hybrid_segments(Quick())] == [6]
+    assert [z for _, z in validate.hybrid_segments(Quick(), continues=(5, 0.97))] == [5, 6]
+
+    # the engine's own zero-length start in another mode is a blip merged into the mode that
+    # follows; the continued mode is the first run of that mode (a 19 ms run of 2 here, which
+    # lengthening the blip instead would keep apart as [1, 2, 6])
+    class Blip(Traj):
+        def modes(self):
+            return [[1.0, 1], [1.0, 1], [1.00002, 2], [1.019, 6]]
+
+    assert [z for _, z in validate.hybrid_segments(Blip(), continues=(2, 0.9))] == [2, 6]
+    assert [z for _, z in validate.hybrid_segments(Blip())] == [2, 6]
+
+
 @pytest.mark.slow
 def test_basic_cases_are_compared_over_their_whole_run(results):
     # MuJoCo reproduces itself over each basic case (HORIZON_VARIANTS), so no case is cut;

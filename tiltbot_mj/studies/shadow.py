@@ -175,7 +175,9 @@ def shadow_case(
             t0=float(t[k0]),
             **opts,
         )
-        pred = prediction(validate.hybrid_segments(traj, against=segs), z_from, t_i)
+        # the restarted run continues MuJoCo's z_from, which began at the previous transition
+        segs_h = validate.hybrid_segments(traj, against=segs, continues=segs[i - 1][::-1])
+        pred = prediction(segs_h, z_from, t_i)
         gap = None if pred is None else (pred[0] - t_i) * 1e3
         rec = dict(
             t_mujoco=round(float(t_i), 6),

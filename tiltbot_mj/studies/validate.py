@@ -13,16 +13,14 @@ Compared per case: the mode sequences, the transition times (largest gap between
 transitions), RMS differences of q, of alpha and of the ZMP (where both define it), and the
 final energies.
 
-Comparison rule (issue 5): MuJoCo's modes shorter than ``FLICKER_S`` (3 ms) are contact flicker,
-and its double support shorter than ``DOUBLE_SUPPORT_S`` (20 ms) at a touchdown is the paper's
-instant exchange of stance feet. The hybrid simulator now has double support too (z = -1, an
-extension of the seven modes), so the same two rules are applied to its exact mode sequence:
-both engines are compared after the same filter. One exception (``against`` of :func:`segments`
-and :func:`hybrid_segments`): a run shorter than ``FLICKER_S`` that the other run of the
-comparison shows too (a segment of the same mode starting within ``TRANSITION_TOL_S`` of it) is
-the same event, not flicker, and is kept: a foot that slaps flat and tilts back at once is a
-zero-length touch in the rigid model, which MuJoCo's soft contact stretches over about one
-contact time constant (docs/validation.md). Double support keeps its own rule.
+Comparison rule: MuJoCo's modes shorter than ``FLICKER_S`` (3 ms) are contact flicker, and its
+double support shorter than ``DOUBLE_SUPPORT_S`` (20 ms) at a touchdown is the paper's instant
+exchange of stance feet; the same rules filter the hybrid's exact mode sequence (it has double
+support too, z = -1). One exception (``against`` of :func:`segments` and
+:func:`hybrid_segments`): a run shorter than ``FLICKER_S`` that the other run shows too (the
+same mode starting within ``TRANSITION_TOL_S``) is the same event and is kept: a foot that slaps
+flat and tilts back at once is a zero-length touch in the rigid model, which MuJoCo's soft
+contact stretches over about one contact time constant. Double support keeps its own rule.
 
 Cases: the scenario files ``flight``, ``drop_flat``, ``drop_edge``, ``tilt_push`` and the
 soft-gain drop ``drop_edge_soft`` (``SOFT_CASE``, its PD law :func:`joint_pd`) (``CASE_NAMES``),
@@ -34,20 +32,16 @@ the scenario file's (and why).
 Compared window: each case is compared up to MuJoCo's *reproducibility horizon*
 (:func:`horizon`): the first time at which MuJoCo rerun with its contact time constant halved
 or doubled, or its timestep halved, disagrees with itself by the agreement tolerances. Past it
-the motion is decided by the soft contact's parameters, not by the rigid-body physics both
-engines share. The basic cases reproduce over their whole run (the soft-gain drop up to its
-second landing, 0.253 s), the motions up to their first contact event that the soft contact's
-parameters decide (docs/validation.md). ``use_horizon=False`` (``--whole-run``) compares the whole run. The
-controller runs every :func:`control_step` in both engines (every 2 ms at a 2 ms step).
+the soft contact's parameters decide the motion, not the rigid-body physics both engines share:
+the basic cases reproduce over their whole run (the soft-gain drop up to its second landing,
+0.253 s), the motions up to a contact event (docs/validation.md). ``use_horizon=False``
+(``--whole-run``) compares the whole run. The controller runs every :func:`control_step` in
+both engines (every 2 ms at a 2 ms step).
 
-Transition times: the hybrid's are exact event times; MuJoCo's are row times, except that a
-touchdown is located between rows by the landing edge's height (:func:`segments`).
-
-Command line: ``tiltbot validate [--json] [--case NAME ...] [--timestep S] [--timeconst S]
-[--mu MU] [--whole-run]`` (listed in :data:`tiltbot_mj.apps.cli.STUDIES`); ``--shadow [--lead S]
-[--plot DIR]`` restarts the hybrid engine before each of MuJoCo's transitions instead
-(:mod:`tiltbot_mj.studies.shadow`). Bad input (an unknown case or scenario, a non-positive
-timestep, time constant or friction coefficient) is one line on stderr and exit status 2.
+Transition times: the hybrid's are exact event times; MuJoCo's row times, a touchdown located
+between rows by the landing edge's height (:func:`segments`).
+Command line: ``tiltbot validate`` (:mod:`tiltbot_mj.studies.validate_cli`; ``--shadow``:
+:mod:`tiltbot_mj.studies.shadow`). Bad input is one line on stderr and exit status 2.
 """
 
 from __future__ import annotations
@@ -338,19 +332,26 @@ def _filter_runs(runs, flicker, double_support, keep=frozenset()):
 
 
 def hybrid_segments(
-    traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, against=None, tol=TRANSITION_TOL_S
+    traj, *, flicker=FLICKER_S, double_support=DOUBLE_SUPPORT_S, against=None, continues=None
 ):
     """Mode sequence of a hybrid run from its exact event times, with the same filter as
     :func:`segments` (runs shorter than ``flicker``, double support shorter than
-    ``double_support``, merged into the mode that follows; ``against``, ``tol``: as there, the
-    short runs that the other run shows are kept, e.g. a zero-length touch)."""
+    ``double_support``, merged into the mode that follows; ``against``: as there, the short
+    runs the other run shows are kept, e.g. a zero-length touch). ``continues = (z, t)``: the
+    run was restarted in mode z, begun at t s; its first run of z (within ``flicker`` of its
+    start) counts its length from t."""
     seq = [(float(a), int(b)) for a, b in traj.modes()]
     end = float(traj.t[-1]) if len(traj.t) else 0.0
     runs = [
         (ts, zz, (seq[i + 1][0] if i + 1 < len(seq) else end) - ts)
         for i, (ts, zz) in enumerate(seq)
     ]
-    return _filter_runs(runs, flicker, double_support, _shown(runs, against, flicker, tol))
+    for k, (ts, zz, dur) in enumerate(runs if continues is not None else ()):
+        if zz == continues[0] and ts - runs[0][0] <= flicker:
+            runs[k] = (ts, zz, dur + max(ts - float(continues[1]), 0.0))
+            break
+    keep = _shown(runs, against, flicker, TRANSITION_TOL_S)
+    return _filter_runs(runs, flicker, double_support, keep)
 
 
 def _rms(a):
