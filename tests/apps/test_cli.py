@@ -290,6 +290,17 @@ def test_bad_input_from_the_real_command_line(tmp_path):
         assert not (tmp_path / "o").exists()
 
 
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    """``tiltbot ... | head``: the output's reader closes the pipe before the command writes;
+    the command ends with SIGPIPE's status and a quiet stderr."""
+    cmd = [sys.executable, "-m", "tiltbot_mj", "validate", "--shadow", "--case", "drop_flat"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # the reader is gone before the first line is written
+    _, err = p.communicate(timeout=600)
+    assert p.returncode == 128 + signal.SIGPIPE, err
+    assert b"Traceback" not in err and b"BrokenPipe" not in err
+
+
 @pytest.mark.slow
 def test_existing_output_not_overwritten_without_force(tmp_path, capsys):
     out = tmp_path / "o"

@@ -468,3 +468,7 @@ def main(argv: typing.Sequence[str] | None = None) -> int:
     except Interrupted as exc:
         err("terminated (SIGTERM); finished files are complete, unfinished ones were removed")
         return 128 + exc.signum
+    except BrokenPipeError:
+        # the reader of stdout left (e.g. `| head`): no traceback, and none at exit either
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
