@@ -206,14 +206,16 @@ def shadow_case(
         "predicted_2ms": sum(r["hit_2ms"] for r in records) / n if n else math.nan,
         "predicted_5ms": sum(r["hit_5ms"] for r in records) / n if n else math.nan,
         "misses": sum(not r["hit_5ms"] for r in records),
-        "causes": {
-            kind: n_kind
-            for kind in CAUSES
-            if (n_kind := sum(r["cause"].split(":")[0] == kind for r in records))
-        },
+        "causes": cause_counts(records),
         "fell_mujoco": bool(mj["fell"]),
         "_runs": (mj, runs),
     }
+
+
+def cause_counts(records) -> dict:
+    """``{cause: count}`` of the misses among transition ``records``, in the order of ``CAUSES``."""
+    kinds = [r["cause"].split(":")[0] for r in records]
+    return {kind: kinds.count(kind) for kind in CAUSES if kind in kinds}
 
 
 def shadow(

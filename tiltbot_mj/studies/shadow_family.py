@@ -161,11 +161,7 @@ def shadow_family(
             row[f"predicted_{tol:g}ms"] = _share(sum(k), sum(n))
             row[f"predicted_{tol:g}ms_ci95"] = list(pooled_interval(k, n))
         row["misses"] = sum(not x["hit_5ms"] for x in records)
-        row["causes"] = {
-            kind: c
-            for kind in shadow.CAUSES
-            if (c := sum(x["cause"].split(":")[0] == kind for x in records))
-        }
+        row["causes"] = shadow.cause_counts(records)
         row["fell_mujoco_variants"] = sum(v["fell_mujoco"] for v in per)
         row["variants"] = per
         out.append(row)
