@@ -471,10 +471,46 @@ def test_a_friction_coefficient_reaches_both_engines():
     assert low["agrees"] and low["modes_mujoco"] == low["modes_hybrid"]
 
 
+def test_a_damping_ratio_reaches_mujoco_alone():
+    """``dampratio`` sets MuJoCo's contact solref damping ratio and nothing of the rigid model:
+    a spring-damper overshoots only when under-damped, so at 0.5 MuJoCo's flat landing bounces
+    (the sole centre rises above the floor, the foot leaves it again) where at the model's
+    ratio it stays down, while the hybrid run is the same bit for bit; shadowing passes it on
+    (the bounce's transitions are shadowed too)."""
+    from tiltbot_mj.studies import shadow
+
+    model = tiltbot_mj.load_model()
+    res = {
+        dr: validate.validate(model, ["drop_flat"], dampratio=dr, traces=True, use_horizon=False)
+        for dr in (None, 0.5)
+    }
+    rows = {dr: r["scenarios"][0] for dr, r in res.items()}
+    assert rows[None]["mujoco_dampratio"] == float(model.geom_solref[0, 1]) > 1
+    assert rows[0.5]["mujoco_dampratio"] == 0.5
+    traces = {dr: r["traces"]["drop_flat"] for dr, r in res.items()}
+    assert np.array_equal(traces[None]["hybrid"]["q"], traces[0.5]["hybrid"]["q"])
+    for dr, tr in traces.items():
+        eta, z = tr["mujoco"]["q"][:, 1], tr["mujoco"]["z"]
+        after = eta[np.argmax(z == 2) + 5 :]  # the sole centre's height after the touchdown
+        if dr is None:
+            assert after.max() <= 0 and rows[dr]["modes_mujoco"] == [0, 2]
+        else:
+            assert after.max() > 5e-4 and rows[dr]["modes_mujoco"][:3] == [0, 2, 0]
+    assert rows[0.5]["modes_hybrid"] == rows[None]["modes_hybrid"] == [0, 2]
+    n = {
+        dr: len(shadow.shadow(model, ["drop_flat"], dampratio=dr)["scenarios"][0]["transitions"])
+        for dr in (None, 0.5)
+    }
+    assert n[None] == 1 and n[0.5] > 3, n
+
+
 @pytest.mark.parametrize(
     "args, word",
     [
         (("--case", "nope"), "unknown case"),
+        (("--dampratio", "0"), "--dampratio"),
+        (("--shadow", "--dampratio", "-1"), "--dampratio"),
+        (("--shadow", "--variants", "1", "--dampratio", "nan"), "--dampratio"),
         (("--timestep", "0"), "--timestep"),
         (("--timestep", "-0.001"), "--timestep"),
         (("--timeconst", "nan"), "--timeconst"),

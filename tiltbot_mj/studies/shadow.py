@@ -229,10 +229,11 @@ def shadow(
     am=None,
     hybrid_options=None,
     baseline=None,
+    dampratio=None,
 ) -> dict:
     """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
     ``model`` (default: the packaged one) with its ``timestep``, contact ``timeconst`` and
-    friction ``mu`` (both engines) changed when given, the controller every
+    ``dampratio`` and friction ``mu`` (both engines) changed when given, the controller every
     :func:`validate.control_step`:
     ``{"scenarios": [shadow_case(...), ...]}``. With ``baseline`` (a
     contact time constant, s) each case also gets ``"baseline"``: the rates of MuJoCo at that
@@ -241,9 +242,9 @@ def shadow(
     from tiltbot_mj.studies import shadow_self
 
     named = [n for n in names or () if isinstance(n, str)]
-    validate.check_inputs(named, timestep, timeconst, mu=mu)
+    validate.check_inputs(named, timestep, timeconst, mu=mu, dampratio=dampratio)
     model = load_model() if model is None else model
-    model = set_contact(model, timestep=timestep, timeconst=timeconst, mu=mu)
+    model = set_contact(model, timestep=timestep, timeconst=timeconst, dampratio=dampratio, mu=mu)
     if baseline is not None:
         validate.check_inputs([], None, baseline)
         model_b = set_contact(model, timeconst=baseline)
@@ -380,6 +381,7 @@ def run(args, names) -> int:
         timeconst=args.timeconst,
         mu=args.mu,
         baseline=args.baseline,
+        dampratio=args.dampratio,
     )
     if args.plot is not None:
         from tiltbot_mj.studies.shadow_outputs import write_plots

@@ -99,6 +99,7 @@ def shadow_family(
     timestep=None,
     timeconst=None,
     mu=None,
+    dampratio=None,
     progress=None,
 ) -> dict:
     """Shadow ``count`` variants of each case of ``names`` (:func:`shadow.cases`; default the
@@ -117,9 +118,13 @@ def shadow_family(
 
     fam = robustness.family(family, percent)
     named = list(validate.MOTION_CASES) if names is None else list(names)
-    check_inputs(named, family, timestep, timeconst, mu)
+    check_inputs(named, family, timestep, timeconst, mu, dampratio)
     base = set_contact(
-        load_model() if model is None else model, timestep=timestep, timeconst=timeconst, mu=mu
+        load_model() if model is None else model,
+        timestep=timestep,
+        timeconst=timeconst,
+        dampratio=dampratio,
+        mu=mu,
     )
     am = validate.dynamics_model(base)[0]
     out = []
@@ -168,7 +173,7 @@ def shadow_family(
     return {"scenarios": out}
 
 
-def check_inputs(names, family, timestep=None, timeconst=None, mu=None) -> None:
+def check_inputs(names, family, timestep=None, timeconst=None, mu=None, dampratio=None) -> None:
     """ValueError (one line) for cases that cannot be drawn (``drop_edge_soft`` is a torque law,
     no scenario; a scenario without the family's keys, e.g. the design family's tempo on a
     drop) or a global setting that the family draws per variant."""
@@ -181,7 +186,8 @@ def check_inputs(names, family, timestep=None, timeconst=None, mu=None) -> None:
         )
     from tiltbot_mj.sim import scenario
 
-    validate.check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, mu=mu)
+    named = [n for n in names if isinstance(n, str)]
+    validate.check_inputs(named, timestep, timeconst, mu=mu, dampratio=dampratio)
     fam = robustness.family(family)
     drawn = fam.keys
     for n in names:
@@ -263,6 +269,7 @@ def run(args, names) -> int:
         timestep=args.timestep,
         timeconst=args.timeconst,
         mu=args.mu,
+        dampratio=args.dampratio,
         progress=progress if tty else None,
     )
     if tty:

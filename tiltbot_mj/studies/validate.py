@@ -455,11 +455,8 @@ def compare(mj: dict, traj, window: float | None = None) -> dict:
     modes_mj = [z for _, z in s_mj]
     modes_hy = [z for _, z in s_hy]
     same = modes_mj == modes_hy
-    gap = (
-        max((abs(a[0] - b[0]) for a, b in zip(s_mj[1:], s_hy[1:])), default=0.0)
-        if same
-        else math.nan
-    )
+    pairs = zip(s_mj[1:], s_hy[1:])
+    gap = max((abs(a[0] - b[0]) for a, b in pairs), default=0.0) if same else math.nan
     n = min(len(mj["t"]), len(traj.t))
     if window is not None:
         n = min(n, int(np.searchsorted(np.asarray(mj["t"]), window + 1e-9)))
@@ -504,6 +501,7 @@ def validate(
     timeconst=None,
     mu=None,
     control_dt=None,
+    dampratio=None,
     am=None,
     hybrid_options=None,
     durations=None,
@@ -515,7 +513,7 @@ def validate(
     Args:
       model: compiled tiltbot model (default: the packaged one).
       names: case names (``ALL_CASES``) or ``scenario.Scenario`` objects.
-      timestep, timeconst: MuJoCo timestep and contact solref time constant (default: model's).
+      timestep, timeconst, dampratio: MuJoCo's step and contact solref (default: model's).
       mu: the floor-sole friction coefficient of both engines (default: the model's).
       control_dt: the controller's step in both engines, s (default :func:`control_step`).
       am: rigid-body model for the hybrid engine (default: :func:`dynamics_model`).
@@ -526,7 +524,7 @@ def validate(
         "hybrid": {...}}}``, each with t (N,), q (N, 8), z (N,) and zmp (N,) (world x, m).
     Raises:
       ValueError: an unknown case name, a non-positive or non-finite timestep, time constant,
-        control step or friction coefficient.
+        damping ratio, control step or friction coefficient.
     Returns:
       ``{"scenarios": [{"name", "modes_mujoco", "modes_hybrid", "max_transition_gap_s",
       "alpha_rms", "q_rms", "zmp_rms", "energy_mujoco_final", "energy_hybrid_final",
@@ -535,14 +533,15 @@ def validate(
       ``inf`` when MuJoCo reproduces the whole run; ``agrees`` as in :func:`compare`.
     """
     names = list(ALL_CASES) if names is None else list(names)
-    check_inputs([n for n in names if isinstance(n, str)], timestep, timeconst, control_dt, mu)
+    named = [n for n in names if isinstance(n, str)]
+    check_inputs(named, timestep, timeconst, control_dt, mu, dampratio)
     from tiltbot_mj.model.mjcf import load_model
 
     model = load_model() if model is None else model
     dyn = "given"
     if am is None:
         am, dyn = dynamics_model(model)
-    m = set_contact(model, timestep=timestep, timeconst=timeconst, mu=mu)
+    m = set_contact(model, timestep=timestep, timeconst=timeconst, dampratio=dampratio, mu=mu)
     control_dt = control_step(m, control_dt)
     opts = dict(mu=hybrid.friction_of(m), **(hybrid_options or {}))
     out, kept = [], {}
@@ -554,11 +553,8 @@ def validate(
         w1 = time.perf_counter()
         t_h, variant = horizon(m, c, mj, control_dt) if use_horizon else (math.inf, None)
         window = t_h if t_h < c.duration else None
-        t_run = (
-            c.duration
-            if window is None
-            else min(c.duration, window + 2 * TRANSITION_TOL_S + control_dt)
-        )
+        t_end = c.duration if window is None else window + 2 * TRANSITION_TOL_S + control_dt
+        t_run = min(c.duration, t_end)
         w2 = time.perf_counter()
         traj = hybrid.simulate(
             am, c.q0, c.qd0, c.make_torque(), t_run, control_dt=control_dt, **opts
@@ -579,6 +575,7 @@ def validate(
             dynamics=dyn,
             mujoco_timestep=float(m.opt.timestep),
             mujoco_timeconst=float(m.geom_solref[0, 0]),
+            mujoco_dampratio=float(m.geom_solref[0, 1]),
             mu=opts["mu"],
         )
         out.append(row)
@@ -595,10 +592,12 @@ def control_step(model: mujoco.MjModel, control_dt: float | None = None) -> floa
     return float(control_dt) if control_dt is not None else max(0.001, float(model.opt.timestep))
 
 
-def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001, mu=None) -> None:
+def check_inputs(
+    names, timestep=None, timeconst=None, control_dt=0.001, mu=None, dampratio=None
+) -> None:
     """Raise ValueError (one line naming the problem and the fix) for a name neither a case nor
     a scenario that loads, a timestep, time constant or control step that is no positive finite
-    number of seconds, or a friction coefficient ``mu`` that is no positive finite number."""
+    number of seconds, or a friction coefficient ``mu`` or damping ratio not positive and finite."""
     from tiltbot_mj.sim import scenario
 
     for n in (n for n in names if n not in ALL_CASES):
@@ -613,6 +612,7 @@ def check_inputs(names, timestep=None, timeconst=None, control_dt=0.001, mu=None
         ("--timeconst", timeconst, " of seconds"),
         ("control_dt", control_dt, " of seconds"),
         ("--mu", mu, " (the floor-sole friction coefficient)"),
+        ("--dampratio", dampratio, " (MuJoCo's contact damping ratio)"),
     ):
         if v is None:
             continue

@@ -24,6 +24,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--timestep", type=float, help="MuJoCo timestep, s (> 0)")
     p.add_argument("--timeconst", type=float, help="MuJoCo contact solref time constant, s (> 0)")
+    p.add_argument("--dampratio", type=float, help="MuJoCo contact solref damping ratio (> 0)")
     p.add_argument("--mu", type=float, help="floor-sole friction coefficient of both engines (> 0)")
     p.add_argument(
         "--whole-run",
@@ -94,7 +95,9 @@ def run(args) -> int:
     from tiltbot_mj.studies.cmdline import note
 
     names = list(validate.ALL_CASES) if args.case is None else list(args.case)
-    validate.check_inputs(names, args.timestep, args.timeconst, mu=args.mu)
+    validate.check_inputs(
+        names, args.timestep, args.timeconst, mu=args.mu, dampratio=args.dampratio
+    )
     if getattr(args, "shadow", False):
         from tiltbot_mj.studies import shadow
 
@@ -105,6 +108,7 @@ def run(args) -> int:
         timestep=args.timestep,
         timeconst=args.timeconst,
         mu=args.mu,
+        dampratio=args.dampratio,
         use_horizon=not args.whole_run,
         traces=out is not None,
     )
@@ -150,7 +154,9 @@ def main(args) -> int:
 
     try:
         names = list(validate.ALL_CASES) if args.case is None else list(args.case)
-        validate.check_inputs(names, args.timestep, args.timeconst, mu=args.mu)
+        validate.check_inputs(
+            names, args.timestep, args.timeconst, mu=args.mu, dampratio=args.dampratio
+        )
         if args.shadow:
             from tiltbot_mj.studies import shadow
 
