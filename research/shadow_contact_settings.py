@@ -83,8 +83,8 @@ def measure(model, names, horizon=False, family=0) -> dict:
             transitions=len(r["transitions"]),
             duration=round(r["duration"], 3),
             fell_mujoco=r["fell_mujoco"],
-            predicted_5ms=round(r["predicted_5ms"], 3),
-            predicted_2ms=round(r["predicted_2ms"], 3),
+            predicted_5ms=round(r["predicted_5ms"], 4),
+            predicted_2ms=round(r["predicted_2ms"], 4),
             causes=r["causes"],
         )
     v = validate.validate(model, ["drop_edge_soft"], use_horizon=False)["scenarios"][0]
@@ -104,9 +104,9 @@ def measure(model, names, horizon=False, family=0) -> dict:
         res = shadow_family.shadow_family(cases, family, 1, family="design", model=model)
         for r in res["scenarios"]:
             row[r["case"]]["family"] = {
-                f"predicted_{t}ms{ci}": [round(x, 3) for x in r[f"predicted_{t}ms{ci}"]]
+                f"predicted_{t}ms{ci}": [round(x, 4) for x in r[f"predicted_{t}ms{ci}"]]
                 if ci
-                else round(r[f"predicted_{t}ms"], 3)
+                else round(r[f"predicted_{t}ms"], 4)
                 for t in (5, 2)
                 for ci in ("", "_ci95")
             }

@@ -233,11 +233,11 @@ def shadow(
 ) -> dict:
     """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
     ``model`` (default: the packaged one) with its ``timestep``, contact ``timeconst`` and
-    ``dampratio`` and friction ``mu`` (both engines) changed when given, the controller every
-    :func:`validate.control_step`:
-    ``{"scenarios": [shadow_case(...), ...]}``. With ``baseline`` (a
-    contact time constant, s) each case also gets ``"baseline"``: the rates of MuJoCo at that
-    time constant as the predictor (:func:`tiltbot_mj.studies.shadow_self.rates`)."""
+    ``dampratio`` (MuJoCo's) and friction ``mu`` (both engines) changed when given, the
+    controller every :func:`validate.control_step`: ``{"scenarios": [shadow_case(...), ...]}``.
+    With ``baseline`` (a contact time constant, s) each case also gets ``"baseline"``: the
+    rates of MuJoCo at that time constant as the predictor
+    (:func:`tiltbot_mj.studies.shadow_self.rates`)."""
     from tiltbot_mj.model.mjcf import load_model, set_contact
     from tiltbot_mj.studies import shadow_self
 
