@@ -141,6 +141,12 @@ def test_cli_json_schema_and_plot(tmp_path, capsys):
     res = json.loads(text)
     (r,) = res["scenarios"]
     assert r["case"] == "drop_edge" and r["duration"] > 0 and r["lead_s"] == shadow.LEAD_S
+    m = tiltbot_mj.load_model()  # the settings of the run: the packaged model's
+    assert (r["mujoco_timestep"], r["mujoco_timeconst"], r["mujoco_dampratio"]) == (
+        m.opt.timestep,
+        *m.geom_solref[0],
+    )
+    assert r["mu"] == max(m.geom("floor").friction[0], m.geom("foot_ref").friction[0])
     for x in r["transitions"]:
         assert set(x) >= {"t_mujoco", "z_from", "z_to", "z_hybrid", "gap_ms", "cause"}
         assert x["z_from"] in range(-1, 7) and x["z_to"] in range(-1, 7)

@@ -82,6 +82,11 @@ def test_a_contact_variant_is_shadowed_at_its_drawn_settings(model):
     defaults = shadow.shadow(model, ["drop_edge"])["scenarios"][0]["transitions"]
     assert [x["t_mujoco"] for x in defaults] != [x["t_mujoco"] for x in direct]
     assert set(v0) == set(fam.keys)
+    # each variant states the settings its run had: the drawn ones, the model's damping ratio
+    for v in row["variants"]:
+        got = (v["mujoco_timestep"], v["mujoco_timeconst"], v["mu"], v["mujoco_dampratio"])
+        want = (v["values"]["sim.timestep"], v["values"]["sim.contact_timeconst"])
+        assert got == (*want, v["values"]["sim.mu"], float(model.geom_solref[0, 1]))
     # the pooled shares are the hits of all variants over all their transitions
     n = len(row["transitions"])
     assert row["predicted_5ms"] == sum(x["hit_5ms"] for x in row["transitions"]) / n

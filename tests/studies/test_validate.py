@@ -497,11 +497,12 @@ def test_a_damping_ratio_reaches_mujoco_alone():
         else:
             assert after.max() > 5e-4 and rows[dr]["modes_mujoco"][:3] == [0, 2, 0]
     assert rows[0.5]["modes_hybrid"] == rows[None]["modes_hybrid"] == [0, 2]
-    n = {
-        dr: len(shadow.shadow(model, ["drop_flat"], dampratio=dr)["scenarios"][0]["transitions"])
-        for dr in (None, 0.5)
+    shadowed = {
+        dr: shadow.shadow(model, ["drop_flat"], dampratio=dr)["scenarios"][0] for dr in (None, 0.5)
     }
+    n = {dr: len(r["transitions"]) for dr, r in shadowed.items()}
     assert n[None] == 1 and n[0.5] > 3, n
+    assert shadowed[0.5]["mujoco_dampratio"] == 0.5
 
 
 @pytest.mark.parametrize(

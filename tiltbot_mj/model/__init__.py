@@ -26,6 +26,7 @@ from tiltbot_mj.model.mjcf import (
     FallGeometry,
     Params,
     check_model,
+    contact_settings,
     load_model,
     set_contact,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "FallGeometry",
     "Params",
     "check_model",
+    "contact_settings",
     "load_model",
     "set_contact",
 ]

@@ -203,6 +203,17 @@ def set_contact(
     return m
 
 
+def contact_settings(model: mujoco.MjModel) -> dict:
+    """MuJoCo's settings of :func:`set_contact` in ``model``, as the comparisons' JSON rows
+    state them: ``mujoco_timestep`` (s), ``mujoco_timeconst`` (s) and ``mujoco_dampratio``
+    (the first geom's solref; :func:`set_contact` sets every geom's)."""
+    return dict(
+        mujoco_timestep=float(model.opt.timestep),
+        mujoco_timeconst=float(model.geom_solref[0, 0]),
+        mujoco_dampratio=float(model.geom_solref[0, 1]),
+    )
+
+
 def _inertia_about_minus_y(model: mujoco.MjModel, body: int) -> float:
     """Moment of inertia of ``body`` about the world y axis through its centre of mass."""
     rot = np.zeros(9)

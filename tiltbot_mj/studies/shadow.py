@@ -40,6 +40,7 @@ import math
 import numpy as np
 
 from tiltbot_mj import hybrid
+from tiltbot_mj.model.mjcf import contact_settings
 from tiltbot_mj.studies import validate
 from tiltbot_mj.studies.shadow_causes import (  # noqa: F401 (names of this module as well)
     CAUSES,
@@ -146,7 +147,9 @@ def shadow_case(
     """Shadow ``case`` (a :class:`validate.Case`) along its whole MuJoCo run.
 
     Returns ``{"case", "duration", "lead_s", "transitions": [...], "predicted_2ms",
-    "predicted_5ms", "misses", "fell_mujoco"}`` (the JSON object of ``validate --shadow``) and,
+    "predicted_5ms", "misses", "fell_mujoco"}`` with the settings of the run (MuJoCo's
+    ``contact_settings`` and the friction ``mu`` of both engines; the JSON object of
+    ``validate --shadow``) and,
     under the key ``"_runs"`` (dropped from the JSON), MuJoCo's run and each restart's hybrid
     run for the plots. Each transition: ``t_mujoco`` (s), ``z_from``, ``z_to``, ``z_hybrid``
     (``None``: no transition in the window), ``gap_ms`` (``None`` with it), ``t_restart`` (s),
@@ -208,6 +211,8 @@ def shadow_case(
         "misses": sum(not r["hit_5ms"] for r in records),
         "causes": cause_counts(records),
         "fell_mujoco": bool(mj["fell"]),
+        **contact_settings(model),
+        "mu": opts["mu"],
         "_runs": (mj, runs),
     }
 

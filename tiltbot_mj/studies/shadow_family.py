@@ -27,6 +27,8 @@ import numpy as np
 from tiltbot_mj.studies import robustness, shadow, validate
 
 CONTACT_KEYS = {"sim.timestep": "timestep", "sim.contact_timeconst": "timeconst", "sim.mu": "mu"}
+# the settings a variant's run states (shadow.shadow_case), kept per variant
+SETTINGS = ("mujoco_timestep", "mujoco_timeconst", "mujoco_dampratio", "mu")
 
 
 def pooled_interval(k, n, z: float = robustness.Z95) -> tuple[float, float]:
@@ -111,7 +113,8 @@ def shadow_family(
     ``variant``), ``predicted_2ms`` and ``predicted_5ms`` (pooled) with ``..._ci95``,
     ``misses``, ``causes``, ``fell_mujoco_variants`` and ``variants`` (per variant its index,
     drawn ``values``, ``duration``, ``transitions`` (a count), shares, ``misses``, ``causes``,
-    ``fell_mujoco``). ``progress(text)`` is called after each variant when given.
+    ``fell_mujoco`` and the run's :data:`SETTINGS`). ``progress(text)`` is called after each
+    variant when given.
     """
     from tiltbot_mj.model.mjcf import load_model, set_contact
     from tiltbot_mj.sim import scenario
@@ -147,6 +150,7 @@ def shadow_family(
                     misses=r["misses"],
                     causes=r["causes"],
                     fell_mujoco=r["fell_mujoco"],
+                    **{k: r[k] for k in SETTINGS},
                 )
             )
             if progress is not None:

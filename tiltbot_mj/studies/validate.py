@@ -57,7 +57,7 @@ import numpy as np
 
 from tiltbot_mj import hybrid
 from tiltbot_mj.contact.modes import DOUBLE_SUPPORT
-from tiltbot_mj.model.mjcf import set_contact
+from tiltbot_mj.model.mjcf import contact_settings, set_contact
 
 FLICKER_S = 0.003  # MuJoCo modes shorter than this are contact flicker
 DOUBLE_SUPPORT_S = 0.020  # MuJoCo double support shorter than this is an exchange of stance
@@ -573,9 +573,7 @@ def validate(
             wall_horizon_s=w2 - w1,
             wall_hybrid_s=w3 - w2,
             dynamics=dyn,
-            mujoco_timestep=float(m.opt.timestep),
-            mujoco_timeconst=float(m.geom_solref[0, 0]),
-            mujoco_dampratio=float(m.geom_solref[0, 1]),
+            **contact_settings(m),
             mu=opts["mu"],
         )
         out.append(row)
