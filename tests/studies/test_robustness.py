@@ -260,7 +260,10 @@ def test_shipped_stepover_keeps_the_contrast_over_a_fresh_family(tmp_path, capsy
         (["--param", "control.kp=1:2:3"], "without N"),
         (["--percent", "-1"], "--percent must be positive"),
         (["--family", "nope"], "invalid choice"),
-        (["--set", "sim.mu=0"], "sim.mu"),
+        (["--family", "design", "--set", "sim.mu=0"], "sim.mu must be positive"),
+        # a key the family draws would replace the set value without a word
+        (["--set", "sim.contact_timeconst=0.003"], "the family draws sim.contact_timeconst"),
+        (["--family", "contact", "--set", "sim.mu=1.5"], "the family draws sim.mu"),
         (["--split", "sim.muu=1"], "--split 'sim.muu=1'"),
     ],
 )

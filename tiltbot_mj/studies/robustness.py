@@ -290,9 +290,16 @@ def make_runs(
     overrides: typing.Sequence[str] = (),
 ) -> tuple[list[dict], str]:
     """The jobs of a study (one per variant, engine and correction, in that order) and the
-    success rule; each job checked by building its scenario (ValueError naming the job)."""
+    success rule; each job checked by building its scenario (ValueError naming the job, or an
+    override of a key the family draws, which the draw would replace)."""
     from tiltbot_mj.sim import scenario as scn
 
+    for key in (o.split("=", 1)[0].strip() for o in overrides):
+        if key in fam.keys:
+            raise ValueError(
+                f"--set {key}: the family draws {key} per variant ({', '.join(fam.keys)}), "
+                "which would replace the set value; drop --set or choose a --family without it"
+            )
     base = scn.load(scenario, list(overrides) + list(fam.fixed))
     rule = check_rule(rule if rule is not None else default_rule(base.name))
     sets, seeds = fam.draw(variants, seed)
@@ -517,7 +524,7 @@ def add_arguments(p) -> None:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="override a key of every variant (repeatable)",
+        help="override a key of every variant, not one the family draws (repeatable)",
     )
     p.add_argument(
         "--workers",
