@@ -262,8 +262,8 @@ def test_shipped_stepover_keeps_the_contrast_over_a_fresh_family(tmp_path, capsy
         (["--family", "nope"], "invalid choice"),
         (["--family", "design", "--set", "sim.mu=0"], "sim.mu must be positive"),
         # a key the family draws would replace the set value without a word
-        (["--set", "sim.contact_timeconst=0.003"], "the family draws sim.contact_timeconst"),
-        (["--family", "contact", "--set", "sim.mu=1.5"], "the family draws sim.mu"),
+        (["--set", "sim.contact_timeconst=0.003"], "--set sim.contact_timeconst: the family"),
+        (["--family", "contact", "--set", "sim.mu=1.5"], "--set sim.mu: the family"),
         (["--split", "sim.muu=1"], "--split 'sim.muu=1'"),
     ],
 )

@@ -295,3 +295,18 @@ def test_command_line(tmp_path, capsys):
         cli.main(["sweep", "walk", "--param", "control.nope=1:2:2", "--out", str(tmp_path / "t")])
         == 2
     )
+
+
+def test_a_set_of_a_swept_key_is_bad_input(tmp_path, capsys):
+    """``--set KEY`` of a key that ``--param`` sweeps would be replaced in every job without a
+    word (a sweep of control.kp ran at the swept gains, not at 300): one line, exit 2, nothing
+    written."""
+    from tiltbot_mj.apps import cli
+
+    out = tmp_path / "out"
+    argv = ["sweep", "stand", "--param", "control.kp=100:200:2", "--set", "control.kp=300"]
+    rc = cli.main([*argv, "--out", str(out)])
+    stdout, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert rc == 2 and stdout == "" and len(lines) == 1 and "--set control.kp" in lines[0], err
+    assert not out.exists()

@@ -294,12 +294,8 @@ def make_runs(
     override of a key the family draws, which the draw would replace)."""
     from tiltbot_mj.sim import scenario as scn
 
-    for key in (o.split("=", 1)[0].strip() for o in overrides):
-        if key in fam.keys:
-            raise ValueError(
-                f"--set {key}: the family draws {key} per variant ({', '.join(fam.keys)}), "
-                "which would replace the set value; drop --set or choose a --family without it"
-            )
+    by = f"the family (drawing {', '.join(fam.keys)})"
+    sweep.check_overrides(overrides, fam.keys, by, "drop --set or choose a --family without it")
     base = scn.load(scenario, list(overrides) + list(fam.fixed))
     rule = check_rule(rule if rule is not None else default_rule(base.name))
     sets, seeds = fam.draw(variants, seed)

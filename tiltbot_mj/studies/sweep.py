@@ -70,7 +70,7 @@ import typing
 import numpy as np
 
 from tiltbot_mj.studies.sweep_outputs import plot_summary, write_outputs  # noqa: F401
-from tiltbot_mj.studies.sweep_plan import Param, job_overrides, parse_param, plan  # noqa: F401
+from tiltbot_mj.studies.sweep_plan import Param, check_overrides, job_overrides, parse_param, plan  # noqa: F401
 
 METRICS = (
     "fell",
@@ -385,6 +385,7 @@ def run_sweep(
         raise ValueError(
             "results.parquet needs pyarrow; install the extra: pip install 'tiltbot_mj[cluster]'"
         ) from None
+    check_overrides(overrides, [p.key for p in params], "--param", "drop one of the two")
     sets = plan(params, random, seed)
     jobs = make_jobs(scenario, params, sets, overrides, engine)
     sweep_id = _digest([j["hash"] for j in jobs])
@@ -515,7 +516,7 @@ def add_arguments(p) -> None:
         "--set",
         action="append",
         metavar="KEY=VALUE",
-        help="override a key of the base scenario of every job (repeatable)",
+        help="override a key of the base scenario of every job, not a swept one (repeatable)",
     )
     p.add_argument(
         "--engine",

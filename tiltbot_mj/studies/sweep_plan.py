@@ -182,3 +182,12 @@ def job_overrides(base, values: dict[str, float], params: typing.Sequence[Param]
                 node = node[i]
     out += [f"{path}={_toml(arr)}" for path, arr in by_path.items()]
     return out
+
+
+def check_overrides(overrides: typing.Sequence[str], keys, by: str, fix: str) -> None:
+    """ValueError (one line) for a ``--set KEY=VALUE`` of one of ``keys``, the keys that every
+    job sets itself (``by`` says what sets them, ``fix`` what to do): the job's value would
+    replace the set one without a word."""
+    for key in (o.split("=", 1)[0].strip() for o in overrides):
+        if key in keys:
+            raise ValueError(f"--set {key}: {by} sets {key} in every job, replacing it; {fix}")
