@@ -79,9 +79,9 @@ def walk_dict(swing_time: float, shift_time: float, steps: int, correction: bool
 
 
 def changes_per_step(log, step_s: float, steps: int) -> list:
-    """Raw mode changes of ``log`` in each step (``step_s`` s from ``T_START``)."""
-    t, z = np.asarray(log.t), np.asarray(log.z)
-    at = t[1:][np.diff(z) != 0]
+    """Raw mode changes of ``log`` (``RolloutLog.modes``) in each step (``step_s`` s from
+    ``T_START``)."""
+    at = np.array([t for t, _ in log.modes()[1:]])
     k = np.floor((at - T_START) / step_s).astype(int)
     return [int(np.count_nonzero(k == i)) for i in range(steps)]
 
@@ -171,26 +171,28 @@ def settings_rows(swing_time: float, shift_time: float, steps: int):
 MIRROR = {-1: -1, 0: 0, 1: 4, 2: 5, 3: 6, 4: 1, 5: 2, 6: 3}  # the same mode on the other foot
 
 
+def _mirror(pair: tuple) -> tuple:
+    return MIRROR[pair[0]], MIRROR[pair[1]]
+
+
+def _reference_side(pair: tuple) -> bool:
+    """Whether the transition ``(a, b)`` is the reference foot's side of its mirror pair: from
+    a mode of the reference foot, or from flight / double support into one (or into the other)."""
+    a, b = pair
+    return a in (1, 2, 3) or (a in (-1, 0) and b in (-1, 0, 1, 2, 3))
+
+
 def mirror_counts(name: str) -> dict:
     """Per engine ``{"a->b": [count, count of its mirror image]}`` of the raw transitions of the
-    scenario ``name`` (module docstring)."""
+    scenario ``name`` (module docstring), each pair keyed by its reference-foot side."""
     m = load_model()
     out = {"scenario": name}
     for engine in ("hybrid", "mujoco"):
-        z = np.asarray(rollout.run(m, scenario.load(name), engine=engine).z)
-        i = np.flatnonzero(np.diff(z) != 0)
-        pairs = list(zip(z[i].tolist(), z[i + 1].tolist()))
-        count = {k: pairs.count(k) for k in set(pairs)}
-        rows = {}
-        for a, b in sorted(count):
-            mirrored = f"{MIRROR[a]}->{MIRROR[b]}" in rows
-            if not mirrored and (a in (1, 2, 3) or b in (1, 2, 3) or (a, b) == (0, -1)):
-                rows[f"{a}->{b}"] = [count[(a, b)], count.get((MIRROR[a], MIRROR[b]), 0)]
-        for a, b in sorted(count):  # the opposite foot's kinds that the reference foot lacks
-            key = f"{MIRROR[a]}->{MIRROR[b]}"
-            if key not in rows and f"{a}->{b}" not in rows:
-                rows[key] = [0, count[(a, b)]]
-        out[engine] = rows
+        z = [zz for _, zz in rollout.run(m, scenario.load(name), engine=engine).modes()]
+        pairs = list(zip(z[:-1], z[1:]))
+        keys = sorted({p if _reference_side(p) else _mirror(p) for p in pairs})
+        out[engine] = {f"{a}->{b}": [pairs.count((a, b)), pairs.count(_mirror((a, b)))]
+                       for a, b in keys}  # fmt: skip
     return out
 
 
