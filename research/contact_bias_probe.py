@@ -157,15 +157,8 @@ def mirror(name: str) -> dict:
     out = {"scenario": name}
     for add in (False, True):
         with mujoco_loop(add):
-            z = [zz for _, zz in rollout.run(load_model(), scenario.load(name)).modes()]
-        pairs = list(zip(z[:-1], z[1:]))
-        keys = sorted(
-            {p if walk_probe._reference_side(p) else walk_probe._mirror(p) for p in pairs}
-        )
-        out[_label(add)] = {
-            f"{a}->{b}": [pairs.count((a, b)), pairs.count(walk_probe._mirror((a, b)))]
-            for a, b in keys
-        }
+            log = rollout.run(load_model(), scenario.load(name))
+        out[_label(add)] = walk_probe.mirror_table([zz for _, zz in log.modes()])
     return out
 
 

@@ -182,17 +182,21 @@ def _reference_side(pair: tuple) -> bool:
     return a in (1, 2, 3) or (a in (-1, 0) and b in (-1, 0, 1, 2, 3))
 
 
+def mirror_table(z) -> dict:
+    """``{"a->b": [count, count of its mirror image]}`` of the raw transitions of the mode
+    sequence ``z``, each pair keyed by its reference-foot side."""
+    pairs = list(zip(z[:-1], z[1:]))
+    keys = sorted({p if _reference_side(p) else _mirror(p) for p in pairs})
+    return {f"{a}->{b}": [pairs.count((a, b)), pairs.count(_mirror((a, b)))] for a, b in keys}
+
+
 def mirror_counts(name: str) -> dict:
-    """Per engine ``{"a->b": [count, count of its mirror image]}`` of the raw transitions of the
-    scenario ``name`` (module docstring), each pair keyed by its reference-foot side."""
+    """Per engine the :func:`mirror_table` of the scenario ``name``'s run (module docstring)."""
     m = load_model()
     out = {"scenario": name}
     for engine in ("hybrid", "mujoco"):
-        z = [zz for _, zz in rollout.run(m, scenario.load(name), engine=engine).modes()]
-        pairs = list(zip(z[:-1], z[1:]))
-        keys = sorted({p if _reference_side(p) else _mirror(p) for p in pairs})
-        out[engine] = {f"{a}->{b}": [pairs.count((a, b)), pairs.count(_mirror((a, b)))]
-                       for a, b in keys}  # fmt: skip
+        log = rollout.run(m, scenario.load(name), engine=engine)
+        out[engine] = mirror_table([zz for _, zz in log.modes()])
     return out
 
 
