@@ -44,6 +44,7 @@ import argparse
 import contextlib
 import json
 import sys
+from unittest import mock
 
 import mujoco
 import numpy as np
@@ -64,7 +65,7 @@ def velocity_product_rows(m: mujoco.MjModel, d: mujoco.MjData) -> tuple:
     frame: normal, then tangents, m/s^2), ``normal`` ``[(foot index, normal component)]`` of each
     contact of a foot. Position and velocity stages must have run (``mj_step1``)."""
     rows = np.zeros(d.nefc)
-    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    jacp = np.zeros((3, m.nv))
     foot_bodies = [m.body(f).id for f in FEET]
     normal = []
     for i in range(d.ncon):
@@ -76,7 +77,7 @@ def velocity_product_rows(m: mujoco.MjModel, d: mujoco.MjData) -> tuple:
             b = m.geom_bodyid[g]
             if b == 0:
                 continue
-            mujoco.mj_jacDot(m, d, jacp, jacr, c.pos, b)
+            mujoco.mj_jacDot(m, d, jacp, None, c.pos, b)
             acc += sign * (jacp @ d.qvel)
             if b in foot_bodies:
                 foot = foot_bodies.index(b)
@@ -92,7 +93,7 @@ def mujoco_loop(add_term: bool, record: list | None = None):
     """Within it, MuJoCo's closed loop runs its Python row, with the term added to every
     contact row's reference acceleration if ``add_term``; ``record`` collects each step's
     ``[(foot, normal term)]``."""
-    step1, compiled = mujoco.mj_step1, rollout._CompiledRow.of
+    step1 = mujoco.mj_step1
 
     def wrapped(m, d):
         step1(m, d)
@@ -103,12 +104,11 @@ def mujoco_loop(add_term: bool, record: list | None = None):
             if add_term:
                 d.efc_aref[:] -= rows
 
-    mujoco.mj_step1 = wrapped
-    rollout._CompiledRow.of = staticmethod(lambda *a, **k: None)
-    try:
+    with (
+        mock.patch.object(mujoco, "mj_step1", wrapped),
+        mock.patch.object(rollout._CompiledRow, "of", staticmethod(lambda *a, **k: None)),
+    ):
         yield
-    finally:
-        mujoco.mj_step1, rollout._CompiledRow.of = step1, compiled
 
 
 def _label(add_term: bool) -> str:
@@ -124,7 +124,7 @@ def term_size(name: str = "walk") -> dict:
     for foot, label in enumerate(FEET):
         a = np.abs([x for f, x in rec if f == foot])
         out[label] = {
-            "contact_steps": int(len(a)),
+            "samples": int(len(a)),  # one per contact and step
             "mean": float(f"{a.mean():.3g}"),
             "p99": float(f"{np.percentile(a, 99):.3g}"),
             "max": float(f"{a.max():.3g}"),
