@@ -429,3 +429,42 @@ def test_walk_misses_carry_causes_that_the_states_bear_out(model):
             assert edge in shadow.contact_edges(r["z_hybrid"], am.edge_positions(mj["q"][k_to]))
             seen.add("comes back")
     assert seen == {"light edge", "bounces back", "comes back"}, seen
+
+
+def test_a_strike_that_tips_the_stance_foot_is_named(model):
+    """The shipped corrected walk's first 3.2 s: at 3.11 s the opposite foot's edge strikes
+    while the reference foot stands flat with its ZMP on the filter's bound, and MuJoCo's
+    reference foot tips off its light edge where the rigid one stays flat. The cause is checked
+    on the runs: the striking edge is of the other foot, reaches MuJoCo's floor from above at
+    the speed named and stays in it for the time named; the tipped edge is down before and off
+    in MuJoCo's new mode, its partner on; in the rigid run both edges of the stance foot carry a
+    load at MuJoCo's transition, the named one the load and share given."""
+    case = dataclasses.replace(
+        shadow.load_case(model, shadow.ShadowCase("walk", True)), duration=3.2
+    )
+    res = shadow.shadow_case(model, case)
+    mj, runs = res["_runs"]
+    t, z, ez = np.asarray(mj["t"]), np.asarray(mj["z"]), mj["edge_z"]
+    dt = t[1] - t[0]
+    am = AnalyticModel(Params.from_mjmodel(model))
+    strikes = [(r, tr) for r, tr in zip(res["transitions"], runs) if "tipping strike" in r["cause"]]
+    assert strikes, res["causes"]
+    for r, tr in strikes:
+        j, o = (shadow.EDGE_NAMES.index(n) for n in re.findall(EDGE_RE, r["cause"]))
+        assert j // 2 != o // 2
+        speed = float(re.search(r"at ([\d.]+) m/s", r["cause"]).group(1))
+        touch = int(re.search(r"for (\d+) ms", r["cause"]).group(1))
+        load = float(re.search(r"carries ([\d.]+) N", r["cause"]).group(1))
+        share = float(re.search(r"\((\d+) % of", r["cause"]).group(1))
+        k = int(np.searchsorted(t, r["t_mujoco"] - 1e-9))
+        assert ez[k - 1, j] > 0 >= ez[k, j] and speed >= shadow.GRAZE_SPEED
+        assert abs(ez[k - 1, j] - ez[k - 2, j]) / dt == pytest.approx(speed, abs=0.006)
+        assert np.all(ez[k : k + touch, j] <= 0) and ez[k + touch, j] > 0
+        k_to = k + int(np.flatnonzero(z[k:] == r["z_to"])[0])
+        assert o in shadow.contact_edges(r["z_from"], am.edge_positions(mj["q"][k - 1]))
+        after = shadow.contact_edges(r["z_to"], am.edge_positions(mj["q"][k_to]))
+        assert o not in after and o ^ 1 in after
+        row = min(int(np.searchsorted(tr.t, r["t_mujoco"])), len(tr.t) - 1)
+        lam = np.asarray(tr.lam[row])[:, 1]
+        assert lam[o] == pytest.approx(load, abs=0.005) and lam[o ^ 1] > 0
+        assert 100 * lam[o] / (lam[o] + lam[o ^ 1]) == pytest.approx(share, abs=0.5)

@@ -45,6 +45,7 @@ from tiltbot_mj.studies import validate
 from tiltbot_mj.studies.shadow_causes import (  # noqa: F401 (names of this module as well)
     CAUSES,
     EDGE_NAMES,
+    GRAZE_SPEED,
     NEAR_M,
     TOUCH_M,
     contact_edges,

@@ -4,10 +4,11 @@ two runs' states.
 A restart of the rigid model from MuJoCo's state that does not predict MuJoCo's next
 transition (same mode within the tolerance) gets a short cause, ``"KIND: detail"`` with KIND one
 of ``CAUSES``, from what the two runs did around it (:func:`miss_cause`): an edge that MuJoCo's
-soft contact lets go inside the floor, a rigid landing that rocks the foot over, a touch that
-only grazes the floor, two edges landing nearly together, a tilt whose onset is decided by a
-fraction of a millimetre or a newton, an edge that bounces before it leaves. The thresholds are
-the module's constants; every detail names the edges and figures it was read from.
+soft contact lets go inside the floor, a rigid landing that rocks the foot over, a strike of one
+foot that tips the other in MuJoCo only, a touch that only grazes the floor, two edges landing
+nearly together, a tilt whose onset is decided by a fraction of a millimetre or a newton, an
+edge that bounces before it leaves. The thresholds are the module's constants; every detail
+names the edges and figures it was read from.
 
 Frames and units: heights are the edges' world z (m, the floor at 0, negative inside it); edges
 are indexed as ``EDGE_NAMES``; forces are the rigid model's normal contact forces (N).
@@ -56,6 +57,7 @@ CAUSES = (
     "hybrid stopped",
     "soft-contact release",
     "rocking impact",
+    "tipping strike",
     "grazing touch",
     "near-simultaneous edges",
     "slow tilt onset",
@@ -229,6 +231,48 @@ def _bounce_back(rec: dict, mj: dict, k_to: int, leaving, traj, am, window: floa
     return ""
 
 
+def _rocking_impact(rec: dict, j: int, speed: float, released, before, after, e_now) -> str:
+    """The *rocking impact* of :func:`miss_cause`, or ``""``: the rigid landing of ``j`` (at
+    ``speed``, m/s) releases its foot's other edge, at once (one of ``released``) or within the
+    filter's window (the hybrid's predicted mode has ``j`` and not it), where MuJoCo keeps both
+    down (in ``after``; ``before``: the edges down before; ``e_now`` (4, 2): the edges' world
+    (x, z))."""
+    old = [r for r in released if r != j and r // 2 == j // 2 and r in after]
+    if rec["z_hybrid"] is not None and not old:  # rocks over within the filter's window
+        hyb = contact_edges(rec["z_hybrid"], e_now)
+        old = [o for o in before & after if o // 2 == j // 2 and j in hyb and o not in hyb]
+    if not old:
+        return ""
+    return (
+        f"rocking impact: the rigid landing of {EDGE_NAMES[j]} at {speed:.2f} m/s releases "
+        f"{EDGE_NAMES[old[0]]}, which MuJoCo keeps down"
+    )
+
+
+def _tipping_strike(rec: dict, ez, k: int, j: int, tipped, traj, speed: float, dt: float) -> str:
+    """The *tipping strike* of :func:`miss_cause`, or ``""``: the other foot's ``j`` strikes
+    the floor (at ``speed`` >= ``GRAZE_SPEED``, m/s) and in the same MuJoCo transition (from
+    row ``k``) the stance foot tips off one edge (one of ``tipped``) onto its other, while in
+    the restarted rigid run both its edges still carry a load at MuJoCo's transition: MuJoCo's
+    strike, spread over its contact's touch, tips a foot that the rigid impulse leaves flat.
+    The detail gives MuJoCo's touch (ms with ``j`` in the floor from row ``k``; rows ``dt`` s
+    apart), the rigid edge's load (N) and its share of the foot's load."""
+    if speed < GRAZE_SPEED or not tipped or len(traj.t) == 0:
+        return ""
+    row = _rigid_row(traj, rec["t_mujoco"])
+    o = tipped[0]
+    load, other = float(traj.lam[row][o][1]), float(traj.lam[row][o ^ 1][1])
+    if load <= 0.0 or other <= 0.0:
+        return ""
+    off = np.flatnonzero(ez[k:, j] > 0.0)
+    touch_ms = (int(off[0]) if off.size else len(ez) - k) * dt * 1e3
+    return (
+        f"tipping strike: {EDGE_NAMES[j]} strikes at {speed:.2f} m/s (in MuJoCo's floor for "
+        f"{touch_ms:.0f} ms) and MuJoCo's stance foot tips off {EDGE_NAMES[o]}, where the rigid "
+        f"edge still carries {load:.2f} N ({100 * load / (load + other):.0f} % of its foot's load)"
+    )
+
+
 def _near_simultaneous(ez, k: int, landing: list, before, dt: float) -> str:
     """The *near-simultaneous edges* of :func:`miss_cause`, or ``""``: two edges land in the one
     MuJoCo transition (row ``k``; the detail says how far apart), or another edge not down
@@ -281,8 +325,11 @@ def miss_cause(
       begins with a rigid touchdown (it stays down) of an edge that MuJoCo only grazes then;
     - *soft-contact release*: an edge leaves MuJoCo's contact while still deeper than
       ``INSIDE_M`` in the floor (its force released by the soft contact, not by the motion);
-    - *rocking impact*: the rigid landing of an edge releases the foot's other edge, at once or
-      within the filter's window (the foot rocks over onto it), where MuJoCo keeps both down;
+    - *rocking impact* (:func:`_rocking_impact`): the rigid landing of an edge releases the
+      foot's other edge, at once or within the filter's window (the foot rocks over onto it),
+      where MuJoCo keeps both down;
+    - *tipping strike* (:func:`_tipping_strike`): the other foot's edge strikes and MuJoCo's
+      stance foot tips off one edge where the rigid foot stays flat with both edges loaded;
     - *grazing touch*: the rigid edge lands and leaves at one instant, or passes within
       ``TOUCH_M`` of the floor, or MuJoCo's edge arrives slower than ``GRAZE_SPEED``;
     - *near-simultaneous edges*: MuJoCo lands two edges in the one transition (the detail says
@@ -325,15 +372,13 @@ def miss_cause(
         j = landing[0]
         v = abs(float(ez[max(k - 1, 0), j] - ez[max(k - 2, 0), j]) / dt)
         landed, released = _instant_releases(traj, j, e_now)
-        old = [r for r in released if r != j and r // 2 == j // 2 and r in after]
-        if rec["z_hybrid"] is not None and not old:  # rocks over within the filter's window
-            hyb = contact_edges(rec["z_hybrid"], e_now)
-            old = [o for o in before & after if o // 2 == j // 2 and j in hyb and o not in hyb]
-        if old:
-            return (
-                f"rocking impact: the rigid landing of {EDGE_NAMES[j]} at {v:.2f} m/s releases "
-                f"{EDGE_NAMES[old[0]]}, which MuJoCo keeps down"
-            )
+        rocking = _rocking_impact(rec, j, v, released, before, after, e_now)
+        if rocking:
+            return rocking
+        tipped = [o for o in leaving if o // 2 != j // 2 and o ^ 1 in after]
+        tip = _tipping_strike(rec, ez, k, j, tipped, traj, v, dt)
+        if tip:
+            return tip
         h_min = min((am.edge_positions(qq)[j, 1] for qq in traj.q), default=math.inf)
         if j in released or v < GRAZE_SPEED or (not landed and h_min < TOUCH_M):
             how = (
