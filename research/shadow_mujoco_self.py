@@ -9,8 +9,11 @@ The table of docs/validation.md: per motion case, the rates of
 :func:`tiltbot_mj.studies.shadow_self.rates` (``tiltbot validate --shadow --baseline S`` gives
 one of its columns) for MuJoCo restarted at the reference's own settings (``same``: only the
 restart, a fresh ``MjData`` and controller), with the contact time constant halved and doubled
-(2 and 8 ms against the default 4 ms) and with half the timestep (0.5 ms). About 50 s for the
-four motion cases on two cores.
+(2 and 8 ms against the default 4 ms) and with half the timestep (0.5 ms); ``same, rigid
+start``: MuJoCo at its own settings restarted from the rigid model's restart states instead
+(MuJoCo's rows projected onto the contact constraints, the first rows of the shadowing's hybrid
+runs: the edges on the floor, none of the soft contact's penetration); ``rigid``: the rigid
+model's own shares. About 80 s for the four motion cases on two cores.
 
 ``--misses``: the rigid model's misses (``tiltbot validate --shadow``) beside MuJoCo's at time
 constants of 2 and 8 ms: per case and time constant, the misses of both by the rigid model's
@@ -87,11 +90,17 @@ def main(argv=None):
         return
     for sc in shadow.cases(a.case or list(validate.MOTION_CASES)):
         case = shadow.load_case(base, sc)
-        mj = validate.run_mujoco(base, case)
+        rigid = shadow.shadow_case(base, case)
+        mj, runs = rigid["_runs"]
         row = {"case": case.name}
         for name, kw in VARIANTS.items():
             r = shadow_self.rates(set_contact(base, **kw), case, mj)
             row[name] = {k: round(r[k], 3) for k in ("predicted_5ms", "predicted_2ms")}
+        # MuJoCo at its own settings from the rigid model's restart states (its rows projected
+        # onto the contact constraints: no penetration), and the rigid model itself
+        r = shadow_self.rates(base, case, mj, starts=[(tr.q[0], tr.qd[0]) for tr in runs])
+        row["same, rigid start"] = {k: round(r[k], 3) for k in ("predicted_5ms", "predicted_2ms")}
+        row["rigid"] = {k: round(rigid[k], 3) for k in ("predicted_5ms", "predicted_2ms")}
         if a.json:
             print(json.dumps(row), flush=True)
             continue

@@ -357,6 +357,31 @@ def test_mujoco_restarted_at_its_own_settings_predicts_its_own_run(model):
     assert soft["timeconst"] == pytest.approx(0.008) and soft["predicted_2ms"] < 1.0
 
 
+def test_mujoco_restarted_from_another_state_lands_when_free_fall_says(model):
+    """``start`` replaces the restart row: the flat drop restarted 2 mm higher than MuJoCo's
+    row (same velocity, legs held) lands when free fall from there says, and the pose of
+    MuJoCo's row lands at the reference's time."""
+    from tiltbot_mj.studies import shadow_self
+
+    case = shadow.load_case(model, shadow.ShadowCase("drop_flat"))
+    mj = validate.run_mujoco(model, case)
+    t = np.asarray(mj["t"])
+    segs = validate.segments(t, mj["z"], edge_z=mj["edge_z"])
+    assert [z for _, z in segs] == [0, 2]
+    k0 = shadow.restart_row(t, mj["z"], segs, 1, shadow.LEAD_S)
+    q, qd = mj["q"][k0].copy(), mj["qd"][k0].copy()
+    own = shadow_self.predict(model, case, mj, segs, 1, start=(q, qd))
+    assert own == pytest.approx(segs[1], abs=1e-9)
+    g, v = -float(model.opt.gravity[2]), -float(qd[1])  # falling at v > 0 (eta is z)
+    fall = v * (segs[1][0] - t[k0]) + 0.5 * g * (segs[1][0] - t[k0]) ** 2  # to the touchdown
+    raised = q.copy()
+    raised[1] += 0.002
+    pred = shadow_self.predict(model, case, mj, segs, 1, start=(raised, qd))
+    tau = (-v + np.sqrt(v * v + 2 * g * (fall + 0.002))) / g
+    assert pred[1] == 2 and pred[0] == pytest.approx(t[k0] + tau, abs=2e-4)
+    assert pred[0] - segs[1][0] > 2e-3  # a change the tolerance would see
+
+
 def test_cli_baseline_in_json_and_lines(capsys):
     args = ["validate", "--shadow", "--case", "drop_edge", "--baseline", "0.004"]
     rc, out, _ = run_cli([*args, "--json"], capsys)

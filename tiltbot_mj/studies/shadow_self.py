@@ -17,7 +17,10 @@ the reference: restarted at the reference's own settings, identical physics give
 reference's own sequence.
 
 Assumption: the restart state is MuJoCo's ``(qpos, qvel)``; the solver's warm start and the
-controller's internal state start fresh, as for the hybrid engine's restarts.
+controller's internal state start fresh, as for the hybrid engine's restarts. ``starts`` gives
+other restart states instead, e.g. the rigid model's: MuJoCo's rows projected onto the mode's
+contact constraints (its edges on the floor, no velocity into it; a restarted hybrid run's
+first row), which keep none of the soft contact's penetration.
 """
 
 from __future__ import annotations
@@ -27,16 +30,16 @@ import numpy as np
 from tiltbot_mj.studies import shadow, validate
 
 
-def predict(model, case, mj: dict, segs, i: int, lead=shadow.LEAD_S, control_dt=0.001):
+def predict(model, case, mj: dict, segs, i: int, lead=shadow.LEAD_S, control_dt=0.001, start=None):
     """MuJoCo ``model`` restarted before transition ``i`` of the reference run ``mj``
     (:func:`validate.run_mujoco`, filtered into ``segs``; the restart of
     :func:`shadow.restart`): ``(t, z)`` of its predicted transition, or None
-    (:func:`shadow.prediction`)."""
+    (:func:`shadow.prediction`). ``start = (q, qd)`` ((8,), (8,)): the restart state instead
+    of MuJoCo's row."""
     t, z = np.asarray(mj["t"]), np.asarray(mj["z"])
     k0, torque, duration = shadow.restart(case, t, z, segs, i, lead, control_dt)
-    run = validate.run_mujoco(
-        model, case, control_dt, restart=(mj["q"][k0], mj["qd"][k0], t[k0], duration, torque)
-    )
+    q0, qd0 = (mj["q"][k0], mj["qd"][k0]) if start is None else start
+    run = validate.run_mujoco(model, case, control_dt, restart=(q0, qd0, t[k0], duration, torque))
     t_c = np.concatenate([t[:k0], run["t"]])
     z_c = np.concatenate([z[:k0], run["z"]])
     e_c = np.concatenate([np.asarray(mj["edge_z"])[:k0], run["edge_z"]])
@@ -47,14 +50,19 @@ def predict(model, case, mj: dict, segs, i: int, lead=shadow.LEAD_S, control_dt=
     )
 
 
-def rates(model, case, mj: dict, lead=shadow.LEAD_S, control_dt=0.001) -> dict:
+def rates(model, case, mj: dict, lead=shadow.LEAD_S, control_dt=0.001, starts=None) -> dict:
     """The shares of the reference run's (``mj``) filtered transitions that MuJoCo ``model``
     predicts (same next mode) within 2 and 5 ms: ``{"timeconst": s, "timestep": s,
-    "predicted_2ms", "predicted_5ms"}`` (NaN without transitions)."""
+    "predicted_2ms", "predicted_5ms"}`` (NaN without transitions). ``starts``: one restart
+    state ``(q, qd)`` per transition, in order (:func:`predict`), e.g. the first rows of the
+    hybrid runs of ``shadow.shadow_case``; default MuJoCo's rows."""
     segs = validate.segments(np.asarray(mj["t"]), np.asarray(mj["z"]), edge_z=mj["edge_z"])
+    if starts is not None and len(starts) != len(segs) - 1:
+        raise ValueError(f"starts: {len(starts)} states for {len(segs) - 1} transitions")
     hits = {tol: 0 for tol in shadow.HIT_MS}
     for i in range(1, len(segs)):
-        pred = predict(model, case, mj, segs, i, lead, control_dt)
+        start = None if starts is None else starts[i - 1]
+        pred = predict(model, case, mj, segs, i, lead, control_dt, start)
         for tol in hits:
             ok = pred is not None and pred[1] == segs[i][1]
             hits[tol] += bool(ok and abs(pred[0] - segs[i][0]) * 1e3 <= tol)
