@@ -1,7 +1,7 @@
 """How well MuJoCo predicts itself: shadowing with MuJoCo at other contact settings in place of the
 rigid model, the yardstick for the rigid model's shadowing rates (docs/validation.md).
 
-    python research/shadow_mujoco_self.py [--case NAME ...] [--json]
+    python research/shadow_mujoco_self.py [--case NAME ...] [--json] [--timeconst S --dampratio R --mu M]
     python research/shadow_mujoco_self.py --misses [--case NAME ...]
     python research/shadow_mujoco_self.py --solimp D0,D1 [--case NAME ...]
 
@@ -13,7 +13,9 @@ restart, a fresh ``MjData`` and controller), with the contact time constant halv
 start``: MuJoCo at its own settings restarted from the rigid model's restart states instead
 (MuJoCo's rows projected onto the contact constraints, the first rows of the shadowing's hybrid
 runs: the edges on the floor, none of the soft contact's penetration); ``rigid``: the rigid
-model's own shares. About 80 s for the four motion cases on two cores.
+model's own shares. About 80 s for the four motion cases on two cores. ``--timeconst``,
+``--dampratio``, ``--mu``: the reference run at another contact setting (the variants' time
+constants and step are then set on top of it).
 
 ``--misses``: the rigid model's misses (``tiltbot validate --shadow``) beside MuJoCo's at time
 constants of 2 and 8 ms: per case and time constant, the misses of both by the rigid model's
@@ -73,8 +75,13 @@ def main(argv=None):
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--misses", action="store_true")
     ap.add_argument("--solimp", default=None, metavar="D0,D1")
+    for flag in ("--timeconst", "--dampratio", "--mu"):  # the reference run's contact setting
+        ap.add_argument(flag, type=float, default=None)
     a = ap.parse_args(argv)
-    base = load_model()
+    setting = dict(timeconst=a.timeconst, dampratio=a.dampratio, mu=a.mu)
+    if any(v is not None and not (np.isfinite(v) and v > 0) for v in setting.values()):
+        ap.error("--timeconst, --dampratio and --mu must be positive numbers")
+    base = set_contact(load_model(), **setting)
     if a.solimp is not None:
         m = copy.deepcopy(base)
         m.geom_solimp[:, 0], m.geom_solimp[:, 1] = map(float, a.solimp.split(","))
