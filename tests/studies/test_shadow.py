@@ -176,6 +176,8 @@ def test_cli_json_schema_and_plot(tmp_path, capsys):
         (["--baseline", "0.002"], "--shadow"),
         (["--shadow", "--baseline", "-1"], "--baseline must be a positive"),
         (["--shadow", "--baseline", "0.001"], "below two physics steps"),
+        (["--baseline-start", "rigid"], "--shadow"),
+        (["--shadow", "--baseline-start", "rigid"], "--baseline-start belongs to --baseline"),
     ],
 )
 def test_cli_bad_input(args, words, capsys):
@@ -387,12 +389,33 @@ def test_cli_baseline_in_json_and_lines(capsys):
     rc, out, _ = run_cli([*args, "--json"], capsys)
     (case,) = json.loads(out)["scenarios"]
     b = case["baseline"]
-    assert rc == 0 and set(b) == {"timeconst", "timestep", "predicted_2ms", "predicted_5ms"}
+    assert rc == 0 and set(b) == {
+        "timeconst",
+        "timestep",
+        "predicted_2ms",
+        "predicted_5ms",
+        "start",
+    }
     assert b["timeconst"] == pytest.approx(0.004) and b["predicted_5ms"] == 1.0
+    assert b["start"] == "mujoco"
     rc, out, _ = run_cli(args, capsys)
     assert rc == 0 and "MuJoCo at 4 ms as the predictor: 100 %, 100 %" in out
     rc, out, _ = run_cli(["validate", "--shadow", "--case", "drop_edge", "--json"], capsys)
     assert "baseline" not in json.loads(out)["scenarios"][0]
+
+
+def test_cli_baseline_from_the_rigid_start(capsys):
+    """``--baseline-start rigid``: MuJoCo restarted from the rigid model's start states. The
+    flat drop's one transition is its landing from flight, where the rigid start is MuJoCo's
+    own row (flight has no constraint to project onto), so MuJoCo at its own time constant
+    predicts its own landing; on the tilted drop the restart out of the tilt starts flat on
+    the edge without MuJoCo's penetration, and the line says where MuJoCo started."""
+    args = ["validate", "--shadow", "--baseline", "0.004", "--baseline-start", "rigid"]
+    rc, out, _ = run_cli([*args, "--case", "drop_flat", "--json"], capsys)
+    b = json.loads(out)["scenarios"][0]["baseline"]
+    assert rc == 0 and b["start"] == "rigid" and b["predicted_2ms"] == 1.0
+    rc, out, _ = run_cli([*args, "--case", "drop_edge"], capsys)
+    assert rc == 0 and "MuJoCo at 4 ms from the rigid model's start as the predictor" in out
 
 
 def test_walk_misses_carry_causes_that_the_states_bear_out(model):

@@ -236,6 +236,7 @@ def shadow(
     hybrid_options=None,
     baseline=None,
     dampratio=None,
+    baseline_start="mujoco",
 ) -> dict:
     """Shadow the cases of ``names`` (:func:`cases`; default every validation case) in
     ``model`` (default: the packaged one) with its ``timestep``, contact ``timeconst`` and
@@ -243,7 +244,10 @@ def shadow(
     controller every :func:`validate.control_step`: ``{"scenarios": [shadow_case(...), ...]}``.
     With ``baseline`` (a contact time constant, s) each case also gets ``"baseline"``: the
     rates of MuJoCo at that time constant as the predictor
-    (:func:`tiltbot_mj.studies.shadow_self.rates`)."""
+    (:func:`tiltbot_mj.studies.shadow_self.rates`), restarted from MuJoCo's rows
+    (``baseline_start="mujoco"``) or from the rigid model's restart states (``"rigid"``: the
+    rows projected onto the contact constraints, the first rows of the hybrid runs), with
+    ``"start"`` saying which."""
     from tiltbot_mj.model.mjcf import load_model, set_contact
     from tiltbot_mj.studies import shadow_self
 
@@ -251,6 +255,8 @@ def shadow(
     validate.check_inputs(named, timestep, timeconst, mu=mu, dampratio=dampratio)
     model = load_model() if model is None else model
     model = set_contact(model, timestep=timestep, timeconst=timeconst, dampratio=dampratio, mu=mu)
+    if baseline_start not in ("mujoco", "rigid"):
+        raise ValueError(f"baseline_start must be 'mujoco' or 'rigid', got {baseline_start!r}")
     if baseline is not None:
         validate.check_inputs([], None, baseline)
         model_b = set_contact(model, timeconst=baseline)
@@ -263,8 +269,11 @@ def shadow(
             model, case, am=am, lead=lead, control_dt=cdt, hybrid_options=hybrid_options
         )
         if baseline is not None:
-            r["baseline"] = shadow_self.rates(
-                model_b, case, r["_runs"][0], lead=lead, control_dt=cdt
+            mj, runs = r["_runs"]
+            starts = [(tr.q[0], tr.qd[0]) for tr in runs] if baseline_start == "rigid" else None
+            r["baseline"] = dict(
+                shadow_self.rates(model_b, case, mj, lead=lead, control_dt=cdt, starts=starts),
+                start=baseline_start,
             )
         out.append(r)
     return {"scenarios": out}
@@ -276,8 +285,9 @@ def public(res: dict) -> dict:
 
 
 def _baseline_text(b: dict, rate) -> str:
+    start = " from the rigid model's start" if b.get("start") == "rigid" else ""
     return (
-        f"; MuJoCo at {b['timeconst'] * 1e3:g} ms as the predictor: "
+        f"; MuJoCo at {b['timeconst'] * 1e3:g} ms{start} as the predictor: "
         f"{rate(b['predicted_5ms'])}, {rate(b['predicted_2ms'])}"
     )
 
@@ -308,15 +318,17 @@ def report_lines(res: dict) -> list[str]:
 def check_args(args, names) -> None:
     """ValueError (one line) for options of ``validate --shadow`` that cannot be run: a lead
     that is not a positive number of seconds, a ``--baseline`` time constant that is not
-    positive or is below two physics steps, ``--whole-run`` (shadowing always covers the
-    whole run), a ``--plot`` directory that is a file or already holds a plot of these cases
-    (nothing is overwritten)."""
+    positive or is below two physics steps, ``--baseline-start`` without ``--baseline``,
+    ``--whole-run`` (shadowing always covers the whole run), a ``--plot`` directory that is a
+    file or already holds a plot of these cases (nothing is overwritten)."""
     if args.lead is not None and not (math.isfinite(args.lead) and args.lead > 0):
         raise ValueError(f"--lead must be a positive number of seconds, got {args.lead!r}")
     if args.baseline is not None and not (math.isfinite(args.baseline) and args.baseline > 0):
         raise ValueError(
             f"--baseline must be a positive contact time constant in s, got {args.baseline!r}"
         )
+    if args.baseline_start is not None and args.baseline is None:
+        raise ValueError("--baseline-start belongs to --baseline; add --baseline S or drop it")
     if args.baseline is not None:
         from tiltbot_mj.model.mjcf import load_model, set_contact
 
@@ -388,6 +400,7 @@ def run(args, names) -> int:
         mu=args.mu,
         baseline=args.baseline,
         dampratio=args.dampratio,
+        baseline_start=args.baseline_start or "mujoco",
     )
     if args.plot is not None:
         from tiltbot_mj.studies.shadow_outputs import write_plots
@@ -421,6 +434,12 @@ def add_arguments(p) -> None:
         metavar="S",
         help="with --shadow: also restart MuJoCo itself, at contact time constant S, as the "
         "predictor (the yardstick of the rigid model's rates)",
+    )
+    p.add_argument(
+        "--baseline-start",
+        choices=("mujoco", "rigid"),
+        help="with --baseline: restart MuJoCo from its own rows (default) or from the rigid "
+        "model's restart states (its rows projected onto the contact constraints)",
     )
     from tiltbot_mj.studies import cmdline, robustness
 

@@ -144,7 +144,9 @@ def run(args) -> int:
     return 0
 
 
-SHADOW_ONLY = ("lead", "plot", "baseline", "variants", "seed", "family", "percent")
+SHADOW_ONLY = (
+    "lead", "plot", "baseline", "baseline_start", "variants", "seed", "family", "percent",
+)  # fmt: skip
 HELP = "compare the hybrid simulator with MuJoCo on the validation cases"
 
 
@@ -163,8 +165,8 @@ def main(args) -> int:
             shadow.check_args(args, names)
         elif any(getattr(args, k) is not None for k in SHADOW_ONLY):
             raise ValueError(
-                f"{', '.join('--' + k for k in SHADOW_ONLY)} belong to --shadow; add --shadow or "
-                "drop them"
+                f"{', '.join('--' + k.replace('_', '-') for k in SHADOW_ONLY)} belong to "
+                "--shadow; add --shadow or drop them"
             )
         out = out_dir(args)
         if out is not None:
