@@ -18,8 +18,9 @@ model's own shares. About 80 s for the four motion cases on two cores. ``--timec
 constants and step are then set on top of it).
 
 ``--misses``: the rigid model's misses (``tiltbot validate --shadow``) beside MuJoCo's at time
-constants of 2 and 8 ms: per case and time constant, the misses of both by the rigid model's
-cause, those of the rigid model only, and those of MuJoCo only by ``(z_from, z_to)``.
+constants of 2 and 8 ms and at its own settings from the rigid model's start: per case and
+predictor, the misses of both by the rigid model's cause, those of the rigid model only, and
+those of MuJoCo only by ``(z_from, z_to)``.
 
 ``--solimp D0,D1``: ``tiltbot validate --shadow`` of the cases with every geom's ``solimp``
 impedance set to ``D0`` (at the surface) and ``D1`` (from its width on); the model has 0.95, 0.99.
@@ -51,11 +52,17 @@ def misses(base, names) -> None:
         mj = r["_runs"][0]
         case = shadow.load_case(base, sc)
         segs = validate.segments(np.asarray(mj["t"]), np.asarray(mj["z"]), edge_z=mj["edge_z"])
-        for tc in (0.002, 0.008):
-            model = set_contact(base, timeconst=tc)
+        starts = [(tr.q[0], tr.qd[0]) for tr in r["_runs"][1]]  # the rigid model's
+        predictors = [
+            ("at 2 ms", set_contact(base, timeconst=0.002), None),
+            ("at 8 ms", set_contact(base, timeconst=0.008), None),
+            ("at its own settings from the rigid model's start", base, starts),
+        ]
+        for label, model, start in predictors:
             both, rigid, own = collections.Counter(), collections.Counter(), collections.Counter()
             for i, rec in enumerate(r["transitions"], start=1):
-                pred = shadow_self.predict(model, case, mj, segs, i)
+                s_i = None if start is None else start[i - 1]
+                pred = shadow_self.predict(model, case, mj, segs, i, start=s_i)
                 hit = pred is not None and pred[1] == segs[i][1]
                 hit = hit and abs(pred[0] - segs[i][0]) * 1e3 <= shadow.HIT_MS[1]
                 cause = rec["cause"].split(":")[0]
@@ -64,7 +71,7 @@ def misses(base, names) -> None:
                 elif not hit:
                     own[f"{rec['z_from']} -> {rec['z_to']}"] += 1
             print(
-                f"{r['case']}, MuJoCo at {tc * 1e3:g} ms: missed by both {dict(both)}; by the "
+                f"{r['case']}, MuJoCo {label}: missed by both {dict(both)}; by the "
                 f"rigid model only {dict(rigid)}; by MuJoCo only {dict(own)}"
             )
 
