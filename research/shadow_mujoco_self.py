@@ -22,6 +22,11 @@ constants of 2 and 8 ms and at its own settings from the rigid model's start: pe
 predictor, the misses of both by the rigid model's cause, those of the rigid model only, and
 those of MuJoCo only by ``(z_from, z_to)``.
 
+``--family N [--seed S]``: the rigid model's and MuJoCo's (from the rigid model's start)
+shares pooled over N design variants (+-2 %, ``tiltbot validate --shadow --variants N --family
+design``) of each corrected case, with their 95 % intervals (``shadow_family.pooled_interval``).
+About 30 s a walk variant, 3 s a stepover variant.
+
 ``--solimp D0,D1``: ``tiltbot validate --shadow`` of the cases with every geom's ``solimp``
 impedance set to ``D0`` (at the surface) and ``D1`` (from its width on); the model has 0.95, 0.99.
 """
@@ -76,12 +81,48 @@ def misses(base, names) -> None:
             )
 
 
+def family(base, names, count: int, seed: int) -> None:
+    """Print the ``--family`` lines (module docstring): the rigid model's and MuJoCo's (from
+    the rigid model's start) pooled shares over ``count`` design variants of each case."""
+    from tiltbot_mj.sim import scenario
+    from tiltbot_mj.studies import robustness, shadow_family
+
+    fam = robustness.family("design", 2.0)
+    for sc in shadow.cases(names):
+        if sc.correction is False:
+            continue
+        draws = shadow_family.variants(fam, count, seed, scenario.load(sc.name).sim.duration)
+        n, k = [], {"rigid": {2: [], 5: []}, "mujoco": {2: [], 5: []}}
+        for values, assignments in draws:
+            m, case = shadow_family.variant_case(base, sc, values, assignments)
+            r = shadow.shadow_case(m, case, control_dt=validate.control_step(m))
+            mj, runs = r["_runs"]
+            y = shadow_self.rates(m, case, mj, starts=[(tr.q[0], tr.qd[0]) for tr in runs])
+            n.append(len(r["transitions"]))
+            for tol in shadow.HIT_MS:
+                k["rigid"][tol].append(round(r[f"predicted_{tol:g}ms"] * n[-1]))
+                k["mujoco"][tol].append(round(y[f"predicted_{tol:g}ms"] * n[-1]))
+        cells = []
+        for who, label in (("rigid", "rigid model"), ("mujoco", "MuJoCo from the rigid start")):
+            for tol in (5, 2):
+                lo, hi = shadow_family.pooled_interval(k[who][tol], n)
+                p = sum(k[who][tol]) / sum(n)
+                cells.append(f"{label} {tol} ms {100 * p:.0f} % [{100 * lo:.0f}, {100 * hi:.0f}]")
+        print(
+            f"{sc.label}, {count} design variants (seed {seed}), {sum(n)} transitions: "
+            + "; ".join(cells),
+            flush=True,
+        )
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", action="append", default=None, metavar="NAME")
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--misses", action="store_true")
     ap.add_argument("--solimp", default=None, metavar="D0,D1")
+    ap.add_argument("--family", type=int, default=None, metavar="N")
+    ap.add_argument("--seed", type=int, default=1)
     for flag in ("--timeconst", "--dampratio", "--mu"):  # the reference run's contact setting
         ap.add_argument(flag, type=float, default=None)
     a = ap.parse_args(argv)
@@ -101,6 +142,11 @@ def main(argv=None):
         return
     if a.misses:
         misses(base, a.case or list(validate.MOTION_CASES))
+        return
+    if a.family is not None:
+        if a.family < 1:
+            ap.error("--family must be a positive number of variants, e.g. --family 20")
+        family(base, a.case or list(validate.MOTION_CASES), a.family, a.seed)
         return
     for sc in shadow.cases(a.case or list(validate.MOTION_CASES)):
         case = shadow.load_case(base, sc)
