@@ -3,6 +3,7 @@ rigid model, the yardstick for the rigid model's shadowing rates (docs/validatio
 
     python research/shadow_mujoco_self.py [--case NAME ...] [--json] [--timeconst S --dampratio R --mu M]
     python research/shadow_mujoco_self.py --misses [--case NAME ...]
+    python research/shadow_mujoco_self.py --family N [--seed S] [--case NAME ...]
     python research/shadow_mujoco_self.py --solimp D0,D1 [--case NAME ...]
 
 The table of docs/validation.md: per motion case, the rates of
