@@ -58,7 +58,7 @@ def misses(base, names) -> None:
         mj = r["_runs"][0]
         case = shadow.load_case(base, sc)
         segs = validate.segments(np.asarray(mj["t"]), np.asarray(mj["z"]), edge_z=mj["edge_z"])
-        starts = [(tr.q[0], tr.qd[0]) for tr in r["_runs"][1]]  # the rigid model's
+        starts = shadow_self.rigid_starts(r["_runs"][1])
         predictors = [
             ("at 2 ms", set_contact(base, timeconst=0.002), None),
             ("at 8 ms", set_contact(base, timeconst=0.008), None),
@@ -98,7 +98,7 @@ def family(base, names, count: int, seed: int) -> None:
             m, case = shadow_family.variant_case(base, sc, values, assignments)
             r = shadow.shadow_case(m, case, control_dt=validate.control_step(m))
             mj, runs = r["_runs"]
-            y = shadow_self.rates(m, case, mj, starts=[(tr.q[0], tr.qd[0]) for tr in runs])
+            y = shadow_self.rates(m, case, mj, starts=shadow_self.rigid_starts(runs))
             n.append(len(r["transitions"]))
             for tol in shadow.HIT_MS:
                 k["rigid"][tol].append(round(r[f"predicted_{tol:g}ms"] * n[-1]))
@@ -159,7 +159,7 @@ def main(argv=None):
             row[name] = {k: round(r[k], 3) for k in ("predicted_5ms", "predicted_2ms")}
         # MuJoCo at its own settings from the rigid model's restart states (its rows projected
         # onto the contact constraints: no penetration), and the rigid model itself
-        r = shadow_self.rates(base, case, mj, starts=[(tr.q[0], tr.qd[0]) for tr in runs])
+        r = shadow_self.rates(base, case, mj, starts=shadow_self.rigid_starts(runs))
         row["same, rigid start"] = {k: round(r[k], 3) for k in ("predicted_5ms", "predicted_2ms")}
         row["rigid"] = {k: round(rigid[k], 3) for k in ("predicted_5ms", "predicted_2ms")}
         if a.json:

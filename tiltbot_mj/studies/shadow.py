@@ -270,7 +270,7 @@ def shadow(
         )
         if baseline is not None:
             mj, runs = r["_runs"]
-            starts = [(tr.q[0], tr.qd[0]) for tr in runs] if baseline_start == "rigid" else None
+            starts = shadow_self.rigid_starts(runs) if baseline_start == "rigid" else None
             r["baseline"] = dict(
                 shadow_self.rates(model_b, case, mj, lead=lead, control_dt=cdt, starts=starts),
                 start=baseline_start,

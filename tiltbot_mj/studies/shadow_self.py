@@ -30,6 +30,13 @@ import numpy as np
 from tiltbot_mj.studies import shadow, validate
 
 
+def rigid_starts(runs) -> list:
+    """The rigid model's restart states ``[(q, qd)]`` ((8,), (8,)) of a shadowing's restarted
+    hybrid runs (``shadow.shadow_case(...)["_runs"][1]``): their first rows, MuJoCo's rows
+    projected onto the contact constraints; the ``starts`` of :func:`rates`."""
+    return [(tr.q[0], tr.qd[0]) for tr in runs]
+
+
 def predict(model, case, mj: dict, segs, i: int, lead=shadow.LEAD_S, control_dt=0.001, start=None):
     """MuJoCo ``model`` restarted before transition ``i`` of the reference run ``mj``
     (:func:`validate.run_mujoco`, filtered into ``segs``; the restart of
@@ -73,4 +80,4 @@ def rates(model, case, mj: dict, lead=shadow.LEAD_S, control_dt=0.001, starts=No
     return out
 
 
-__all__ = ["predict", "rates"]
+__all__ = ["predict", "rates", "rigid_starts"]
